@@ -1,0 +1,103 @@
+"""The robot's rigid-body dynamics, τ = M(q) q̈ + C(q, q̇) q̇ + g(q), on Pinocchio.
+
+Every method takes and returns NumPy arrays in SI units: q [rad], qd [rad/s], qdd [rad/s²],
+tau [N·m], all of shape (nq,); matrices are (nq, nq). Armature (reflected rotor inertia
+J_rotor·N²) is part of M. Each ``RobotModel`` owns one Pinocchio ``Data``: give every
+controller, observer and plant its own copy with ``clone()``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from autarep_hw.dh import DriveParams, load_dh
+from autarep_hw.errors import RobotFileError
+from autarep_hw.urdf import load_urdf
+
+BUILT_IN = ("autarep",)
+
+
+class RobotModel:
+    """A serial arm of revolute joints with its dynamics (Pinocchio model + its own Data)."""
+
+    def __init__(self, model: pin.Model, drive: DriveParams, source: str) -> None:
+        self.pin_model = model
+        self.data = model.createData()
+        self.drive = drive
+        self.source = source
+        self.nq: int = model.nq
+        self.joint_names: list[str] = [str(n) for n in list(model.names)[1:]]
+        self.lower: np.ndarray = model.lowerPositionLimit.copy()
+        self.upper: np.ndarray = model.upperPositionLimit.copy()
+        self.torque_limit: np.ndarray = model.effortLimit.copy()
+
+    def clone(self) -> RobotModel:
+        """Same model, new Pinocchio Data (safe to use beside the original)."""
+        return RobotModel(self.pin_model, self.drive, self.source)
+
+    def with_mass_scale(self, scale: np.ndarray) -> RobotModel:
+        """Copy with each link's mass and inertia multiplied by scale[i] (shape (nq,)).
+
+        Armature is rotor inertia, not link mass, and is left as it is.
+        """
+        model = self.pin_model.copy()
+        for j in range(1, model.njoints):
+            body = model.inertias[j]
+            model.inertias[j] = pin.Inertia(body.mass * scale[j - 1], body.lever,
+                                            body.inertia * scale[j - 1])
+        return RobotModel(model, self.drive, f"{self.source} (mass × {list(scale)})")
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg·m²], symmetric positive definite, armature included."""
+        return pin.crba(self.pin_model, self.data, q).copy()
+
+    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q̇) [N·m·s/rad] in Christoffel form: Ṁ − 2C is skew-symmetric."""
+        return pin.computeCoriolisMatrix(self.pin_model, self.data, q, qd).copy()
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q) [N·m] = ∂U/∂q, the torque that holds the arm still."""
+        return pin.computeGeneralizedGravity(self.pin_model, self.data, q).copy()
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """τ [N·m] = M q̈ + C q̇ + g (RNEA)."""
+        return pin.rnea(self.pin_model, self.data, q, qd, qdd).copy()
+
+    def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ [rad/s²] = M⁻¹ (τ − C q̇ − g) (ABA)."""
+        return pin.aba(self.pin_model, self.data, q, qd, tau).copy()
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """U(q) [J], zero at the base frame's origin height."""
+        return float(pin.computePotentialEnergy(self.pin_model, self.data, q))
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """T(q, q̇) = ½ q̇ᵀ M q̇ [J], armature included."""
+        return float(0.5 * qd @ self.mass_matrix(q) @ qd)
+
+    def __repr__(self) -> str:
+        return f"RobotModel({self.pin_model.name!r}, nq={self.nq}, joints={self.joint_names})"
+
+
+def built_in_path(name: str, suffix: str) -> Path:
+    """Path of a robot description shipped in the package (``suffix`` ".toml" or ".urdf")."""
+    return Path(__file__).parent / "robots" / f"{name}{suffix}"
+
+
+def load_robot(name_or_path: str | Path) -> RobotModel:
+    """Load ``"autarep"`` (built in), a ``.urdf`` file or a DH ``.toml`` file."""
+    text = str(name_or_path)
+    if text in BUILT_IN:
+        path = built_in_path(text, ".toml")
+    else:
+        path = Path(text)
+    if path.suffix == ".urdf":
+        model, drive = load_urdf(path)
+    elif path.suffix == ".toml":
+        model, drive = load_dh(path)
+    else:
+        raise RobotFileError(f"{text}: not a robot: use 'autarep', a .urdf or a DH .toml file")
+    return RobotModel(model, drive, str(path))

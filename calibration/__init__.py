@@ -1,0 +1,1 @@
+"""Calibration routines that drive any backend: homing, offsets, friction, identification."""

@@ -1,0 +1,1 @@
+"""Host-side hardware backends: servo-bridge protocol, serial and CAN drivers."""

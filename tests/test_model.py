@@ -1,0 +1,174 @@
+"""Dynamics of RobotModel: structure, consistency, and agreement with independent implementations."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autarep_hw import RobotModel, load_robot
+from autarep_hw.errors import RobotFileError
+from tests.conftest import DATA, random_pose
+from tests.dynamics_reference import DHReference
+
+
+def test_mass_matrix_symmetric_positive_definite(autarep: RobotModel, rng) -> None:
+    for _ in range(50):
+        m = autarep.mass_matrix(random_pose(autarep, rng))
+        np.testing.assert_allclose(m, m.T, atol=1e-12)
+        assert np.linalg.eigvalsh(m).min() > 1e-4
+
+
+def test_mdot_minus_2c_is_skew_symmetric(autarep: RobotModel, rng) -> None:
+    h = 1e-6
+    for _ in range(20):
+        q, qd = random_pose(autarep, rng), rng.normal(size=autarep.nq)
+        m_dot = (autarep.mass_matrix(q + h * qd) - autarep.mass_matrix(q - h * qd)) / (2 * h)
+        n = m_dot - 2 * autarep.coriolis_matrix(q, qd)
+        np.testing.assert_allclose(n, -n.T, atol=1e-7)
+        assert np.abs(m_dot).max() > 1e-3          # the check is not vacuous
+
+
+def test_inverse_forward_round_trip(autarep: RobotModel, rng) -> None:
+    for _ in range(20):
+        q, qd, qdd = random_pose(autarep, rng), rng.normal(size=5), rng.normal(size=5)
+        tau = autarep.inverse_dynamics(q, qd, qdd)
+        np.testing.assert_allclose(autarep.forward_dynamics(q, qd, tau), qdd, atol=1e-9)
+        expected = (autarep.mass_matrix(q) @ qdd + autarep.coriolis_matrix(q, qd) @ qd
+                    + autarep.gravity(q))
+        np.testing.assert_allclose(tau, expected, atol=1e-9)
+
+
+def test_gravity_is_gradient_of_potential_energy(autarep: RobotModel, rng) -> None:
+    h = 1e-6
+    for _ in range(20):
+        q = random_pose(autarep, rng)
+        grad = [(autarep.potential_energy(q + h * e) - autarep.potential_energy(q - h * e)) / (2 * h)
+                for e in np.eye(autarep.nq)]
+        np.testing.assert_allclose(autarep.gravity(q), grad, atol=1e-6)
+
+
+def test_planar_two_link_matches_closed_form(rng) -> None:
+    robot = load_robot(DATA / "planar2.toml")
+    m1, m2, l1, lc1, lc2, i1, i2, g = 2.0, 1.5, 1.0, 0.4, 0.3, 0.3, 0.15, 9.81
+    for _ in range(10):
+        q, qd = rng.uniform(-3, 3, 2), rng.normal(size=2)
+        c2, s2 = np.cos(q[1]), np.sin(q[1])
+        d11 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c2) + i1 + i2
+        d12 = m2 * (lc2**2 + l1 * lc2 * c2) + i2
+        d22 = m2 * lc2**2 + i2
+        h = -m2 * l1 * lc2 * s2
+        c = np.array([[h * qd[1], h * (qd[0] + qd[1])], [-h * qd[0], 0.0]])
+        grav = np.array([(m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q.sum()),
+                         m2 * lc2 * g * np.cos(q.sum())])
+        np.testing.assert_allclose(robot.mass_matrix(q), [[d11, d12], [d12, d22]], atol=1e-12)
+        np.testing.assert_allclose(robot.coriolis_matrix(q, qd), c, atol=1e-12)
+        np.testing.assert_allclose(robot.gravity(q), grav, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["textbook_standard.toml", "textbook_modified.toml",
+                                  "../../autarep_hw/robots/autarep.toml"])
+def test_dh_loader_matches_independent_dynamics(name: str, rng) -> None:
+    path = DATA / name
+    robot, reference = load_robot(path), DHReference(path)
+    for _ in range(10):
+        q, qd = random_pose(robot, rng), rng.normal(size=robot.nq)
+        np.testing.assert_allclose(robot.mass_matrix(q), reference.mass_matrix(q), atol=1e-10)
+        np.testing.assert_allclose(robot.gravity(q), reference.gravity(q), atol=1e-10)
+        np.testing.assert_allclose(robot.coriolis_matrix(q, qd),
+                                   reference.coriolis_matrix(q, qd), atol=1e-6)
+
+
+def test_standard_and_modified_files_differ() -> None:
+    # the same numbers read in the two conventions are two different robots
+    q = np.full(4, 0.3)
+    std = load_robot(DATA / "textbook_standard.toml").mass_matrix(q)
+    mod = load_robot(DATA / "textbook_modified.toml").mass_matrix(q)
+    assert np.abs(std - mod).max() > 1e-3
+
+
+def test_built_in_urdf_and_dh_agree(autarep: RobotModel, rng) -> None:
+    urdf = load_robot(Path(autarep.source).with_suffix(".urdf"))
+    assert urdf.joint_names == autarep.joint_names == ["waist", "shoulder", "elbow",
+                                                       "wrist_pitch", "wrist_roll"]
+    for attr in ("lower", "upper", "torque_limit"):
+        np.testing.assert_allclose(getattr(urdf, attr), getattr(autarep, attr))
+    np.testing.assert_allclose(urdf.pin_model.armature, autarep.pin_model.armature)
+    np.testing.assert_allclose(urdf.drive.coulomb_nm, autarep.drive.coulomb_nm)
+    np.testing.assert_allclose(urdf.drive.viscous_nm_s, autarep.drive.viscous_nm_s)
+    np.testing.assert_array_equal(urdf.drive.encoder_counts_per_rev,
+                                  autarep.drive.encoder_counts_per_rev)
+    for _ in range(10):
+        q, qd = random_pose(autarep, rng), rng.normal(size=5)
+        np.testing.assert_allclose(urdf.mass_matrix(q), autarep.mass_matrix(q), atol=1e-9)
+        np.testing.assert_allclose(urdf.coriolis_matrix(q, qd), autarep.coriolis_matrix(q, qd),
+                                   atol=1e-9)
+        np.testing.assert_allclose(urdf.gravity(q), autarep.gravity(q), atol=1e-9)
+
+
+def test_armature_is_in_the_mass_matrix(autarep: RobotModel) -> None:
+    q = np.zeros(5)
+    bare = autarep.pin_model.copy()
+    bare.armature[:] = 0
+    diff = autarep.mass_matrix(q) - RobotModel(bare, autarep.drive, "bare").mass_matrix(q)
+    np.testing.assert_allclose(diff, np.diag(autarep.pin_model.armature), atol=1e-12)
+
+
+def test_clones_own_their_data(autarep: RobotModel) -> None:
+    other = autarep.clone()
+    assert other.data is not autarep.data
+    np.testing.assert_allclose(other.gravity(np.zeros(5)), autarep.gravity(np.zeros(5)))
+
+
+BAD_LINK = """convention = "standard"
+[[link]]
+name = "arm"
+a = 0.1
+alpha = 0.0
+d = 0.0
+mass = {mass}
+com = [0.0, 0.0, 0.0]
+inertia = {inertia}
+lower = -1.0
+upper = 1.0
+torque_limit = 5.0
+{extra}
+"""
+
+
+@pytest.mark.parametrize(("mass", "inertia", "extra", "message"), [
+    ("-1.0", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "", "link 'arm': mass must be positive"),
+    ("1.0", "[0.01, 0.01, -0.01, 0.0, 0.0, 0.0]", "", "link 'arm': inertia is not positive"),
+    ("1.0", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "colour = 1", "unknown key 'colour'"),
+    ("1.0", "[0.01, 0.01]", "", "key 'inertia' must be a list of 6"),
+    ("nan", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "", "key 'mass' must be a finite number"),
+])
+def test_bad_dh_file_names_file_and_link(tmp_path, mass, inertia, extra, message) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD_LINK.format(mass=mass, inertia=inertia, extra=extra))
+    with pytest.raises(RobotFileError, match=message) as info:
+        load_robot(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_key_and_missing_file(tmp_path) -> None:
+    path = tmp_path / "short.toml"
+    path.write_text(BAD_LINK.format(mass="1.0", inertia="[1,1,1,0,0,0]", extra="")
+                    .replace("torque_limit = 5.0\n", ""))
+    with pytest.raises(RobotFileError, match="link 'arm': missing key 'torque_limit'"):
+        load_robot(path)
+    with pytest.raises(RobotFileError, match="not found"):
+        load_robot(tmp_path / "nope.urdf")
+    (tmp_path / "broken.toml").write_text("convention = ")
+    with pytest.raises(RobotFileError, match="broken.toml: cannot read"):
+        load_robot(tmp_path / "broken.toml")
+
+
+def test_bad_urdf_names_link(tmp_path, autarep: RobotModel) -> None:
+    text = Path(autarep.source).with_suffix(".urdf").read_text()
+    bad = tmp_path / "neg.urdf"
+    bad.write_text(text.replace('<mass value="0.7"/>', '<mass value="-0.7"/>'))
+    with pytest.raises(RobotFileError, match="link 'link_elbow': mass must be positive"):
+        load_robot(bad)
+    (tmp_path / "junk.urdf").write_text("<robot><link></robot>")
+    with pytest.raises(RobotFileError, match="junk.urdf: malformed URDF"):
+        load_robot(tmp_path / "junk.urdf")
