@@ -1,4 +1,4 @@
-"""autarep-hw: SMC / PBC with disturbance observers for the AUTAREP arm, simulated or on the bench."""
+"""autarep-hw: SMC/PBC with disturbance observers for the AUTAREP arm, simulated or on a bench."""
 
 from autarep_hw.model import RobotModel, load_robot
 

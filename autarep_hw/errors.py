@@ -25,7 +25,7 @@ class BackendError(AutarepError):
 
 
 class BackendStateError(BackendError):
-    """An operation the backend's lifecycle does not allow (read after close, write while disabled)."""
+    """An operation the lifecycle does not allow (read after close, write while disabled)."""
 
 
 class LinkLostError(BackendError):

@@ -90,10 +90,7 @@ def built_in_path(name: str, suffix: str) -> Path:
 def load_robot(name_or_path: str | Path) -> RobotModel:
     """Load ``"autarep"`` (built in), a ``.urdf`` file or a DH ``.toml`` file."""
     text = str(name_or_path)
-    if text in BUILT_IN:
-        path = built_in_path(text, ".toml")
-    else:
-        path = Path(text)
+    path = built_in_path(text, ".toml") if text in BUILT_IN else Path(text)
     if path.suffix == ".urdf":
         model, drive = load_urdf(path)
     elif path.suffix == ".toml":

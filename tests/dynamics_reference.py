@@ -37,7 +37,9 @@ class DHReference:
         self.links = doc["link"]
         self.n = len(self.links)
 
-    def _frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[tuple[np.ndarray, np.ndarray]]]:
+    def _frames(
+        self, q: np.ndarray
+    ) -> tuple[list[np.ndarray], list[tuple[np.ndarray, np.ndarray]]]:
         """World transforms of link frames i, and (axis, point on axis) of each joint i."""
         t = np.eye(4)
         frames, axes = [], []

@@ -1,4 +1,4 @@
-"""Dynamics of RobotModel: structure, consistency, and agreement with independent implementations."""
+"""RobotModel dynamics: structure, consistency, agreement with independent implementations."""
 
 from pathlib import Path
 
@@ -42,8 +42,8 @@ def test_gravity_is_gradient_of_potential_energy(autarep: RobotModel, rng) -> No
     h = 1e-6
     for _ in range(20):
         q = random_pose(autarep, rng)
-        grad = [(autarep.potential_energy(q + h * e) - autarep.potential_energy(q - h * e)) / (2 * h)
-                for e in np.eye(autarep.nq)]
+        u = autarep.potential_energy
+        grad = [(u(q + h * e) - u(q - h * e)) / (2 * h) for e in np.eye(autarep.nq)]
         np.testing.assert_allclose(autarep.gravity(q), grad, atol=1e-6)
 
 
@@ -159,7 +159,7 @@ def test_missing_key_and_missing_file(tmp_path) -> None:
     with pytest.raises(RobotFileError, match="not found"):
         load_robot(tmp_path / "nope.urdf")
     (tmp_path / "broken.toml").write_text("convention = ")
-    with pytest.raises(RobotFileError, match="broken.toml: cannot read"):
+    with pytest.raises(RobotFileError, match=r"broken\.toml: cannot read"):
         load_robot(tmp_path / "broken.toml")
 
 
@@ -170,5 +170,5 @@ def test_bad_urdf_names_link(tmp_path, autarep: RobotModel) -> None:
     with pytest.raises(RobotFileError, match="link 'link_elbow': mass must be positive"):
         load_robot(bad)
     (tmp_path / "junk.urdf").write_text("<robot><link></robot>")
-    with pytest.raises(RobotFileError, match="junk.urdf: malformed URDF"):
+    with pytest.raises(RobotFileError, match=r"junk\.urdf: malformed URDF"):
         load_robot(tmp_path / "junk.urdf")

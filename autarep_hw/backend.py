@@ -1,0 +1,169 @@
+"""The one interface every backend implements: simulated arm, serial servo bridge, CAN drives.
+
+Shaped after python-can's ``BusABC``: the public methods hold the shared checks (lifecycle,
+shapes, finiteness) and call a small abstract core (``_enable``, ``_read``, ``_write`` …) that
+each backend provides. Backends are chosen by URL and imported lazily with ``open_backend``.
+
+Lifecycle: opened (disabled) → ``enable()`` → enabled ↔ ``disable()`` → ``close()`` (idempotent).
+``write`` while disabled and any call after ``close`` raise ``BackendStateError``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from autarep_hw.errors import BackendStateError, ConfigError, LimitError
+
+
+@dataclass(frozen=True)
+class Status:
+    """Device status that comes with every reading."""
+
+    enabled: bool
+    faults: tuple[str, ...] = ()     # names of active (latched) faults, e.g. ("watchdog",)
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.faults
+
+
+@dataclass(frozen=True)
+class JointState:
+    """One measurement: t [s] device time, q [rad] and qd [rad/s] of shape (n,)."""
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    status: Status = field(default_factory=lambda: Status(enabled=False))
+
+
+class Backend(ABC):
+    """Abstract arm: enable, read, write torques [N·m], set the gripper, close."""
+
+    def __init__(self, url: str, joint_names: list[str], torque_limit: np.ndarray,
+                 rate_hz: float) -> None:
+        self.url = url
+        self.joint_names = list(joint_names)
+        self.torque_limit = np.asarray(torque_limit, dtype=float)
+        self.rate_hz = float(rate_hz)
+        self._enabled = False
+        self._closed = False
+
+    # -- public API: shared checks, then the backend's core --------------------------------
+    @property
+    def enabled(self) -> bool:
+        return self._enabled
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def enable(self) -> None:
+        self._check_open("enable")
+        self._enable()
+        self._enabled = True
+
+    def disable(self) -> None:
+        """Outputs off. Safe to call in any open state, also when already disabled."""
+        self._check_open("disable")
+        self._disable()
+        self._enabled = False
+
+    def read(self) -> JointState:
+        self._check_open("read")
+        return self._read()
+
+    def write(self, tau: np.ndarray) -> None:
+        """Command joint torques tau [N·m], shape (n,), for the next control period."""
+        self._check_open("write")
+        if not self._enabled:
+            raise BackendStateError(f"{self.url}: write while disabled; call enable() first")
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (len(self.joint_names),):
+            raise LimitError(f"{self.url}: torque has shape {tau.shape}, "
+                             f"expected ({len(self.joint_names)},)")
+        if not np.all(np.isfinite(tau)):
+            raise LimitError(f"{self.url}: non-finite torque command {tau}")
+        self._write(tau)
+
+    def set_gripper(self, opening: float) -> None:
+        """Gripper opening, 0 = closed … 1 = fully open."""
+        self._check_open("set_gripper")
+        if not 0.0 <= opening <= 1.0:
+            raise LimitError(f"{self.url}: gripper opening {opening} outside [0, 1]")
+        self._set_gripper(float(opening))
+
+    def close(self) -> None:
+        """Disable outputs and release the transport. Idempotent."""
+        if self._closed:
+            return
+        try:
+            if self._enabled:
+                self._disable()
+                self._enabled = False
+        finally:
+            self._closed = True
+            self._close()
+
+    def true_disturbance(self) -> np.ndarray | None:
+        """Lumped disturbance [N·m] the plant really applied this period; None on hardware."""
+        return None
+
+    def counters(self) -> dict[str, int]:
+        """Link statistics for the summary (frames, CRC errors, timeouts …)."""
+        return {}
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise BackendStateError(f"{self.url}: {what} after close()")
+
+    # -- the small core each backend implements ---------------------------------------------
+    @abstractmethod
+    def _enable(self) -> None: ...
+
+    @abstractmethod
+    def _disable(self) -> None: ...
+
+    @abstractmethod
+    def _read(self) -> JointState: ...
+
+    @abstractmethod
+    def _write(self, tau: np.ndarray) -> None: ...
+
+    @abstractmethod
+    def _set_gripper(self, opening: float) -> None: ...
+
+    @abstractmethod
+    def _close(self) -> None: ...
+
+
+# scheme → (module, class); imported only when asked for
+BACKENDS: dict[str, tuple[str, str]] = {
+    "sim": ("sim_backend.backend", "SimBackend"),
+}
+
+
+def open_backend(url: str, **options: Any) -> Backend:
+    """Open a backend by URL: ``sim`` (more schemes arrive with their drivers)."""
+    scheme, _, address = url.partition(":")
+    if scheme not in BACKENDS:
+        raise ConfigError(f"backend URL '{url}': unknown scheme '{scheme}' "
+                          f"(available: {', '.join(sorted(BACKENDS))})")
+    module_name, class_name = BACKENDS[scheme]
+    cls = getattr(importlib.import_module(module_name), class_name)
+    backend: Backend = cls(address, **options)
+    return backend

@@ -1,0 +1,78 @@
+"""``open_backend("sim", …)``: the simulated arm behind the Backend interface, in lockstep.
+
+Each ``write(tau)`` holds tau for one control period (1/rate_hz) and advances the plant;
+``read()`` returns the measurement of the current period: the quantised encoder angle
+(raw angle = direction·q + encoder_offset_rad, as a board would report before calibration) and
+the velocity from ``autarep_hw.velocity`` — the same estimator a hardware backend uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from autarep_hw import schema
+from autarep_hw.backend import Backend, JointState, Status
+from autarep_hw.model import RobotModel, load_robot
+from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
+from sim_backend.disturbance import Disturbance
+from sim_backend.plant import ArmPlant, PlantParams
+
+
+class SimBackend(Backend):
+    """Options: ``rate_hz`` (1000), ``plant`` ({…} as [plant]), ``disturbance`` ([{…}] as
+    [[disturbance]]), ``robot`` ("autarep", a path, or a RobotModel), ``velocity_cutoff_hz``."""
+
+    def __init__(self, address: str = "", *, rate_hz: float = 1000.0,
+                 plant: Mapping[str, Any] | None = None,
+                 disturbance: list[Mapping[str, Any]] | None = None,
+                 robot: RobotModel | str = "autarep",
+                 velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> None:
+        if address:
+            raise schema.ConfigError(f"backend URL 'sim:{address}': the sim backend takes no "
+                                     "address (use options)")
+        rate_hz = schema.number(rate_hz, "rate_hz", "sim backend", positive=True)
+        model = robot if isinstance(robot, RobotModel) else load_robot(robot)
+        params = PlantParams.from_dict(plant or {}, model, "sim backend: plant")
+        if not isinstance(disturbance or [], list):
+            raise schema.ConfigError("sim backend: option 'disturbance' must be a list of tables")
+        entries = [Disturbance.from_dict(d, model.nq, f"sim backend: disturbance[{i}]")
+                   for i, d in enumerate(disturbance or [])]
+        super().__init__("sim", model.joint_names, model.torque_limit, rate_hz)
+        self.plant = ArmPlant(model, params, entries)
+        self.dt = 1.0 / rate_hz
+        self.gripper_opening = 0.0
+        self._velocity = VelocityEstimator(model.nq, rate_hz,
+                                           schema.number(velocity_cutoff_hz, "velocity_cutoff_hz",
+                                                         "sim backend", positive=True))
+        self._measure()
+
+    def _measure(self) -> None:
+        self._q_meas = self.plant.encoder_angle()
+        self._qd_meas = self._velocity.update(self._q_meas)
+
+    def _enable(self) -> None:
+        pass
+
+    def _disable(self) -> None:
+        pass
+
+    def _read(self) -> JointState:
+        return JointState(self.plant.t, self._q_meas.copy(), self._qd_meas.copy(),
+                          Status(enabled=self._enabled))
+
+    def _write(self, tau: np.ndarray) -> None:
+        self.plant.step(tau, self.dt)
+        self._measure()
+
+    def _set_gripper(self, opening: float) -> None:
+        self.gripper_opening = opening
+
+    def _close(self) -> None:
+        pass
+
+    def true_disturbance(self) -> np.ndarray:
+        """d_true [N·m] of the period just applied (see sim_backend.plant)."""
+        return self.plant.d_true.copy()

@@ -1,0 +1,91 @@
+"""Input-channel disturbance torques [N·m] injected by the simulated plant (``[[disturbance]]``).
+
+Each entry has ``type`` and ``amplitude_nm`` (scalar or per joint) and is active for
+``start_s ≤ t < stop_s`` (defaults 0 and forever); several entries are summed.
+
+- ``step``:  amplitude
+- ``sine``:  amplitude · sin(2π f (t − start_s)), ``frequency_hz``
+- ``chirp``: amplitude · sin(phase), frequency sweeping linearly from ``frequency_hz`` to
+  ``end_frequency_hz`` over ``sweep_s`` seconds (then holding the end frequency)
+- ``noise``: zero-mean Gaussian, ``amplitude_nm`` = standard deviation, new sample each period
+  (drawn from the plant's seeded generator)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from autarep_hw import schema
+
+KINDS = ("step", "sine", "chirp", "noise")
+_KEYS = {
+    "step": {"type", "amplitude_nm", "start_s", "stop_s"},
+    "sine": {"type", "amplitude_nm", "frequency_hz", "start_s", "stop_s"},
+    "chirp": {"type", "amplitude_nm", "frequency_hz", "end_frequency_hz", "sweep_s", "start_s",
+              "stop_s"},
+    "noise": {"type", "amplitude_nm", "start_s", "stop_s"},
+}
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """One validated ``[[disturbance]]`` entry; ``amplitude_nm`` has shape (n,)."""
+
+    kind: str
+    amplitude_nm: np.ndarray
+    start_s: float = 0.0
+    stop_s: float = math.inf
+    frequency_hz: float = 0.0
+    end_frequency_hz: float = 0.0
+    sweep_s: float = 1.0
+
+    @classmethod
+    def from_dict(cls, entry: Mapping[str, Any], n: int, where: str) -> Disturbance:
+        entry = schema.as_table(entry, where)
+        kind = schema.choice(entry.get("type"), "type", where, KINDS)
+        schema.check_keys(entry, _KEYS[kind], where)
+        if "amplitude_nm" not in entry:
+            raise schema.ConfigError(f"{where}: missing key 'amplitude_nm'")
+        amplitude = schema.per_joint(entry["amplitude_nm"], "amplitude_nm", where, n)
+        start = schema.number(entry.get("start_s", 0.0), "start_s", where, minimum=0.0)
+        stop = schema.number(entry.get("stop_s", 1e300), "stop_s", where, minimum=0.0)
+        if kind in ("sine", "chirp") and "frequency_hz" not in entry:
+            raise schema.ConfigError(f"{where}: missing key 'frequency_hz'")
+        freq = schema.number(entry.get("frequency_hz", 0.0), "frequency_hz", where, minimum=0.0)
+        end = schema.number(entry.get("end_frequency_hz", freq), "end_frequency_hz", where,
+                            minimum=0.0)
+        sweep = schema.number(entry.get("sweep_s", 1.0), "sweep_s", where, positive=True)
+        if kind == "noise" and np.any(amplitude < 0):
+            raise schema.ConfigError(f"{where}: noise 'amplitude_nm' is a standard deviation, ≥ 0")
+        return cls(kind, amplitude, start, stop, freq, end, sweep)
+
+    def value(self, t: float, rng: np.random.Generator) -> np.ndarray:
+        """Torque [N·m], shape (n,), at time t [s]."""
+        if not self.start_s <= t < self.stop_s:
+            return np.zeros_like(self.amplitude_nm)
+        tau = t - self.start_s
+        if self.kind == "step":
+            return self.amplitude_nm.copy()
+        if self.kind == "sine":
+            return self.amplitude_nm * math.sin(2 * math.pi * self.frequency_hz * tau)
+        if self.kind == "chirp":
+            k = (self.end_frequency_hz - self.frequency_hz) / self.sweep_s
+            ts = min(tau, self.sweep_s)
+            phase = 2 * math.pi * (self.frequency_hz * ts + 0.5 * k * ts**2
+                                   + self.end_frequency_hz * (tau - ts))
+            return self.amplitude_nm * math.sin(phase)
+        return self.amplitude_nm * rng.standard_normal(self.amplitude_nm.shape)
+
+
+def total(disturbances: list[Disturbance], t: float, rng: np.random.Generator,
+          n: int) -> np.ndarray:
+    """Sum of all entries at time t [s], shape (n,)."""
+    out = np.zeros(n)
+    for d in disturbances:
+        out += d.value(t, rng)
+    return out
