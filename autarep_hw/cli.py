@@ -1,0 +1,146 @@
+"""The ``autarep`` command line. Exit codes: 0 done, 2 bad input, 3 safety/link stop, 130 Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from autarep_hw import __version__
+from autarep_hw.backend import open_backend
+from autarep_hw.config import ExperimentConfig, default_config, load_config
+from autarep_hw.controllers import KINDS as CONTROLLERS
+from autarep_hw.errors import AutarepError, ConfigError
+from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
+from autarep_hw.model import load_robot
+from autarep_hw.observers import KINDS as OBSERVERS
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, help="experiment file (TOML); default: the built-in "
+                   "Table 1 scenario")
+    p.add_argument("--controller", choices=CONTROLLERS, help="override [controller] type")
+    p.add_argument("--observer", choices=OBSERVERS, help="override [observer] type")
+    p.add_argument("--duration", type=_positive, metavar="S", help="override [loop] duration_s")
+    p.add_argument("--realtime", action="store_true", default=None,
+                   help="pace the loop on the wall clock")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/log.csv and summary.json")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="autarep", description="SMC/PBC with disturbance observers for the AUTAREP arm.")
+    parser.add_argument("--version", action="version", version=f"autarep {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sim = sub.add_parser("sim", help="run an experiment on the simulated arm")
+    _add_run_options(sim)
+    run = sub.add_parser("run", help="run an experiment on a backend (sim, serial:PORT, …)")
+    run.add_argument("--backend", required=True, metavar="URL", help="backend URL, e.g. sim")
+    _add_run_options(run)
+    demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
+    demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
+    demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
+    model = sub.add_parser("model", help="print a robot model and its dynamics at a pose")
+    model.add_argument("robot", nargs="?", default="autarep", help="autarep, .urdf or DH .toml")
+    return parser
+
+
+def _config(args: argparse.Namespace) -> ExperimentConfig:
+    base = load_config(args.config) if args.config else default_config()
+    return base.override(controller=args.controller, observer=args.observer,
+                         duration_s=args.duration, realtime=args.realtime)
+
+
+def _print_run(result: ExperimentResult) -> None:
+    s = result.summary
+    pct = ", ".join(f"{j} {v:.3f}" if v is not None else f"{j} -"
+                    for j, v in zip(s["joints"], s["max_error_pct"], strict=True))
+    print(f"{s['controller']}+{s['observer']} on {s['backend']}: {s['stop_reason']} after "
+          f"{s['cycles']} cycles; max error % [{pct}]; real-time factor {s['real_time_factor']}")
+    if s["message"]:
+        print(f"stop: {s['message']}")
+
+
+def cmd_run(args: argparse.Namespace, url: str) -> int:
+    config = _config(args)
+    backend = None if url == "sim" else open_backend(url)
+    try:
+        result = run_experiment(config, backend, out_dir=args.out)
+    finally:
+        if backend is not None:
+            backend.close()
+    _print_run(result)
+    return result.exit_code
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    base = load_config(args.config) if args.config else default_config()
+    print(f"scenario: {base.source} ({base.duration_s:g} s at {base.rate_hz:g} Hz, "
+          f"{len(base.doc.get('disturbance', []))} disturbance entries)")
+    print(f"{'controller':<11}{'observer':<10}{'max error %':>12}{'obs. RMS N·m':>14}  stop")
+    code = 0
+    for controller in ("smc", "pbc"):
+        for observer in ("none", "paper", "ndob", "momentum"):
+            cfg = base.override(controller=controller, observer=observer)
+            out = args.out / f"{controller}_{observer}" if args.out else None
+            s = run_experiment(cfg, out_dir=out).summary
+            obs = s["observer_rms_error_nm"]
+            obs_text = f"{max(obs):.3f}" if obs else "-"
+            print(f"{controller:<11}{observer:<10}{worst_error_pct(s):>12.3f}{obs_text:>14}  "
+                  f"{s['stop_reason']}")
+            code = max(code, 0 if s["stop_reason"] == "completed" else 3)
+    print("max error % = max over joints and over t ≥ 1 s of |q_d − q| / step size × 100")
+    return code
+
+
+def cmd_model(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    q, qd = np.zeros(robot.nq), np.zeros(robot.nq)
+    np.set_printoptions(precision=4, suppress=True, linewidth=120)
+    print(robot)
+    print(f"source: {robot.source}")
+    print(json.dumps({"lower_rad": robot.lower.tolist(), "upper_rad": robot.upper.tolist(),
+                      "torque_limit_nm": robot.torque_limit.tolist(),
+                      "armature_kgm2": robot.pin_model.armature.tolist()}))
+    print("M(0) [kg·m²] =\n", robot.mass_matrix(q))
+    print("g(0) [N·m] =", robot.gravity(q))
+    print("C(0, 0) q̇ =", robot.coriolis_matrix(q, qd) @ qd)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "sim":
+            return cmd_run(args, "sim")
+        if args.command == "run":
+            return cmd_run(args, args.backend)
+        if args.command == "demo":
+            return cmd_demo(args)
+        return cmd_model(args)
+    except ConfigError as exc:
+        print(f"autarep: error: {exc}", file=sys.stderr)
+        return 2
+    except AutarepError as exc:
+        print(f"autarep: stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("autarep: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

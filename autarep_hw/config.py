@@ -1,0 +1,161 @@
+"""Experiment files (TOML, DESIGN.md) → a validated ``ExperimentConfig``.
+
+Tables: [robot] [controller] [observer] [trajectory] [[disturbance]] [plant] [loop] [safety].
+Gains sit directly in [controller] / [observer] (for the ``type`` named there) or in a sub-table
+per type, e.g. [controller.pbc], so that a command-line ``--controller pbc`` finds its own gains.
+Unknown keys, wrong types, NaN and negative gains are errors that name the file and the key.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from autarep_hw import schema
+from autarep_hw.controllers import KINDS as CONTROLLER_KINDS
+from autarep_hw.controllers import Controller, controller_class
+from autarep_hw.errors import ConfigError
+from autarep_hw.model import RobotModel, load_robot
+from autarep_hw.observers import KINDS as OBSERVER_KINDS
+from autarep_hw.observers import Observer, observer_class
+from autarep_hw.safety import Safety
+from autarep_hw.trajectory import TrajectorySpec
+from sim_backend.disturbance import Disturbance
+from sim_backend.plant import PlantParams
+
+TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
+          "safety")
+LOOP_KEYS = ("rate_hz", "duration_s", "realtime")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything a run needs; ``doc`` is the raw (validated) document, ``source`` its file."""
+
+    doc: dict[str, Any]
+    source: str
+    robot: RobotModel = field(repr=False)
+    controller_type: str
+    observer_type: str
+    rate_hz: float
+    duration_s: float
+    realtime: bool
+    trajectory: TrajectorySpec = field(repr=False)
+    safety: Safety = field(repr=False)
+
+    def where(self, table: str) -> str:
+        return f"{self.source}: [{table}]"
+
+    def _gains(self, table: str, kind: str) -> dict[str, Any]:
+        section = dict(self.doc.get(table, {}))
+        file_kind = section.pop("type", None)
+        own = section.pop(kind, {})
+        for other in (CONTROLLER_KINDS if table == "controller" else OBSERVER_KINDS):
+            section.pop(other, None)
+        direct = section if file_kind in (None, kind) else {}
+        return {**direct, **schema.as_table(own, f"{self.where(table)}.{kind}")}
+
+    def make_controller(self) -> Controller:
+        cls = controller_class(self.controller_type)
+        return cls(self.robot, 1.0 / self.rate_hz, self._gains("controller", self.controller_type),
+                   self.where("controller"))
+
+    def make_observer(self) -> Observer:
+        cls = observer_class(self.observer_type)
+        return cls(self.robot, 1.0 / self.rate_hz, self._gains("observer", self.observer_type),
+                   self.where("observer"))
+
+    def sim_options(self) -> dict[str, Any]:
+        """Options for ``open_backend("sim", …)`` from [plant] and [[disturbance]]."""
+        return {"rate_hz": self.rate_hz, "plant": self.doc.get("plant", {}),
+                "disturbance": self.doc.get("disturbance", []), "robot": self.robot}
+
+    def override(self, *, controller: str | None = None, observer: str | None = None,
+                 duration_s: float | None = None, realtime: bool | None = None,
+                 rate_hz: float | None = None) -> ExperimentConfig:
+        """Command-line options win over the file; the result is validated again."""
+        doc = copy.deepcopy(self.doc)
+        if controller is not None:
+            schema.choice(controller, "controller", "--controller", CONTROLLER_KINDS)
+        if observer is not None:
+            schema.choice(observer, "observer", "--observer", OBSERVER_KINDS)
+        loop = doc.setdefault("loop", {})
+        if duration_s is not None:
+            loop["duration_s"] = duration_s
+        if realtime is not None:
+            loop["realtime"] = realtime
+        if rate_hz is not None:
+            loop["rate_hz"] = rate_hz
+        cfg = from_dict(doc, self.source, self.robot)
+        cfg = replace(cfg, controller_type=controller or cfg.controller_type,
+                      observer_type=observer or cfg.observer_type)
+        cfg.make_controller()
+        cfg.make_observer()
+        return cfg
+
+
+def from_dict(doc: dict[str, Any], source: str = "<config>",
+              robot: RobotModel | None = None) -> ExperimentConfig:
+    """Validate a parsed experiment document (the same checks as ``load_config``)."""
+    schema.check_keys(doc, TABLES, source)
+    for name in TABLES:
+        if name in doc and name != "disturbance":
+            schema.as_table(doc[name], f"{source}: [{name}]")
+    robot_table = doc.get("robot", {})
+    schema.check_keys(robot_table, ("model",), f"{source}: [robot]")
+    if robot is None:
+        robot = load_robot(robot_table.get("model", "autarep"))
+    loop = doc.get("loop", {})
+    schema.check_keys(loop, LOOP_KEYS, f"{source}: [loop]")
+    rate = schema.number(loop.get("rate_hz", 1000.0), "rate_hz", f"{source}: [loop]",
+                         positive=True)
+    duration = schema.number(loop.get("duration_s", 6.0), "duration_s", f"{source}: [loop]",
+                             positive=True)
+    realtime = schema.boolean(loop.get("realtime", False), "realtime", f"{source}: [loop]")
+    kinds = {}
+    for table, options in (("controller", CONTROLLER_KINDS), ("observer", OBSERVER_KINDS)):
+        kinds[table] = schema.choice(doc.get(table, {}).get("type", options[0] if table ==
+                                                            "controller" else "momentum"),
+                                     "type", f"{source}: [{table}]", options)
+    disturbances = doc.get("disturbance", [])
+    if not isinstance(disturbances, list):
+        raise ConfigError(f"{source}: [[disturbance]] must be an array of tables")
+    for i, entry in enumerate(disturbances):
+        Disturbance.from_dict(entry, robot.nq, f"{source}: [[disturbance]] #{i + 1}")
+    PlantParams.from_dict(doc.get("plant", {}), robot, f"{source}: [plant]")
+    cfg = ExperimentConfig(
+        doc=doc, source=source, robot=robot,
+        controller_type=kinds["controller"], observer_type=kinds["observer"],
+        rate_hz=rate, duration_s=duration, realtime=realtime,
+        trajectory=TrajectorySpec.from_dict(doc.get("trajectory", {}), robot,
+                                            f"{source}: [trajectory]"),
+        safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
+    )
+    cfg.make_controller()
+    cfg.make_observer()
+    return cfg
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment file; errors name the file and the key (ConfigError)."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read config: {exc}") from exc
+    robot_model = doc.get("robot", {}).get("model") if isinstance(doc.get("robot"), dict) else None
+    if isinstance(robot_model, str) and robot_model.endswith((".toml", ".urdf")):
+        model_path = Path(robot_model)
+        if not model_path.is_absolute():
+            doc["robot"]["model"] = str(path.parent / model_path)
+    return from_dict(doc, str(path))
+
+
+def default_config() -> ExperimentConfig:
+    """The built-in default experiment: ``examples/default.toml`` as shipped in the package."""
+    return load_config(Path(__file__).parent / "examples" / "default.toml")

@@ -1,0 +1,74 @@
+"""Control laws: pure functions of the measured state and the reference, arrays in, arrays out.
+
+Each controller gets the robot model at construction (and clones its own Pinocchio Data) and the
+control period dt [s]. ``torque(q, qd, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,).
+Sign convention everywhere: tracking error e = q_d − q, ė = q̇_d − q̇.
+
+Gains are in *acceleration units* and act inside M(q)[…] (or, for PID, are multiplied by each
+joint's nominal inertia M_ii at the start pose), so one set of numbers suits a 20 N·m shoulder and
+a 1 N·m wrist roll alike.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from autarep_hw import schema
+from autarep_hw.model import RobotModel
+
+
+class Controller(ABC):
+    """Base: gains from a table (defaults in ``GAINS``), an integral with anti-windup."""
+
+    GAINS: ClassVar[dict[str, float]] = {}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {}
+    name: ClassVar[str] = ""
+
+    def __init__(self, robot: RobotModel, dt: float, gains: Mapping[str, Any] | None = None,
+                 where: str = "[controller]") -> None:
+        table = dict(gains or {})
+        schema.check_keys(table, set(self.GAINS) | set(self.CHOICES), where)
+        self.robot = robot.clone()
+        self.dt = dt
+        self.gains = {k: schema.per_joint(table.get(k, v), k, where, robot.nq, minimum=0.0)
+                      for k, v in self.GAINS.items()}
+        self.choices = {k: schema.choice(table.get(k, v[0]), k, where, v)
+                        for k, v in self.CHOICES.items()}
+        self.integral = np.zeros(robot.nq)     # ∫e dt [rad·s]
+        self.reset(np.zeros(robot.nq))
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start a run from pose q [rad]: clear the integral."""
+        self.integral[:] = 0.0
+
+    def integrate(self, e: np.ndarray, tau: np.ndarray) -> None:
+        """Conditional-integration anti-windup: a joint whose torque is at its limit does not
+        integrate its error this period."""
+        free = np.abs(tau) < self.robot.torque_limit
+        self.integral[free] += e[free] * self.dt
+
+    def describe(self) -> dict[str, Any]:
+        """Gains as plain lists, for summary.json and table1.json."""
+        return {"type": self.name, **{k: v.tolist() for k, v in self.gains.items()},
+                **self.choices}
+
+    @abstractmethod
+    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+               qdd_d: np.ndarray) -> np.ndarray: ...
+
+
+def controller_class(kind: str) -> type[Controller]:
+    from autarep_hw.controllers.ctc import ComputedTorque
+    from autarep_hw.controllers.pbc import PassivityBased
+    from autarep_hw.controllers.pid import PIDGravity
+    from autarep_hw.controllers.smc import SlidingMode
+    classes: dict[str, type[Controller]] = {"smc": SlidingMode, "pbc": PassivityBased,
+                                            "ctc": ComputedTorque, "pid": PIDGravity}
+    return classes[kind]
+
+
+KINDS = ("smc", "pbc", "ctc", "pid")

@@ -1,0 +1,43 @@
+"""Sliding-mode control, paper eq. 14–15, with the stabilising sign and gains inside M(q).
+
+    S = ė + λe + I∫e                                        [rad/s]
+    τ = M(q)[q̈_d + λė + I e + k·sw(S/φ) + ζS] + C(q, q̇)q̇ + g(q)
+
+With e = q_d − q the closed loop is Ṡ = −k·sw(S/φ) − ζS − M⁻¹d: the switching and reaching terms
+enter with a plus sign (eq. 15 prints a minus, which pushes the wrong way for this S; see
+control-notes.md). sw = sign (the paper, chatters), sat or tanh (boundary layer φ).
+
+Gains: lambda [1/s], integral [1/s²], k [rad/s²], zeta [1/s], phi [rad/s].
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from autarep_hw.controllers import Controller
+
+
+class SlidingMode(Controller):
+    name = "smc"
+    GAINS: ClassVar[dict[str, float]] = {"lambda": 40.0, "integral": 400.0, "k": 40.0,
+                                         "zeta": 30.0, "phi": 0.2}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"switching": ("sat", "tanh", "sign")}
+
+    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+               qdd_d: np.ndarray) -> np.ndarray:
+        g = self.gains
+        e, e_dot = q_d - q, qd_d - qd
+        s = e_dot + g["lambda"] * e + g["integral"] * self.integral
+        mode = self.choices["switching"]
+        if mode == "sign":
+            switch = np.sign(s)
+        else:
+            x = s / np.maximum(g["phi"], 1e-12)
+            switch = np.clip(x, -1.0, 1.0) if mode == "sat" else np.tanh(x)
+        accel = qdd_d + g["lambda"] * e_dot + g["integral"] * e + g["k"] * switch + g["zeta"] * s
+        r = self.robot
+        tau = r.mass_matrix(q) @ accel + r.coriolis_matrix(q, qd) @ qd + r.gravity(q)
+        self.integrate(e, tau)
+        return tau

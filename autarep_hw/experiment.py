@@ -1,0 +1,118 @@
+"""``run_experiment(config, backend=None)``: one run of the loop, its metrics and its files."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autarep_hw import metrics
+from autarep_hw.backend import Backend, open_backend
+from autarep_hw.config import ExperimentConfig
+from autarep_hw.loop import LoopResult, Snapshot, run_loop
+from autarep_hw.runlog import RunLog
+from autarep_hw.trajectory import Trajectory, check_within_soft_limits
+
+EXIT_CODES = {"completed": 0, "interrupted": 130}    # every other stop reason: 3
+
+
+@dataclass
+class ExperimentResult:
+    summary: dict[str, Any]
+    log: RunLog
+    loop: LoopResult
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES.get(self.summary["stop_reason"], 3)
+
+
+def _clean(values: list[float | None] | None) -> list[float | None] | None:
+    if values is None:
+        return None
+    return [None if v is None or not math.isfinite(v) else round(v, 9) for v in values]
+
+
+def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, Any],
+              observer: dict[str, Any], log: RunLog, loop: LoopResult) -> dict[str, Any]:
+    """The summary.json dict of DESIGN.md (plus gains, counters and the stop message)."""
+    t, q_d, q = log.column("t"), log.column("q_d"), log.column("q")
+    spec = config.trajectory
+    amplitude = spec.reference_amplitude(config.duration_s)
+    max_pct, rms = metrics.tracking(t, q_d, q, amplitude, spec.start_s)
+    has_truth = backend.true_disturbance() is not None
+    obs_rms = (metrics.observer_rms(t, log.column("d_hat"), log.column("d_true"), spec.start_s)
+               if has_truth else None)
+    simulated_s = loop.cycles / config.rate_hz
+    return {
+        "controller": config.controller_type,
+        "observer": config.observer_type,
+        "backend": backend.url,
+        "joints": backend.joint_names,
+        "rate_hz": config.rate_hz,
+        "duration_s": config.duration_s,
+        "cycles": loop.cycles,
+        "max_error_pct": _clean(max_pct),
+        "rms_error_rad": _clean(rms),
+        "observer_rms_error_nm": _clean(list(obs_rms)) if obs_rms is not None else None,
+        "overruns": loop.overruns,
+        "period_jitter_p50_us": round(loop.jitter_us(50, 1 / config.rate_hz), 3),
+        "period_jitter_p99_us": round(loop.jitter_us(99, 1 / config.rate_hz), 3),
+        "period_jitter_max_us": round(loop.jitter_us(100, 1 / config.rate_hz), 3),
+        "real_time_factor": round(simulated_s / loop.wall_s, 3) if loop.wall_s > 0 else None,
+        "stop_reason": loop.stop_reason,
+        "message": loop.message,
+        "metric_window_start_s": spec.start_s + metrics.WINDOW_AFTER_START_S,
+        "gains": {"controller": controller, "observer": observer},
+        "counters": backend.counters(),
+        "config": config.source,
+    }
+
+
+def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
+                   out_dir: str | Path | None = None,
+                   on_period: Callable[[Snapshot], None] | None = None) -> ExperimentResult:
+    """Run the experiment on ``backend`` (default: the simulated arm of the config's [plant] and
+    [[disturbance]]). With ``out_dir``, writes ``log.csv`` as it runs and ``summary.json`` at
+    the end — also after a safe stop. Raises ConfigError before the arm moves if the reference
+    leaves the soft limits. A backend passed in is left open; one opened here is closed."""
+    own_backend = backend is None
+    arm = backend if backend is not None else open_backend("sim", **config.sim_options())
+    out = Path(out_dir) if out_dir is not None else None
+    try:
+        controller, observer = config.make_controller(), config.make_observer()
+        first = arm.read()
+        check_within_soft_limits(config.trajectory, first.q, config.robot,
+                                 config.safety.margin_rad, config.duration_s)
+        cycles = int(round(config.duration_s * config.rate_hz))
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        log = RunLog(arm.joint_names, cycles, arm.true_disturbance() is not None,
+                     out / "log.csv" if out is not None else None)
+        try:
+            loop = run_loop(arm, controller, observer, Trajectory(config.trajectory, first.q),
+                            config.safety, log, rate_hz=config.rate_hz, cycles=cycles,
+                            realtime=config.realtime, first_state=first, on_period=on_period)
+        finally:
+            log.close()
+        summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)
+        if out is not None:
+            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return ExperimentResult(summary, log, loop)
+    finally:
+        if own_backend:
+            arm.close()
+
+
+def worst_error_pct(summary: dict[str, Any]) -> float:
+    """The paper's single number: max over joints of max_error_pct."""
+    return metrics.worst(summary["max_error_pct"])
+
+
+def as_array(values: list[float | None]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in values])

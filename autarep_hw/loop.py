@@ -1,0 +1,126 @@
+"""The control loop: a fixed period, each period read → observe → control → safety → write → log.
+
+Simulated time runs as fast as the code allows; real time paces each period on the wall clock
+(sleep, then spin for the last ``SPIN_S``), measures every period, and counts overruns (a period
+that started after its deadline had already passed by a whole period; the schedule then restarts
+from now instead of bursting to catch up). Any fault ends the run with a named safe stop: the
+backend is disabled, and the log kept so far stays readable.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autarep_hw.backend import Backend, JointState
+from autarep_hw.controllers import Controller
+from autarep_hw.errors import BackendError, DeviceFaultError, LinkLostError
+from autarep_hw.observers import Observer
+from autarep_hw.runlog import RunLog
+from autarep_hw.safety import Safety, SafetyStop
+from autarep_hw.trajectory import Trajectory
+
+SPIN_S = 0.0004
+
+
+@dataclass
+class LoopResult:
+    cycles: int = 0
+    stop_reason: str = "completed"
+    message: str = ""
+    overruns: int = 0
+    period_us: list[float] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def jitter_us(self, percentile: float, period_s: float) -> float:
+        """Percentile of |measured period − nominal period| [µs]; 0 without measurements."""
+        if not self.period_us:
+            return 0.0
+        dev = np.abs(np.array(self.period_us) - period_s * 1e6)
+        return float(np.percentile(dev, percentile))
+
+
+@dataclass
+class Snapshot:
+    """What a watcher (dashboard, progress) sees after each period."""
+
+    k: int
+    t: float
+    state: JointState
+    q_d: np.ndarray
+    tau: np.ndarray
+    d_hat: np.ndarray
+
+
+def run_loop(backend: Backend, controller: Controller, observer: Observer,
+             trajectory: Trajectory, safety: Safety, log: RunLog, *, rate_hz: float,
+             cycles: int, realtime: bool, first_state: JointState,
+             on_period: Callable[[Snapshot], None] | None = None) -> LoopResult:
+    """Run ``cycles`` periods; returns how it ended. The backend is disabled on every exit."""
+    dt = 1.0 / rate_hz
+    result = LoopResult()
+    n = len(backend.joint_names)
+    tau_prev = np.zeros(n)
+    wall_start = time.perf_counter()
+    deadline = wall_start
+    last_start = None
+    try:
+        backend.enable()
+        state = first_state
+        controller.reset(state.q)
+        d_hat = observer.reset(state.q, state.qd)
+        for k in range(cycles):
+            if realtime:
+                now = time.perf_counter()
+                if now - deadline > dt:
+                    result.overruns += 1
+                    deadline = now
+                else:
+                    remaining = deadline - now
+                    if remaining > SPIN_S:
+                        time.sleep(remaining - SPIN_S)
+                    while time.perf_counter() < deadline:
+                        pass
+                    now = time.perf_counter()
+                if last_start is not None:
+                    result.period_us.append((now - last_start) * 1e6)
+                last_start = now
+                deadline += dt
+            t = k * dt
+            if k > 0:
+                state = backend.read()
+            safety.check_state(state)
+            if k > 0:
+                d_hat = observer.update(state.q, state.qd, tau_prev)
+            q_d, qd_d, qdd_d = trajectory(t)
+            tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
+            tau = safety.clamp(tau_ctrl - d_hat)
+            safety.check_tracking(q_d - state.q)
+            backend.write(tau)
+            tau_prev = tau
+            log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())
+            result.cycles = k + 1
+            if on_period is not None:
+                on_period(Snapshot(k, t, state, q_d, tau, d_hat))
+    except SafetyStop as stop:
+        result.stop_reason, result.message = stop.reason, str(stop)
+    except LinkLostError as exc:
+        result.stop_reason, result.message = "link_lost", str(exc)
+    except DeviceFaultError as exc:
+        result.stop_reason, result.message = "device_fault", str(exc)
+    except BackendError as exc:
+        result.stop_reason, result.message = "link_lost", f"{type(exc).__name__}: {exc}"
+    except KeyboardInterrupt:
+        result.stop_reason, result.message = "interrupted", "interrupted by the user"
+    finally:
+        result.wall_s = time.perf_counter() - wall_start
+        try:
+            if not backend.closed:
+                backend.disable()
+        except BackendError:
+            pass        # the link is gone; the device's own watchdog takes over
+        log.flush()
+    return result

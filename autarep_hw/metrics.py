@@ -1,0 +1,45 @@
+"""Run metrics, as defined in the README.
+
+- ``max_error_pct[j]`` = max over t ≥ start_s + 1 s of |q_d − q| / A_j × 100, A_j the reference
+  amplitude (step size, sine amplitude, ramp travel); null on joints that do not move.
+- ``rms_error_rad[j]`` = RMS of q_d − q over the same window.
+- ``observer_rms_error_nm[j]`` = RMS of d̂ − d_true over the same window (simulated arm only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WINDOW_AFTER_START_S = 1.0
+
+
+def _window(t: np.ndarray, start_s: float) -> np.ndarray:
+    return t >= start_s + WINDOW_AFTER_START_S - 1e-9
+
+
+def tracking(t: np.ndarray, q_d: np.ndarray, q: np.ndarray, amplitude: np.ndarray,
+             start_s: float) -> tuple[list[float | None], list[float | None]]:
+    """(max_error_pct, rms_error_rad), one entry per joint; arrays (rows, n), amplitude (n,)."""
+    window = _window(t, start_s)
+    n = q.shape[1]
+    if not window.any():
+        return [None] * n, [None] * n
+    err = np.abs(q_d[window] - q[window])
+    max_pct: list[float | None] = [float(err[:, j].max() / amplitude[j] * 100)
+                                   if amplitude[j] > 0 else None for j in range(n)]
+    rms: list[float | None] = [float(v) for v in np.sqrt(np.mean(err**2, axis=0))]
+    return max_pct, rms
+
+
+def observer_rms(t: np.ndarray, d_hat: np.ndarray, d_true: np.ndarray,
+                 start_s: float) -> list[float] | None:
+    window = _window(t, start_s)
+    if not window.any():
+        return None
+    return [float(v) for v in np.sqrt(np.mean((d_hat[window] - d_true[window]) ** 2, axis=0))]
+
+
+def worst(values: list[float | None]) -> float:
+    """Max over joints, ignoring nulls (the paper's single-number metric)."""
+    present = [v for v in values if v is not None]
+    return max(present) if present else float("nan")

@@ -1,0 +1,70 @@
+"""Disturbance observers: estimate the lumped input-side disturbance d [N·m], shape (n,),
+
+    M(q)q̈ + C(q, q̇)q̇ + g(q) = τ + d,   d = τ_d − f(q̇) + model error,
+
+so the loop cancels it with τ = τ_ctrl − d̂. Pure: ``reset(q, qd)`` at the first period, then
+``update(q, qd, tau_applied)`` every later period with the state of this period and the torque
+actually applied (after saturation) during the previous one. Gains act per joint with the same
+bandwidth, so observers compare fairly.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from autarep_hw import schema
+from autarep_hw.model import RobotModel
+
+
+class Observer(ABC):
+    """Base: validated parameters from a table (defaults in ``PARAMS``)."""
+
+    PARAMS: ClassVar[dict[str, float]] = {}
+    name: ClassVar[str] = ""
+
+    def __init__(self, robot: RobotModel, dt: float, params: Mapping[str, Any] | None = None,
+                 where: str = "[observer]") -> None:
+        table = dict(params or {})
+        schema.check_keys(table, set(self.PARAMS), where)
+        self.robot = robot.clone()
+        self.dt = dt
+        self.params = {k: schema.per_joint(table.get(k, v), k, where, robot.nq, positive=True)
+                       for k, v in self.PARAMS.items()}
+        self.d_hat = np.zeros(robot.nq)
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": self.name, **{k: v.tolist() for k, v in self.params.items()}}
+
+    @abstractmethod
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Start at state (q, qd); returns d̂ = 0."""
+
+    @abstractmethod
+    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+        """New estimate d̂ [N·m] from this period's state and last period's applied torque."""
+
+
+class NoObserver(Observer):
+    name = "none"
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.d_hat.copy()
+
+    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+        return self.d_hat.copy()
+
+
+KINDS = ("none", "paper", "ndob", "momentum")
+
+
+def observer_class(kind: str) -> type[Observer]:
+    from autarep_hw.observers.momentum import MomentumObserver
+    from autarep_hw.observers.ndob import NonlinearObserver
+    from autarep_hw.observers.paper import PaperObserver
+    classes: dict[str, type[Observer]] = {"none": NoObserver, "paper": PaperObserver,
+                                          "ndob": NonlinearObserver, "momentum": MomentumObserver}
+    return classes[kind]

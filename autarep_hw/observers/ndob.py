@@ -1,0 +1,44 @@
+"""Nonlinear disturbance observer (Chen et al., IEEE TIE 2000; n-DOF: Mohammadi et al., CEP 2013).
+
+    d̂ = z + p(q̇),  p = X⁻¹q̇,  ż = −L z + L (C q̇ + g − τ − p),  L = X⁻¹ M⁻¹(q)
+
+so that d/dt d̂ = L (d − d̂) without any q̈. Here X⁻¹ = 2π·bandwidth_hz·diag(M(q_start)) (diagonal,
+positive), which gives every joint the same convergence rate ≈ 2π·bandwidth_hz at the start pose.
+(The notes' scalar X⁻¹ = ½(ξ + 2βσ)I would give a 1 N·m wrist a rate fifty times its shoulder's.)
+
+Discrete step, implicit Euler (stable for any LΔt):
+    z⁺ = (I + LΔt)⁻¹ [z + LΔt w],   w = C q̇ + g − τ − p
+which, multiplied through by M·X, is one linear solve with no inverse:
+    (M X + Δt I) z⁺ = M X z + Δt w.
+Parameter: bandwidth_hz [Hz] (per joint).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+
+from autarep_hw.observers import Observer
+
+
+class NonlinearObserver(Observer):
+    name = "ndob"
+    PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        m_diag = np.diag(self.robot.mass_matrix(q))
+        self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * m_diag   # X⁻¹ diagonal [N·m·s]
+        self.z = -self.x_inv * qd
+        self.d_hat = np.zeros(self.robot.nq)
+        return self.d_hat.copy()
+
+    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+        r = self.robot
+        p = self.x_inv * qd
+        w = r.coriolis_matrix(q, qd) @ qd + r.gravity(q) - tau_applied - p
+        mx = r.mass_matrix(q) / self.x_inv        # M X (columns scaled by 1/X⁻¹)
+        self.z = np.linalg.solve(mx + self.dt * np.eye(r.nq), mx @ self.z + self.dt * w)
+        self.d_hat = self.z + p
+        return self.d_hat.copy()

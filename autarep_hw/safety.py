@@ -1,0 +1,98 @@
+"""The safety layer between control law and backend (``[safety]``), and the named safe stop.
+
+Checks each period, in order: device faults, non-finite measurement, soft joint limits
+([lower + margin, upper − margin]), velocity limit, tracking-error limit; then the command is
+checked for non-finite values and clamped to ± torque_limit_frac × each joint's torque limit.
+Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from autarep_hw import schema
+from autarep_hw.backend import JointState
+from autarep_hw.model import RobotModel
+
+KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
+        "tracking_error_limit_rad")
+
+
+class SafetyStop(Exception):
+    """A named safe stop: ``reason`` is one of summary.json's ``stop_reason`` values."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Limits (arrays of shape (n,)) and the checks that use them."""
+
+    joint_names: list[str]
+    soft_lower: np.ndarray
+    soft_upper: np.ndarray
+    margin_rad: float
+    velocity_limit: np.ndarray
+    torque_limit: np.ndarray
+    tracking_error_limit: np.ndarray
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
+                  where: str = "[safety]") -> Safety:
+        table = schema.as_table(table, where)
+        schema.check_keys(table, KEYS, where)
+        n = robot.nq
+        margin = schema.number(table.get("soft_limit_margin_rad", 0.05), "soft_limit_margin_rad",
+                               where, minimum=0.0)
+        frac = schema.number(table.get("torque_limit_frac", 1.0), "torque_limit_frac", where,
+                             positive=True)
+        if frac > 1.0:
+            raise schema.ConfigError(f"{where}: key 'torque_limit_frac' must be ≤ 1, got {frac}")
+        return cls(
+            joint_names=robot.joint_names,
+            soft_lower=robot.lower + margin,
+            soft_upper=robot.upper - margin,
+            margin_rad=margin,
+            velocity_limit=schema.per_joint(table.get("velocity_limit_rad_s", 12.0),
+                                            "velocity_limit_rad_s", where, n, positive=True),
+            torque_limit=frac * robot.torque_limit,
+            tracking_error_limit=schema.per_joint(table.get("tracking_error_limit_rad", 1.0),
+                                                  "tracking_error_limit_rad", where, n,
+                                                  positive=True),
+        )
+
+    def _first(self, mask: np.ndarray) -> str:
+        return self.joint_names[int(np.flatnonzero(mask)[0])]
+
+    def check_state(self, state: JointState) -> None:
+        if state.status.faults:
+            raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
+                             f"{state.status.message}".strip())
+        if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.qd))):
+            raise SafetyStop("nonfinite", "non-finite measurement")
+        outside = (state.q < self.soft_lower) | (state.q > self.soft_upper)
+        if outside.any():
+            j = self._first(outside)
+            raise SafetyStop("joint_limit", f"joint '{j}' left its soft limits")
+        fast = np.abs(state.qd) > self.velocity_limit
+        if fast.any():
+            raise SafetyStop("velocity_limit", f"joint '{self._first(fast)}' exceeds its "
+                             "velocity limit")
+
+    def check_tracking(self, error: np.ndarray) -> None:
+        big = np.abs(error) > self.tracking_error_limit
+        if big.any():
+            raise SafetyStop("tracking_error", f"joint '{self._first(big)}' tracking error "
+                             "exceeds its limit")
+
+    def clamp(self, tau: np.ndarray) -> np.ndarray:
+        """Command [N·m] clamped to the torque limits; non-finite → SafetyStop."""
+        if not np.all(np.isfinite(tau)):
+            raise SafetyStop("nonfinite", "non-finite torque command")
+        return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)

@@ -1,0 +1,131 @@
+"""Joint references q_d(t), q̇_d(t), q̈_d(t) [rad, rad/s, rad/s²], each of shape (n,).
+
+Every reference is relative to the pose measured when the run starts (``q_start``), so a run
+never begins with a jump. Joints not listed in ``joints`` hold ``q_start``. Before ``start_s``
+every joint holds ``q_start``.
+
+- step:    q_start + A·H(t − start_s)                                   (``amplitude_rad``)
+- ramp:    q_start + r·(t − start_s)                                     (``rate_rad_s``)
+- sine:    q_start + A·sin(2π f (t − start_s))              (``amplitude_rad``, ``frequency_hz``)
+- quintic: q_start + A·(10τ³ − 15τ⁴ + 6τ⁵), τ = (t − start_s)/T ∈ [0, 1]
+                                                            (``amplitude_rad``, ``move_s`` = T)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from autarep_hw import schema
+from autarep_hw.errors import ConfigError
+from autarep_hw.model import RobotModel
+
+KINDS = ("step", "ramp", "sine", "quintic")
+_KEYS = {
+    "step": {"type", "joints", "amplitude_rad", "start_s"},
+    "ramp": {"type", "joints", "rate_rad_s", "start_s"},
+    "sine": {"type", "joints", "amplitude_rad", "frequency_hz", "start_s"},
+    "quintic": {"type", "joints", "amplitude_rad", "move_s", "start_s"},
+}
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """A validated ``[trajectory]`` table; arrays of shape (n,), zero on joints that hold."""
+
+    kind: str
+    amplitude_rad: np.ndarray
+    rate_rad_s: np.ndarray
+    frequency_hz: np.ndarray
+    start_s: float
+    move_s: float
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
+                  where: str = "[trajectory]") -> TrajectorySpec:
+        table = schema.as_table(table, where)
+        kind = schema.choice(table.get("type", "step"), "type", where, KINDS)
+        schema.check_keys(table, _KEYS[kind], where)
+        n = robot.nq
+        joints = table.get("joints", robot.joint_names)
+        if not isinstance(joints, list) or not all(j in robot.joint_names for j in joints):
+            raise ConfigError(f"{where}: key 'joints' must list joint names from "
+                              f"{robot.joint_names}, got {joints!r}")
+        moving = np.array([name in joints for name in robot.joint_names])
+
+        def get(key: str, default: float, **kw: Any) -> np.ndarray:
+            return np.where(moving, schema.per_joint(table.get(key, default), key, where, n, **kw),
+                            0.0)
+
+        return cls(
+            kind=kind,
+            amplitude_rad=get("amplitude_rad", 0.5),
+            rate_rad_s=get("rate_rad_s", 0.1),
+            frequency_hz=get("frequency_hz", 0.5, minimum=0.0),
+            start_s=schema.number(table.get("start_s", 0.0), "start_s", where, minimum=0.0),
+            move_s=schema.number(table.get("move_s", 1.0), "move_s", where, positive=True),
+        )
+
+    def reference_amplitude(self, duration_s: float) -> np.ndarray:
+        """Size of the commanded motion per joint [rad] (step size, sine amplitude, ramp travel);
+        zero on joints that hold. The denominator of ``max_error_pct``."""
+        if self.kind == "ramp":
+            return np.abs(self.rate_rad_s) * max(duration_s - self.start_s, 0.0)
+        return np.abs(self.amplitude_rad)
+
+    def extremes(self, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest and highest offset from q_start the reference reaches in [0, duration_s]."""
+        if self.kind == "ramp":
+            end = self.rate_rad_s * max(duration_s - self.start_s, 0.0)
+            return np.minimum(end, 0.0), np.maximum(end, 0.0)
+        if self.kind == "sine":
+            a = np.abs(self.amplitude_rad)
+            return -a, a
+        return np.minimum(self.amplitude_rad, 0.0), np.maximum(self.amplitude_rad, 0.0)
+
+
+class Trajectory:
+    """A TrajectorySpec anchored at the measured start pose q_start [rad], shape (n,)."""
+
+    def __init__(self, spec: TrajectorySpec, q_start: np.ndarray) -> None:
+        self.spec = spec
+        self.q_start = np.array(q_start, dtype=float)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.spec
+        n = self.q_start.shape[0]
+        tau = t - s.start_s
+        if tau < 0:
+            return self.q_start.copy(), np.zeros(n), np.zeros(n)
+        if s.kind == "step":
+            return self.q_start + s.amplitude_rad, np.zeros(n), np.zeros(n)
+        if s.kind == "ramp":
+            return self.q_start + s.rate_rad_s * tau, s.rate_rad_s.copy(), np.zeros(n)
+        if s.kind == "sine":
+            w = 2 * math.pi * s.frequency_hz
+            sin, cos = np.sin(w * tau), np.cos(w * tau)
+            a = s.amplitude_rad
+            return self.q_start + a * sin, a * w * cos, -a * w * w * sin
+        x = min(tau / s.move_s, 1.0)
+        shape = 10 * x**3 - 15 * x**4 + 6 * x**5
+        rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / s.move_s if x < 1 else 0.0
+        accel = (60 * x - 180 * x**2 + 120 * x**3) / s.move_s**2 if x < 1 else 0.0
+        a = s.amplitude_rad
+        return self.q_start + a * shape, a * rate, a * accel
+
+
+def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: RobotModel,
+                             margin_rad: float, duration_s: float) -> None:
+    """Reject a reference that leaves [lower + margin, upper − margin] before the arm moves."""
+    low, high = spec.extremes(duration_s)
+    lowest, highest = q_start + low, q_start + high
+    for j, name in enumerate(robot.joint_names):
+        lo, hi = robot.lower[j] + margin_rad, robot.upper[j] - margin_rad
+        if lowest[j] < lo - 1e-12 or highest[j] > hi + 1e-12:
+            raise ConfigError(f"[trajectory]: joint '{name}' would reach "
+                              f"[{lowest[j]:.3f}, {highest[j]:.3f}] rad, outside its soft "
+                              f"limits [{lo:.3f}, {hi:.3f}] rad")

@@ -1,0 +1,149 @@
+"""Controllers, observers, compensation sign, saturation and the loop, on the simulated arm."""
+
+import copy
+import math
+import time
+
+import numpy as np
+import pytest
+
+from autarep_hw import load_robot, open_backend, run_experiment
+from autarep_hw.config import default_config, from_dict
+from autarep_hw.experiment import worst_error_pct
+from autarep_hw.loop import Snapshot
+
+IDEAL_PLANT = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0}
+
+
+def experiment(controller: str, observer: str = "none", *, plant=None, disturbance=None,
+               trajectory=None, duration: float = 2.0, extra=None):
+    doc = {"controller": {"type": controller}, "observer": {"type": observer},
+           "trajectory": trajectory or {"type": "step", "amplitude_rad": 0.2},
+           "plant": plant if plant is not None else {}, "disturbance": disturbance or [],
+           "loop": {"duration_s": duration}}
+    doc.update(extra or {})
+    return from_dict(doc, "test")
+
+
+@pytest.mark.parametrize("controller", ["smc", "pbc", "ctc", "pid"])
+def test_each_controller_converges_on_a_step(controller: str) -> None:
+    result = run_experiment(experiment(controller, plant=IDEAL_PLANT))
+    assert result.summary["stop_reason"] == "completed"
+    q, q_d = result.log.column("q"), result.log.column("q_d")
+    np.testing.assert_allclose(q[-1], q_d[-1], atol=2e-3)
+    assert np.abs(q[0] - q_d[0]).max() == pytest.approx(0.2)   # it really had to move
+
+
+def test_smc_sign_switching_chatters_more_than_boundary_layer() -> None:
+    def total_variation(switching: str) -> float:
+        cfg = experiment("smc", extra={"controller": {"type": "smc", "switching": switching}})
+        tau = run_experiment(cfg).log.column("tau")
+        return float(np.abs(np.diff(tau, axis=0)).sum())
+    assert total_variation("sign") > 3 * total_variation("sat")
+
+
+def step_observer_log(observer: str, d: float = 1.0, t_step: float = 0.5):
+    """Arm held at home by CTC on an exact, ideal plant; a step d on the elbow at t_step."""
+    amplitude = [0.0, 0.0, d, 0.0, 0.0]
+    cfg = experiment("ctc", observer, plant=IDEAL_PLANT | {"mass_scale": 1.0},
+                     trajectory={"type": "step", "amplitude_rad": 0.0},
+                     disturbance=[{"type": "step", "amplitude_nm": amplitude,
+                                   "start_s": t_step}], duration=1.0)
+    # no compensation of d̂ here would hide the observer; it still sees the applied torque
+    return run_experiment(cfg).log
+
+
+@pytest.mark.parametrize("observer", ["paper", "ndob", "momentum"])
+def test_observer_recovers_a_step_with_first_order_shape(observer: str) -> None:
+    log = step_observer_log(observer)
+    t, d_hat = log.column("t"), log.column("d_hat")[:, 2]
+    before = t < 0.5
+    assert np.abs(log.column("d_hat")[before]).max() < 0.02    # ≈ 0 with no disturbance
+    bandwidth = 2 * math.pi * 40.0
+    after = t >= 0.5
+    ts = t[after] - 0.5
+    expected = 1.0 - np.exp(-bandwidth * ts)
+    # first order with the configured bandwidth, within a period or two of delay
+    late = ts > 0.05
+    np.testing.assert_allclose(d_hat[after][late], 1.0, atol=0.02)
+    i63 = int(np.argmax(d_hat[after] >= 1 - math.exp(-1)))
+    assert ts[i63] == pytest.approx(1 / bandwidth, abs=2.5e-3)
+    assert np.abs(d_hat[after] - expected).max() < 0.25
+
+
+def test_compensation_cancels_the_disturbance_with_the_right_sign() -> None:
+    robot = load_robot("autarep")
+    d = np.array([0.5, 2.0, 1.0, 0.3, 0.1])
+    cfg = experiment("pbc", "momentum", plant=IDEAL_PLANT | {"mass_scale": 1.0},
+                     trajectory={"type": "step", "amplitude_rad": 0.0},
+                     disturbance=[{"type": "step", "amplitude_nm": d.tolist()}], duration=1.0)
+    log = run_experiment(cfg).log
+    q, tau = log.column("q")[-1], log.column("tau")[-1]
+    np.testing.assert_allclose(log.column("d_hat")[-1], d, atol=1e-3)
+    # at rest the applied torque is g(q) − d: the observer's estimate is subtracted
+    np.testing.assert_allclose(tau, robot.gravity(q) - d, atol=2e-3)
+    np.testing.assert_allclose(q, 0.0, atol=1e-4)
+
+
+def test_disturbance_observer_improves_tracking_under_disturbance() -> None:
+    base = default_config().override(duration_s=3.0)
+    for controller in ("smc", "pbc"):
+        without = worst_error_pct(run_experiment(base.override(controller=controller,
+                                                               observer="none")).summary)
+        for observer in ("paper", "ndob", "momentum"):
+            cfg = base.override(controller=controller, observer=observer)
+            with_do = worst_error_pct(run_experiment(cfg).summary)
+            assert with_do * 2 < without, (controller, observer, with_do, without)
+
+
+def test_saturation_is_handled_and_observer_sees_applied_torque() -> None:
+    cfg = experiment("ctc", "momentum", trajectory={"type": "step", "amplitude_rad": 0.8},
+                     duration=1.5, plant={"mass_scale": 1.0})
+    result = run_experiment(cfg)
+    tau = result.log.column("tau")
+    limit = load_robot("autarep").torque_limit
+    assert np.all(np.abs(tau) <= limit + 1e-12)
+    assert np.any(np.isclose(np.abs(tau), limit))             # it did saturate
+    err = result.log.column("d_hat") - result.log.column("d_true")
+    saturated = np.isclose(np.abs(tau[:, 1]), limit[1])
+    # while the shoulder is saturated the estimate still follows the true disturbance
+    assert np.abs(err[saturated, 1]).mean() < 0.5
+    assert result.summary["stop_reason"] == "completed"
+
+
+def test_realtime_mode_keeps_rate_and_counts_overruns() -> None:
+    cfg = experiment("pbc", duration=0.6, extra={"loop": {"duration_s": 0.6, "rate_hz": 500.0,
+                                                          "realtime": True}})
+    slept = []
+
+    def stall(snapshot: Snapshot) -> None:
+        if snapshot.k == 100 and not slept:
+            slept.append(True)
+            time.sleep(0.02)           # ten periods lost once
+    start = time.perf_counter()
+    result = run_experiment(cfg, on_period=stall)
+    wall = time.perf_counter() - start
+    s = result.summary
+    assert s["cycles"] == 300 and s["stop_reason"] == "completed"
+    assert 0.55 < wall < 1.5                                      # real time, not as fast
+    assert s["overruns"] >= 1
+    assert s["period_jitter_p50_us"] < 1000                      # loose: a shared machine
+    assert 0.5 < s["real_time_factor"] < 1.2
+
+
+def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:
+    cfg = experiment("pbc", duration=2.0)
+    arm = open_backend("sim", **cfg.sim_options())
+
+    def fail(snapshot: Snapshot) -> None:
+        if snapshot.k == 700:
+            arm.plant.x[1] = float("nan")                 # the shoulder encoder breaks
+    result = run_experiment(cfg, arm, out_dir=tmp_path, on_period=fail)
+    assert result.summary["stop_reason"] == "nonfinite"
+    assert result.exit_code == 3 and not arm.enabled
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    # the sample taken at the end of period 700 was still good; 701 carries the NaN
+    assert len(lines) == 1 + 702 == 1 + result.summary["cycles"]
+    header, last = lines[0].split(","), lines[-1].split(",")
+    assert all(v != "nan" for name, v in zip(header, last, strict=True) if name.startswith("q"))
+    arm.close()
