@@ -9,8 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from autarep_hw import metrics
 from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
@@ -88,8 +86,9 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         controller, observer = config.make_controller(), config.make_observer()
         first = arm.read()
         check_within_soft_limits(config.trajectory, first.q, config.robot,
-                                 config.safety.margin_rad, config.duration_s)
-        cycles = int(round(config.duration_s * config.rate_hz))
+                                 config.safety.margin_rad, config.duration_s,
+                                 config.where("trajectory"))
+        cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
         log = RunLog(arm.joint_names, cycles, arm.true_disturbance() is not None,
@@ -113,6 +112,3 @@ def worst_error_pct(summary: dict[str, Any]) -> float:
     """The paper's single number: max over joints of max_error_pct."""
     return metrics.worst(summary["max_error_pct"])
 
-
-def as_array(values: list[float | None]) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in values])

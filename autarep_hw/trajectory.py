@@ -119,13 +119,14 @@ class Trajectory:
 
 
 def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: RobotModel,
-                             margin_rad: float, duration_s: float) -> None:
+                             margin_rad: float, duration_s: float,
+                             where: str = "[trajectory]") -> None:
     """Reject a reference that leaves [lower + margin, upper − margin] before the arm moves."""
     low, high = spec.extremes(duration_s)
     lowest, highest = q_start + low, q_start + high
     for j, name in enumerate(robot.joint_names):
         lo, hi = robot.lower[j] + margin_rad, robot.upper[j] - margin_rad
         if lowest[j] < lo - 1e-12 or highest[j] > hi + 1e-12:
-            raise ConfigError(f"[trajectory]: joint '{name}' would reach "
+            raise ConfigError(f"{where}: joint '{name}' would reach "
                               f"[{lowest[j]:.3f}, {highest[j]:.3f}] rad, outside its soft "
                               f"limits [{lo:.3f}, {hi:.3f}] rad")

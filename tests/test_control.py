@@ -1,6 +1,5 @@
 """Controllers, observers, compensation sign, saturation and the loop, on the simulated arm."""
 
-import copy
 import math
 import time
 

@@ -1,0 +1,116 @@
+"""The command line as a user meets it: a real subprocess, exit codes, one-line errors, files."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autarep_hw import __version__
+from autarep_hw.config import default_config
+
+SUMMARY_KEYS = {"controller", "observer", "backend", "joints", "rate_hz", "duration_s", "cycles",
+                "max_error_pct", "rms_error_rad", "observer_rms_error_nm", "overruns",
+                "period_jitter_p99_us", "real_time_factor", "stop_reason"}
+JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
+
+
+def autarep(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "autarep_hw.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=120)
+
+
+def test_version_and_help() -> None:
+    out = autarep("--version")
+    assert out.returncode == 0 and out.stdout.strip() == f"autarep {__version__}"
+    help_text = autarep("--help").stdout
+    for command in ("sim", "run", "demo", "model"):
+        assert command in help_text
+    assert "--controller" in autarep("sim", "--help").stdout
+
+
+def test_sim_writes_log_and_summary(tmp_path: Path) -> None:
+    out = autarep("sim", "--controller", "pbc", "--observer", "ndob", "--duration", "1.5",
+                  "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) >= SUMMARY_KEYS
+    assert summary["controller"] == "pbc" and summary["observer"] == "ndob"
+    assert summary["joints"] == JOINTS and summary["cycles"] == 1500
+    assert summary["stop_reason"] == "completed" and summary["backend"] == "sim"
+    assert len(summary["max_error_pct"]) == len(summary["observer_rms_error_nm"]) == 5
+    with (tmp_path / "log.csv").open() as f:
+        rows = list(csv.reader(f))
+    expected = ["t"] + [f"{q}_{j}" for j in JOINTS for q in ("q_d", "q", "qd", "tau", "d_hat")]
+    assert rows[0][: len(expected)] == expected
+    assert rows[0][len(expected):] == [f"d_true_{j}" for j in JOINTS]
+    assert len(rows) == 1 + 1500 and float(rows[-1][0]) == pytest.approx(1.499)
+
+
+def test_run_backend_sim_is_sim(tmp_path: Path) -> None:
+    a = autarep("sim", "--duration", "0.5", "--out", str(tmp_path / "a"))
+    b = autarep("run", "--backend", "sim", "--duration", "0.5", "--out", str(tmp_path / "b"))
+    assert a.returncode == b.returncode == 0
+    assert (tmp_path / "a" / "log.csv").read_text() == (tmp_path / "b" / "log.csv").read_text()
+
+
+GOOD = (Path(__file__).parents[1] / "examples" / "default.toml").read_text()
+
+
+@pytest.mark.parametrize(("change", "names"), [
+    (("[loop]", "[loop]\ncolour = 1"), ["[loop]", "unknown key 'colour'"]),
+    (("duration_s = 6.0", "duration_s = \"six\""), ["[loop]", "'duration_s'"]),
+    (("mass_scale = 1.10", "mass_scale = nan"), ["[plant]", "'mass_scale'"]),
+    (("type = \"smc\"", "type = \"smc\"\nk = -4.0"), ["[controller]", "'k'", "≥ 0"]),
+    (("type = \"momentum\"", "type = \"momentum\"\nbandwidth_hz = 0"),
+     ["[observer]", "'bandwidth_hz'"]),
+    (("type = \"step\"\namplitude_rad = 0.5", "type = \"step\"\namplitude_rad = 3.0"),
+     ["[trajectory]", "joint 'waist'", "soft limits"]),
+    (("[robot]", "[robots]"), ["unknown key 'robots'"]),
+    (("model = \"autarep\"", "model = \"missing.urdf\""), ["missing.urdf", "not found"]),
+    (("amplitude_nm = [2.0, 4.0, 2.0, 0.8, 0.2]", "amplitude_nm = [2.0, 4.0]"),
+     ["[[disturbance]]", "5 values"]),
+])
+def test_bad_config_is_one_line_exit_2(tmp_path: Path, change, names) -> None:
+    path = tmp_path / "exp.toml"
+    old, new = change
+    assert old in GOOD
+    path.write_text(GOOD.replace(old, new, 1))
+    out = autarep("sim", "--config", str(path), "--out", str(tmp_path / "o"))
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in out.stderr
+    for name in names:
+        assert name in lines[0]
+    if "missing.urdf" not in names:
+        assert str(path) in lines[0]
+    assert not (tmp_path / "o" / "log.csv").exists()       # rejected before the arm moved
+
+
+def test_bad_arguments_exit_2() -> None:
+    assert autarep("sim", "--controller", "lqr").returncode == 2
+    assert autarep("sim", "--duration", "-1").returncode == 2
+    out = autarep("sim", "--config", "/nonexistent/exp.toml")
+    assert out.returncode == 2 and "/nonexistent/exp.toml: config file not found" in out.stderr
+    out = autarep("run", "--backend", "ethercat:eth0")
+    assert out.returncode == 2 and "unknown scheme 'ethercat'" in out.stderr
+
+
+def test_python_api_and_file_overrides() -> None:
+    from autarep_hw import load_config, run_experiment
+    cfg = load_config(Path(__file__).parents[1] / "examples" / "default.toml")
+    assert cfg.controller_type == "smc" and cfg.observer_type == "momentum"
+    result = run_experiment(cfg.override(duration_s=1.2, controller="pid", observer="none"))
+    assert result.summary["controller"] == "pid" and result.summary["cycles"] == 1200
+    assert result.summary["observer_rms_error_nm"] is not None
+
+
+def test_examples_all_load() -> None:
+    from autarep_hw import load_config
+    files = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
+    assert len(files) >= 1
+    for path in files:
+        load_config(path)
+    assert default_config().source.endswith("default.toml")
