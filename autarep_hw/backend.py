@@ -89,7 +89,7 @@ class Backend(ABC):
         if tau.shape != (len(self.joint_names),):
             raise LimitError(f"{self.url}: torque has shape {tau.shape}, "
                              f"expected ({len(self.joint_names)},)")
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau.sum()):
             raise LimitError(f"{self.url}: non-finite torque command {tau}")
         self._write(tau)
 

@@ -62,6 +62,10 @@ class RobotModel:
         """g(q) [N·m] = ∂U/∂q, the torque that holds the arm still."""
         return pin.computeGeneralizedGravity(self.pin_model, self.data, q).copy()
 
+    def nonlinear_effects(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q̇)q̇ + g(q) [N·m] in one RNEA pass (cheaper than forming C)."""
+        return pin.nonLinearEffects(self.pin_model, self.data, q, qd).copy()
+
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """τ [N·m] = M q̈ + C q̇ + g (RNEA)."""
         return pin.rnea(self.pin_model, self.data, q, qd, qdd).copy()

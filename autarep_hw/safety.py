@@ -71,6 +71,8 @@ class Safety:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
 
     def check_state(self, state: JointState) -> None:
+        if not state.status.faults and self._margin_to_limits(state) > 0.0:
+            return                      # the common case: one reduction, no per-joint search
         if state.status.faults:
             raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
                              f"{state.status.message}".strip())
@@ -85,14 +87,21 @@ class Safety:
             raise SafetyStop("velocity_limit", f"joint '{self._first(fast)}' exceeds its "
                              "velocity limit")
 
+    def _margin_to_limits(self, state: JointState) -> float:
+        """Smallest distance to a position or velocity limit; NaN when anything is non-finite
+        (so the comparison with 0 fails and the detailed checks run)."""
+        margin = np.minimum(state.q - self.soft_lower, self.soft_upper - state.q)
+        np.minimum(margin, self.velocity_limit - np.abs(state.qd), out=margin)
+        return float(margin.min())
+
     def check_tracking(self, error: np.ndarray) -> None:
-        big = np.abs(error) > self.tracking_error_limit
-        if big.any():
-            raise SafetyStop("tracking_error", f"joint '{self._first(big)}' tracking error "
+        excess = np.abs(error) - self.tracking_error_limit
+        if float(excess.max()) > 0.0:
+            raise SafetyStop("tracking_error", f"joint '{self._first(excess > 0)}' tracking error "
                              "exceeds its limit")
 
     def clamp(self, tau: np.ndarray) -> np.ndarray:
         """Command [N·m] clamped to the torque limits; non-finite → SafetyStop."""
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau.sum()):
             raise SafetyStop("nonfinite", "non-finite torque command")
         return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)

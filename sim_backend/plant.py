@@ -8,9 +8,12 @@
 - τ_stop: mechanical stops at the joint limits, a one-sided spring-damper whose stiffness is set
   per joint from its inertia at q0 for a 40 Hz contact mode (ζ = 0.7), so the stop is stiff but
   resolved by the integrator at 1 kHz.
-- Integration: one classical RK4 step per control period with τ and τ_dist held (zero-order
-  hold, like a PWM amplifier updated once per period). RK4 keeps the energy drift of the
-  frictionless arm far below 0.1 % over 5 s at 1 kHz (tests/test_sim_backend.py).
+- Integration: one explicit midpoint (RK2) step on Pinocchio's ABA per control period, τ and
+  τ_dist held (zero-order hold, like a PWM amplifier updated once per period). Measured on the
+  frictionless arm at 1 kHz: relative energy drift 8e-8 over a 0.5 s fall at up to 7 rad/s and
+  1e-11 over 5 s of free motion (RK4 gives 1e-12 at twice the cost; the target is 1e-3; see
+  tests/test_sim_backend.py). The stop (ωΔt = 0.25) and the smoothed Coulomb term
+  (λΔt ≤ 0.7 on the built-in arm) sit well inside the method's stability region.
 
 The lumped disturbance the nominal model sees, d_true = M(q)q̈ + C(q,q̇)q̇ + g(q) − sat(τ) with the
 true q̈ at the start of the period, is kept so observers can be scored.
@@ -97,10 +100,10 @@ class PlantParams:
 
 
 class ArmPlant:
-    """State (q [rad], v [rad/s], t [s]) of the true arm and its RK4 step.
+    """State (q [rad], v [rad/s], t [s]) of the true arm and its midpoint step.
 
-    The step works on x = [q, v] (shape (2n,)) with in-place NumPy operations: at n = 5 every
-    NumPy call costs about as much as Pinocchio's ABA itself, so fewer calls is faster.
+    At n = 5 each NumPy call costs a fifth to a half of Pinocchio's ABA, so the step is written
+    with as few calls as it needs.
     """
 
     def __init__(self, robot: RobotModel, params: PlantParams,
@@ -111,7 +114,8 @@ class ArmPlant:
         self.disturbances = disturbances
         self.rng = np.random.default_rng(params.seed)
         self.n = n = robot.nq
-        self.x = np.concatenate([params.q0.astype(float), np.zeros(n)])
+        self.q = params.q0.astype(float).copy()     # [rad]
+        self.v = np.zeros(n)                         # [rad/s]
         self.t = 0.0
         self.torque_limit = robot.torque_limit.copy()
         self.d_true = np.zeros(n)
@@ -129,55 +133,40 @@ class ArmPlant:
         self._rad_per_count = np.where(cpr > 0, 2 * math.pi / np.maximum(cpr, 1.0), 0.0)
         self._quantised = cpr > 0
         self._noisy = bool(np.any(params.noise_rad > 0))
+        self._near_stop = True
 
-    @property
-    def q(self) -> np.ndarray:
-        """True joint angles [rad], shape (n,) (a view of the state)."""
-        return self.x[: self.n]
-
-    @property
-    def v(self) -> np.ndarray:
-        """True joint velocities [rad/s], shape (n,) (a view of the state)."""
-        return self.x[self.n :]
-
-    def _derivative(self, x: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
-        """ẋ = [v, q̈] at x under input torque tau_in [N·m] plus friction and stops."""
-        n = self.n
-        q, v = x[:n], x[n:]
+    def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
+        """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""
         tau = np.tanh(v * self._inv_smoothing)
         tau *= self._neg_coulomb
-        tau += self._neg_viscous * v
         tau += tau_in
-        penetration = np.maximum(q, self._lower)
-        np.minimum(penetration, self._upper, out=penetration)
-        penetration -= q                   # > 0 below the lower stop, < 0 above the upper one
-        if penetration.any():
+        tau += self._neg_viscous * v
+        if self._near_stop:
+            penetration = np.maximum(q, self._lower)
+            np.minimum(penetration, self._upper, out=penetration)
+            penetration -= q               # > 0 below the lower stop, < 0 above the upper one
             side = np.sign(penetration)    # the stop only pushes the joint out, never pulls
             tau += side * np.maximum(side * (self._stop_k * penetration - self._stop_c * v), 0.0)
-        out = np.empty(2 * n)
-        out[:n] = v
-        out[n:] = pin.aba(self._model, self._data, q, v, tau)
-        return out
+        return pin.aba(self._model, self._data, q, v, tau)
 
     def step(self, tau: np.ndarray, dt: float) -> None:
         """Hold tau [N·m] (saturated here) and the disturbance for dt [s]; advance the state."""
         tau_sat = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
         tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances else tau_sat
-        x = self.x
-        k1 = self._derivative(x, tau_in)
-        n = self.n
-        self.d_true = self.nominal.inverse_dynamics(x[:n], x[n:], k1[n:]) - tau_sat
+        q, v = self.q, self.v
+        # can any joint reach a stop within this period? (|v|·dt plus slack for the acceleration)
+        margin = np.minimum(q - self._lower, self._upper - q)
+        margin -= np.abs(v) * dt
+        self._near_stop = float(margin.min()) < 0.01
+        a1 = self._accel(q, v, tau_in)
+        self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat
-        k2 = self._derivative(x + (0.5 * dt) * k1, tau_in)
-        k3 = self._derivative(x + (0.5 * dt) * k2, tau_in)
-        k4 = self._derivative(x + dt * k3, tau_in)
-        k2 += k3
-        k2 *= 2.0
-        k1 += k2
-        k1 += k4
-        k1 *= dt / 6.0
-        self.x = x + k1
+        half = 0.5 * dt
+        v_mid = v + half * a1
+        a_mid = self._accel(q + half * v, v_mid, tau_in)
+        self.q = q + dt * v_mid
+        self.v = v + dt * a_mid
         self.t += dt
 
     def encoder_angle(self) -> np.ndarray:

@@ -136,7 +136,7 @@ def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:
 
     def fail(snapshot: Snapshot) -> None:
         if snapshot.k == 700:
-            arm.plant.x[1] = float("nan")                 # the shoulder encoder breaks
+            arm.plant.q[1] = float("nan")                 # the shoulder encoder breaks
     result = run_experiment(cfg, arm, out_dir=tmp_path, on_period=fail)
     assert result.summary["stop_reason"] == "nonfinite"
     assert result.exit_code == 3 and not arm.enabled

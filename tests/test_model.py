@@ -172,3 +172,10 @@ def test_bad_urdf_names_link(tmp_path, autarep: RobotModel) -> None:
     (tmp_path / "junk.urdf").write_text("<robot><link></robot>")
     with pytest.raises(RobotFileError, match=r"junk\.urdf: malformed URDF"):
         load_robot(tmp_path / "junk.urdf")
+
+
+def test_nonlinear_effects_is_c_qd_plus_g(autarep: RobotModel, rng) -> None:
+    for _ in range(10):
+        q, qd = random_pose(autarep, rng), rng.normal(size=5)
+        expected = autarep.coriolis_matrix(q, qd) @ qd + autarep.gravity(q)
+        np.testing.assert_allclose(autarep.nonlinear_effects(q, qd), expected, atol=1e-10)

@@ -49,7 +49,7 @@ class Controller(ABC):
         """Conditional-integration anti-windup: a joint whose torque is at its limit does not
         integrate its error this period."""
         free = np.abs(tau) < self.robot.torque_limit
-        self.integral[free] += e[free] * self.dt
+        self.integral += e * (free * self.dt)
 
     def describe(self) -> dict[str, Any]:
         """Gains as plain lists, for summary.json and table1.json."""

@@ -25,6 +25,10 @@ class SlidingMode(Controller):
                                          "zeta": 30.0, "phi": 0.2}
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"switching": ("sat", "tanh", "sign")}
 
+    def reset(self, q: np.ndarray) -> None:
+        super().reset(q)
+        self.inv_phi = 1.0 / np.maximum(self.gains["phi"], 1e-12)   # [s/rad]
+
     def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         g = self.gains
@@ -33,11 +37,12 @@ class SlidingMode(Controller):
         mode = self.choices["switching"]
         if mode == "sign":
             switch = np.sign(s)
+        elif mode == "sat":
+            switch = np.minimum(np.maximum(s * self.inv_phi, -1.0), 1.0)
         else:
-            x = s / np.maximum(g["phi"], 1e-12)
-            switch = np.clip(x, -1.0, 1.0) if mode == "sat" else np.tanh(x)
+            switch = np.tanh(s * self.inv_phi)
         accel = qdd_d + g["lambda"] * e_dot + g["integral"] * e + g["k"] * switch + g["zeta"] * s
         r = self.robot
-        tau = r.mass_matrix(q) @ accel + r.coriolis_matrix(q, qd) @ qd + r.gravity(q)
+        tau = r.mass_matrix(q) @ accel + r.nonlinear_effects(q, qd)
         self.integrate(e, tau)
         return tau
