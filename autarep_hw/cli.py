@@ -53,6 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
+    rep = sub.add_parser("reproduce", help="the paper's Table 1 and Figures 3–9")
+    rep.add_argument("--out", type=Path, required=True, metavar="DIR")
+    sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
+    sw.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
+    sw.add_argument("--vary", action="append", required=True, metavar="TABLE.KEY=START:STOP:N",
+                    help="a parameter to vary (repeatable), e.g. plant.mass_scale=0.7:1.4:15")
+    sw.add_argument("--seeds", type=int, default=1, metavar="N", help="plant seeds per point")
+    sw.add_argument("--out", type=Path, required=True, metavar="DIR")
+    sw.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
     model = sub.add_parser("model", help="print a robot model and its dynamics at a pose")
     model.add_argument("robot", nargs="?", default="autarep", help="autarep, .urdf or DH .toml")
     return parser
@@ -106,6 +115,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from autarep_hw.reproduce import markdown, reproduce
+    table = reproduce(args.out)
+    print(markdown(table))
+    print(f"wrote {args.out}/table1.md, table1.json and fig*.png")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from autarep_hw.sweep import Variation, dask_executor, sweep
+    config = load_config(args.config) if args.config else default_config()
+    variations = [Variation.parse(v) for v in args.vary]
+    executor = dask_executor(args.dask) if args.dask else None
+    results = sweep(config, variations, args.seeds, args.out, executor)
+    print(f"{len(results)} runs; wrote {args.out}/sweep.csv and "
+          f"{', '.join('sweep_' + v.name.replace('.', '_') + '.png' for v in variations)}")
+    return 0
+
+
 def cmd_model(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     q, qd = np.zeros(robot.nq), np.zeros(robot.nq)
@@ -130,6 +158,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_run(args, args.backend)
         if args.command == "demo":
             return cmd_demo(args)
+        if args.command == "reproduce":
+            return cmd_reproduce(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         return cmd_model(args)
     except ConfigError as exc:
         print(f"autarep: error: {exc}", file=sys.stderr)

@@ -43,3 +43,30 @@ def worst(values: list[float | None]) -> float:
     """Max over joints, ignoring nulls (the paper's single-number metric)."""
     present = [v for v in values if v is not None]
     return max(present) if present else float("nan")
+
+
+def settling_time(t: np.ndarray, q_d: np.ndarray, q: np.ndarray, amplitude: np.ndarray,
+                  start_s: float, band_pct: float = 2.0) -> float | None:
+    """Time [s] after start_s from which every moving joint stays within band_pct % of its
+    amplitude until the end of the run; None if it never settles."""
+    moving = amplitude > 0
+    if not moving.any():
+        return None
+    err_pct = (np.abs(q_d - q)[:, moving] / amplitude[moving] * 100).max(axis=1)
+    outside = np.flatnonzero(err_pct > band_pct)
+    if outside.size == 0:
+        return 0.0
+    last = outside[-1]
+    if last + 1 >= t.size:
+        return None
+    return float(t[last + 1] - start_s)
+
+
+def rms_torque(tau: np.ndarray) -> list[float]:
+    """RMS of each joint's torque [N·m] over the run; tau has shape (rows, n)."""
+    return [float(v) for v in np.sqrt(np.mean(tau**2, axis=0))]
+
+
+def chattering(tau: np.ndarray, duration_s: float) -> list[float]:
+    """Total variation of each joint's torque per second [N·m/s]: Σ|τ_{k+1} − τ_k| / T."""
+    return [float(v) for v in np.abs(np.diff(tau, axis=0)).sum(axis=0) / duration_s]

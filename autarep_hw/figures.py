@@ -1,0 +1,107 @@
+"""The paper's figures (matplotlib, headless Agg), drawn from logged runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+
+from autarep_hw.jobs import JobResult
+
+JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
+plt.rcParams.update({"font.size": 10, "axes.grid": True, "grid.alpha": 0.3,
+                     "figure.dpi": 110, "savefig.bbox": "tight"})
+
+
+def _tracking(ax: Axes, r: JobResult, j: int, title: str) -> None:
+    c = r.columns
+    ax.plot(c["t"], c["q_d"][:, j], "k--", lw=1.2, label="reference q_d")
+    ax.plot(c["t"], c["q"][:, j], "C0", lw=1.4, label="joint q")
+    ax.set(title=title, xlabel="time [s]", ylabel=f"{JOINTS[j]} angle [rad]")
+    ax.legend(loc="lower right")
+
+
+def _torque(ax: Axes, r: JobResult, j: int) -> None:
+    c = r.columns
+    ax.plot(c["t"], c["tau"][:, j], "C3", lw=0.8)
+    ax.set(xlabel="time [s]", ylabel=f"{JOINTS[j]} torque [N·m]")
+
+
+def fig3(out: Path, sign: JobResult, sat: JobResult) -> None:
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    for col, (r, name) in enumerate(((sign, "sign(S): chattering"),
+                                     (sat, "boundary layer sat(S/φ)"))):
+        _tracking(axes[0, col], r, 0, f"Fig. 3 — SMC step, waist, {name}")
+        _torque(axes[1, col], r, 0)
+    fig.savefig(out / "fig3_smc_step_waist.png")
+    plt.close(fig)
+
+
+def fig_pair(out: Path, name: str, left: tuple[JobResult, int, str],
+             right: tuple[JobResult, int, str]) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, (r, j, title) in zip(axes, (left, right), strict=True):
+        _tracking(ax, r, j, title)
+    fig.savefig(out / name)
+    plt.close(fig)
+
+
+def fig5(out: Path, r: JobResult) -> None:
+    fig, axes = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    _tracking(axes[0], r, 1, "Fig. 5 — PBC step, shoulder")
+    _torque(axes[1], r, 1)
+    axes[1].set_title("torque stays at the gravity load after settling", fontsize=9)
+    fig.savefig(out / "fig5_pbc_step_shoulder.png")
+    plt.close(fig)
+
+
+def fig8(out: Path, runs: dict[tuple[str, str], JobResult]) -> None:
+    fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True)
+    truth = runs[("pbc", "momentum")].columns
+    for j, ax in enumerate(axes):
+        ax.plot(truth["t"], truth["d_true"][:, j], "k", lw=2.0, label="true lumped d")
+        for obs, style in (("paper", "C1"), ("ndob", "C2"), ("momentum", "C0")):
+            c = runs[("pbc", obs)].columns
+            ax.plot(c["t"], c["d_hat"][:, j], style, lw=0.9, label=f"d̂ {obs}")
+        ax.set_ylabel(f"{JOINTS[j]} [N·m]")
+    axes[0].set_title("Fig. 8 — disturbance estimate d̂ against the true disturbance (PBC runs)")
+    axes[0].legend(ncol=4, loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    fig.savefig(out / "fig8_do_estimate.png")
+    plt.close(fig)
+
+
+def fig9(out: Path, runs: dict[tuple[str, str], JobResult]) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, controller, label in zip(axes, ("smc", "pbc"), ("(a) SMC", "(b) PBC"), strict=True):
+        for obs, style in (("none", "C3"), ("paper", "C1"), ("ndob", "C2"), ("momentum", "C0")):
+            c = runs[(controller, obs)].columns
+            err = np.abs(c["q_d"] - c["q"]).max(axis=1) / 0.5 * 100
+            ax.semilogy(c["t"], np.maximum(err, 1e-4), style, lw=0.9,
+                        label="without DO" if obs == "none" else f"with DO: {obs}")
+        ax.axvline(1.0, color="grey", ls=":", lw=1)
+        ax.set(title=f"Fig. 9 {label} — worst-joint tracking error", xlabel="time [s]",
+               ylim=(1e-3, 200))
+        ax.legend(fontsize=8, loc="upper right")
+    axes[0].set_ylabel("max over joints |q_d − q| / step [%]")
+    fig.savefig(out / "fig9_with_without_do.png")
+    plt.close(fig)
+
+
+def draw_all(out: Path, figs: dict[str, JobResult],
+             runs: dict[tuple[str, str], JobResult]) -> None:
+    fig3(out, figs["fig3_smc_step_waist"], figs["fig3_sat"])
+    fig_pair(out, "fig4_smc_ramp_sine.png",
+             (figs["fig4a_smc_ramp_elbow"], 2, "Fig. 4(a) — SMC ramp, elbow"),
+             (figs["fig4b_smc_sine_wrist"], 3, "Fig. 4(b) — SMC sine, wrist pitch"))
+    fig5(out, figs["fig5_pbc_step_shoulder"])
+    fig_pair(out, "fig6_pbc_sine_ramp.png",
+             (figs["fig6a_pbc_sine_elbow"], 2, "Fig. 6(a) — PBC sine, elbow"),
+             (figs["fig6b_pbc_ramp_wrist"], 3, "Fig. 6(b) — PBC ramp, wrist pitch"))
+    fig8(out, runs)
+    fig9(out, runs)

@@ -1,0 +1,82 @@
+"""`autarep reproduce` and `autarep sweep`: the paper's table beaten on the stated scenario."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from autarep_hw.cli import main
+from autarep_hw.config import default_config
+from autarep_hw.sweep import Variation, sweep
+
+
+def test_reproduce_beats_the_paper(tmp_path: Path, capsys) -> None:
+    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    table = json.loads((tmp_path / "table1.json").read_text())
+    smc, pbc = table["smc"], table["pbc"]
+    assert smc["with_do"] <= 0.1 and pbc["with_do"] <= 0.8          # the paper: 0 and 0.8
+    assert smc["without_do"] >= 5 * smc["with_do"]
+    assert pbc["without_do"] >= 5 * pbc["with_do"]
+    observers = {(r["controller"], r["observer"]) for r in table["rows"]}
+    assert observers == {(c, o) for c in ("smc", "pbc")
+                         for o in ("none", "paper", "ndob", "momentum")}
+    for r in table["rows"]:
+        assert r["stop_reason"] == "completed"
+        assert {"rms_error_rad", "settling_time_s", "rms_torque_nm", "chattering_nm_per_s",
+                "observer_rms_error_nm"} <= set(r)
+    scenario = table["scenario"]
+    assert scenario["plant"]["mass_scale"] == 1.10 and scenario["loop"]["rate_hz"] == 1000.0
+    assert scenario["disturbance"][0]["amplitude_nm"] == [2.0, 4.0, 2.0, 0.8, 0.2]
+    for name in ("fig3_smc_step_waist", "fig4_smc_ramp_sine", "fig5_pbc_step_shoulder",
+                 "fig6_pbc_sine_ramp", "fig8_do_estimate", "fig9_with_without_do"):
+        data = (tmp_path / f"{name}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    assert "| SMC | none |" in (tmp_path / "table1.md").read_text()
+    assert "improvement" in capsys.readouterr().out
+
+
+def test_committed_table_matches_a_fresh_run(tmp_path: Path) -> None:
+    committed = json.loads((Path(__file__).parents[1] / "docs" / "figures" / "table1.json")
+                           .read_text())
+    main(["reproduce", "--out", str(tmp_path)])
+    fresh = json.loads((tmp_path / "table1.json").read_text())
+    for c in ("smc", "pbc"):
+        assert fresh[c]["with_do"] == pytest.approx(committed[c]["with_do"], rel=1e-3)
+        assert fresh[c]["without_do"] == pytest.approx(committed[c]["without_do"], rel=1e-3)
+
+
+def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
+    assert main(["sweep", "--vary", "plant.mass_scale=0.9:1.3:3", "--seeds", "2",
+                 "--out", str(tmp_path)]) == 0
+    with (tmp_path / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 2 * 2
+    assert {r["observer"] for r in rows} == {"none", "momentum"}
+    assert {r["plant.mass_scale"] for r in rows} == {"0.9", "1.1", "1.3"}
+    for point in {r["plant.mass_scale"] for r in rows}:
+        mine = [r for r in rows if r["plant.mass_scale"] == point]
+        without = max(float(r["max_error_pct"]) for r in mine if r["observer"] == "none")
+        with_do = max(float(r["max_error_pct"]) for r in mine if r["observer"] != "none")
+        assert with_do * 5 < without
+    assert (tmp_path / "sweep_plant_mass_scale.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sweep_on_a_dask_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    config = default_config().override(duration_s=1.5)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        results = sweep(config, [Variation.parse("plant.mass_scale=1.0,1.2")], 1, tmp_path,
+                        client.get_executor())
+    assert [r.job.tag["plant.mass_scale"] for r in results] == [1.0, 1.0, 1.2, 1.2]
+    assert all(r.summary["stop_reason"] == "completed" for r in results)
+
+
+@pytest.mark.parametrize("bad", ["plant.mass_scale", "mass_scale=1:2:3", "plant.mass_scale=a:b:3",
+                                 "plant.mass_scal=1,2", "plant.mass_scale=-1,1"])
+def test_bad_vary_exits_2(tmp_path: Path, bad: str, capsys) -> None:
+    assert main(["sweep", "--vary", bad, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("--vary" in err[0] or "mass_scal" in err[0])
