@@ -55,6 +55,9 @@ class Backend(ABC):
         self.rate_hz = float(rate_hz)
         self._enabled = False
         self._closed = False
+        # True when the device advances one period per write (the simulated arm, a lockstep
+        # emulator); False for hardware on its own clock, which the loop must pace in real time
+        self.lockstep = True
 
     # -- public API: shared checks, then the backend's core --------------------------------
     @property
@@ -154,11 +157,12 @@ class Backend(ABC):
 # scheme → (module, class); imported only when asked for
 BACKENDS: dict[str, tuple[str, str]] = {
     "sim": ("sim_backend.backend", "SimBackend"),
+    "serial": ("drivers.serial_bridge", "SerialBridgeBackend"),
 }
 
 
 def open_backend(url: str, **options: Any) -> Backend:
-    """Open a backend by URL: ``sim`` (more schemes arrive with their drivers)."""
+    """Open a backend by URL: ``sim`` or ``serial:<pyserial URL or device>``."""
     scheme, _, address = url.partition(":")
     if scheme not in BACKENDS:
         raise ConfigError(f"backend URL '{url}': unknown scheme '{scheme}' "

@@ -17,6 +17,7 @@ from autarep_hw.errors import AutarepError, ConfigError
 from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
 from autarep_hw.model import load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
+from sim_backend import emulate_cli
 
 
 def _positive(text: str) -> float:
@@ -48,11 +49,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("sim", help="run an experiment on the simulated arm")
     _add_run_options(sim)
     run = sub.add_parser("run", help="run an experiment on a backend (sim, serial:PORT, …)")
-    run.add_argument("--backend", required=True, metavar="URL", help="backend URL, e.g. sim")
+    run.add_argument("--backend", required=True, metavar="URL",
+                     help="sim, or serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …)")
+    run.add_argument("--emulate", action="store_true",
+                     help="with --backend serial: start the bridge emulator on a pty and use it")
     _add_run_options(run)
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
+    emulate_cli.add_parser(sub)
     rep = sub.add_parser("reproduce", help="the paper's Table 1 and Figures 3–9")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
@@ -85,12 +90,25 @@ def _print_run(result: ExperimentResult) -> None:
 
 def cmd_run(args: argparse.Namespace, url: str) -> int:
     config = _config(args)
-    backend = None if url == "sim" else open_backend(url)
+    emulator = None
+    if getattr(args, "emulate", False):
+        if url.partition(":")[0] != "serial":
+            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
+        emulator, port = emulate_cli.start_on_pty(args.config)
+        url = f"serial:{port}"
+        print(f"bridge emulator on {port} (pid {emulator.pid})")
     try:
-        result = run_experiment(config, backend, out_dir=args.out)
+        backend = None if url == "sim" else open_backend(url, rate_hz=config.rate_hz,
+                                                          robot=config.robot)
+        try:
+            result = run_experiment(config, backend, out_dir=args.out)
+        finally:
+            if backend is not None:
+                backend.close()
     finally:
-        if backend is not None:
-            backend.close()
+        if emulator is not None:
+            emulator.kill()
+            emulator.wait()
     _print_run(result)
     return result.exit_code
 
@@ -162,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_reproduce(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "emulate":
+            return emulate_cli.run(args)
         return cmd_model(args)
     except ConfigError as exc:
         print(f"autarep: error: {exc}", file=sys.stderr)

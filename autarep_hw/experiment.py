@@ -78,7 +78,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
     """Run the experiment on ``backend`` (default: the simulated arm of the config's [plant] and
     [[disturbance]]). With ``out_dir``, writes ``log.csv`` as it runs and ``summary.json`` at
     the end — also after a safe stop. Raises ConfigError before the arm moves if the reference
-    leaves the soft limits. A backend passed in is left open; one opened here is closed."""
+    leaves the soft limits. A backend passed in is left open; one opened here is closed.
+    A backend on its own clock (``lockstep`` False: hardware) always runs in real time."""
     own_backend = backend is None
     arm = backend if backend is not None else open_backend("sim", **config.sim_options())
     out = Path(out_dir) if out_dir is not None else None
@@ -96,7 +97,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         try:
             loop = run_loop(arm, controller, observer, Trajectory(config.trajectory, first.q),
                             config.safety, log, rate_hz=config.rate_hz, cycles=cycles,
-                            realtime=config.realtime, first_state=first, on_period=on_period)
+                            realtime=config.realtime or not arm.lockstep, first_state=first,
+                            on_period=on_period)
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)

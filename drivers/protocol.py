@@ -1,0 +1,279 @@
+"""Servo-bridge wire protocol v1: a pure codec, bytes in → messages out (docs/protocol.md).
+
+Frame on the wire: COBS( payload ‖ CRC-32(payload) little-endian ) ‖ 0x00, where payload =
+type (u8) ‖ body (little-endian fields). CRC-32 is the ISO-HDLC / IEEE 802.3 CRC (zlib.crc32:
+poly 0x04C11DB7 reflected, init 0xFFFFFFFF, xorout 0xFFFFFFFF; CRC("123456789") = 0xCBF43926).
+The streaming ``Decoder`` resyncs on the next 0x00 after any garbage and never raises.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass
+from typing import ClassVar
+
+from cobs import cobs
+
+PROTOCOL_VERSION = 1
+MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer runs are garbage
+MAX_JOINTS = 16
+
+# status bits (u16) in State, Ack and Identity replies
+ENABLED = 1 << 0
+FAULT_LATCHED = 1 << 1
+WATCHDOG = 1 << 2
+OVERCURRENT = 1 << 3
+DRIVER_FAULT = 1 << 4
+TORQUE_CLIPPED = 1 << 5
+FAULT_NAMES = {WATCHDOG: "watchdog", OVERCURRENT: "overcurrent", DRIVER_FAULT: "driver_fault"}
+
+# capability bits (u8) in Identity
+CAP_TORQUE = 1 << 0
+CAP_GRIPPER = 1 << 1
+CAP_LOCKSTEP = 1 << 2      # an emulator that advances one period per Command (tests)
+
+# Ack results and Nak reasons
+ACK_OK, ACK_REFUSED, ACK_BAD_ARGUMENT = 0, 1, 2
+NAK_UNKNOWN_TYPE, NAK_BAD_LENGTH, NAK_BAD_JOINT_COUNT = 1, 2, 3
+
+
+class Message:
+    """Base of all messages: ``TYPE`` byte, ``pack_body()`` and ``unpack_body()``."""
+
+    TYPE: ClassVar[int]
+    FORMAT: ClassVar[str] = ""
+
+    def pack_body(self) -> bytes:
+        return struct.pack("<" + self.FORMAT, *self.__dict__.values())
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> Message:
+        return cls(*struct.unpack("<" + cls.FORMAT, body))
+
+
+@dataclass(frozen=True)
+class Hello(Message):
+    """Host → device, first message: the host's protocol version."""
+    TYPE = 0x01
+    FORMAT = "H"
+    version: int
+
+
+@dataclass(frozen=True)
+class Enable(Message):
+    TYPE = 0x02
+
+
+@dataclass(frozen=True)
+class Disable(Message):
+    TYPE = 0x03
+
+
+@dataclass(frozen=True)
+class SetWatchdog(Message):
+    """Host → device: watchdog timeout [ms], 10 … 1000."""
+    TYPE = 0x04
+    FORMAT = "H"
+    timeout_ms: int
+
+
+@dataclass(frozen=True)
+class ClearFault(Message):
+    TYPE = 0x05
+
+
+@dataclass(frozen=True)
+class Ping(Message):
+    TYPE = 0x06
+    FORMAT = "I"
+    token: int
+
+
+@dataclass(frozen=True)
+class Command(Message):
+    """Host → device, cyclic: torque set-points [mN·m, i16] per joint, gripper 0 … 65535."""
+    TYPE = 0x10
+    seq: int
+    torque_mnm: tuple[int, ...]
+    gripper: int = 0
+
+    def pack_body(self) -> bytes:
+        n = len(self.torque_mnm)
+        return struct.pack(f"<HB{n}hH", self.seq, n, *self.torque_mnm, self.gripper)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> Command:
+        seq, n = struct.unpack_from("<HB", body)
+        if n > MAX_JOINTS or len(body) != 5 + 2 * n:
+            raise struct.error("length does not match joint count")
+        values = struct.unpack_from(f"<{n}hH", body, 3)
+        return cls(seq, tuple(values[:n]), values[n])
+
+
+@dataclass(frozen=True)
+class Poll(Message):
+    """Host → device: reply with State (seq 0) without applying a set-point or feeding the
+    watchdog; how the host reads the arm before it commands anything."""
+    TYPE = 0x11
+
+
+@dataclass(frozen=True)
+class Identity(Message):
+    """Device → host, reply to Hello."""
+    TYPE = 0x81
+    version: int
+    capabilities: int
+    max_rate_hz: int
+    firmware: int
+    counts_per_rev: tuple[int, ...]
+
+    def pack_body(self) -> bytes:
+        n = len(self.counts_per_rev)
+        return struct.pack(f"<HBBHI{n}I", self.version, n, self.capabilities, self.max_rate_hz,
+                           self.firmware, *self.counts_per_rev)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> Identity:
+        version, n, caps, rate, firmware = struct.unpack_from("<HBBHI", body)
+        if n > MAX_JOINTS or len(body) != 10 + 4 * n:
+            raise struct.error("length does not match joint count")
+        return cls(version, caps, rate, firmware, struct.unpack_from(f"<{n}I", body, 10))
+
+
+@dataclass(frozen=True)
+class Ack(Message):
+    """Device → host, reply to Enable, Disable, SetWatchdog, ClearFault."""
+    TYPE = 0x80
+    FORMAT = "BBH"
+    request: int
+    result: int
+    status: int
+
+
+@dataclass(frozen=True)
+class Pong(Message):
+    TYPE = 0x86
+    FORMAT = "I"
+    token: int
+
+
+@dataclass(frozen=True)
+class State(Message):
+    """Device → host, reply to Command: sequence echo, device time [µs], encoder counts (i32)."""
+    TYPE = 0x90
+    seq: int
+    time_us: int
+    counts: tuple[int, ...]
+    status: int
+    rx_errors: int
+
+    def pack_body(self) -> bytes:
+        n = len(self.counts)
+        return struct.pack(f"<HIB{n}iHH", self.seq, self.time_us, n, *self.counts, self.status,
+                           self.rx_errors)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> State:
+        seq, time_us, n = struct.unpack_from("<HIB", body)
+        if n > MAX_JOINTS or len(body) != 11 + 4 * n:
+            raise struct.error("length does not match joint count")
+        values = struct.unpack_from(f"<{n}iHH", body, 7)
+        return cls(seq, time_us, tuple(values[:n]), values[n], values[n + 1])
+
+
+@dataclass(frozen=True)
+class Nak(Message):
+    """Device → host: a well-framed message it cannot act on."""
+    TYPE = 0xFF
+    FORMAT = "BB"
+    request: int
+    reason: int
+
+
+MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
+    Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, Command, Poll,
+    Identity, Ack, Pong, State, Nak)}
+
+
+def crc32(data: bytes) -> int:
+    return zlib.crc32(data) & 0xFFFFFFFF
+
+
+def encode(message: Message) -> bytes:
+    """One frame, delimiter included."""
+    payload = bytes([message.TYPE]) + message.pack_body()
+    return cobs.encode(payload + struct.pack("<I", crc32(payload))) + b"\x00"
+
+
+class FrameError(Exception):
+    """A chunk between delimiters that is not a valid frame (kept inside the decoder)."""
+
+    def __init__(self, kind: str) -> None:
+        super().__init__(kind)
+        self.kind = kind
+
+
+def decode_frame(chunk: bytes) -> Message:
+    """Decode one COBS chunk (no delimiter). Raises FrameError("cobs"|"crc"|"type"|"length")."""
+    try:
+        raw = cobs.decode(chunk)
+    except cobs.DecodeError:
+        raise FrameError("cobs") from None
+    if len(raw) < 5:
+        raise FrameError("length")
+    payload, (crc,) = raw[:-4], struct.unpack("<I", raw[-4:])
+    if crc32(payload) != crc:
+        raise FrameError("crc")
+    cls = MESSAGES.get(payload[0])
+    if cls is None:
+        raise FrameError("type")
+    try:
+        return cls.unpack_body(payload[1:])
+    except struct.error:
+        raise FrameError("length") from None
+
+
+@dataclass
+class DecoderStats:
+    frames: int = 0
+    crc_errors: int = 0
+    framing_errors: int = 0      # bad COBS, too short/long, unknown type, wrong length
+    bytes_discarded: int = 0
+
+
+class Decoder:
+    """Streaming decoder: ``feed(data)`` returns the complete valid messages it found."""
+
+    def __init__(self) -> None:
+        self._buffer = bytearray()
+        self.stats = DecoderStats()
+
+    def feed(self, data: bytes) -> list[Message]:
+        self._buffer += data
+        out: list[Message] = []
+        while True:
+            end = self._buffer.find(0)
+            if end < 0:
+                if len(self._buffer) > MAX_FRAME:          # garbage without a delimiter
+                    self.stats.bytes_discarded += len(self._buffer)
+                    self.stats.framing_errors += 1
+                    self._buffer.clear()
+                return out
+            chunk = bytes(self._buffer[:end])
+            del self._buffer[: end + 1]
+            if not chunk:
+                continue                                    # back-to-back delimiters
+            if len(chunk) > MAX_FRAME:
+                self.stats.bytes_discarded += len(chunk)
+                self.stats.framing_errors += 1
+                continue
+            try:
+                out.append(decode_frame(chunk))
+                self.stats.frames += 1
+            except FrameError as exc:
+                self.stats.bytes_discarded += len(chunk)
+                if exc.kind == "crc":
+                    self.stats.crc_errors += 1
+                else:
+                    self.stats.framing_errors += 1

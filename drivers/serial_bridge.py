@@ -1,0 +1,212 @@
+"""``open_backend("serial:<port>")``: the servo-bridge board over pyserial (docs/protocol.md).
+
+The port is opened with ``serial.serial_for_url`` so ``/dev/tty…``, ``loop://``, ``socket://…``
+and ``spy://…`` all work. On open: Hello → Identity (a protocol version mismatch is a clear
+error), SetWatchdog, Poll for the first state. Every ``write`` sends one Command and waits for
+the State with the same sequence number; a missing reply is counted and the previous state kept;
+``max_missed`` consecutive misses, or a port that goes away, raise LinkLostError. Counts become
+radians with the counts-per-revolution of the handshake (raw encoder angle; calibration maps it
+to joint angles when a calibration is applied).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+import serial
+
+from autarep_hw import schema
+from autarep_hw.backend import Backend, JointState, Status
+from autarep_hw.errors import BackendTimeoutError, ConfigError, DeviceFaultError, LinkLostError
+from autarep_hw.model import RobotModel, load_robot
+from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
+from drivers import protocol as p
+
+BAUDRATE = 1_000_000
+
+
+class SerialBridgeBackend(Backend):
+    """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01), ``max_missed`` (3),
+    ``watchdog_ms`` (100), ``clear_faults`` (False: a latched fault refuses enable),
+    ``robot`` ("autarep"), ``velocity_cutoff_hz``."""
+
+    def __init__(self, address: str, *, rate_hz: float = 1000.0, reply_timeout_s: float = 0.01,
+                 max_missed: int = 3, watchdog_ms: int = 100, clear_faults: bool = False,
+                 robot: RobotModel | str = "autarep",
+                 velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> None:
+        where = f"backend 'serial:{address}'"
+        model = robot if isinstance(robot, RobotModel) else load_robot(robot)
+        super().__init__(f"serial:{address}", model.joint_names, model.torque_limit,
+                         schema.number(rate_hz, "rate_hz", where, positive=True))
+        self.reply_timeout_s = schema.number(reply_timeout_s, "reply_timeout_s", where,
+                                             positive=True)
+        self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
+        self.clear_faults = clear_faults
+        if not address:
+            raise ConfigError("backend 'serial:': give a port, e.g. serial:/dev/ttyACM0")
+        try:
+            self.port = serial.serial_for_url(address, baudrate=BAUDRATE, timeout=0,
+                                              write_timeout=1.0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise ConfigError(f"{where}: cannot open port: {exc}") from None
+        self.decoder = p.Decoder()
+        self.seq = 0
+        self.missed = 0
+        self._gripper = 0                            # 0 … 65535
+        self.counters_ = {"frames_sent": 0, "timeouts": 0, "stale_replies": 0,
+                          "device_rx_errors": 0}
+        self._velocity = VelocityEstimator(model.nq, self.rate_hz, velocity_cutoff_hz)
+        self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
+        self._time_us = 0
+        try:
+            self._handshake(where, model, schema.integer(watchdog_ms, "watchdog_ms", where,
+                                                         minimum=10))
+        except BaseException:
+            self.port.close()
+            raise
+
+    # -- transport ---------------------------------------------------------------------------
+    def _send(self, message: p.Message) -> None:
+        try:
+            self.port.write(p.encode(message))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkLostError(f"{self.url}: write failed: {exc}") from exc
+        self.counters_["frames_sent"] += 1
+
+    def _receive(self, wanted: type[p.Message], timeout_s: float,
+                 seq: int | None = None) -> p.Message | None:
+        """The first ``wanted`` message (with sequence ``seq`` for State) before the deadline."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                self.port.timeout = remaining
+                data = self.port.read(max(1, self.port.in_waiting))
+            except (serial.SerialException, OSError) as exc:
+                raise LinkLostError(f"{self.url}: the port went away: {exc}") from exc
+            for message in self.decoder.feed(data):
+                if not isinstance(message, wanted):
+                    continue
+                if seq is not None and isinstance(message, p.State) and message.seq != seq:
+                    self.counters_["stale_replies"] += 1
+                    continue
+                return message
+
+    def _transact(self, message: p.Message, wanted: type[p.Message], attempts: int = 3,
+                  timeout_s: float = 0.2) -> p.Message:
+        for _ in range(attempts):
+            self._send(message)
+            reply = self._receive(wanted, timeout_s)
+            if reply is not None:
+                return reply
+            self.counters_["timeouts"] += 1
+        raise LinkLostError(f"{self.url}: no {wanted.__name__} reply to "
+                            f"{type(message).__name__} after {attempts} attempts")
+
+    def _handshake(self, where: str, model: RobotModel, watchdog_ms: int) -> None:
+        self.port.reset_input_buffer()
+        self.port.write(b"\x00")                     # end any partial frame the board holds
+        identity = self._transact(p.Hello(p.PROTOCOL_VERSION), p.Identity)
+        assert isinstance(identity, p.Identity)
+        if identity.version != p.PROTOCOL_VERSION:
+            raise ConfigError(f"{where}: the bridge speaks protocol v{identity.version}, this "
+                              f"host speaks v{p.PROTOCOL_VERSION}; update the firmware or "
+                              "autarep-hw so they match")
+        if len(identity.counts_per_rev) != model.nq or min(identity.counts_per_rev) <= 0:
+            raise ConfigError(f"{where}: the bridge reports {len(identity.counts_per_rev)} "
+                              f"joints (counts {identity.counts_per_rev}), the robot model has "
+                              f"{model.nq}")
+        self.identity = identity
+        self.lockstep = bool(identity.capabilities & p.CAP_LOCKSTEP)
+        self._rad_per_count = 2 * math.pi / np.array(identity.counts_per_rev, dtype=float)
+        ack = self._ack(p.SetWatchdog(watchdog_ms))
+        if ack.result != p.ACK_OK:
+            raise ConfigError(f"{where}: the bridge refused watchdog_ms={watchdog_ms}")
+        state = self._transact(p.Poll(), p.State)
+        assert isinstance(state, p.State)
+        self._update(state, first=True)
+
+    # -- state ------------------------------------------------------------------------------
+    def _update(self, state: p.State, first: bool = False) -> None:
+        q = np.array(state.counts, dtype=float) * self._rad_per_count
+        if first:
+            self._velocity.reset(q)
+            qd = np.zeros_like(q)
+        else:
+            dt = ((state.time_us - self._time_us) % 2**32) * 1e-6     # device clock, wraps
+            qd = self._velocity.update(q, dt)
+        self._time_us = state.time_us
+        self.counters_["device_rx_errors"] = state.rx_errors
+        self._state = JointState(state.time_us * 1e-6, q, qd, self._status(state.status))
+
+    @staticmethod
+    def _status(bits: int) -> Status:
+        faults = tuple(name for bit, name in p.FAULT_NAMES.items() if bits & bit)
+        if bits & p.FAULT_LATCHED and not faults:
+            faults = ("latched",)
+        return Status(enabled=bool(bits & p.ENABLED), faults=faults)
+
+    def counters(self) -> dict[str, int]:
+        stats = self.decoder.stats
+        return {**self.counters_, "frames_received": stats.frames,
+                "crc_errors": stats.crc_errors, "framing_errors": stats.framing_errors}
+
+    # -- the Backend core -------------------------------------------------------------------
+    def _ack(self, message: p.Message) -> p.Ack:
+        """Send a request answered by Ack; the Ack's status refreshes the cached state's."""
+        ack = self._transact(message, p.Ack)
+        assert isinstance(ack, p.Ack)
+        self._state = replace(self._state, status=self._status(ack.status))
+        return ack
+
+    def _enable(self) -> None:
+        if self._ack(p.Enable()).result == p.ACK_REFUSED:
+            if not self.clear_faults:
+                raise DeviceFaultError(f"{self.url}: the bridge has a latched fault and refuses "
+                                       "to enable; clear it (clear_faults=True) after checking "
+                                       "the arm")
+            self._ack(p.ClearFault())
+            if self._ack(p.Enable()).result != p.ACK_OK:
+                raise DeviceFaultError(f"{self.url}: the bridge refuses to enable")
+
+    def _disable(self) -> None:
+        self._ack(p.Disable())
+
+    def _read(self) -> JointState:
+        return self._state
+
+    def _write(self, tau: np.ndarray) -> None:
+        self.seq = (self.seq + 1) % 65536
+        mnm = np.clip(np.round(tau * 1000.0), -32767, 32767).astype(int)
+        self._send(p.Command(self.seq, tuple(int(v) for v in mnm), self._gripper))
+        reply = self._receive(p.State, self.reply_timeout_s, seq=self.seq)
+        if reply is None:
+            self.counters_["timeouts"] += 1
+            self.missed += 1
+            if self.missed >= self.max_missed:
+                raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing")
+            return
+        assert isinstance(reply, p.State)
+        self.missed = 0
+        self._update(reply)
+
+    def _set_gripper(self, opening: float) -> None:
+        self._gripper = round(opening * 65535)
+
+    def _close(self) -> None:
+        self.port.close()
+
+    def close(self) -> None:
+        try:
+            super().close()
+        except (LinkLostError, BackendTimeoutError):
+            self._closed = True
+            self.port.close()
+
+    def __repr__(self) -> str:
+        return f"SerialBridgeBackend({self.url!r})"

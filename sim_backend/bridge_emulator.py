@@ -1,0 +1,231 @@
+"""An emulator of the servo-bridge board on top of the simulated arm (docs/protocol.md).
+
+``BridgeBoard`` is the board's logic and knows no transport: bytes in, reply frames out, plus a
+``tick`` that advances the arm on the board's own clock and runs the watchdog. ``serve_fd``
+runs it on a pseudo-terminal or a TCP connection. In real time (the default) the arm advances
+at ``rate_hz`` on the wall clock with the last set-point held; with ``lockstep`` every Command
+advances it exactly one period (fast, deterministic tests). Faults can be injected on request.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import time
+import tty
+from dataclasses import dataclass
+
+import numpy as np
+
+from autarep_hw.config import ExperimentConfig
+from drivers import protocol as p
+from sim_backend.disturbance import Disturbance
+from sim_backend.plant import ArmPlant, PlantParams
+
+FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
+
+
+@dataclass(frozen=True)
+class FaultInjection:
+    """What to break, on request: rates in [0, 1], times in seconds of the board's clock."""
+
+    drop_rate: float = 0.0            # Commands lost on the wire: not applied, not answered
+    corrupt_rate: float = 0.0         # replies with one byte flipped
+    delay_s: float = 0.0              # added before every reply
+    stop_after_s: float | None = None    # then answer nothing (a hung board)
+    fault_after_s: float | None = None   # then latch a driver fault
+    protocol_version: int = p.PROTOCOL_VERSION
+
+
+class BridgeBoard:
+    def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
+                 faults: FaultInjection | None = None, start: float | None = None) -> None:
+        robot = config.robot
+        params = PlantParams.from_dict(config.doc.get("plant", {}), robot)
+        entries = [Disturbance.from_dict(d, robot.nq, f"[[disturbance]] #{i + 1}")
+                   for i, d in enumerate(config.doc.get("disturbance", []))]
+        self.plant = ArmPlant(robot, params, entries)
+        self.counts_per_rev = params.encoder_counts_per_rev.copy()
+        if np.any(self.counts_per_rev <= 0):
+            self.counts_per_rev = robot.drive.encoder_counts_per_rev.copy()
+        self.n = robot.nq
+        self.dt = 1.0 / config.rate_hz
+        self.rate_hz = config.rate_hz
+        self.lockstep = lockstep
+        self.faults = faults or FaultInjection()
+        self.decoder = p.Decoder()
+        self.rng = np.random.default_rng(params.seed + 1)
+        self.enabled = False
+        self.fault_bits = 0
+        self.watchdog_s = 0.1
+        self.start = time.monotonic() if start is None else start
+        self.last_command = self.start
+        self.setpoint = np.zeros(self.n)
+        self.clipped = False
+        self._fault_fired = False
+
+    # -- the clock -------------------------------------------------------------------------
+    def _outputs(self) -> np.ndarray:
+        return self.setpoint if self.enabled and not self.fault_bits else np.zeros(self.n)
+
+    def tick(self, now: float) -> None:
+        """Advance the arm to ``now`` (real time) and run the watchdog and scheduled faults."""
+        elapsed = now - self.start
+        f = self.faults
+        if f.fault_after_s is not None and elapsed >= f.fault_after_s and not self._fault_fired:
+            self._fault_fired = True
+            self._latch(p.DRIVER_FAULT)
+        if self.enabled and now - self.last_command > self.watchdog_s:
+            self._latch(p.WATCHDOG)
+        if not self.lockstep:
+            # the arm moves on the wall clock: whole periods, then the remainder, so a sample
+            # taken now is the arm now (as a board that latches its counters on receipt)
+            while self.plant.t + self.dt <= elapsed:
+                self.plant.step(self._outputs(), self.dt)
+            if elapsed - self.plant.t > 1e-6:
+                self.plant.step(self._outputs(), elapsed - self.plant.t)
+
+    def _latch(self, bit: int) -> None:
+        self.fault_bits |= bit | p.FAULT_LATCHED
+        self.enabled = False
+
+    def silent(self, now: float) -> bool:
+        stop = self.faults.stop_after_s
+        return stop is not None and now - self.start >= stop
+
+    # -- messages ----------------------------------------------------------------------------
+    def status(self) -> int:
+        bits = self.fault_bits
+        if self.enabled:
+            bits |= p.ENABLED
+        if self.clipped:
+            bits |= p.TORQUE_CLIPPED
+        return bits
+
+    def _state(self, seq: int, now: float) -> p.State:
+        angle = self.plant.encoder_angle()
+        counts = np.round(angle / (2 * math.pi) * self.counts_per_rev).astype(np.int64)
+        counts = (counts + 2**31) % 2**32 - 2**31          # i32 wrap, like a hardware counter
+        time_us = round(self.plant.t * 1e6) % 2**32          # when the counts were sampled
+        return p.State(seq, time_us, tuple(int(c) for c in counts), self.status(),
+                       min(self.decoder.stats.crc_errors + self.decoder.stats.framing_errors,
+                           0xFFFF))
+
+    def _ack(self, request: p.Message, result: int = p.ACK_OK) -> p.Ack:
+        return p.Ack(request.TYPE, result, self.status())
+
+    def handle(self, message: p.Message, now: float) -> p.Message | None:
+        """The reply to one valid message (None: dropped on purpose)."""
+        if isinstance(message, p.Command):
+            if len(message.torque_mnm) != self.n:
+                return p.Nak(message.TYPE, p.NAK_BAD_JOINT_COUNT)
+            if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
+                return None
+            self.last_command = now
+            tau = np.array(message.torque_mnm, dtype=float) / 1000.0
+            limit = self.plant.torque_limit
+            self.clipped = bool(np.any(np.abs(tau) > limit))
+            self.setpoint = np.clip(tau, -limit, limit)
+            if self.lockstep:
+                self.plant.step(self._outputs(), self.dt)
+            return self._state(message.seq, now)
+        if isinstance(message, p.Poll):
+            return self._state(0, now)
+        if isinstance(message, p.Hello):
+            caps = p.CAP_TORQUE | p.CAP_GRIPPER | (p.CAP_LOCKSTEP if self.lockstep else 0)
+            return p.Identity(self.faults.protocol_version, caps, int(self.rate_hz), FIRMWARE,
+                              tuple(int(c) for c in self.counts_per_rev))
+        if isinstance(message, p.Enable):
+            if self.fault_bits:
+                return self._ack(message, p.ACK_REFUSED)
+            self.enabled = True
+            self.last_command = now
+            self.setpoint = np.zeros(self.n)       # never resume an old set-point
+            return self._ack(message)
+        if isinstance(message, p.Disable):
+            self.enabled = False
+            return self._ack(message)
+        if isinstance(message, p.ClearFault):
+            self.fault_bits = 0
+            return self._ack(message)
+        if isinstance(message, p.SetWatchdog):
+            if not 10 <= message.timeout_ms <= 1000:
+                return self._ack(message, p.ACK_BAD_ARGUMENT)
+            self.watchdog_s = message.timeout_ms / 1000.0
+            return self._ack(message)
+        if isinstance(message, p.Ping):
+            return p.Pong(message.token)
+        return p.Nak(message.TYPE, p.NAK_UNKNOWN_TYPE)   # a device-to-host message
+
+    def receive(self, data: bytes, now: float) -> list[bytes]:
+        """Feed received bytes; returns the reply frames to send (possibly corrupted)."""
+        self.tick(now)
+        if self.silent(now):
+            return []
+        frames = []
+        for message in self.decoder.feed(data):
+            reply = self.handle(message, now)
+            if reply is None:
+                continue
+            frame = bytearray(p.encode(reply))
+            if self.faults.corrupt_rate and self.rng.random() < self.faults.corrupt_rate:
+                i = int(self.rng.integers(0, len(frame) - 1))
+                frame[i] ^= 1 << int(self.rng.integers(0, 8))
+                if frame[i] == 0:
+                    frame[i] = 0x5A
+            frames.append(bytes(frame))
+        return frames
+
+
+def serve_fd(board: BridgeBoard, fd: int, *, stop_on_eof: bool = True) -> None:
+    """Serve the board on a file descriptor (pty master or socket) until EOF or killed."""
+    pending: list[tuple[float, bytes]] = []
+    while True:
+        now = time.monotonic()
+        timeout = board.dt if not pending else max(0.0, min(board.dt, pending[0][0] - now))
+        ready, _, _ = select.select([fd], [], [], timeout)
+        now = time.monotonic()
+        if ready:
+            try:
+                data = os.read(fd, 4096)
+            except OSError:
+                data = b""
+            if not data:
+                if stop_on_eof:
+                    return
+                time.sleep(board.dt)
+                continue
+            for frame in board.receive(data, now):
+                pending.append((now + board.faults.delay_s, frame))
+        else:
+            board.tick(now)
+        while pending and pending[0][0] <= time.monotonic():
+            os.write(fd, pending.pop(0)[1])
+
+
+def open_pty() -> tuple[int, int, str]:
+    """A raw pseudo-terminal: (master fd, slave fd, slave path)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    return master, slave, os.ttyname(slave)
+
+
+def serve_pty(board: BridgeBoard) -> None:
+    """Serve on a new pty; print ``PTY <path>`` first. The slave fd stays open here (never
+    closed), so a host that closes and reopens the port finds the board still there."""
+    master, _slave, path = open_pty()
+    print(f"PTY {path}", flush=True)
+    serve_fd(board, master, stop_on_eof=False)
+
+
+def serve_socket(board: BridgeBoard, host: str, port: int) -> None:
+    """Serve on TCP for pyserial's ``socket://host:port``, one client at a time."""
+    with socket.create_server((host, port)) as server:
+        print(f"LISTEN socket://{host}:{server.getsockname()[1]}", flush=True)
+        while True:
+            conn, _ = server.accept()
+            with conn:
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                serve_fd(board, conn.fileno())

@@ -1,0 +1,73 @@
+"""``autarep emulate serial --pty | --url socket://HOST:PORT``: the bridge board as a process."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from autarep_hw.config import default_config, load_config
+from autarep_hw.errors import ConfigError
+from sim_backend.bridge_emulator import BridgeBoard, FaultInjection, serve_pty, serve_socket
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    em = sub.add_parser("emulate", help="emulate the servo-bridge board (pty or TCP)")
+    em.add_argument("device", choices=["serial"], help="what to emulate")
+    where = em.add_mutually_exclusive_group(required=True)
+    where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal; "
+                       "prints 'PTY /dev/pts/N' first")
+    where.add_argument("--url", metavar="socket://HOST:PORT", help="serve TCP for pyserial")
+    em.add_argument("--config", type=Path, help="the arm: [plant], [[disturbance]], [loop]")
+    em.add_argument("--lockstep", action="store_true",
+                    help="advance one period per Command instead of on the wall clock")
+    em.add_argument("--drop-rate", type=float, default=0.0, metavar="R")
+    em.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R")
+    em.add_argument("--delay-ms", type=float, default=0.0, metavar="MS")
+    em.add_argument("--stop-after", type=float, metavar="S", help="stop answering after S s")
+    em.add_argument("--fault-after", type=float, metavar="S", help="latch a fault after S s")
+    em.add_argument("--protocol-version", type=int, default=None, help=argparse.SUPPRESS)
+
+
+def faults_from(args: argparse.Namespace) -> FaultInjection:
+    for name in ("drop_rate", "corrupt_rate"):
+        value = getattr(args, name)
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {value}")
+    if args.delay_ms < 0:
+        raise ConfigError(f"--delay-ms must be ≥ 0, got {args.delay_ms}")
+    extra = {} if args.protocol_version is None else {"protocol_version": args.protocol_version}
+    return FaultInjection(args.drop_rate, args.corrupt_rate, args.delay_ms / 1000.0,
+                          args.stop_after, args.fault_after, **extra)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config) if args.config else default_config()
+    board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args))
+    try:
+        if args.pty:
+            serve_pty(board)
+        else:
+            scheme, _, address = args.url.partition("://")
+            host, _, port = address.rpartition(":")
+            if scheme != "socket" or not host or not port.isdigit():
+                raise ConfigError(f"--url {args.url}: expected socket://HOST:PORT")
+            serve_socket(board, host, int(port))
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+def start_on_pty(config_path: Path | None = None,
+                 extra: list[str] | None = None) -> tuple[subprocess.Popen[str], str]:
+    """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path."""
+    cmd = [sys.executable, "-m", "autarep_hw.cli", "emulate", "serial", "--pty",
+           *(["--config", str(config_path)] if config_path else []), *(extra or [])]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    line = child.stdout.readline().strip()
+    if not line.startswith("PTY "):
+        child.kill()
+        raise ConfigError(f"the bridge emulator did not start (said {line!r})")
+    return child, line[4:]

@@ -1,0 +1,18 @@
+"""Helpers for hardware-in-the-loop tests: the bridge emulator as a child process on a pty."""
+
+import contextlib
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+from sim_backend.emulate_cli import start_on_pty
+
+
+@contextlib.contextmanager
+def emulator(*extra: str, config: Path | None = None) -> Iterator[tuple[subprocess.Popen, str]]:
+    child, port = start_on_pty(config, list(extra))
+    try:
+        yield child, port
+    finally:
+        child.kill()
+        child.wait(timeout=5)

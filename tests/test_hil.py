@@ -1,0 +1,183 @@
+"""Hardware in the loop: the real serial driver (pyserial) against the bridge emulator running in
+a separate process on a real pseudo-terminal."""
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import serial
+
+from autarep_hw import open_backend, run_experiment
+from autarep_hw.config import default_config
+from autarep_hw.errors import ConfigError, DeviceFaultError
+from autarep_hw.experiment import worst_error_pct
+from drivers import protocol as p
+from tests.backend_contract import check_lifecycle
+from tests.hil import emulator
+
+
+def test_serial_backend_passes_the_contract() -> None:
+    with emulator("--lockstep") as (_, port):
+        check_lifecycle(lambda: open_backend(f"serial:{port}"))
+
+
+def test_tracking_over_the_pty_matches_the_simulation() -> None:
+    config = default_config().override(duration_s=3.0)
+    pure = worst_error_pct(run_experiment(config).summary)
+    with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
+        hil = run_experiment(config, arm).summary
+    assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
+    assert worst_error_pct(hil) <= 2 * pure
+    assert hil["counters"]["frames_received"] >= 3000 and hil["counters"]["crc_errors"] == 0
+
+
+def test_real_time_board_over_the_pty() -> None:
+    config = default_config().override(duration_s=1.5, controller="pbc")
+    with emulator() as (_, port), open_backend(f"serial:{port}") as arm:
+        assert not arm.lockstep
+        summary = run_experiment(config, arm).summary
+    assert summary["stop_reason"] == "completed"
+    assert 0.5 < summary["real_time_factor"] < 1.2               # paced by the wall clock
+    assert worst_error_pct(summary) < 2.0                        # (pure sim: 0.36 %)
+
+
+def test_garbage_on_the_line_then_a_normal_run() -> None:
+    with emulator("--lockstep") as (child, port):
+        rng = np.random.default_rng(5)
+        with serial.Serial(port, 1_000_000, timeout=0.5) as raw:
+            raw.write(rng.integers(0, 256, 20_000, dtype=np.uint8).tobytes())
+            raw.flush()
+            time.sleep(0.2)
+        with open_backend(f"serial:{port}") as arm:
+            summary = run_experiment(default_config().override(duration_s=1.2), arm).summary
+        assert summary["stop_reason"] == "completed" and child.poll() is None
+        assert summary["counters"]["device_rx_errors"] > 0       # the board saw the junk
+
+
+def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> None:
+    config = default_config().override(duration_s=10.0)
+    with emulator() as (child, port), open_backend(f"serial:{port}") as arm:
+        killed = {}
+
+        def kill_later() -> None:
+            time.sleep(1.0)
+            killed["t"] = time.monotonic()
+            child.kill()
+        threading.Thread(target=kill_later, daemon=True).start()
+        result = run_experiment(config, arm, out_dir=tmp_path)
+        stopped = time.monotonic()
+    assert result.summary["stop_reason"] == "link_lost" and result.exit_code == 3
+    assert stopped - killed["t"] < 0.5
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_reason"] == "link_lost"
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    assert len(lines) == 1 + summary["cycles"] and 500 < summary["cycles"] < 1500
+    assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines)
+
+
+def test_cli_run_exits_3_when_the_board_dies(tmp_path: Path) -> None:
+    with emulator("--stop-after", "1.0") as (_, port):
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                              f"serial:{port}", "--duration", "5", "--out", str(tmp_path)],
+                             capture_output=True, text=True, timeout=60)
+    assert out.returncode == 3, out.stderr
+    assert json.loads((tmp_path / "summary.json").read_text())["stop_reason"] == "link_lost"
+
+
+def raw_transact(port: serial.Serial, message: p.Message) -> p.Message:
+    decoder = p.Decoder()
+    port.write(p.encode(message))
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        for reply in decoder.feed(port.read(max(1, port.in_waiting))):
+            return reply
+    raise AssertionError(f"no reply to {message}")
+
+
+def test_board_watchdog_disables_when_the_host_stops_sending() -> None:
+    with emulator() as (_, path), serial.Serial(path, 1_000_000, timeout=0.05) as port:
+        assert raw_transact(port, p.SetWatchdog(50)) == p.Ack(p.SetWatchdog.TYPE, 0, 0)
+        assert raw_transact(port, p.Enable()).result == p.ACK_OK
+        for seq in range(1, 20):
+            state = raw_transact(port, p.Command(seq, (0, 100, 0, 0, 0)))
+            assert isinstance(state, p.State) and state.status & p.ENABLED
+        time.sleep(0.2)                                          # the host goes quiet
+        state = raw_transact(port, p.Command(20, (0, 100, 0, 0, 0)))
+        assert isinstance(state, p.State)
+        assert not state.status & p.ENABLED
+        assert state.status & p.FAULT_LATCHED and state.status & p.WATCHDOG
+        assert raw_transact(port, p.Enable()).result == p.ACK_REFUSED    # refused until cleared
+        assert raw_transact(port, p.ClearFault()).result == p.ACK_OK
+        assert raw_transact(port, p.Enable()).result == p.ACK_OK
+
+
+def test_latched_fault_refuses_enable_through_the_driver() -> None:
+    with emulator("--lockstep", "--fault-after", "0.0") as (_, port):
+        with open_backend(f"serial:{port}") as arm, pytest.raises(DeviceFaultError,
+                                                                   match="latched fault"):
+            arm.enable()
+        with open_backend(f"serial:{port}", clear_faults=True) as arm:
+            arm.enable()                       # the fault is cleared, the board enables
+            assert arm.enabled
+
+
+def test_version_mismatch_is_a_clear_error() -> None:
+    with emulator("--protocol-version", "2") as (_, port):
+        with pytest.raises(ConfigError, match="protocol v2, this host speaks v1"):
+            open_backend(f"serial:{port}")
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                              f"serial:{port}", "--duration", "1"], capture_output=True,
+                             text=True, timeout=60)
+    assert out.returncode == 2 and "protocol v2" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> None:
+    with emulator("--lockstep", "--corrupt-rate", "0.01") as (_, port), \
+            open_backend(f"serial:{port}") as arm:
+        summary = run_experiment(default_config().override(duration_s=3.0), arm).summary
+    counters = summary["counters"]
+    assert summary["stop_reason"] == "completed"
+    assert 5 <= counters["crc_errors"] + counters["framing_errors"] <= 100
+    assert counters["timeouts"] == counters["crc_errors"] + counters["framing_errors"]
+    assert worst_error_pct(summary) < 0.5
+
+
+def test_missing_port_is_exit_2() -> None:
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                          "serial:/dev/ttyDOESNOTEXIST", "--duration", "1"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "serial:/dev/ttyDOESNOTEXIST" in out.stderr and "cannot open port" in out.stderr
+
+
+def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "serial",
+                          "--emulate", "--duration", "1.5", "--controller", "pbc", "--out",
+                          str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["backend"].startswith("serial:/dev/pts/")
+    assert summary["stop_reason"] == "completed"
+
+
+def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
+    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "emulate", "serial",
+                              "--url", "socket://127.0.0.1:0", "--lockstep"],
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None
+        line = child.stdout.readline().strip()
+        assert line.startswith("LISTEN socket://127.0.0.1:")
+        url = line.split()[1]
+        with open_backend(f"serial:{url}") as arm:
+            summary = run_experiment(default_config().override(duration_s=1.2), arm).summary
+        assert summary["stop_reason"] == "completed" and summary["backend"] == f"serial:{url}"
+    finally:
+        child.kill()
+        child.wait()

@@ -1,0 +1,110 @@
+"""The servo-bridge codec against the byte vectors of docs/protocol.md, and fuzzed."""
+
+import re
+import zlib
+from pathlib import Path
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers import protocol as p
+
+SPEC = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+
+
+def spec_vectors() -> list[tuple[str, bytes, int, bytes]]:
+    pattern = re.compile(r"- `([^`]+)`\n  - payload: `([0-9a-f ]+)`\n  - CRC-32: `0x([0-9A-F]{8})`"
+                         r"\n  - frame: `([0-9a-f ]+)`")
+    return [(name, bytes.fromhex(payload), int(crc, 16), bytes.fromhex(frame))
+            for name, payload, crc, frame in pattern.findall(SPEC)]
+
+
+def test_crc_is_the_one_the_spec_names() -> None:
+    assert p.crc32(b"123456789") == 0xCBF43926 == zlib.crc32(b"123456789")
+    assert p.crc32(b"") == 0
+    assert "0xCBF43926" in SPEC
+
+
+def test_codec_matches_every_vector_in_the_spec() -> None:
+    vectors = spec_vectors()
+    assert len(vectors) == 13                           # every message type has its vector
+    types = set()
+    for name, payload, crc, frame in vectors:
+        assert p.crc32(payload) == crc, name
+        message = p.decode_frame(frame[:-1])
+        types.add(message.TYPE)
+        assert p.encode(message) == frame, name
+        assert bytes([message.TYPE]) + message.pack_body() == payload, name
+        assert name.split("(")[0] == type(message).__name__
+    assert types == set(p.MESSAGES)
+
+
+def test_decoder_resyncs_after_garbage() -> None:
+    frame = p.encode(p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0))
+    decoder = p.Decoder()
+    junk = bytes(range(1, 256)) * 80                    # 20 kB without a delimiter
+    out = decoder.feed(junk + b"\x00" + frame + frame[:5])
+    assert out == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+    assert decoder.stats.bytes_discarded >= len(junk)
+    # a frame split across reads is reassembled
+    assert decoder.feed(frame[5:]) == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+    # a frame cut short by garbage is dropped, and the next one after the delimiter is fine
+    assert decoder.feed(frame[:9] + b"\x17\x2a" + frame) == []
+    assert decoder.stats.crc_errors + decoder.stats.framing_errors >= 2
+    assert decoder.feed(frame) == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+
+
+i16 = st.integers(-32768, 32767)
+messages = st.one_of(
+    st.builds(p.Hello, st.integers(0, 65535)),
+    st.builds(p.Enable), st.builds(p.Disable), st.builds(p.ClearFault), st.builds(p.Poll),
+    st.builds(p.SetWatchdog, st.integers(0, 65535)),
+    st.builds(p.Ping, st.integers(0, 2**32 - 1)),
+    st.builds(p.Command, st.integers(0, 65535), st.lists(i16, max_size=16).map(tuple),
+              st.integers(0, 65535)),
+    st.builds(p.State, st.integers(0, 65535), st.integers(0, 2**32 - 1),
+              st.lists(st.integers(-2**31, 2**31 - 1), max_size=16).map(tuple),
+              st.integers(0, 65535), st.integers(0, 65535)),
+    st.builds(p.Identity, st.integers(0, 65535), st.integers(0, 255), st.integers(0, 65535),
+              st.integers(0, 2**32 - 1), st.lists(st.integers(0, 2**32 - 1), max_size=16)
+              .map(tuple)),
+    st.builds(p.Ack, st.integers(0, 255), st.integers(0, 255), st.integers(0, 65535)),
+    st.builds(p.Pong, st.integers(0, 2**32 - 1)),
+    st.builds(p.Nak, st.integers(0, 255), st.integers(0, 255)),
+)
+
+
+@given(st.lists(messages, min_size=1, max_size=8), st.integers(1, 64))
+def test_round_trip_in_any_chunking(batch, chunk) -> None:
+    stream = b"".join(p.encode(m) for m in batch)
+    decoder = p.Decoder()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += decoder.feed(stream[i : i + chunk])
+    assert out == batch
+    assert decoder.stats.crc_errors == decoder.stats.framing_errors == 0
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=2000))
+def test_random_bytes_never_raise(data) -> None:
+    decoder = p.Decoder()
+    for message in decoder.feed(data):
+        assert isinstance(message, p.Message)       # a 2⁻³² chance per chunk, but well-formed
+    assert len(decoder._buffer) <= p.MAX_FRAME
+
+
+@settings(max_examples=300)
+@given(messages, st.data())
+def test_bit_flips_and_truncation_never_yield_a_corrupted_message(message, data) -> None:
+    frame = bytearray(p.encode(message))
+    flips = data.draw(st.lists(st.integers(0, 8 * (len(frame) - 1) - 1), min_size=1,
+                               max_size=3, unique=True))
+    for bit in flips:
+        frame[bit // 8] ^= 1 << (bit % 8)
+    cut = data.draw(st.integers(1, len(frame)))
+    decoder = p.Decoder()
+    out = decoder.feed(bytes(frame[:cut]) + b"\x00")
+    assert all(m == message for m in out)
+    follow = p.encode(p.Ping(42))
+    assert decoder.feed(follow) == [p.Ping(42)]        # and the stream recovers at once
