@@ -21,5 +21,9 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/pytest -q
 
+bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
+	$(BIN)/autarep bench --json benchmarks/results.json
+
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

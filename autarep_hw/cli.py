@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seeds", type=int, default=1, metavar="N", help="plant seeds per point")
     sw.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
+    bench = sub.add_parser("bench", help="performance figures beside their floor and a peer")
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
+    bench.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
     model = sub.add_parser("model", help="print a robot model and its dynamics at a pose")
     model.add_argument("robot", nargs="?", default="autarep", help="autarep, .urdf or DH .toml")
     return parser
@@ -182,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sweep(args)
         if args.command == "emulate":
             return emulate_cli.run(args)
+        if args.command == "bench":
+            from autarep_hw import bench as bench_module
+            return bench_module.main(args.quick, args.json)
         return cmd_model(args)
     except ConfigError as exc:
         print(f"autarep: error: {exc}", file=sys.stderr)

@@ -3,7 +3,8 @@
 Every method takes and returns NumPy arrays in SI units: q [rad], qd [rad/s], qdd [rad/s²],
 tau [N·m], all of shape (nq,); matrices are (nq, nq). Armature (reflected rotor inertia
 J_rotor·N²) is part of M. Each ``RobotModel`` owns one Pinocchio ``Data``: give every
-controller, observer and plant its own copy with ``clone()``.
+controller, observer and plant its own copy with ``clone()``. Pinocchio's Python bindings
+return new arrays (not views of Data), so results are safe to keep (tests/test_model.py).
 """
 
 from __future__ import annotations
@@ -52,27 +53,27 @@ class RobotModel:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg·m²], symmetric positive definite, armature included."""
-        return pin.crba(self.pin_model, self.data, q).copy()
+        return pin.crba(self.pin_model, self.data, q)
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q̇) [N·m·s/rad] in Christoffel form: Ṁ − 2C is skew-symmetric."""
-        return pin.computeCoriolisMatrix(self.pin_model, self.data, q, qd).copy()
+        return pin.computeCoriolisMatrix(self.pin_model, self.data, q, qd)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) [N·m] = ∂U/∂q, the torque that holds the arm still."""
-        return pin.computeGeneralizedGravity(self.pin_model, self.data, q).copy()
+        return pin.computeGeneralizedGravity(self.pin_model, self.data, q)
 
     def nonlinear_effects(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q̇)q̇ + g(q) [N·m] in one RNEA pass (cheaper than forming C)."""
-        return pin.nonLinearEffects(self.pin_model, self.data, q, qd).copy()
+        return pin.nonLinearEffects(self.pin_model, self.data, q, qd)
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """τ [N·m] = M q̈ + C q̇ + g (RNEA)."""
-        return pin.rnea(self.pin_model, self.data, q, qd, qdd).copy()
+        return pin.rnea(self.pin_model, self.data, q, qd, qdd)
 
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] = M⁻¹ (τ − C q̇ − g) (ABA)."""
-        return pin.aba(self.pin_model, self.data, q, qd, tau).copy()
+        return pin.aba(self.pin_model, self.data, q, qd, tau)
 
     def potential_energy(self, q: np.ndarray) -> float:
         """U(q) [J], zero at the base frame's origin height."""

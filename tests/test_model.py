@@ -179,3 +179,34 @@ def test_nonlinear_effects_is_c_qd_plus_g(autarep: RobotModel, rng) -> None:
         q, qd = random_pose(autarep, rng), rng.normal(size=5)
         expected = autarep.coriolis_matrix(q, qd) @ qd + autarep.gravity(q)
         np.testing.assert_allclose(autarep.nonlinear_effects(q, qd), expected, atol=1e-10)
+
+
+def test_pinocchio_returns_new_arrays(autarep: RobotModel) -> None:
+    # RobotModel hands Pinocchio's results out without copying; this is why that is safe
+    q, qd = np.zeros(5), np.ones(5)
+    m1 = autarep.mass_matrix(q)
+    m1_before = m1.copy()
+    autarep.mass_matrix(q + 0.5)
+    autarep.coriolis_matrix(q + 0.5, qd)
+    np.testing.assert_array_equal(m1, m1_before)
+    assert not np.shares_memory(autarep.gravity(q), autarep.data.g)
+
+
+@pytest.mark.parametrize(("name", "link_class"), [("textbook_standard.toml", "RevoluteDH"),
+                                                  ("textbook_modified.toml", "RevoluteMDH")])
+def test_dh_loader_matches_robotics_toolbox(name: str, link_class: str, rng) -> None:
+    """Corke's own toolbox (the convention's reference), where the bench extra is installed."""
+    rtb = pytest.importorskip("roboticstoolbox")
+    import tomllib
+    doc = tomllib.loads((DATA / name).read_text())
+    links = [getattr(rtb, link_class)(d=k["d"], a=k["a"], alpha=k["alpha"],
+                                      offset=k.get("theta_offset", 0.0), m=k["mass"], r=k["com"],
+                                      I=k["inertia"], Jm=k.get("armature", 0.0), G=1.0)
+             for k in doc["link"]]
+    peer = rtb.DHRobot(links, gravity=doc["gravity"])
+    robot = load_robot(DATA / name)
+    for _ in range(5):
+        q, qd = random_pose(robot, rng), rng.normal(size=robot.nq)
+        np.testing.assert_allclose(robot.mass_matrix(q), peer.inertia(q), atol=1e-10)
+        np.testing.assert_allclose(robot.coriolis_matrix(q, qd), peer.coriolis(q, qd), atol=1e-10)
+        np.testing.assert_allclose(robot.gravity(q), peer.gravload(q), atol=1e-10)

@@ -48,8 +48,8 @@ class Controller(ABC):
     def integrate(self, e: np.ndarray, tau: np.ndarray) -> None:
         """Conditional-integration anti-windup: a joint whose torque is at its limit does not
         integrate its error this period."""
-        free = np.abs(tau) < self.robot.torque_limit
-        self.integral += e * (free * self.dt)
+        np.add(self.integral, e * self.dt, out=self.integral,
+               where=np.abs(tau) < self.robot.torque_limit)
 
     def describe(self) -> dict[str, Any]:
         """Gains as plain lists, for summary.json and table1.json."""

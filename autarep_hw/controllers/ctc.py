@@ -20,4 +20,4 @@ class ComputedTorque(Controller):
                qdd_d: np.ndarray) -> np.ndarray:
         accel = qdd_d + self.gains["kd"] * (qd_d - qd) + self.gains["kp"] * (q_d - q)
         r = self.robot
-        return r.mass_matrix(q) @ accel + r.nonlinear_effects(q, qd)
+        return r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)

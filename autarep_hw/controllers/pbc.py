@@ -31,4 +31,5 @@ class PassivityBased(Controller):
         s = qd - qd_r
         r = self.robot
         m = r.mass_matrix(q)
-        return m @ qdd_r + r.coriolis_matrix(q, qd) @ qd_r + r.gravity(q) - kd * np.diag(m) * s
+        return (m.dot(qdd_r) + r.coriolis_matrix(q, qd).dot(qd_r) + r.gravity(q)
+                - kd * m.diagonal() * s)

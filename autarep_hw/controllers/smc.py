@@ -27,13 +27,18 @@ class SlidingMode(Controller):
 
     def reset(self, q: np.ndarray) -> None:
         super().reset(q)
-        self.inv_phi = 1.0 / np.maximum(self.gains["phi"], 1e-12)   # [s/rad]
+        g = self.gains
+        self.inv_phi = 1.0 / np.maximum(g["phi"], 1e-12)           # [s/rad]
+        # accel = q̈_d + λė + Ie + ζS + k·sw, with S expanded: coefficients of ė, e and ∫e
+        self.c_e_dot = g["lambda"] + g["zeta"]
+        self.c_e = g["integral"] + g["zeta"] * g["lambda"]
+        self.c_int = g["zeta"] * g["integral"]
+        self.lam, self.i_gain, self.k = g["lambda"], g["integral"], g["k"]
 
     def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
-        g = self.gains
         e, e_dot = q_d - q, qd_d - qd
-        s = e_dot + g["lambda"] * e + g["integral"] * self.integral
+        s = e_dot + self.lam * e + self.i_gain * self.integral              # S [rad/s]
         mode = self.choices["switching"]
         if mode == "sign":
             switch = np.sign(s)
@@ -41,8 +46,9 @@ class SlidingMode(Controller):
             switch = np.minimum(np.maximum(s * self.inv_phi, -1.0), 1.0)
         else:
             switch = np.tanh(s * self.inv_phi)
-        accel = qdd_d + g["lambda"] * e_dot + g["integral"] * e + g["k"] * switch + g["zeta"] * s
+        accel = (qdd_d + self.c_e_dot * e_dot + self.c_e * e + self.c_int * self.integral
+                 + self.k * switch)
         r = self.robot
-        tau = r.mass_matrix(q) @ accel + r.nonlinear_effects(q, qd)
+        tau = r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)   # .dot: cheaper than @
         self.integrate(e, tau)
         return tau

@@ -4,8 +4,9 @@
 
 so the loop cancels it with τ = τ_ctrl − d̂. Pure: ``reset(q, qd)`` at the first period, then
 ``update(q, qd, tau_applied)`` every later period with the state of this period and the torque
-actually applied (after saturation) during the previous one. Gains act per joint with the same
-bandwidth, so observers compare fairly.
+actually applied (after saturation) during the previous one. The returned d̂ is a new array each
+period that the observer never mutates afterwards (callers must not mutate it either). Gains
+act per joint with the same bandwidth, so observers compare fairly.
 """
 
 from __future__ import annotations
@@ -52,10 +53,10 @@ class NoObserver(Observer):
     name = "none"
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.d_hat.copy()
+        return self.d_hat
 
     def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
-        return self.d_hat.copy()
+        return self.d_hat
 
 
 KINDS = ("none", "paper", "ndob", "momentum")

@@ -23,8 +23,9 @@ class MomentumObserver(Observer):
     PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
 
     def _beta(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Cᵀ(q, q̇)q̇ − g(q) [N·m] (Christoffel C: Pinocchio's computeCoriolisMatrix)."""
         r = self.robot
-        return r.coriolis_matrix(q, qd).T @ qd - r.gravity(q)
+        return qd.dot(r.coriolis_matrix(q, qd)) - r.gravity(q)        # q̇ᵀC = (Cᵀq̇)ᵀ
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         self.k_o = 2 * math.pi * self.params["bandwidth_hz"]
@@ -32,11 +33,11 @@ class MomentumObserver(Observer):
         self.integral = np.zeros(self.robot.nq)
         self.beta_prev = self._beta(q, qd)
         self.d_hat = np.zeros(self.robot.nq)
-        return self.d_hat.copy()
+        return self.d_hat
 
     def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
         self.integral += self.dt * (tau_applied + self.beta_prev + self.d_hat)
-        p = self.robot.mass_matrix(q) @ qd
-        self.d_hat = self.k_o * (p - self.p0 - self.integral)
+        p = self.robot.mass_matrix(q).dot(qd)
+        self.d_hat = self.k_o * (p - self.p0 - self.integral)     # a new array each period
         self.beta_prev = self._beta(q, qd)
-        return self.d_hat.copy()
+        return self.d_hat

@@ -8,8 +8,10 @@ positive), which gives every joint the same convergence rate ≈ 2π·bandwidth_
 
 Discrete step, implicit Euler (stable for any LΔt):
     z⁺ = (I + LΔt)⁻¹ [z + LΔt w],   w = C q̇ + g − τ − p
-which, multiplied through by M·X, is one linear solve with no inverse:
-    (M X + Δt I) z⁺ = M X z + Δt w.
+Since (I + LΔt) = (M + ΔtX⁻¹) M⁻¹, this is exactly
+    z⁺ = w + M (M + ΔtX⁻¹)⁻¹ (z − w),
+and M + ΔtX⁻¹ is the mass matrix of the same arm with armature increased by Δt·X⁻¹: one ABA on
+that augmented model (zero velocity, zero gravity) applies its inverse. No M⁻¹, no solve.
 Parameter: bandwidth_hz [Hz] (per joint).
 """
 
@@ -19,6 +21,7 @@ import math
 from typing import ClassVar
 
 import numpy as np
+import pinocchio as pin
 
 from autarep_hw.observers import Observer
 
@@ -30,6 +33,11 @@ class NonlinearObserver(Observer):
     def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         m_diag = np.diag(self.robot.mass_matrix(q))
         self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * m_diag   # X⁻¹ diagonal [N·m·s]
+        augmented = self.robot.pin_model.copy()
+        augmented.armature += self.dt * self.x_inv
+        augmented.gravity = pin.Motion.Zero()
+        self._augmented, self._augmented_data = augmented, augmented.createData()
+        self._zero = np.zeros(self.robot.nq)
         self.z = -self.x_inv * qd
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat.copy()
@@ -37,8 +45,8 @@ class NonlinearObserver(Observer):
     def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
         r = self.robot
         p = self.x_inv * qd
-        w = r.coriolis_matrix(q, qd) @ qd + r.gravity(q) - tau_applied - p
-        mx = r.mass_matrix(q) / self.x_inv        # M X (columns scaled by 1/X⁻¹)
-        self.z = np.linalg.solve(mx + self.dt * np.eye(r.nq), mx @ self.z + self.dt * w)
-        self.d_hat = self.z + p
-        return self.d_hat.copy()
+        w = r.nonlinear_effects(q, qd) - tau_applied - p
+        y = pin.aba(self._augmented, self._augmented_data, q, self._zero, self.z - w)
+        self.z = w + r.mass_matrix(q).dot(y)
+        self.d_hat = self.z + p                 # a new array each period
+        return self.d_hat

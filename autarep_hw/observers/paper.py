@@ -26,11 +26,11 @@ class PaperObserver(Observer):
         self.alpha = 1.0 - np.exp(-2 * math.pi * self.params["cutoff_hz"] * self.dt)
         self.qd_prev = np.array(qd, dtype=float)
         self.d_hat = np.zeros_like(self.qd_prev)
-        return self.d_hat.copy()
+        return self.d_hat
 
     def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
         qdd = (qd - self.qd_prev) / self.dt
         self.qd_prev = np.array(qd, dtype=float)
         raw = self.robot.inverse_dynamics(q, qd, qdd) - tau_applied
-        self.d_hat += self.alpha * (raw - self.d_hat)
-        return self.d_hat.copy()
+        self.d_hat = self.d_hat + self.alpha * (raw - self.d_hat)   # a new array each period
+        return self.d_hat

@@ -1,0 +1,269 @@
+"""``autarep bench``: performance figures, each beside its floor or its peer, measured in one run.
+
+Timings are medians of individually timed calls after a warm-up; ratios are formed from figures
+of the same run. See BENCHMARKS.md for what limits each figure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import time
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from autarep_hw.config import default_config
+from autarep_hw.controllers import KINDS as CONTROLLERS
+from autarep_hw.controllers import Controller, controller_class
+from autarep_hw.experiment import run_experiment
+from autarep_hw.model import built_in_path, load_robot
+from autarep_hw.observers import KINDS as OBSERVERS
+from autarep_hw.observers import Observer, observer_class
+
+
+def median_us(call: Callable[[], object], repeats: int, warmup: int = 200) -> float:
+    for _ in range(warmup):
+        call()
+    samples = []
+    clock = time.perf_counter_ns
+    for _ in range(repeats):
+        start = clock()
+        call()
+        samples.append(clock() - start)
+    return statistics.median(samples) / 1000.0
+
+
+def poses(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Realistic states to time on: (count, n) positions [rad] and velocities [rad/s]."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, (count, n)), rng.normal(0.0, 1.0, (count, n))
+
+
+def full_step(controller: Controller, observer: Observer, qs: np.ndarray,
+              qds: np.ndarray) -> Callable[[], np.ndarray]:
+    """One period's work of the pair on the next of the given states: observe, control,
+    compensate."""
+    zero = np.zeros(qs.shape[1])
+    observer.reset(qs[0], qds[0])
+    state = {"k": 0}
+
+    def step() -> np.ndarray:
+        k = state["k"] = (state["k"] + 1) % len(qs)
+        q, qd = qs[k], qds[k]
+        d_hat = observer.update(q, qd, zero)
+        return controller.torque(q, qd, zero, zero, zero) - d_hat
+
+    return step
+
+
+def control_steps(repeats: int) -> dict[str, float]:
+    """Median µs of one full step of each controller + observer."""
+    robot = load_robot("autarep")
+    qs, qds = poses(robot.nq, 64)
+    return {f"{c}+{o}": round(median_us(full_step(controller_class(c)(robot, 1e-3),
+                                                  observer_class(o)(robot, 1e-3), qs, qds),
+                                        repeats), 3)
+            for c in CONTROLLERS for o in OBSERVERS}
+
+
+def pinocchio_floor(repeats: int) -> float:
+    """crba + computeCoriolisMatrix + computeGeneralizedGravity, called alone."""
+    robot = load_robot("autarep")
+    model, data = robot.pin_model, robot.data
+    qs, qds = poses(robot.nq, 64)
+    state = {"k": 0}
+
+    def calls() -> None:
+        k = state["k"] = (state["k"] + 1) % 64
+        pin.crba(model, data, qs[k])
+        pin.computeCoriolisMatrix(model, data, qs[k], qds[k])
+        pin.computeGeneralizedGravity(model, data, qs[k])
+
+    return round(median_us(calls, repeats), 3)
+
+
+def toolbox_robot() -> Any:
+    """The built-in arm's DH file as a Robotics Toolbox DHRobot (armature as Jm with G = 1)."""
+    import roboticstoolbox as rtb
+
+    doc = tomllib.loads(built_in_path("autarep", ".toml").read_text())
+    links = []
+    for link in doc["link"]:
+        ixx, iyy, izz, ixy, iyz, ixz = link["inertia"]
+        links.append(rtb.RevoluteDH(
+            d=link["d"], a=link["a"], alpha=link["alpha"], offset=link.get("theta_offset", 0.0),
+            m=link["mass"], r=link["com"], I=[ixx, iyy, izz, ixy, iyz, ixz],
+            Jm=link.get("armature", 0.0), G=1.0, qlim=[link["lower"], link["upper"]]))
+    return rtb.DHRobot(links, name="autarep", gravity=doc.get("gravity", [0.0, 0.0, -9.81]))
+
+
+def peer_step(repeats: int) -> tuple[float | None, float | None]:
+    """The SMC law with the toolbox's inertia/coriolis/gravload; and the largest difference of
+    its M, C q̇, g from ours [SI] (a check that both compute the same arm)."""
+    try:
+        peer = toolbox_robot()
+    except ImportError:
+        return None, None
+    robot = load_robot("autarep")
+    smc = controller_class("smc")(robot, 1e-3)
+    g = smc.gains
+    qs, qds = poses(robot.nq, 16)
+    diff = 0.0
+    for q, qd in zip(qs, qds, strict=True):
+        diff = max(diff, float(np.abs(peer.inertia(q) - robot.mass_matrix(q)).max()),
+                   float(np.abs(peer.coriolis(q, qd) @ qd - robot.coriolis_matrix(q, qd) @ qd)
+                         .max()), float(np.abs(peer.gravload(q) - robot.gravity(q)).max()))
+    state = {"k": 0}
+    zero = np.zeros(robot.nq)
+
+    def step() -> np.ndarray:
+        k = state["k"] = (state["k"] + 1) % 16
+        q, qd = qs[k], qds[k]
+        e, e_dot = zero - q, zero - qd
+        s = e_dot + g["lambda"] * e
+        accel = g["lambda"] * e_dot + g["integral"] * e + g["k"] * np.clip(s / g["phi"], -1, 1) \
+            + g["zeta"] * s
+        return peer.inertia(q) @ accel + peer.coriolis(q, qd) @ qd + peer.gravload(q)
+
+    return round(median_us(step, max(repeats // 50, 20), warmup=5), 3), diff
+
+
+def sim_real_time_factor(runs: int) -> float:
+    config = default_config()
+    return float(statistics.median(run_experiment(config).summary["real_time_factor"]
+                                   for _ in range(runs)))
+
+
+def loop_jitter(duration_s: float) -> dict[str, float]:
+    summary = run_experiment(default_config().override(duration_s=duration_s, realtime=True,
+                                                       controller="pbc")).summary
+    return {"p50_us": summary["period_jitter_p50_us"], "p99_us": summary["period_jitter_p99_us"],
+            "max_us": summary["period_jitter_max_us"], "overruns": summary["overruns"],
+            "cycles": summary["cycles"]}
+
+
+def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
+    """Round trip Command → State over a pty to the real-time emulator, and the highest loop
+    rate with < 1 % overruns (a fresh emulator per rate: a disabled arm falls onto its stops)."""
+    from autarep_hw.backend import open_backend
+    from drivers import protocol as p
+    from sim_backend.emulate_cli import start_on_pty
+
+    child, port = start_on_pty()
+    try:
+        with open_backend(f"serial:{port}") as arm:
+            arm.enable()
+            zero = np.zeros(len(arm.joint_names))
+            times = []
+            for _ in range(round_trips):
+                start = time.perf_counter_ns()
+                arm.write(zero)
+                times.append((time.perf_counter_ns() - start) / 1000.0)
+            arm.disable()
+            times.sort()
+            rtt = {"p50_us": round(times[len(times) // 2], 1),
+                   "p99_us": round(times[int(len(times) * 0.99)], 1),
+                   "timeouts": arm.counters()["timeouts"]}
+    finally:
+        child.kill()
+        child.wait()
+    best, tried = 0.0, {}
+    for rate in rates:
+        config = default_config().override(duration_s=rate_run_s, rate_hz=rate,
+                                           controller="pbc")
+        child, port = start_on_pty()
+        try:
+            with open_backend(f"serial:{port}", rate_hz=rate) as arm:
+                s = run_experiment(config, arm).summary
+        finally:
+            child.kill()
+            child.wait()
+        share = s["overruns"] / max(s["cycles"], 1)
+        tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
+                                 "timeouts": s["counters"]["timeouts"]}
+        if s["stop_reason"] == "completed" and share < 0.01:
+            best = max(best, rate)
+    frame_bytes = len(p.encode(p.Command(1, (0,) * 5))) + len(p.encode(
+        p.State(1, 0, (0,) * 5, 0, 0)))
+    return {"round_trip": rtt, "max_rate_hz": best, "rates": tried,
+            "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
+
+
+def machine() -> dict[str, Any]:
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
+            "numpy": np.__version__, "pinocchio": pin.__version__,
+            "platform": platform.platform()}
+
+
+def run(quick: bool) -> dict[str, Any]:
+    repeats = 2000 if quick else 20000
+    steps = control_steps(repeats)
+    floor = pinocchio_floor(repeats)
+    peer, peer_diff = peer_step(repeats)
+    slowest = max(steps.values())
+    result: dict[str, Any] = {
+        "control_step_us": steps,
+        "pinocchio_floor_us": floor,
+        "peer_step_us": {"roboticstoolbox": peer},
+        "slowest_step_over_floor": round(slowest / floor, 2),
+        "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
+                                                                  1),
+        "peer_model_max_difference": peer_diff,
+        "sim_real_time_factor": sim_real_time_factor(1 if quick else 3),
+    }
+    jitter = loop_jitter(1.0 if quick else 3.0)
+    result["loop_jitter_p99_us"] = jitter["p99_us"]
+    result["loop_jitter"] = jitter
+    hil_result = hil(500 if quick else 5000, [1000.0] if quick else
+                     [1000.0, 1500.0, 2000.0, 3000.0], 0.5 if quick else 2.0)
+    result["hil_round_trip_p99_us"] = hil_result["round_trip"]["p99_us"]
+    result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
+    result["hil"] = hil_result
+    result["machine"] = machine()
+    result["quick"] = quick
+    return result
+
+
+def report(result: dict[str, Any]) -> str:
+    steps = result["control_step_us"]
+    lines = ["control step (observe + control + compensate), median µs:"]
+    lines += [f"  {name:<16} {us:8.2f}" for name, us in steps.items()]
+    peer = result["peer_step_us"]["roboticstoolbox"]
+    lines += [f"Pinocchio floor (crba + Coriolis + gravity): {result['pinocchio_floor_us']:.2f} µs"
+              f" → slowest step {result['slowest_step_over_floor']}× the floor",
+              "Robotics Toolbox SMC step: " + ("not installed (pip install '.[bench]')"
+                                               if peer is None else
+                                               f"{peer:.1f} µs → "
+                                               f"{result['peer_over_smc_momentum']}× slower"),
+              f"simulation: {result['sim_real_time_factor']:.1f}× real time (6 s at 1 kHz)",
+              f"real-time loop at 1 kHz: jitter p99 {result['loop_jitter_p99_us']:.0f} µs, "
+              f"{result['loop_jitter']['overruns']} overruns in "
+              f"{result['loop_jitter']['cycles']} periods",
+              f"HIL over a pty: round trip p99 {result['hil_round_trip_p99_us']:.0f} µs, "
+              f"max rate with < 1 % overruns {result['hil_max_rate_hz']:.0f} Hz, "
+              f"{result['hil']['bytes_per_cycle']} bytes per cycle"]
+    return "\n".join(lines)
+
+
+def main(quick: bool, json_path: Path | None) -> int:
+    result = run(quick)
+    print(report(result))
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(result, indent=2) + "\n")
+    return 0 if all(math.isfinite(v) for v in result["control_step_us"].values()) else 1
