@@ -136,6 +136,33 @@ def peer_step(repeats: int) -> tuple[float | None, float | None]:
     return round(median_us(step, max(repeats // 50, 20), warmup=5), 3), diff
 
 
+def plant_period(repeats: int) -> dict[str, float]:
+    """Plant time of one 1 kHz period on the default scenario's arm (friction, two disturbance
+    entries, quantised encoders), held by gravity compensation so it stays off its stops:
+    the plant step alone, and the whole ``write`` (step + encoder + velocity estimate)."""
+    from autarep_hw.backend import open_backend
+
+    config = default_config()
+    arm = open_backend("sim", **config.sim_options())
+    arm.enable()
+    hold = config.robot.gravity(arm.plant.q)
+    plant = arm.plant
+    start = (plant.q.copy(), plant.v.copy(), plant.t)
+
+    def step() -> None:
+        plant.q, plant.v, plant.t = start
+        plant.step(hold, 1e-3)
+
+    def write() -> None:
+        plant.q, plant.v, plant.t = start
+        arm.write(hold)
+
+    result = {"step_us": round(median_us(step, repeats), 3),
+              "write_us": round(median_us(write, repeats), 3)}
+    arm.close()
+    return result
+
+
 def sim_real_time_factor(runs: int) -> float:
     config = default_config()
     return float(statistics.median(run_experiment(config).summary["real_time_factor"]
@@ -225,6 +252,7 @@ def run(quick: bool) -> dict[str, Any]:
                                                                   1),
         "peer_model_max_difference": peer_diff,
         "sim_real_time_factor": sim_real_time_factor(1 if quick else 3),
+        "plant_period_us": plant_period(repeats),
     }
     jitter = loop_jitter(1.0 if quick else 3.0)
     result["loop_jitter_p99_us"] = jitter["p99_us"]
@@ -250,7 +278,9 @@ def report(result: dict[str, Any]) -> str:
                                                if peer is None else
                                                f"{peer:.1f} µs → "
                                                f"{result['peer_over_smc_momentum']}× slower"),
-              f"simulation: {result['sim_real_time_factor']:.1f}× real time (6 s at 1 kHz)",
+              f"simulation: {result['sim_real_time_factor']:.1f}× real time (6 s at 1 kHz); "
+              f"plant step {result['plant_period_us']['step_us']:.1f} µs, whole write "
+              f"{result['plant_period_us']['write_us']:.1f} µs per period",
               f"real-time loop at 1 kHz: jitter p99 {result['loop_jitter_p99_us']:.0f} µs, "
               f"{result['loop_jitter']['overruns']} overruns in "
               f"{result['loop_jitter']['cycles']} periods",

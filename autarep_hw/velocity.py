@@ -27,7 +27,7 @@ class VelocityEstimator:
     def reset(self, q: np.ndarray) -> None:
         """Start from rest at position q (the first sample carries no velocity)."""
         self._q_prev = np.array(q, dtype=float)
-        self._v[:] = 0.0
+        self._v = np.zeros_like(self._q_prev)
 
     def update(self, q: np.ndarray, dt: float | None = None) -> np.ndarray:
         """Feed a new position sample taken dt [s] after the previous one (default: the nominal
@@ -42,7 +42,6 @@ class VelocityEstimator:
             return self._v.copy()
         else:
             alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
-        raw = (q - self._q_prev) / dt
-        self._v += alpha * (raw - self._v)
-        self._q_prev[:] = q
-        return self._v.copy()
+        self._v = self._v + alpha * ((q - self._q_prev) * (1.0 / dt) - self._v)
+        self._q_prev = np.array(q, dtype=float)
+        return self._v                  # a new array each sample, never mutated afterwards

@@ -126,6 +126,8 @@ class ArmPlant:
         self._stop_c = 2 * STOP_DAMPING_RATIO * m_diag * omega   # N·m·s/rad
         self._model, self._data = self.true.pin_model, self.true.data
         self._lower, self._upper = self.true.lower, self.true.upper
+        self._mid = 0.5 * (self._lower + self._upper)
+        self._inner = 0.5 * (self._upper - self._lower) - 0.01
         self._inv_smoothing = 1.0 / FRICTION_SMOOTHING_RAD_S
         self._neg_coulomb, self._neg_viscous = -params.coulomb_nm, -params.viscous_nm_s
         cpr = params.encoder_counts_per_rev.astype(float)
@@ -155,10 +157,10 @@ class ArmPlant:
         tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances else tau_sat
         q, v = self.q, self.v
-        # can any joint reach a stop within this period? (|v|·dt plus slack for the acceleration)
-        margin = np.minimum(q - self._lower, self._upper - q)
-        margin -= np.abs(v) * dt
-        self._near_stop = float(margin.min()) < 0.01
+        # can any joint reach a stop within this period? (distance from mid-range beyond the
+        # half-range less 0.01 rad of slack, with every joint moving at the fastest one's speed)
+        self._near_stop = float((np.abs(q - self._mid) - self._inner).max()) \
+            > -float(np.abs(v).max()) * dt
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat

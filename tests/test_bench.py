@@ -12,6 +12,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert main(["bench", "--quick", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
     for key in ("control_step_us", "pinocchio_floor_us", "peer_step_us", "sim_real_time_factor",
+                "plant_period_us",
                 "loop_jitter_p99_us", "hil_round_trip_p99_us", "hil_max_rate_hz", "machine"):
         assert key in result
     assert len(result["control_step_us"]) == 16 and "smc+momentum" in result["control_step_us"]
