@@ -140,10 +140,10 @@ def plant_period(repeats: int) -> dict[str, float]:
     """Plant time of one 1 kHz period on the default scenario's arm (friction, two disturbance
     entries, quantised encoders), held by gravity compensation so it stays off its stops:
     the plant step alone, and the whole ``write`` (step + encoder + velocity estimate)."""
-    from autarep_hw.backend import open_backend
+    from sim_backend.backend import SimBackend
 
     config = default_config()
-    arm = open_backend("sim", **config.sim_options())
+    arm = SimBackend(**config.sim_options())
     arm.enable()
     hold = config.robot.gravity(arm.plant.q)
     plant = arm.plant
