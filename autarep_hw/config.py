@@ -9,7 +9,6 @@ Unknown keys, wrong types, NaN and negative gains are errors that name the file 
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -142,12 +141,7 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment file; errors name the file and the key (ConfigError)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc}") from exc
+    doc = schema.read_toml(path, "config file")
     robot_model = doc.get("robot", {}).get("model") if isinstance(doc.get("robot"), dict) else None
     if isinstance(robot_model, str) and robot_model.endswith((".toml", ".urdf")):
         model_path = Path(robot_model)

@@ -16,7 +16,6 @@ holding α_{i−1}, a_{i−1}; joint i turns about zᵢ.  θᵢ = qᵢ + theta_o
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from autarep_hw.errors import RobotFileError
+from autarep_hw.schema import read_toml
 
 _REQUIRED_LINK_KEYS = ("name", "a", "alpha", "d", "mass", "com", "inertia", "lower", "upper",
                        "torque_limit")
@@ -81,12 +81,7 @@ def _translation(x: float, y: float, z: float) -> pin.SE3:
 
 def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
     """Read a DH TOML file and build the Pinocchio model (revolute RZ joints) and drive facts."""
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise RobotFileError(f"{path}: robot file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise RobotFileError(f"{path}: cannot read robot file: {exc}") from exc
+    doc = read_toml(path, "robot file", RobotFileError)
     unknown = set(doc) - _TOP_KEYS
     if unknown:
         raise RobotFileError(f"{path}: unknown key '{sorted(unknown)[0]}'")

@@ -7,12 +7,24 @@ Every helper raises ``ConfigError`` whose message starts with ``where`` (for exa
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from autarep_hw.errors import ConfigError
+
+
+def read_toml(path: Path, what: str, error: type[ConfigError] = ConfigError) -> dict[str, Any]:
+    """Parse a TOML file; a missing or malformed file raises ``error`` naming the file."""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise error(f"{path}: cannot read {what}: {exc}") from exc
 
 
 def check_keys(table: Mapping[str, Any], allowed: Iterable[str], where: str) -> None:

@@ -52,6 +52,20 @@ class Message:
         return cls(*struct.unpack("<" + cls.FORMAT, body))
 
 
+def unpack_counted(body: bytes, head: str, count_at: int, item: str, tail: str
+                   ) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
+    """Split a body laid out as ``head`` fields (the count n is head field ``count_at``), then n
+    ``item`` fields, then ``tail`` fields. Raises struct.error unless the length is exact."""
+    head_size = struct.calcsize("<" + head)
+    head_values = struct.unpack_from("<" + head, body)
+    n = head_values[count_at]
+    layout = f"<{n}{item}{tail}"
+    if n > MAX_JOINTS or len(body) != head_size + struct.calcsize(layout):
+        raise struct.error("length does not match the count")
+    values = struct.unpack_from(layout, body, head_size)
+    return head_values, values[:n], values[n:]
+
+
 @dataclass(frozen=True)
 class Hello(Message):
     """Host → device, first message: the host's protocol version."""
@@ -104,11 +118,8 @@ class Command(Message):
 
     @classmethod
     def unpack_body(cls, body: bytes) -> Command:
-        seq, n = struct.unpack_from("<HB", body)
-        if n > MAX_JOINTS or len(body) != 5 + 2 * n:
-            raise struct.error("length does not match joint count")
-        values = struct.unpack_from(f"<{n}hH", body, 3)
-        return cls(seq, tuple(values[:n]), values[n])
+        (seq, _), torque, (gripper,) = unpack_counted(body, "HB", 1, "h", "H")
+        return cls(seq, torque, gripper)
 
 
 @dataclass(frozen=True)
@@ -135,10 +146,8 @@ class Identity(Message):
 
     @classmethod
     def unpack_body(cls, body: bytes) -> Identity:
-        version, n, caps, rate, firmware = struct.unpack_from("<HBBHI", body)
-        if n > MAX_JOINTS or len(body) != 10 + 4 * n:
-            raise struct.error("length does not match joint count")
-        return cls(version, caps, rate, firmware, struct.unpack_from(f"<{n}I", body, 10))
+        (version, _, caps, rate, firmware), counts, _ = unpack_counted(body, "HBBHI", 1, "I", "")
+        return cls(version, caps, rate, firmware, counts)
 
 
 @dataclass(frozen=True)
@@ -175,11 +184,9 @@ class State(Message):
 
     @classmethod
     def unpack_body(cls, body: bytes) -> State:
-        seq, time_us, n = struct.unpack_from("<HIB", body)
-        if n > MAX_JOINTS or len(body) != 11 + 4 * n:
-            raise struct.error("length does not match joint count")
-        values = struct.unpack_from(f"<{n}iHH", body, 7)
-        return cls(seq, time_us, tuple(values[:n]), values[n], values[n + 1])
+        (seq, time_us, _), counts, (status, rx_errors) = unpack_counted(body, "HIB", 2, "i",
+                                                                        "HH")
+        return cls(seq, time_us, counts, status, rx_errors)
 
 
 @dataclass(frozen=True)
