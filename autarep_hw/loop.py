@@ -17,13 +17,43 @@ import numpy as np
 
 from autarep_hw.backend import Backend, JointState
 from autarep_hw.controllers import Controller
-from autarep_hw.errors import BackendError, DeviceFaultError, LinkLostError
+from autarep_hw.errors import BackendError, BackendTimeoutError, LinkLostError
 from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop
 from autarep_hw.trajectory import Trajectory
 
 SPIN_S = 0.0004
+
+
+class WallClockPacer:
+    """Starts each period on the wall clock: sleep until ``SPIN_S`` before the deadline, then
+    spin. A period that starts more than a whole period late is an overrun: counted, and the
+    schedule restarts from now. Measured periods [µs] are kept for the jitter figures."""
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self.deadline = time.perf_counter()
+        self.last_start: float | None = None
+        self.overruns = 0
+        self.period_us: list[float] = []
+
+    def wait(self) -> None:
+        now = time.perf_counter()
+        if now - self.deadline > self.dt:
+            self.overruns += 1
+            self.deadline = now
+        else:
+            remaining = self.deadline - now
+            if remaining > SPIN_S:
+                time.sleep(remaining - SPIN_S)
+            while time.perf_counter() < self.deadline:
+                pass
+            now = time.perf_counter()
+        if self.last_start is not None:
+            self.period_us.append((now - self.last_start) * 1e6)
+        self.last_start = now
+        self.deadline += self.dt
 
 
 @dataclass
@@ -62,33 +92,17 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
     """Run ``cycles`` periods; returns how it ended. The backend is disabled on every exit."""
     dt = 1.0 / rate_hz
     result = LoopResult()
-    n = len(backend.joint_names)
-    tau_prev = np.zeros(n)
+    tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
-    deadline = wall_start
-    last_start = None
+    pacer = WallClockPacer(dt) if realtime else None
     try:
         backend.enable()
         state = first_state
         controller.reset(state.q)
         d_hat = observer.reset(state.q, state.qd)
         for k in range(cycles):
-            if realtime:
-                now = time.perf_counter()
-                if now - deadline > dt:
-                    result.overruns += 1
-                    deadline = now
-                else:
-                    remaining = deadline - now
-                    if remaining > SPIN_S:
-                        time.sleep(remaining - SPIN_S)
-                    while time.perf_counter() < deadline:
-                        pass
-                    now = time.perf_counter()
-                if last_start is not None:
-                    result.period_us.append((now - last_start) * 1e6)
-                last_start = now
-                deadline += dt
+            if pacer is not None:
+                pacer.wait()
             t = k * dt
             if k > 0:
                 state = backend.read()
@@ -107,16 +121,16 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
                 on_period(Snapshot(k, t, state, q_d, tau, d_hat))
     except SafetyStop as stop:
         result.stop_reason, result.message = stop.reason, str(stop)
-    except LinkLostError as exc:
+    except (LinkLostError, BackendTimeoutError) as exc:
         result.stop_reason, result.message = "link_lost", str(exc)
-    except DeviceFaultError as exc:
-        result.stop_reason, result.message = "device_fault", str(exc)
-    except BackendError as exc:
-        result.stop_reason, result.message = "link_lost", f"{type(exc).__name__}: {exc}"
+    except BackendError as exc:            # a device fault, or the device refused the command
+        result.stop_reason, result.message = "device_fault", f"{type(exc).__name__}: {exc}"
     except KeyboardInterrupt:
         result.stop_reason, result.message = "interrupted", "interrupted by the user"
     finally:
         result.wall_s = time.perf_counter() - wall_start
+        if pacer is not None:
+            result.overruns, result.period_us = pacer.overruns, pacer.period_us
         try:
             if not backend.closed:
                 backend.disable()

@@ -114,3 +114,22 @@ def test_examples_all_load() -> None:
     for path in files:
         load_config(path)
     assert default_config().source.endswith("default.toml")
+
+
+def test_ctrl_c_is_a_safe_stop_with_summary(tmp_path: Path) -> None:
+    import signal
+    import time
+    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "sim", "--realtime",
+                              "--duration", "20", "--out", str(tmp_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "log.csv"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 10_000):
+        time.sleep(0.05)                                  # running, rows reaching the disk
+    child.send_signal(signal.SIGINT)
+    child.communicate(timeout=30)
+    assert child.returncode == 130
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_reason"] == "interrupted"
+    assert 0 < summary["cycles"] < 20_000
+    assert len(log.read_text().splitlines()) == 1 + summary["cycles"]
