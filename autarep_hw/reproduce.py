@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from autarep_hw import metrics
-from autarep_hw.config import default_config
+from autarep_hw.config import ExperimentConfig, default_config
 from autarep_hw.jobs import Job, JobResult, run_jobs
 
 EXAMPLES = Path(__file__).parent / "examples"
@@ -54,9 +54,9 @@ def figure_jobs() -> list[Job]:
     return jobs
 
 
-def row(result: JobResult) -> dict[str, Any]:
+def row(result: JobResult, config: ExperimentConfig) -> dict[str, Any]:
+    """One line of the table: the paper's metric and the columns the paper lacks."""
     s, c = result.summary, result.columns
-    config = default_config()
     amplitude = config.trajectory.reference_amplitude(config.duration_s)
     obs = s["observer_rms_error_nm"]
     return {
@@ -73,8 +73,7 @@ def row(result: JobResult) -> dict[str, Any]:
     }
 
 
-def scenario(rows: list[JobResult]) -> dict[str, Any]:
-    config = default_config()
+def scenario(rows: list[JobResult], config: ExperimentConfig) -> dict[str, Any]:
     doc = config.doc
     return {
         "description": "built-in AUTAREP model; plant mass scale 1.10, nominal friction and "
@@ -94,7 +93,8 @@ def scenario(rows: list[JobResult]) -> dict[str, Any]:
 
 
 def table(results: list[JobResult]) -> dict[str, Any]:
-    rows = [row(r) for r in results]
+    config = default_config()
+    rows = [row(r, config) for r in results]
     out: dict[str, Any] = {}
     for controller in ("smc", "pbc"):
         mine = {r["observer"]: r["max_error_pct"] for r in rows if r["controller"] == controller}
@@ -104,7 +104,7 @@ def table(results: list[JobResult]) -> dict[str, Any]:
                            **{f"with_{o}": mine[o] for o in OBSERVERS[1:]}}
     out["rows"] = rows
     out["paper"] = PAPER
-    out["scenario"] = scenario(results)
+    out["scenario"] = scenario(results, config)
     return out
 
 

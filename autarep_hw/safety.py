@@ -59,7 +59,7 @@ class Safety:
             soft_lower=robot.lower + margin,
             soft_upper=robot.upper - margin,
             margin_rad=margin,
-            velocity_limit=schema.per_joint(table.get("velocity_limit_rad_s", 12.0),
+            velocity_limit=schema.per_joint(table.get("velocity_limit_rad_s", 20.0),
                                             "velocity_limit_rad_s", where, n, positive=True),
             torque_limit=frac * robot.torque_limit,
             tracking_error_limit=schema.per_joint(table.get("tracking_error_limit_rad", 1.0),

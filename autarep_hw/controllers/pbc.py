@@ -20,7 +20,7 @@ from autarep_hw.controllers import Controller
 
 class PassivityBased(Controller):
     name = "pbc"
-    GAINS: ClassVar[dict[str, float]] = {"lambda": 20.0, "kd": 60.0}
+    GAINS: ClassVar[dict[str, float]] = {"lambda": 30.0, "kd": 100.0}
 
     def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
