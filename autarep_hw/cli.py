@@ -118,7 +118,8 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     base = load_config(args.config) if args.config else default_config()
-    print(f"scenario: {base.source} ({base.duration_s:g} s at {base.rate_hz:g} Hz, "
+    name = base.source if args.config else "built-in examples/default.toml"
+    print(f"scenario: {name} ({base.duration_s:g} s at {base.rate_hz:g} Hz, "
           f"{len(base.doc.get('disturbance', []))} disturbance entries)")
     print(f"{'controller':<11}{'observer':<10}{'max error %':>12}{'obs. RMS N·m':>14}  stop")
     code = 0

@@ -73,6 +73,15 @@ class SimBackend(Backend):
     def _close(self) -> None:
         pass
 
+    def true_state(self) -> JointState:
+        """The plant's true state (no encoder, no estimator): q [rad], qd [rad/s], t [s]."""
+        return JointState(self.plant.t, self.plant.q.copy(), self.plant.v.copy(),
+                          Status(enabled=self._enabled))
+
+    def energy(self) -> float:
+        """The true arm's mechanical energy T + U [J] (for conservation checks)."""
+        return self.plant.energy()
+
     def true_disturbance(self) -> np.ndarray:
         """d_true [N·m] of the period just applied (see sim_backend.plant)."""
         return self.plant.d_true.copy()

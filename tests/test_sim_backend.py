@@ -22,12 +22,13 @@ def test_energy_is_conserved_without_friction_or_torque() -> None:
     with open_backend("sim", robot=str(DATA / "zero_gravity.toml"), plant=IDEAL) as arm:
         arm.enable()
         run(arm, np.array([0.2, -0.3, 0.2]), 20)       # set it moving, then let go
-        plant = arm.plant
-        e0 = plant.energy()
+        e0 = arm.energy()
         assert e0 > 1e-4
         run(arm, np.zeros(3), 5000)                     # 5 s at 1 kHz
-        assert abs(plant.energy() - e0) / e0 < 1e-3
-        assert np.all(plant.q > plant.true.lower) and np.all(plant.q < plant.true.upper)
+        assert abs(arm.energy() - e0) / e0 < 1e-3
+        q = arm.true_state().q
+        assert np.all(q > arm.plant.true.lower) and np.all(q < arm.plant.true.upper)
+        assert np.abs(arm.true_state().qd).max() > 0.01     # still moving
 
 
 def test_energy_is_conserved_while_falling_under_gravity() -> None:
