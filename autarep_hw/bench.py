@@ -90,6 +90,42 @@ def pinocchio_floor(repeats: int) -> float:
     return round(median_us(calls, repeats), 3)
 
 
+# The Pinocchio calls each law and observer makes per period (see their modules).
+PIN_CALLS = {
+    "smc": ("crba", "nle"), "pbc": ("crba", "coriolis", "gravity"), "ctc": ("crba", "nle"),
+    "pid": ("gravity",), "none": (), "paper": ("rnea",), "ndob": ("nle", "crba", "aba"),
+    "momentum": ("crba", "coriolis", "gravity"),
+}
+
+
+def own_calls(repeats: int) -> dict[str, float]:
+    """Median µs of exactly the Pinocchio calls each controller+observer pair makes, alone."""
+    robot = load_robot("autarep")
+    model, data = robot.pin_model, robot.data
+    qs, qds = poses(robot.nq, 64)
+    calls: dict[str, Callable[[np.ndarray, np.ndarray], object]] = {
+        "crba": lambda q, v: pin.crba(model, data, q),
+        "nle": lambda q, v: pin.nonLinearEffects(model, data, q, v),
+        "coriolis": lambda q, v: pin.computeCoriolisMatrix(model, data, q, v),
+        "gravity": lambda q, v: pin.computeGeneralizedGravity(model, data, q),
+        "rnea": lambda q, v: pin.rnea(model, data, q, v, v),
+        "aba": lambda q, v: pin.aba(model, data, q, v, v),
+    }
+    out = {}
+    for c in CONTROLLERS:
+        for o in OBSERVERS:
+            names = PIN_CALLS[c] + PIN_CALLS[o]
+            state = {"k": 0}
+
+            def run(names: tuple[str, ...] = names, state: dict[str, int] = state) -> None:
+                k = state["k"] = (state["k"] + 1) % 64
+                for name in names:
+                    calls[name](qs[k], qds[k])
+
+            out[f"{c}+{o}"] = round(median_us(run, repeats), 3)
+    return out
+
+
 def toolbox_robot() -> Any:
     """The built-in arm's DH file as a Robotics Toolbox DHRobot (armature as Jm with G = 1)."""
     import roboticstoolbox as rtb
@@ -241,6 +277,7 @@ def run(quick: bool) -> dict[str, Any]:
     repeats = 2000 if quick else 20000
     steps = control_steps(repeats)
     floor = pinocchio_floor(repeats)
+    own = own_calls(repeats)
     peer, peer_diff = peer_step(repeats)
     slowest = max(steps.values())
     result: dict[str, Any] = {
@@ -248,6 +285,8 @@ def run(quick: bool) -> dict[str, Any]:
         "pinocchio_floor_us": floor,
         "peer_step_us": {"roboticstoolbox": peer},
         "slowest_step_over_floor": round(slowest / floor, 2),
+        "own_pinocchio_calls_us": own,
+        "step_over_own_calls": {k: round(v / own[k], 2) for k, v in steps.items() if own[k] > 0},
         "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
                                                                   1),
         "peer_model_max_difference": peer_diff,
@@ -274,6 +313,9 @@ def report(result: dict[str, Any]) -> str:
     peer = result["peer_step_us"]["roboticstoolbox"]
     lines += [f"Pinocchio floor (crba + Coriolis + gravity): {result['pinocchio_floor_us']:.2f} µs"
               f" → slowest step {result['slowest_step_over_floor']}× the floor",
+              "step / its own Pinocchio calls: worst "
+              f"{max(result['step_over_own_calls'].values())}× "
+              f"({max(result['step_over_own_calls'], key=result['step_over_own_calls'].get)})",
               "Robotics Toolbox SMC step: " + ("not installed (pip install '.[bench]')"
                                                if peer is None else
                                                f"{peer:.1f} µs → "
