@@ -74,6 +74,7 @@ messages = st.one_of(
 )
 
 
+@settings(deadline=None)      # correctness, not speed: no per-example deadline on a busy machine
 @given(st.lists(messages, min_size=1, max_size=8), st.integers(1, 64))
 def test_round_trip_in_any_chunking(batch, chunk) -> None:
     stream = b"".join(p.encode(m) for m in batch)
@@ -85,7 +86,7 @@ def test_round_trip_in_any_chunking(batch, chunk) -> None:
     assert decoder.stats.crc_errors == decoder.stats.framing_errors == 0
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=2000))
 def test_random_bytes_never_raise(data) -> None:
     decoder = p.Decoder()
@@ -94,7 +95,7 @@ def test_random_bytes_never_raise(data) -> None:
     assert len(decoder._buffer) <= p.MAX_FRAME
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(messages, st.data())
 def test_bit_flips_and_truncation_never_yield_a_corrupted_message(message, data) -> None:
     frame = bytearray(p.encode(message))
