@@ -133,3 +133,16 @@ def test_ctrl_c_is_a_safe_stop_with_summary(tmp_path: Path) -> None:
     assert summary["stop_reason"] == "interrupted"
     assert 0 < summary["cycles"] < 20_000
     assert len(log.read_text().splitlines()) == 1 + summary["cycles"]
+
+
+def test_bad_robot_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    robot = tmp_path / "arm.toml"
+    good = (Path(__file__).parent / "data" / "planar2.toml").read_text()
+    robot.write_text(good.replace("mass = 1.5", "mass = -1.5"))
+    for args in (["model", str(robot)],
+                 ["sim", "--config", str(tmp_path / "exp.toml")]):
+        (tmp_path / "exp.toml").write_text(f'[robot]\nmodel = "{robot}"\n')
+        out = autarep(*args)
+        lines = out.stderr.strip().splitlines()
+        assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr
+        assert str(robot) in lines[0] and "link 'j2': mass must be positive" in lines[0]

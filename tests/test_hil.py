@@ -181,3 +181,19 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
     finally:
         child.kill()
         child.wait()
+
+
+def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
+    with emulator("--lockstep", "--drop-rate", "0.02") as (_, port), \
+            open_backend(f"serial:{port}") as arm:
+        summary = run_experiment(default_config().override(duration_s=2.0), arm).summary
+    assert summary["stop_reason"] == "completed"
+    assert 10 <= summary["counters"]["timeouts"] <= 120       # ≈ 2 % of 2000 Commands
+    with emulator("--lockstep", "--delay-ms", "3") as (_, port), \
+            open_backend(f"serial:{port}") as arm:
+        arm.enable()
+        start = time.perf_counter()
+        for _ in range(20):
+            arm.write(np.zeros(5))
+        per_cycle = (time.perf_counter() - start) / 20
+        assert per_cycle >= 0.003 and arm.counters()["timeouts"] == 0
