@@ -28,6 +28,7 @@ from sim_backend.plant import PlantParams
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
 LOOP_KEYS = ("rate_hz", "duration_s", "realtime")
+DEFAULT_TYPES = {"controller": "smc", "observer": "momentum"}
 
 
 @dataclass(frozen=True)
@@ -114,11 +115,10 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
     duration = schema.number(loop.get("duration_s", 6.0), "duration_s", f"{source}: [loop]",
                              positive=True)
     realtime = schema.boolean(loop.get("realtime", False), "realtime", f"{source}: [loop]")
-    kinds = {}
-    for table, options in (("controller", CONTROLLER_KINDS), ("observer", OBSERVER_KINDS)):
-        kinds[table] = schema.choice(doc.get(table, {}).get("type", options[0] if table ==
-                                                            "controller" else "momentum"),
-                                     "type", f"{source}: [{table}]", options)
+    kinds = {table: schema.choice(doc.get(table, {}).get("type", DEFAULT_TYPES[table]), "type",
+                                  f"{source}: [{table}]", options)
+             for table, options in (("controller", CONTROLLER_KINDS),
+                                    ("observer", OBSERVER_KINDS))}
     disturbances = doc.get("disturbance", [])
     if not isinstance(disturbances, list):
         raise ConfigError(f"{source}: [[disturbance]] must be an array of tables")
@@ -133,8 +133,13 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
                                             f"{source}: [trajectory]"),
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
     )
-    cfg.make_controller()
-    cfg.make_observer()
+    # every gain table is checked now, also those of types only a command-line option selects
+    for kind in CONTROLLER_KINDS:
+        if kind == cfg.controller_type or kind in doc.get("controller", {}):
+            replace(cfg, controller_type=kind).make_controller()
+    for kind in OBSERVER_KINDS:
+        if kind == cfg.observer_type or kind in doc.get("observer", {}):
+            replace(cfg, observer_type=kind).make_observer()
     return cfg
 
 

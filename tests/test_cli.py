@@ -146,3 +146,15 @@ def test_bad_robot_file_is_one_line_exit_2(tmp_path: Path) -> None:
         lines = out.stderr.strip().splitlines()
         assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr
         assert str(robot) in lines[0] and "link 'j2': mass must be positive" in lines[0]
+
+
+def test_gain_tables_of_other_types_are_checked_at_load(tmp_path: Path) -> None:
+    from autarep_hw import load_config
+    from autarep_hw.errors import ConfigError
+    path = tmp_path / "exp.toml"
+    path.write_text('[controller]\ntype = "smc"\n[controller.pbc]\nkd = 90.0\nkdd = 1.0\n')
+    with pytest.raises(ConfigError, match=r"\[controller\]: unknown key 'kdd'"):
+        load_config(path)
+    path.write_text('[controller]\ntype = "smc"\n[controller.pbc]\nkd = 90.0\n')
+    cfg = load_config(path).override(controller="pbc")
+    assert cfg.make_controller().describe()["kd"] == [90.0] * 5
