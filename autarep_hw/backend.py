@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw.errors import BackendStateError, ConfigError, LimitError
+from autarep_hw.errors import BackendError, BackendStateError, ConfigError, LimitError
 
 
 @dataclass(frozen=True)
@@ -104,14 +104,17 @@ class Backend(ABC):
         self._set_gripper(float(opening))
 
     def close(self) -> None:
-        """Disable outputs and release the transport. Idempotent."""
+        """Disable outputs and release the transport. Idempotent; never raises a BackendError
+        (a device that cannot be told to disable any more is left to its own watchdog)."""
         if self._closed:
             return
         try:
             if self._enabled:
                 self._disable()
-                self._enabled = False
+        except BackendError:
+            pass
         finally:
+            self._enabled = False
             self._closed = True
             self._close()
 

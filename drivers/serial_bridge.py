@@ -20,7 +20,7 @@ import serial
 
 from autarep_hw import schema
 from autarep_hw.backend import Backend, JointState, Status
-from autarep_hw.errors import BackendTimeoutError, ConfigError, DeviceFaultError, LinkLostError
+from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
 from drivers import protocol as p
@@ -200,13 +200,6 @@ class SerialBridgeBackend(Backend):
 
     def _close(self) -> None:
         self.port.close()
-
-    def close(self) -> None:
-        try:
-            super().close()
-        except (LinkLostError, BackendTimeoutError):
-            self._closed = True
-            self.port.close()
 
     def __repr__(self) -> str:
         return f"SerialBridgeBackend({self.url!r})"

@@ -17,8 +17,7 @@ from autarep_hw import schema
 from autarep_hw.backend import Backend, JointState, Status
 from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
-from sim_backend.disturbance import Disturbance
-from sim_backend.plant import ArmPlant, PlantParams
+from sim_backend.plant import build_plant
 
 
 class SimBackend(Backend):
@@ -35,13 +34,8 @@ class SimBackend(Backend):
                                      "address (use options)")
         rate_hz = schema.number(rate_hz, "rate_hz", "sim backend", positive=True)
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
-        params = PlantParams.from_dict(plant or {}, model, "sim backend: plant")
-        if not isinstance(disturbance or [], list):
-            raise schema.ConfigError("sim backend: option 'disturbance' must be a list of tables")
-        entries = [Disturbance.from_dict(d, model.nq, f"sim backend: disturbance[{i}]")
-                   for i, d in enumerate(disturbance or [])]
         super().__init__("sim", model.joint_names, model.torque_limit, rate_hz)
-        self.plant = ArmPlant(model, params, entries)
+        self.plant = build_plant(model, plant, disturbance, "sim backend")
         self.dt = 1.0 / rate_hz
         self.gripper_opening = 0.0
         self._velocity = VelocityEstimator(model.nq, rate_hz,

@@ -21,8 +21,7 @@ import numpy as np
 
 from autarep_hw.config import ExperimentConfig
 from drivers import protocol as p
-from sim_backend.disturbance import Disturbance
-from sim_backend.plant import ArmPlant, PlantParams
+from sim_backend.plant import build_plant
 
 FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
 
@@ -43,11 +42,9 @@ class BridgeBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
                  faults: FaultInjection | None = None, start: float | None = None) -> None:
         robot = config.robot
-        params = PlantParams.from_dict(config.doc.get("plant", {}), robot)
-        entries = [Disturbance.from_dict(d, robot.nq, f"[[disturbance]] #{i + 1}")
-                   for i, d in enumerate(config.doc.get("disturbance", []))]
-        self.plant = ArmPlant(robot, params, entries)
-        self.counts_per_rev = params.encoder_counts_per_rev.copy()
+        self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
+                                 config.source)
+        self.counts_per_rev = self.plant.params.encoder_counts_per_rev.copy()
         if np.any(self.counts_per_rev <= 0):
             self.counts_per_rev = robot.drive.encoder_counts_per_rev.copy()
         self.n = robot.nq
@@ -56,7 +53,7 @@ class BridgeBoard:
         self.lockstep = lockstep
         self.faults = faults or FaultInjection()
         self.decoder = p.Decoder()
-        self.rng = np.random.default_rng(params.seed + 1)
+        self.rng = np.random.default_rng(self.plant.params.seed + 1)
         self.enabled = False
         self.fault_bits = 0
         self.watchdog_s = 0.1

@@ -185,3 +185,15 @@ class ArmPlant:
     def energy(self) -> float:
         """Total mechanical energy T + U [J] of the true arm."""
         return self.true.kinetic_energy(self.q, self.v) + self.true.potential_energy(self.q)
+
+
+def build_plant(robot: RobotModel, plant: Mapping[str, Any] | None,
+                disturbance: Any, where: str) -> ArmPlant:
+    """The true arm from a ``[plant]`` table and a ``[[disturbance]]`` list (validated here;
+    errors name ``where``)."""
+    params = PlantParams.from_dict(plant or {}, robot, f"{where}: [plant]")
+    if not isinstance(disturbance or [], list):
+        raise schema.ConfigError(f"{where}: [[disturbance]] must be a list of tables")
+    entries = [Disturbance.from_dict(d, robot.nq, f"{where}: [[disturbance]] #{i + 1}")
+               for i, d in enumerate(disturbance or [])]
+    return ArmPlant(robot, params, entries)

@@ -13,3 +13,4 @@ BACKEND_FACTORIES: dict[str, Factory] = {
 @pytest.mark.parametrize("name", sorted(BACKEND_FACTORIES))
 def test_backend_contract(name: str) -> None:
     check_lifecycle(BACKEND_FACTORIES[name])
+
