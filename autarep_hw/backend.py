@@ -14,11 +14,14 @@ import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from autarep_hw.errors import BackendError, BackendStateError, ConfigError, LimitError
+
+if TYPE_CHECKING:
+    from calibration.calibration_file import Calibration
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,8 @@ class Backend(ABC):
         self.rate_hz = float(rate_hz)
         self._enabled = False
         self._closed = False
+        # raw encoder angle → joint angle; identity until a calibration is applied
+        self.calibration: Calibration | None = None
         # True when the device advances one period per write (the simulated arm, a lockstep
         # emulator); False for hardware on its own clock, which the loop must pace in real time
         self.lockstep = True
@@ -80,8 +85,14 @@ class Backend(ABC):
         self._enabled = False
 
     def read(self) -> JointState:
+        """The measurement of this period, in joint angles when a calibration is applied."""
         self._check_open("read")
-        return self._read()
+        state = self._read()
+        if self.calibration is None:
+            return state
+        cal = self.calibration
+        return JointState(state.t, cal.joint_angle(state.q), cal.joint_velocity(state.qd),
+                          state.status)
 
     def write(self, tau: np.ndarray) -> None:
         """Command joint torques tau [N·m], shape (n,), for the next control period."""
@@ -164,8 +175,10 @@ BACKENDS: dict[str, tuple[str, str]] = {
 }
 
 
-def open_backend(url: str, **options: Any) -> Backend:
-    """Open a backend by URL: ``sim`` or ``serial:<pyserial URL or device>``."""
+def open_backend(url: str, *, calibration: Calibration | None = None,
+                 **options: Any) -> Backend:
+    """Open a backend by URL: ``sim`` or ``serial:<pyserial URL or device>``; ``calibration``
+    (``calibration.load_calibration``) maps raw encoder angles to joint angles."""
     scheme, _, address = url.partition(":")
     if scheme not in BACKENDS:
         raise ConfigError(f"backend URL '{url}': unknown scheme '{scheme}' "
@@ -173,4 +186,5 @@ def open_backend(url: str, **options: Any) -> Backend:
     module_name, class_name = BACKENDS[scheme]
     cls = getattr(importlib.import_module(module_name), class_name)
     backend: Backend = cls(address, **options)
+    backend.calibration = calibration
     return backend

@@ -17,6 +17,7 @@ from autarep_hw.errors import AutarepError, ConfigError
 from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
 from autarep_hw.model import load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
+from calibration.calibration_file import load_calibration
 from sim_backend import emulate_cli
 
 
@@ -39,6 +40,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", default=None,
                    help="pace the loop on the wall clock")
     p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/log.csv and summary.json")
+    p.add_argument("--calibration", type=Path, metavar="FILE",
+                   help="calibration file: raw encoder angles → joint angles")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,6 +96,8 @@ def _print_run(result: ExperimentResult) -> None:
 
 def cmd_run(args: argparse.Namespace, url: str) -> int:
     config = _config(args)
+    calibration = (load_calibration(args.calibration, config.robot.joint_names)
+                   if args.calibration else None)
     emulator = None
     if getattr(args, "emulate", False):
         if url.partition(":")[0] != "serial":
@@ -100,14 +105,11 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         emulator, port = emulate_cli.start_on_pty(args.config)
         url = f"serial:{port}"
         print(f"bridge emulator on {port} (pid {emulator.pid})")
+    options = (config.sim_options() if url == "sim"
+               else {"rate_hz": config.rate_hz, "robot": config.robot})
     try:
-        backend = None if url == "sim" else open_backend(url, rate_hz=config.rate_hz,
-                                                          robot=config.robot)
-        try:
+        with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)
-        finally:
-            if backend is not None:
-                backend.close()
     finally:
         if emulator is not None:
             emulator.kill()
