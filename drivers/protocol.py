@@ -198,6 +198,16 @@ class Nak(Message):
     reason: int
 
 
+@dataclass(frozen=True)
+class Unusable:
+    """Not a wire message: a frame with a valid CRC that cannot be acted on — unknown type
+    (reason NAK_UNKNOWN_TYPE) or a body of the wrong length (NAK_BAD_LENGTH). The decoder yields
+    it so that a device can answer with Nak; hosts ignore it."""
+
+    request: int
+    reason: int
+
+
 MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
     Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, Command, Poll,
     Identity, Ack, Pong, State, Nak)}
@@ -221,8 +231,9 @@ class FrameError(Exception):
         self.kind = kind
 
 
-def decode_frame(chunk: bytes) -> Message:
-    """Decode one COBS chunk (no delimiter). Raises FrameError("cobs"|"crc"|"type"|"length")."""
+def decode_frame(chunk: bytes) -> Message | Unusable:
+    """Decode one COBS chunk (no delimiter). Raises FrameError("cobs"|"crc"|"length") for a
+    frame that is damaged; returns Unusable for an intact frame of unknown type or length."""
     try:
         raw = cobs.decode(chunk)
     except cobs.DecodeError:
@@ -234,18 +245,19 @@ def decode_frame(chunk: bytes) -> Message:
         raise FrameError("crc")
     cls = MESSAGES.get(payload[0])
     if cls is None:
-        raise FrameError("type")
+        return Unusable(payload[0], NAK_UNKNOWN_TYPE)
     try:
         return cls.unpack_body(payload[1:])
     except struct.error:
-        raise FrameError("length") from None
+        return Unusable(payload[0], NAK_BAD_LENGTH)
 
 
 @dataclass
 class DecoderStats:
-    frames: int = 0
+    frames: int = 0              # intact frames (messages and Unusable ones)
     crc_errors: int = 0
-    framing_errors: int = 0      # bad COBS, too short/long, unknown type, wrong length
+    framing_errors: int = 0      # bad COBS, shorter than 5 bytes, longer than MAX_FRAME
+    unusable: int = 0            # intact frames of unknown type or wrong body length
     bytes_discarded: int = 0
 
 
@@ -256,9 +268,9 @@ class Decoder:
         self._buffer = bytearray()
         self.stats = DecoderStats()
 
-    def feed(self, data: bytes) -> list[Message]:
+    def feed(self, data: bytes) -> list[Message | Unusable]:
         self._buffer += data
-        out: list[Message] = []
+        out: list[Message | Unusable] = []
         while True:
             end = self._buffer.find(0)
             if end < 0:
@@ -276,8 +288,11 @@ class Decoder:
                 self.stats.framing_errors += 1
                 continue
             try:
-                out.append(decode_frame(chunk))
+                decoded = decode_frame(chunk)
+                out.append(decoded)
                 self.stats.frames += 1
+                if isinstance(decoded, Unusable):
+                    self.stats.unusable += 1
             except FrameError as exc:
                 self.stats.bytes_discarded += len(chunk)
                 if exc.kind == "crc":

@@ -163,7 +163,8 @@ class BridgeBoard:
             return []
         frames = []
         for message in self.decoder.feed(data):
-            reply = self.handle(message, now)
+            reply = (p.Nak(message.request, message.reason) if isinstance(message, p.Unusable)
+                     else self.handle(message, now))
             if reply is None:
                 continue
             frame = bytearray(p.encode(reply))

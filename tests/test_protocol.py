@@ -1,9 +1,11 @@
 """The servo-bridge codec against the byte vectors of docs/protocol.md, and fuzzed."""
 
 import re
+import struct
 import zlib
 from pathlib import Path
 
+from cobs import cobs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -54,6 +56,16 @@ def test_decoder_resyncs_after_garbage() -> None:
     assert decoder.feed(frame) == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
 
 
+def test_intact_frames_that_cannot_be_acted_on_are_unusable_not_dropped() -> None:
+    def frame(payload: bytes) -> bytes:
+        return cobs.encode(payload + struct.pack("<I", zlib.crc32(payload))) + b"\x00"
+    decoder = p.Decoder()
+    out = decoder.feed(frame(b"\x7e\x01\x02") + frame(b"\x04\x01") + frame(b"\x01\x01\x00"))
+    assert out == [p.Unusable(0x7E, p.NAK_UNKNOWN_TYPE), p.Unusable(0x04, p.NAK_BAD_LENGTH),
+                   p.Hello(1)]
+    assert decoder.stats.unusable == 2 and decoder.stats.crc_errors == 0
+
+
 i16 = st.integers(-32768, 32767)
 messages = st.one_of(
     st.builds(p.Hello, st.integers(0, 65535)),
@@ -91,7 +103,7 @@ def test_round_trip_in_any_chunking(batch, chunk) -> None:
 def test_random_bytes_never_raise(data) -> None:
     decoder = p.Decoder()
     for message in decoder.feed(data):
-        assert isinstance(message, p.Message)       # a 2⁻³² chance per chunk, but well-formed
+        assert isinstance(message, p.Message | p.Unusable)   # a 2⁻³² chance per chunk
     assert len(decoder._buffer) <= p.MAX_FRAME
 
 

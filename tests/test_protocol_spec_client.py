@@ -1,0 +1,72 @@
+"""A client written from docs/protocol.md alone (struct + zlib + cobs, none of drivers/) talks
+to the bridge emulator over a real pty: the spec is complete enough to build against."""
+
+import struct
+import time
+import zlib
+
+import serial
+from cobs import cobs
+
+from tests.hil import emulator
+
+
+def frame(type_byte: int, body: bytes = b"") -> bytes:
+    payload = bytes([type_byte]) + body
+    return cobs.encode(payload + struct.pack("<I", zlib.crc32(payload))) + b"\x00"
+
+
+def exchange(port: serial.Serial, request: bytes) -> tuple[int, bytes]:
+    port.write(request)
+    buffer = b""
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        buffer += port.read(max(1, port.in_waiting))
+        if b"\x00" in buffer:
+            chunk = buffer[: buffer.index(b"\x00")]
+            raw = cobs.decode(chunk)
+            payload, crc = raw[:-4], struct.unpack("<I", raw[-4:])[0]
+            assert zlib.crc32(payload) == crc
+            return payload[0], payload[1:]
+    raise AssertionError("no reply")
+
+
+def test_client_from_the_spec_runs_a_few_cycles() -> None:
+    with emulator("--lockstep") as (_, path), serial.Serial(path, 1_000_000, timeout=0.05) as port:
+        port.write(b"\x00")
+        kind, body = exchange(port, frame(0x01, struct.pack("<H", 1)))          # Hello
+        assert kind == 0x81
+        version, n, caps, max_rate, _firmware = struct.unpack_from("<HBBHI", body)
+        counts_per_rev = struct.unpack_from(f"<{n}I", body, 10)
+        assert (version, n) == (1, 5) and len(body) == 10 + 4 * n and caps & 1
+        assert all(c > 0 for c in counts_per_rev) and max_rate >= 1000
+
+        kind, body = exchange(port, frame(0x04, struct.pack("<H", 200)))        # SetWatchdog
+        assert kind == 0x80 and struct.unpack("<BBH", body)[:2] == (0x04, 0)
+        kind, body = exchange(port, frame(0x11))                                # Poll
+        assert kind == 0x90 and struct.unpack_from("<H", body)[0] == 0
+        kind, body = exchange(port, frame(0x02))                                # Enable
+        request, result, status = struct.unpack("<BBH", body)
+        assert (kind, request, result) == (0x80, 0x02, 0) and status & 1
+
+        angles = []
+        for seq in range(1, 51):            # hold the waist with +0.5 N·m: it must turn positive
+            torques = struct.pack("<5h", 500, 0, 0, 0, 0)
+            kind, body = exchange(port, frame(0x10, struct.pack("<HB", seq, n) + torques +
+                                              struct.pack("<H", 0)))
+            assert kind == 0x90 and len(body) == 11 + 4 * n
+            echo, time_us, count_n = struct.unpack_from("<HIB", body)
+            counts = struct.unpack_from(f"<{n}i", body, 7)
+            status, rx_errors = struct.unpack_from("<HH", body, 7 + 4 * n)
+            assert (echo, count_n) == (seq, n) and status & 1 and rx_errors == 0
+            angles.append(counts[0] / counts_per_rev[0] * 6.283185307179586)
+        assert angles[-1] > angles[0] and time_us > 0
+
+        kind, body = exchange(port, frame(0x06, struct.pack("<I", 0xCAFE)))     # Ping
+        assert kind == 0x86 and struct.unpack("<I", body)[0] == 0xCAFE
+        kind, body = exchange(port, frame(0x7E))                                # unknown type
+        assert kind == 0xFF and struct.unpack("<BB", body) == (0x7E, 1)
+        kind, body = exchange(port, frame(0x10, struct.pack("<HB", 99, 3) + b"\x00" * 8))
+        assert kind == 0xFF and struct.unpack("<BB", body) == (0x10, 3)        # wrong joint count
+        kind, body = exchange(port, frame(0x03))                                # Disable
+        assert kind == 0x80 and not struct.unpack("<BBH", body)[2] & 1
