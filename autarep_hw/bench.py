@@ -50,8 +50,9 @@ def poses(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def full_step(controller: Controller, observer: Observer, qs: np.ndarray,
               qds: np.ndarray) -> Callable[[], np.ndarray]:
     """One period's work of the pair on the next of the given states: observe, control,
-    compensate."""
+    compensate, commit."""
     zero = np.zeros(qs.shape[1])
+    free = np.zeros(qs.shape[1], dtype=bool)
     observer.reset(qs[0], qds[0])
     state = {"k": 0}
 
@@ -59,7 +60,9 @@ def full_step(controller: Controller, observer: Observer, qs: np.ndarray,
         k = state["k"] = (state["k"] + 1) % len(qs)
         q, qd = qs[k], qds[k]
         d_hat = observer.update(q, qd, zero)
-        return controller.torque(q, qd, zero, zero, zero) - d_hat
+        tau = controller.torque(q, qd, zero, zero, zero) - d_hat
+        controller.commit(free)
+        return tau
 
     return step
 

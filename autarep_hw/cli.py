@@ -90,6 +90,12 @@ def _print_run(result: ExperimentResult) -> None:
                     for j, v in zip(s["joints"], s["max_error_pct"], strict=True))
     print(f"{s['controller']}+{s['observer']} on {s['backend']}: {s['stop_reason']} after "
           f"{s['cycles']} cycles; max error % [{pct}]; real-time factor {s['real_time_factor']}")
+    if s["period_jitter_p99_us"] or s["overruns"]:
+        print(f"real time: period jitter p50 {s['period_jitter_p50_us']:.0f} µs, p99 "
+              f"{s['period_jitter_p99_us']:.0f} µs, max {s['period_jitter_max_us']:.0f} µs; "
+              f"{s['overruns']} overruns")
+    if s["counters"]:
+        print("link: " + ", ".join(f"{k} {v}" for k, v in s["counters"].items()))
     if s["message"]:
         print(f"stop: {s['message']}")
 

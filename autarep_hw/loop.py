@@ -1,4 +1,5 @@
-"""The control loop: a fixed period, each period read → observe → control → safety → write → log.
+"""The control loop: a fixed period, each period read → observe → control → safety → write → log
+(control includes ``commit``: the controller learns which joints the clamp saturated).
 
 Simulated time runs as fast as the code allows; real time paces each period on the wall clock
 (sleep, then spin for the last ``SPIN_S``), measures every period, and counts overruns (a period
@@ -112,6 +113,7 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
             q_d, qd_d, qdd_d = trajectory(t)
             tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
             tau = safety.clamp(tau_ctrl - d_hat)
+            controller.commit(safety.saturated(tau))
             safety.check_tracking(q_d - state.q)
             backend.write(tau)
             tau_prev = tau

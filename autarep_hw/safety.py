@@ -100,6 +100,10 @@ class Safety:
             raise SafetyStop("tracking_error", f"joint '{self._first(excess > 0)}' tracking error "
                              "exceeds its limit")
 
+    def saturated(self, tau: np.ndarray) -> np.ndarray:
+        """Which joints of a clamped command sit at their torque limit (bool, shape (n,))."""
+        return np.abs(tau) >= self.torque_limit * (1.0 - 1e-12)
+
     def clamp(self, tau: np.ndarray) -> np.ndarray:
         """Command [N·m] clamped to the torque limits; non-finite → SafetyStop."""
         if not np.isfinite(tau.sum()):

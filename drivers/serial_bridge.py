@@ -154,7 +154,8 @@ class SerialBridgeBackend(Backend):
     def counters(self) -> dict[str, int]:
         stats = self.decoder.stats
         return {**self.counters_, "frames_received": stats.frames,
-                "crc_errors": stats.crc_errors, "framing_errors": stats.framing_errors}
+                "crc_errors": stats.crc_errors, "framing_errors": stats.framing_errors,
+                "unusable_frames": stats.unusable}
 
     # -- the Backend core -------------------------------------------------------------------
     def _ack(self, message: p.Message) -> p.Ack:

@@ -1,5 +1,6 @@
 """Controllers, observers, compensation sign, saturation and the loop, on the simulated arm."""
 
+import copy
 import math
 import time
 
@@ -146,3 +147,19 @@ def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:
     header, last = lines[0].split(","), lines[-1].split(",")
     assert all(v != "nan" for name, v in zip(header, last, strict=True) if name.startswith("q"))
     arm.close()
+
+
+def test_anti_windup_follows_the_applied_torque_not_the_control_law() -> None:
+    """Coulomb friction as large as the wrist roll's torque limit: the DO's compensation keeps
+    τ_ctrl small while the applied torque saturates. Integrating on τ_ctrl wound the SMC integral
+    up (13.8 % error with the DO, worse than without); on the applied torque it does not."""
+    base = default_config()
+    doc = copy.deepcopy(base.doc)
+    doc["plant"]["coulomb_nm"] = 1.0
+    doc["loop"]["duration_s"] = 4.0
+    with_do = run_experiment(from_dict(doc, "friction")).summary
+    doc["observer"] = {"type": "none"}
+    without = run_experiment(from_dict(doc, "friction")).summary
+    assert with_do["stop_reason"] == without["stop_reason"] == "completed"
+    assert worst_error_pct(with_do) < 0.5
+    assert worst_error_pct(with_do) * 5 < worst_error_pct(without)

@@ -1,7 +1,11 @@
 """Control laws: pure functions of the measured state and the reference, arrays in, arrays out.
 
 Each controller gets the robot model at construction (and clones its own Pinocchio Data) and the
-control period dt [s]. ``torque(q, qd, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,).
+control period dt [s]. ``torque(q, qd, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,);
+``commit(saturated)`` then tells it which joints' *applied* torque (after DO compensation and the
+safety clamp) sat at its limit, and advances the integral of the others (anti-windup on what the
+arm really got, not on τ_ctrl — with a DO cancelling most of the load, τ_ctrl can be small while
+the applied torque is saturated).
 Sign convention everywhere: tracking error e = q_d − q, ė = q̇_d − q̇.
 
 Gains are in *acceleration units* and act inside M(q)[…] (or, for PID, are multiplied by each
@@ -39,17 +43,18 @@ class Controller(ABC):
         self.choices = {k: schema.choice(table.get(k, v[0]), k, where, v)
                         for k, v in self.CHOICES.items()}
         self.integral = np.zeros(robot.nq)     # ∫e dt [rad·s]
+        self.error = np.zeros(robot.nq)        # e of the last torque() call [rad]
         self.reset(np.zeros(robot.nq))
 
     def reset(self, q: np.ndarray) -> None:
         """Start a run from pose q [rad]: clear the integral."""
         self.integral[:] = 0.0
 
-    def integrate(self, e: np.ndarray, tau: np.ndarray) -> None:
-        """Conditional-integration anti-windup: a joint whose torque is at its limit does not
-        integrate its error this period."""
-        np.add(self.integral, e * self.dt, out=self.integral,
-               where=np.abs(tau) < self.robot.torque_limit)
+    def commit(self, saturated: np.ndarray) -> None:
+        """After the torque of this period was applied: integrate the last error on every joint
+        whose applied torque was not at its limit (``saturated``: bool, shape (n,)) —
+        conditional-integration anti-windup."""
+        np.add(self.integral, self.error * self.dt, out=self.integral, where=~saturated)
 
     def describe(self) -> dict[str, Any]:
         """Gains as plain lists, for summary.json and table1.json."""

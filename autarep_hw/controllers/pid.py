@@ -25,8 +25,6 @@ class PIDGravity(Controller):
     def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         g = self.gains
-        e = q_d - q
+        e = self.error = q_d - q
         accel = g["kp"] * e + g["ki"] * self.integral + g["kd"] * (qd_d - qd)
-        tau = self.inertia * accel + self.robot.gravity(q)
-        self.integrate(e, tau)
-        return tau
+        return self.inertia * accel + self.robot.gravity(q)

@@ -38,6 +38,7 @@ class SlidingMode(Controller):
     def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         e, e_dot = q_d - q, qd_d - qd
+        self.error = e
         s = e_dot + self.lam * e + self.i_gain * self.integral              # S [rad/s]
         mode = self.choices["switching"]
         if mode == "sign":
@@ -49,6 +50,4 @@ class SlidingMode(Controller):
         accel = (qdd_d + self.c_e_dot * e_dot + self.c_e * e + self.c_int * self.integral
                  + self.k * switch)
         r = self.robot
-        tau = r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)   # .dot: cheaper than @
-        self.integrate(e, tau)
-        return tau
+        return r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)   # .dot: cheaper than @
