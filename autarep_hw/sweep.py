@@ -27,11 +27,19 @@ from autarep_hw.errors import ConfigError
 from autarep_hw.jobs import Job, JobResult, run_jobs
 
 
+def _value(token: str) -> int | float:
+    """An integer where the text is one (counts, seeds), else a float."""
+    try:
+        return int(token)
+    except ValueError:
+        return float(token)
+
+
 @dataclass(frozen=True)
 class Variation:
     table: str
     key: str
-    values: tuple[float, ...]
+    values: tuple[int | float, ...]
 
     @property
     def name(self) -> str:
@@ -51,10 +59,12 @@ class Variation:
                 n = int(count)
                 if n < 1:
                     raise ValueError("count must be ≥ 1")
-                values = tuple(round(float(v), 12)
-                               for v in np.linspace(float(start), float(stop), n))
+                grid = np.linspace(float(start), float(stop), n)
+                integral = all(isinstance(_value(t), int) for t in (start, stop)) and \
+                    bool(np.all(grid == np.round(grid)))
+                values = tuple(int(v) if integral else round(float(v), 12) for v in grid)
             else:
-                values = tuple(float(v) for v in spec.split(","))
+                values = tuple(_value(v) for v in spec.split(","))
         except ValueError as exc:
             raise ConfigError(f"{where}: {exc}") from None
         return cls(table, key, values)

@@ -82,3 +82,10 @@ def test_bad_vary_exits_2(tmp_path: Path, bad: str, capsys) -> None:
     assert main(["sweep", "--vary", bad, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and ("--vary" in err[0] or "mass_scal" in err[0])
+
+
+def test_vary_keeps_integers_integers() -> None:
+    assert Variation.parse("plant.encoder_counts_per_rev=4096,65536").values == (4096, 65536)
+    assert Variation.parse("plant.seed=0:4:5").values == (0, 1, 2, 3, 4)
+    assert Variation.parse("plant.mass_scale=1:2:3").values == (1.0, 1.5, 2.0)
+    assert Variation.parse("plant.mass_scale=0.9,1").values == (0.9, 1)
