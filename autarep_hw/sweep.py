@@ -81,7 +81,9 @@ def grid_jobs(config: ExperimentConfig, variations: Sequence[Variation], seeds: 
                 for variation, value in zip(variations, point, strict=True):
                     doc.setdefault(variation.table, {})[variation.key] = value
                 doc.setdefault("plant", {})["seed"] = seed
-                doc["observer"] = {**doc.get("observer", {}), "type": observer}
+                # the DO's parameters (varied or not) belong to the DO run only
+                doc["observer"] = ({"type": "none"} if observer == "none"
+                                   else {**doc.get("observer", {}), "type": observer})
                 doc.setdefault("controller", {})["type"] = config.controller_type
                 tag = {v.name: value for v, value in zip(variations, point, strict=True)}
                 from_dict(doc, f"{config.source} ({tag}, seed {seed})", config.robot)

@@ -89,3 +89,11 @@ def test_vary_keeps_integers_integers() -> None:
     assert Variation.parse("plant.seed=0:4:5").values == (0, 1, 2, 3, 4)
     assert Variation.parse("plant.mass_scale=1:2:3").values == (1.0, 1.5, 2.0)
     assert Variation.parse("plant.mass_scale=0.9,1").values == (0.9, 1)
+
+
+def test_sweep_over_an_observer_parameter(tmp_path: Path) -> None:
+    results = sweep(default_config().override(duration_s=1.2),
+                    [Variation.parse("observer.bandwidth_hz=10,40")], 1, tmp_path)
+    assert [(r.job.tag["observer.bandwidth_hz"], r.summary["observer"]) for r in results] == \
+        [(10, "none"), (10, "momentum"), (40, "none"), (40, "momentum")]
+    assert results[1].summary["gains"]["observer"]["bandwidth_hz"] == [10.0] * 5
