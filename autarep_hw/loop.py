@@ -10,8 +10,11 @@ backend is disabled, and the log kept so far stays readable.
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +28,7 @@ from autarep_hw.safety import Safety, SafetyStop
 from autarep_hw.trajectory import Trajectory
 
 SPIN_S = 0.0004
+INTERRUPTED = "interrupted by the user (Ctrl-C)"
 
 
 class WallClockPacer:
@@ -86,6 +90,22 @@ class Snapshot:
     d_hat: np.ndarray
 
 
+@contextlib.contextmanager
+def interrupt_as_flag() -> Iterator[Callable[[], bool]]:
+    """While the loop runs in the main thread, Ctrl-C (SIGINT) sets a flag instead of raising
+    KeyboardInterrupt wherever the code happens to be (mid log write, mid serial frame); the loop
+    checks the flag once per period. Yields the check."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag.is_set
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: flag.set())
+    try:
+        yield flag.is_set
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def run_loop(backend: Backend, controller: Controller, observer: Observer,
              trajectory: Trajectory, safety: Safety, log: RunLog, *, rate_hz: float,
              cycles: int, realtime: bool, first_state: JointState,
@@ -96,47 +116,51 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
     tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
     pacer = WallClockPacer(dt) if realtime else None
-    try:
-        backend.enable()
-        state = first_state
-        controller.reset(state.q)
-        d_hat = observer.reset(state.q, state.qd)
-        for k in range(cycles):
-            if pacer is not None:
-                pacer.wait()
-            t = k * dt
-            if k > 0:
-                state = backend.read()
-            safety.check_state(state)
-            if k > 0:
-                d_hat = observer.update(state.q, state.qd, tau_prev)
-            q_d, qd_d, qdd_d = trajectory(t)
-            tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
-            tau = safety.clamp(tau_ctrl - d_hat)
-            controller.commit(safety.saturated(tau))
-            safety.check_tracking(q_d - state.q)
-            backend.write(tau)
-            tau_prev = tau
-            log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())
-            result.cycles = k + 1
-            if on_period is not None:
-                on_period(Snapshot(k, t, state, q_d, tau, d_hat))
-    except SafetyStop as stop:
-        result.stop_reason, result.message = stop.reason, str(stop)
-    except (LinkLostError, BackendTimeoutError) as exc:
-        result.stop_reason, result.message = "link_lost", str(exc)
-    except BackendError as exc:            # a device fault, or the device refused the command
-        result.stop_reason, result.message = "device_fault", f"{type(exc).__name__}: {exc}"
-    except KeyboardInterrupt:
-        result.stop_reason, result.message = "interrupted", "interrupted by the user"
-    finally:
-        result.wall_s = time.perf_counter() - wall_start
-        if pacer is not None:
-            result.overruns, result.period_us = pacer.overruns, pacer.period_us
+    with interrupt_as_flag() as interrupted:
         try:
-            if not backend.closed:
-                backend.disable()
-        except BackendError:
-            pass        # the link is gone; the device's own watchdog takes over
-        log.flush()
+            backend.enable()
+            state = first_state
+            controller.reset(state.q)
+            d_hat = observer.reset(state.q, state.qd)
+            for k in range(cycles):
+                if interrupted():
+                    result.stop_reason, result.message = "interrupted", INTERRUPTED
+                    break
+                if pacer is not None:
+                    pacer.wait()
+                t = k * dt
+                if k > 0:
+                    state = backend.read()
+                safety.check_state(state)
+                if k > 0:
+                    d_hat = observer.update(state.q, state.qd, tau_prev)
+                q_d, qd_d, qdd_d = trajectory(t)
+                tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
+                tau = safety.clamp(tau_ctrl - d_hat)
+                controller.commit(safety.saturated(tau))
+                safety.check_tracking(q_d - state.q)
+                backend.write(tau)
+                tau_prev = tau
+                log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())
+                result.cycles = k + 1
+                if on_period is not None:
+                    on_period(Snapshot(k, t, state, q_d, tau, d_hat))
+        except SafetyStop as stop:
+            result.stop_reason, result.message = stop.reason, str(stop)
+        except (LinkLostError, BackendTimeoutError) as exc:
+            result.stop_reason, result.message = "link_lost", str(exc)
+        except BackendError as exc:        # a device fault, or the device refused the command
+            result.stop_reason, result.message = "device_fault", f"{type(exc).__name__}: {exc}"
+        except KeyboardInterrupt:          # outside the main thread Ctrl-C still raises
+            result.stop_reason, result.message = "interrupted", INTERRUPTED
+        finally:
+            result.wall_s = time.perf_counter() - wall_start
+            if pacer is not None:
+                result.overruns, result.period_us = pacer.overruns, pacer.period_us
+            try:
+                if not backend.closed:
+                    backend.disable()
+            except BackendError:
+                pass        # the link is gone; the device's own watchdog takes over
+            log.flush()
     return result

@@ -8,6 +8,13 @@ What URDF lacks is in one extra element per joint, which other URDF readers igno
 
 with ``xmlns:autarep="https://autarep-hw.invalid/urdf"`` on ``<robot>``. ``armature`` is the
 reflected rotor inertia J_rotor·N² [kg·m²].
+
+The built-in ``robots/autarep.urdf`` is generated from ``robots/autarep.toml``; after editing the
+DH file, regenerate it (a test fails until you do)::
+
+    python -c "from autarep_hw.model import load_robot; from autarep_hw.urdf import to_urdf; \
+    r = load_robot('autarep'); \
+    open('autarep_hw/robots/autarep.urdf', 'w').write(to_urdf(r.pin_model, r.drive))"
 """
 
 from __future__ import annotations

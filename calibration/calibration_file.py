@@ -33,10 +33,6 @@ class Calibration:
     encoder_offset_rad: np.ndarray
     direction: np.ndarray
 
-    @classmethod
-    def identity(cls, n: int) -> Calibration:
-        return cls(np.zeros(n), np.ones(n))
-
     def joint_angle(self, raw: np.ndarray) -> np.ndarray:
         return self.direction * (raw - self.encoder_offset_rad)
 

@@ -64,7 +64,9 @@ def start_on_pty(config_path: Path | None = None,
     """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path."""
     cmd = [sys.executable, "-m", "autarep_hw.cli", "emulate", "serial", "--pty",
            *(["--config", str(config_path)] if config_path else []), *(extra or [])]
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    # its own session: a Ctrl-C in the terminal stops the host's loop (which then kills the
+    # emulator), not the emulator first — the run ends "interrupted", not "link_lost"
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
     assert child.stdout is not None
     line = child.stdout.readline().strip()
     if not line.startswith("PTY "):

@@ -210,3 +210,10 @@ def test_dh_loader_matches_robotics_toolbox(name: str, link_class: str, rng) -> 
         np.testing.assert_allclose(robot.mass_matrix(q), peer.inertia(q), atol=1e-10)
         np.testing.assert_allclose(robot.coriolis_matrix(q, qd), peer.coriolis(q, qd), atol=1e-10)
         np.testing.assert_allclose(robot.gravity(q), peer.gravload(q), atol=1e-10)
+
+
+def test_shipped_urdf_is_generated_from_the_dh_file(autarep: RobotModel) -> None:
+    from autarep_hw.urdf import to_urdf
+    urdf = Path(autarep.source).with_suffix(".urdf")
+    assert urdf.read_text() == to_urdf(autarep.pin_model, autarep.drive), \
+        "the DH file changed: regenerate the URDF (command in autarep_hw/urdf.py)"
