@@ -111,7 +111,12 @@ class SerialBridgeBackend(Backend):
     def _handshake(self, where: str, model: RobotModel, watchdog_ms: int) -> None:
         self.port.reset_input_buffer()
         self.port.write(b"\x00")                     # end any partial frame the board holds
-        identity = self._transact(p.Hello(p.PROTOCOL_VERSION), p.Identity)
+        try:
+            identity = self._transact(p.Hello(p.PROTOCOL_VERSION), p.Identity)
+        except LinkLostError:
+            raise ConfigError(f"{where}: no servo bridge answers on this port (no Identity reply "
+                              "to Hello); check the port, the cable and the board's power") \
+                from None
         assert isinstance(identity, p.Identity)
         if identity.version != p.PROTOCOL_VERSION:
             raise ConfigError(f"{where}: the bridge speaks protocol v{identity.version}, this "

@@ -197,3 +197,12 @@ def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
             arm.write(np.zeros(5))
         per_cycle = (time.perf_counter() - start) / 20
         assert per_cycle >= 0.003 and arm.counters()["timeouts"] == 0
+
+
+def test_a_port_without_a_board_is_exit_2() -> None:
+    # pyserial's loop:// echoes our own frames: a port that exists, with no board behind it
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                          "serial:loop://", "--duration", "1"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "no servo bridge answers" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
