@@ -14,7 +14,8 @@ from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
 from autarep_hw.loop import LoopResult, Snapshot, run_loop
 from autarep_hw.runlog import RunLog
-from autarep_hw.trajectory import Trajectory, check_within_soft_limits
+from autarep_hw.trajectory import (Trajectory, check_step_within_tracking_limit,
+                                   check_within_soft_limits)
 
 EXIT_CODES = {"completed": 0, "interrupted": 130}    # every other stop reason: 3
 
@@ -89,6 +90,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         check_within_soft_limits(config.trajectory, first.q, config.robot,
                                  config.safety.margin_rad, config.duration_s,
                                  config.where("trajectory"))
+        check_step_within_tracking_limit(config.trajectory, config.safety.tracking_error_limit,
+                                         config.robot.joint_names, config.where("trajectory"))
         cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)

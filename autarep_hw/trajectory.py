@@ -130,3 +130,17 @@ def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: R
             raise ConfigError(f"{where}: joint '{name}' would reach "
                               f"[{lowest[j]:.3f}, {highest[j]:.3f}] rad, outside its soft "
                               f"limits [{lo:.3f}, {hi:.3f}] rad")
+
+
+def check_step_within_tracking_limit(spec: TrajectorySpec, limit_rad: np.ndarray,
+                                     joint_names: list[str], where: str) -> None:
+    """A step starts as a tracking error of its own size: reject one the safety layer would stop
+    at once (``[safety] tracking_error_limit_rad``), before the arm moves."""
+    if spec.kind != "step":
+        return
+    for j, name in enumerate(joint_names):
+        if abs(spec.amplitude_rad[j]) >= limit_rad[j]:
+            raise ConfigError(f"{where}: joint '{name}': a step of {spec.amplitude_rad[j]:g} rad "
+                              f"starts as a tracking error of that size, at or above [safety] "
+                              f"tracking_error_limit_rad = {limit_rad[j]:g}; raise the limit or "
+                              "use type = \"quintic\"")

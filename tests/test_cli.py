@@ -69,6 +69,8 @@ GOOD = (Path(__file__).parents[1] / "examples" / "default.toml").read_text()
     (("type = \"step\"\namplitude_rad = 0.5", "type = \"step\"\namplitude_rad = 3.0"),
      ["[trajectory]", "joint 'waist'", "soft limits"]),
     (("[robot]", "[robots]"), ["unknown key 'robots'"]),
+    (("type = \"step\"\namplitude_rad = 0.5", "type = \"step\"\namplitude_rad = 1.2"),
+     ["[trajectory]", "joint 'waist'", "tracking_error_limit_rad = 1"]),
     (("model = \"autarep\"", "model = \"missing.urdf\""), ["missing.urdf", "not found"]),
     (("amplitude_nm = [2.0, 4.0, 2.0, 0.8, 0.2]", "amplitude_nm = [2.0, 4.0]"),
      ["[[disturbance]]", "5 values"]),
