@@ -14,8 +14,11 @@ from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
 from autarep_hw.loop import LoopResult, Snapshot, run_loop
 from autarep_hw.runlog import RunLog
-from autarep_hw.trajectory import (Trajectory, check_step_within_tracking_limit,
-                                   check_within_soft_limits)
+from autarep_hw.trajectory import (
+    Trajectory,
+    check_step_within_tracking_limit,
+    check_within_soft_limits,
+)
 
 EXIT_CODES = {"completed": 0, "interrupted": 130}    # every other stop reason: 3
 
