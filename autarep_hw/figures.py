@@ -76,12 +76,12 @@ def fig8(out: Path, runs: dict[tuple[str, str], JobResult]) -> None:
     plt.close(fig)
 
 
-def fig9(out: Path, runs: dict[tuple[str, str], JobResult]) -> None:
+def fig9(out: Path, runs: dict[tuple[str, str], JobResult], amplitude: np.ndarray) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, controller, label in zip(axes, ("smc", "pbc"), ("(a) SMC", "(b) PBC"), strict=True):
         for obs, style in (("none", "C3"), ("paper", "C1"), ("ndob", "C2"), ("momentum", "C0")):
             c = runs[(controller, obs)].columns
-            err = np.abs(c["q_d"] - c["q"]).max(axis=1) / 0.5 * 100
+            err = (np.abs(c["q_d"] - c["q"]) / amplitude * 100).max(axis=1)
             ax.semilogy(c["t"], np.maximum(err, 1e-4), style, lw=0.9,
                         label="without DO" if obs == "none" else f"with DO: {obs}")
         ax.axvline(1.0, color="grey", ls=":", lw=1)
@@ -93,8 +93,9 @@ def fig9(out: Path, runs: dict[tuple[str, str], JobResult]) -> None:
     plt.close(fig)
 
 
-def draw_all(out: Path, figs: dict[str, JobResult],
-             runs: dict[tuple[str, str], JobResult]) -> None:
+def draw_all(out: Path, figs: dict[str, JobResult], runs: dict[tuple[str, str], JobResult],
+             amplitude: np.ndarray) -> None:
+    """All figures; ``amplitude`` [rad], shape (n,), is the table scenario's step per joint."""
     fig3(out, figs["fig3_smc_step_waist"], figs["fig3_sat"])
     fig_pair(out, "fig4_smc_ramp_sine.png",
              (figs["fig4a_smc_ramp_elbow"], 2, "Fig. 4(a) — SMC ramp, elbow"),
@@ -104,4 +105,4 @@ def draw_all(out: Path, figs: dict[str, JobResult],
              (figs["fig6a_pbc_sine_elbow"], 2, "Fig. 6(a) — PBC sine, elbow"),
              (figs["fig6b_pbc_ramp_wrist"], 3, "Fig. 6(b) — PBC ramp, wrist pitch"))
     fig8(out, runs)
-    fig9(out, runs)
+    fig9(out, runs, amplitude)

@@ -124,7 +124,9 @@ def markdown(t: dict[str, Any]) -> str:
         lines.append(f"| {c.upper()} | {PAPER[c]['without_do']} | {PAPER[c]['with_do']} | "
                      f"{t[c]['without_do']:.3f} | {t[c]['with_do']:.3f} | "
                      f"{t[c]['improvement']}× |")
-    lines += ["", "max error % = max over joints and over t ≥ 1 s of |q_d − q| / 0.5 rad × 100; "
+    step = t["scenario"]["trajectory"]["amplitude_rad"]
+    lines += ["", "max error % = max over joints and over t ≥ 1 s of |q_d − q| / "
+              f"{step} rad × 100; "
               "settling = time after which every joint stays within 2 % of the step (— never); "
               "chattering = Σ over joints of the total variation of τ per second."]
     return "\n".join(lines) + "\n"
@@ -143,5 +145,7 @@ def reproduce(out_dir: Path) -> dict[str, Any]:
     (out_dir / "table1.md").write_text(markdown(t))
     by_figure = {r.job.tag["figure"]: r for r in figure_results}
     by_run = {(r.job.tag["controller"], r.job.tag["observer"]): r for r in table_results}
-    figures.draw_all(out_dir, by_figure, by_run)
+    config = default_config()
+    figures.draw_all(out_dir, by_figure, by_run,
+                     config.trajectory.reference_amplitude(config.duration_s))
     return t
