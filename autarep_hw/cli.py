@@ -135,12 +135,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for observer in ("none", "paper", "ndob", "momentum"):
             cfg = base.override(controller=controller, observer=observer)
             out = args.out / f"{controller}_{observer}" if args.out else None
-            s = run_experiment(cfg, out_dir=out).summary
+            result = run_experiment(cfg, out_dir=out)
+            s = result.summary
             obs = s["observer_rms_error_nm"]
             obs_text = f"{max(obs):.3f}" if obs else "-"
             print(f"{controller:<11}{observer:<10}{worst_error_pct(s):>12.3f}{obs_text:>14}  "
                   f"{s['stop_reason']}")
-            code = max(code, 0 if s["stop_reason"] == "completed" else 3)
+            code = max(code, result.exit_code)
     print("max error % = max over joints and over t ≥ 1 s of |q_d − q| / step size × 100")
     return code
 
