@@ -11,6 +11,7 @@ Lifecycle: opened (disabled) → ``enable()`` → enabled ↔ ``disable()`` → 
 from __future__ import annotations
 
 import importlib
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -103,7 +104,7 @@ class Backend(ABC):
         if tau.shape != (len(self.joint_names),):
             raise LimitError(f"{self.url}: torque has shape {tau.shape}, "
                              f"expected ({len(self.joint_names)},)")
-        if not np.isfinite(tau.sum()):
+        if not math.isfinite(tau.sum()):
             raise LimitError(f"{self.url}: non-finite torque command {tau}")
         self._write(tau)
 

@@ -136,8 +136,8 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
                     d_hat = observer.update(state.q, state.qd, tau_prev)
                 q_d, qd_d, qdd_d = trajectory(t)
                 tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
-                tau = safety.clamp(tau_ctrl - d_hat)
-                controller.commit(safety.saturated(tau))
+                tau, saturated = safety.clamp(tau_ctrl - d_hat)
+                controller.commit(saturated)
                 safety.check_tracking(q_d - state.q)
                 backend.write(tau)
                 tau_prev = tau

@@ -27,16 +27,18 @@ def header(joints: list[str], with_truth: bool) -> list[str]:
 
 
 class RunLog:
-    """Rows of shape (1 + 5n [+ n],) for up to ``capacity`` periods."""
+    """Up to ``capacity`` periods: ``t`` of shape (capacity,) and one (capacity, n) array per
+    quantity (filled row by row: one contiguous copy per quantity and period)."""
 
     def __init__(self, joints: list[str], capacity: int, with_truth: bool,
                  path: Path | None = None) -> None:
         self.n = len(joints)
         self.columns = header(joints, with_truth)
-        self.rows = np.zeros((capacity, len(self.columns)))
+        self.quantities = QUANTITIES + (("d_true",) if with_truth else ())
+        self.t = np.zeros(capacity)
+        self.values = {name: np.zeros((capacity, self.n)) for name in self.quantities}
         self.count = 0
         self._flushed = 0
-        self._with_truth = with_truth
         self._file: IO[str] | None = None
         if path is not None:
             self._file = path.open("w")
@@ -45,19 +47,27 @@ class RunLog:
 
     def append(self, t: float, q_d: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                d_hat: np.ndarray, d_true: np.ndarray | None) -> None:
-        row = self.rows[self.count]
-        row[0] = t
-        block = row[1 : 1 + 5 * self.n].reshape(self.n, 5)
-        block[:, 0], block[:, 1], block[:, 2], block[:, 3], block[:, 4] = q_d, q, qd, tau, d_hat
-        if self._with_truth and d_true is not None:
-            row[1 + 5 * self.n :] = d_true
-        self.count += 1
+        k, v = self.count, self.values
+        self.t[k] = t
+        v["q_d"][k], v["q"][k], v["qd"][k], v["tau"][k], v["d_hat"][k] = q_d, q, qd, tau, d_hat
+        if d_true is not None and "d_true" in v:
+            v["d_true"][k] = d_true
+        self.count = k + 1
         if self.count - self._flushed >= FLUSH_ROWS:
             self.flush()
 
+    def table(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Rows ``start:stop`` in the column order of the header, shape (rows, len(columns))."""
+        stop = self.count if stop is None else stop
+        per_joint = np.stack([self.values[name][start:stop] for name in QUANTITIES], axis=2)
+        parts = [self.t[start:stop, None], per_joint.reshape(stop - start, -1)]
+        if "d_true" in self.values:
+            parts.append(self.values["d_true"][start:stop])
+        return np.hstack(parts)
+
     def flush(self) -> None:
         if self._file is not None and self.count > self._flushed:
-            np.savetxt(self._file, self.rows[self._flushed : self.count], delimiter=",",
+            np.savetxt(self._file, self.table(self._flushed, self.count), delimiter=",",
                        fmt="%.9g")
             self._file.flush()
         self._flushed = self.count
@@ -69,11 +79,8 @@ class RunLog:
             self._file = None
 
     def column(self, quantity: str) -> np.ndarray:
-        """All logged values of one quantity ("q", "d_hat", "d_true", …), shape (rows, n)."""
-        data = self.rows[: self.count]
+        """All logged values of one quantity ("t", "q", "d_hat", "d_true", …): shape (rows,) for
+        "t", (rows, n) otherwise."""
         if quantity == "t":
-            return data[:, 0]
-        if quantity == "d_true":
-            return data[:, 1 + 5 * self.n :]
-        k = QUANTITIES.index(quantity)
-        return data[:, 1 : 1 + 5 * self.n].reshape(-1, self.n, 5)[:, :, k]
+            return self.t[: self.count]
+        return self.values[quantity][: self.count]

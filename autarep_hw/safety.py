@@ -8,6 +8,7 @@ Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_r
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -100,12 +101,10 @@ class Safety:
             raise SafetyStop("tracking_error", f"joint '{self._first(excess > 0)}' tracking error "
                              "exceeds its limit")
 
-    def saturated(self, tau: np.ndarray) -> np.ndarray:
-        """Which joints of a clamped command sit at their torque limit (bool, shape (n,))."""
-        return np.abs(tau) >= self.torque_limit * (1.0 - 1e-12)
-
-    def clamp(self, tau: np.ndarray) -> np.ndarray:
-        """Command [N·m] clamped to the torque limits; non-finite → SafetyStop."""
-        if not np.isfinite(tau.sum()):
+    def clamp(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Command [N·m] clamped to the torque limits, and which joints the clamp changed (bool,
+        shape (n,): the joints whose applied torque sits at its limit). Non-finite → SafetyStop."""
+        if not math.isfinite(tau.sum()):
             raise SafetyStop("nonfinite", "non-finite torque command")
-        return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        clamped = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        return clamped, clamped != tau

@@ -19,6 +19,9 @@ from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
 from sim_backend.plant import build_plant
 
+# the simulated arm has no faults: one (immutable) Status per enable state, shared by readings
+STATUS = {True: Status(enabled=True), False: Status(enabled=False)}
+
 
 class SimBackend(Backend):
     """Options: ``rate_hz`` (1000), ``plant`` ({…} as [plant]), ``disturbance`` ([{…}] as
@@ -55,7 +58,7 @@ class SimBackend(Backend):
 
     def _read(self) -> JointState:
         return JointState(self.plant.t, self._q_meas.copy(), self._qd_meas.copy(),
-                          Status(enabled=self._enabled))
+                          STATUS[self._enabled])
 
     def _write(self, tau: np.ndarray) -> None:
         self.plant.step(tau, self.dt)
@@ -70,7 +73,7 @@ class SimBackend(Backend):
     def true_state(self) -> JointState:
         """The plant's true state (no encoder, no estimator): q [rad], qd [rad/s], t [s]."""
         return JointState(self.plant.t, self.plant.q.copy(), self.plant.v.copy(),
-                          Status(enabled=self._enabled))
+                          STATUS[self._enabled])
 
     def energy(self) -> float:
         """The true arm's mechanical energy T + U [J] (for conservation checks)."""

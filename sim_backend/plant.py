@@ -134,6 +134,7 @@ class ArmPlant:
         self._counts_per_rad = cpr / (2 * math.pi)
         self._rad_per_count = np.where(cpr > 0, 2 * math.pi / np.maximum(cpr, 1.0), 0.0)
         self._quantised = cpr > 0
+        self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
         self._near_stop = True
 
@@ -177,10 +178,10 @@ class ArmPlant:
         raw = p.direction * self.q + p.encoder_offset_rad
         if self._noisy:
             raw += p.noise_rad * self.rng.standard_normal(self.n)
-        if not self._quantised.any():
+        if not self._any_quantised:
             return raw
         quantised = np.floor(raw * self._counts_per_rad) * self._rad_per_count
-        return quantised if self._quantised.all() else np.where(self._quantised, quantised, raw)
+        return quantised if self._all_quantised else np.where(self._quantised, quantised, raw)
 
     def energy(self) -> float:
         """Total mechanical energy T + U [J] of the true arm."""
