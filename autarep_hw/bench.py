@@ -24,7 +24,7 @@ from autarep_hw.config import default_config
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
-from autarep_hw.model import built_in_path, load_robot
+from autarep_hw.model import RobotModel, built_in_path, load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
 from autarep_hw.observers import Observer, observer_class
 
@@ -47,20 +47,21 @@ def poses(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return rng.uniform(-1.0, 1.0, (count, n)), rng.normal(0.0, 1.0, (count, n))
 
 
-def full_step(controller: Controller, observer: Observer, qs: np.ndarray,
+def full_step(robot: RobotModel, controller: Controller, observer: Observer, qs: np.ndarray,
               qds: np.ndarray) -> Callable[[], np.ndarray]:
-    """One period's work of the pair on the next of the given states: observe, control,
-    compensate, commit."""
+    """One period's work of the pair on the next of the given states, as the loop does it:
+    evaluate the model (``terms``), observe, control, compensate, commit."""
+    model = robot.clone()
     zero = np.zeros(qs.shape[1])
     free = np.zeros(qs.shape[1], dtype=bool)
-    observer.reset(qs[0], qds[0])
+    observer.reset(model.terms(qs[0], qds[0]))
     state = {"k": 0}
 
     def step() -> np.ndarray:
         k = state["k"] = (state["k"] + 1) % len(qs)
-        q, qd = qs[k], qds[k]
-        d_hat = observer.update(q, qd, zero)
-        tau = controller.torque(q, qd, zero, zero, zero) - d_hat
+        terms = model.terms(qs[k], qds[k])
+        d_hat = observer.update(terms, zero)
+        tau = controller.torque(terms, zero, zero, zero) - d_hat
         controller.commit(free)
         return tau
 
@@ -71,62 +72,49 @@ def control_steps(repeats: int) -> dict[str, float]:
     """Median µs of one full step of each controller + observer."""
     robot = load_robot("autarep")
     qs, qds = poses(robot.nq, 64)
-    return {f"{c}+{o}": round(median_us(full_step(controller_class(c)(robot, 1e-3),
+    return {f"{c}+{o}": round(median_us(full_step(robot, controller_class(c)(robot, 1e-3),
                                                   observer_class(o)(robot, 1e-3), qs, qds),
                                         repeats), 3)
             for c in CONTROLLERS for o in OBSERVERS}
 
 
-def pinocchio_floor(repeats: int) -> float:
-    """crba + computeCoriolisMatrix + computeGeneralizedGravity, called alone."""
-    robot = load_robot("autarep")
-    model, data = robot.pin_model, robot.data
-    qs, qds = poses(robot.nq, 64)
-    state = {"k": 0}
-
-    def calls() -> None:
-        k = state["k"] = (state["k"] + 1) % 64
-        pin.crba(model, data, qs[k])
-        pin.computeCoriolisMatrix(model, data, qs[k], qds[k])
-        pin.computeGeneralizedGravity(model, data, qs[k])
-
-    return round(median_us(calls, repeats), 3)
+# The Pinocchio calls of one period: the shared terms (RobotModel.terms), plus the NDOB's ABA.
+TERMS_CALLS = ("crba", "coriolis", "gravity")
+OBSERVER_CALLS = {"none": (), "paper": (), "ndob": ("aba",), "momentum": ()}
 
 
-# The Pinocchio calls each law and observer makes per period (see their modules).
-PIN_CALLS = {
-    "smc": ("crba", "nle"), "pbc": ("crba", "coriolis", "gravity"), "ctc": ("crba", "nle"),
-    "pid": ("gravity",), "none": (), "paper": ("rnea",), "ndob": ("nle", "crba", "aba"),
-    "momentum": ("crba", "coriolis", "gravity"),
-}
-
-
-def own_calls(repeats: int) -> dict[str, float]:
-    """Median µs of exactly the Pinocchio calls each controller+observer pair makes, alone."""
+def pinocchio_calls(names: tuple[str, ...], repeats: int) -> float:
+    """Median µs of the named Pinocchio calls, made alone on the same states as the steps."""
     robot = load_robot("autarep")
     model, data = robot.pin_model, robot.data
     qs, qds = poses(robot.nq, 64)
     calls: dict[str, Callable[[np.ndarray, np.ndarray], object]] = {
         "crba": lambda q, v: pin.crba(model, data, q),
-        "nle": lambda q, v: pin.nonLinearEffects(model, data, q, v),
         "coriolis": lambda q, v: pin.computeCoriolisMatrix(model, data, q, v),
         "gravity": lambda q, v: pin.computeGeneralizedGravity(model, data, q),
-        "rnea": lambda q, v: pin.rnea(model, data, q, v, v),
         "aba": lambda q, v: pin.aba(model, data, q, v, v),
     }
-    out = {}
-    for c in CONTROLLERS:
-        for o in OBSERVERS:
-            names = PIN_CALLS[c] + PIN_CALLS[o]
-            state = {"k": 0}
+    state = {"k": 0}
 
-            def run(names: tuple[str, ...] = names, state: dict[str, int] = state) -> None:
-                k = state["k"] = (state["k"] + 1) % 64
-                for name in names:
-                    calls[name](qs[k], qds[k])
+    def run() -> None:
+        k = state["k"] = (state["k"] + 1) % 64
+        for name in names:
+            calls[name](qs[k], qds[k])
 
-            out[f"{c}+{o}"] = round(median_us(run, repeats), 3)
-    return out
+    return round(median_us(run, repeats), 3)
+
+
+def pinocchio_floor(repeats: int) -> float:
+    """crba + computeCoriolisMatrix + computeGeneralizedGravity, called alone."""
+    return pinocchio_calls(TERMS_CALLS, repeats)
+
+
+def own_calls(repeats: int) -> dict[str, float]:
+    """Median µs of exactly the Pinocchio calls each controller+observer period makes, alone
+    (the shared terms, plus the observer's own; the controllers make none of their own)."""
+    per_observer = {o: pinocchio_calls(TERMS_CALLS + OBSERVER_CALLS[o], repeats)
+                    for o in OBSERVERS}
+    return {f"{c}+{o}": per_observer[o] for c in CONTROLLERS for o in OBSERVERS}
 
 
 def toolbox_robot() -> Any:

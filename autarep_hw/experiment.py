@@ -101,7 +101,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         log = RunLog(arm.joint_names, cycles, arm.true_disturbance() is not None,
                      out / "log.csv" if out is not None else None)
         try:
-            loop = run_loop(arm, controller, observer, Trajectory(config.trajectory, first.q),
+            loop = run_loop(arm, config.robot, controller, observer,
+                            Trajectory(config.trajectory, first.q),
                             config.safety, log, rate_hz=config.rate_hz, cycles=cycles,
                             realtime=config.realtime or not arm.lockstep, first_state=first,
                             on_period=on_period)

@@ -1,5 +1,7 @@
 """The control loop: a fixed period, each period read → observe → control → safety → write → log
-(control includes ``commit``: the controller learns which joints the clamp saturated).
+(control includes ``commit``: the controller learns which joints the clamp saturated). The model
+is evaluated once per period at the measured state (``RobotModel.terms``: M, C, g) and the same
+terms go to the observer and the controller.
 
 Simulated time runs as fast as the code allows; real time paces each period on the wall clock
 (sleep, then spin for the last ``SPIN_S``), measures every period, and counts overruns (a period
@@ -22,6 +24,7 @@ import numpy as np
 from autarep_hw.backend import Backend, JointState
 from autarep_hw.controllers import Controller
 from autarep_hw.errors import BackendError, BackendTimeoutError, LinkLostError
+from autarep_hw.model import RobotModel
 from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop
@@ -106,12 +109,14 @@ def interrupt_as_flag() -> Iterator[Callable[[], bool]]:
         signal.signal(signal.SIGINT, previous)
 
 
-def run_loop(backend: Backend, controller: Controller, observer: Observer,
+def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observer: Observer,
              trajectory: Trajectory, safety: Safety, log: RunLog, *, rate_hz: float,
              cycles: int, realtime: bool, first_state: JointState,
              on_period: Callable[[Snapshot], None] | None = None) -> LoopResult:
-    """Run ``cycles`` periods; returns how it ended. The backend is disabled on every exit."""
+    """Run ``cycles`` periods; returns how it ended. The backend is disabled on every exit.
+    ``robot`` is the nominal model (the loop evaluates its own clone)."""
     dt = 1.0 / rate_hz
+    model = robot.clone()
     result = LoopResult()
     tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
@@ -121,7 +126,8 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
             backend.enable()
             state = first_state
             controller.reset(state.q)
-            d_hat = observer.reset(state.q, state.qd)
+            terms = model.terms(state.q, state.qd)
+            d_hat = observer.reset(terms)
             for k in range(cycles):
                 if interrupted():
                     result.stop_reason, result.message = "interrupted", INTERRUPTED
@@ -133,9 +139,10 @@ def run_loop(backend: Backend, controller: Controller, observer: Observer,
                     state = backend.read()
                 safety.check_state(state)
                 if k > 0:
-                    d_hat = observer.update(state.q, state.qd, tau_prev)
+                    terms = model.terms(state.q, state.qd)
+                    d_hat = observer.update(terms, tau_prev)
                 q_d, qd_d, qdd_d = trajectory(t)
-                tau_ctrl = controller.torque(state.q, state.qd, q_d, qd_d, qdd_d)
+                tau_ctrl = controller.torque(terms, q_d, qd_d, qdd_d)
                 tau, saturated = safety.clamp(tau_ctrl - d_hat)
                 controller.commit(saturated)
                 safety.check_tracking(q_d - state.q)

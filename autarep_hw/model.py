@@ -10,6 +10,7 @@ return new arrays (not views of Data), so results are safe to keep (tests/test_m
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +20,22 @@ from autarep_hw.errors import RobotFileError
 from autarep_hw.urdf import load_urdf
 
 BUILT_IN = ("autarep",)
+
+
+class DynamicsTerms(NamedTuple):
+    """The model evaluated at one measured state: what a period's controller and observer share
+    (so both see the same M, C, g and each is computed once). q, qd, gravity: shape (n,);
+    mass, coriolis: shape (n, n). Treat as read-only."""
+
+    q: np.ndarray           # [rad]
+    qd: np.ndarray          # [rad/s]
+    mass: np.ndarray        # M(q) [kg·m²], armature included
+    coriolis: np.ndarray    # C(q, q̇) [N·m·s/rad], Christoffel form
+    gravity: np.ndarray     # g(q) [N·m]
+
+    def nonlinear_effects(self) -> np.ndarray:
+        """C(q, q̇)q̇ + g(q) [N·m]."""
+        return self.coriolis.dot(self.qd) + self.gravity
 
 
 class RobotModel:
@@ -62,6 +79,13 @@ class RobotModel:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) [N·m] = ∂U/∂q, the torque that holds the arm still."""
         return pin.computeGeneralizedGravity(self.pin_model, self.data, q)
+
+    def terms(self, q: np.ndarray, qd: np.ndarray) -> DynamicsTerms:
+        """M, C and g at (q, qd): crba + computeCoriolisMatrix + computeGeneralizedGravity."""
+        model, data = self.pin_model, self.data
+        return DynamicsTerms(q, qd, pin.crba(model, data, q),
+                             pin.computeCoriolisMatrix(model, data, q, qd),
+                             pin.computeGeneralizedGravity(model, data, q))
 
     def nonlinear_effects(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q̇)q̇ + g(q) [N·m] in one RNEA pass (cheaper than forming C)."""

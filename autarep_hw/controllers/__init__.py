@@ -1,7 +1,9 @@
 """Control laws: pure functions of the measured state and the reference, arrays in, arrays out.
 
 Each controller gets the robot model at construction (and clones its own Pinocchio Data) and the
-control period dt [s]. ``torque(q, qd, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,);
+control period dt [s]. ``torque(terms, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,), from
+the measured state and the model evaluated there (``terms``: q, q̇, M, C, g of this period, shared
+with the observer) and the reference q_d [rad], q̇_d [rad/s], q̈_d [rad/s²];
 ``commit(saturated)`` then tells it which joints' *applied* torque (after DO compensation and the
 safety clamp) sat at its limit, and advances the integral of the others (anti-windup on what the
 arm really got, not on τ_ctrl — with a DO cancelling most of the load, τ_ctrl can be small while
@@ -22,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from autarep_hw import schema
-from autarep_hw.model import RobotModel
+from autarep_hw.model import DynamicsTerms, RobotModel
 
 
 class Controller(ABC):
@@ -62,7 +64,7 @@ class Controller(ABC):
                 **self.choices}
 
     @abstractmethod
-    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+    def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray: ...
 
 

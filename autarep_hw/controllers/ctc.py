@@ -10,14 +10,14 @@ from typing import ClassVar
 import numpy as np
 
 from autarep_hw.controllers import Controller
+from autarep_hw.model import DynamicsTerms
 
 
 class ComputedTorque(Controller):
     name = "ctc"
     GAINS: ClassVar[dict[str, float]] = {"kp": 400.0, "kd": 40.0}
 
-    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+    def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
-        accel = qdd_d + self.gains["kd"] * (qd_d - qd) + self.gains["kp"] * (q_d - q)
-        r = self.robot
-        return r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)
+        accel = qdd_d + self.gains["kd"] * (qd_d - terms.qd) + self.gains["kp"] * (q_d - terms.q)
+        return terms.mass.dot(accel) + terms.nonlinear_effects()

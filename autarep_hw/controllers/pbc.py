@@ -16,20 +16,19 @@ from typing import ClassVar
 import numpy as np
 
 from autarep_hw.controllers import Controller
+from autarep_hw.model import DynamicsTerms
 
 
 class PassivityBased(Controller):
     name = "pbc"
     GAINS: ClassVar[dict[str, float]] = {"lambda": 30.0, "kd": 100.0}
 
-    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+    def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         lam, kd = self.gains["lambda"], self.gains["kd"]
-        e, e_dot = q_d - q, qd_d - qd
+        e, e_dot = q_d - terms.q, qd_d - terms.qd
         qd_r = qd_d + lam * e
         qdd_r = qdd_d + lam * e_dot
-        s = qd - qd_r
-        r = self.robot
-        m = r.mass_matrix(q)
-        return (m.dot(qdd_r) + r.coriolis_matrix(q, qd).dot(qd_r) + r.gravity(q)
-                - kd * m.diagonal() * s)
+        s = terms.qd - qd_r
+        m = terms.mass
+        return m.dot(qdd_r) + terms.coriolis.dot(qd_r) + terms.gravity - kd * m.diagonal() * s

@@ -12,6 +12,7 @@ from typing import ClassVar
 import numpy as np
 
 from autarep_hw.controllers import Controller
+from autarep_hw.model import DynamicsTerms
 
 
 class PIDGravity(Controller):
@@ -22,9 +23,9 @@ class PIDGravity(Controller):
         super().reset(q)
         self.inertia = np.diag(self.robot.mass_matrix(q))
 
-    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+    def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         g = self.gains
-        e = self.error = q_d - q
-        accel = g["kp"] * e + g["ki"] * self.integral + g["kd"] * (qd_d - qd)
-        return self.inertia * accel + self.robot.gravity(q)
+        e = self.error = q_d - terms.q
+        accel = g["kp"] * e + g["ki"] * self.integral + g["kd"] * (qd_d - terms.qd)
+        return self.inertia * accel + terms.gravity

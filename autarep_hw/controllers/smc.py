@@ -17,6 +17,7 @@ from typing import ClassVar
 import numpy as np
 
 from autarep_hw.controllers import Controller
+from autarep_hw.model import DynamicsTerms
 
 
 class SlidingMode(Controller):
@@ -28,26 +29,22 @@ class SlidingMode(Controller):
     def reset(self, q: np.ndarray) -> None:
         super().reset(q)
         g = self.gains
+        self.lam, self.i_gain, self.zeta, self.k = g["lambda"], g["integral"], g["zeta"], g["k"]
+        self.neg_k = -self.k
         self.inv_phi = 1.0 / np.maximum(g["phi"], 1e-12)           # [s/rad]
-        # accel = q̈_d + λė + Ie + ζS + k·sw, with S expanded: coefficients of ė, e and ∫e
-        self.c_e_dot = g["lambda"] + g["zeta"]
-        self.c_e = g["integral"] + g["zeta"] * g["lambda"]
-        self.c_int = g["zeta"] * g["integral"]
-        self.lam, self.i_gain, self.k = g["lambda"], g["integral"], g["k"]
+        self.k_over_phi = self.k * self.inv_phi                    # slope of k·sat(S/φ) [1/s]
 
-    def torque(self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+    def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
-        e, e_dot = q_d - q, qd_d - qd
+        e, e_dot = q_d - terms.q, qd_d - terms.qd
         self.error = e
         s = e_dot + self.lam * e + self.i_gain * self.integral              # S [rad/s]
         mode = self.choices["switching"]
-        if mode == "sign":
-            switch = np.sign(s)
-        elif mode == "sat":
-            switch = np.minimum(np.maximum(s * self.inv_phi, -1.0), 1.0)
+        if mode == "sat":                                                   # k·sw(S/φ)
+            switch = np.minimum(np.maximum(s * self.k_over_phi, self.neg_k), self.k)
+        elif mode == "tanh":
+            switch = self.k * np.tanh(s * self.inv_phi)
         else:
-            switch = np.tanh(s * self.inv_phi)
-        accel = (qdd_d + self.c_e_dot * e_dot + self.c_e * e + self.c_int * self.integral
-                 + self.k * switch)
-        r = self.robot
-        return r.mass_matrix(q).dot(accel) + r.nonlinear_effects(q, qd)   # .dot: cheaper than @
+            switch = self.k * np.sign(s)
+        accel = qdd_d + self.lam * e_dot + self.i_gain * e + self.zeta * s + switch
+        return terms.mass.dot(accel) + terms.nonlinear_effects()     # .dot: cheaper than @

@@ -2,9 +2,10 @@
 
     M(q)q̈ + C(q, q̇)q̇ + g(q) = τ + d,   d = τ_d − f(q̇) + model error,
 
-so the loop cancels it with τ = τ_ctrl − d̂. Pure: ``reset(q, qd)`` at the first period, then
-``update(q, qd, tau_applied)`` every later period with the state of this period and the torque
-actually applied (after saturation) during the previous one. The returned d̂ is a new array each
+so the loop cancels it with τ = τ_ctrl − d̂. Pure: ``reset(terms)`` at the first period, then
+``update(terms, tau_applied)`` every later period with this period's measured state and the model
+evaluated there (``terms``: q, q̇, M, C, g, shared with the controller) and the torque actually
+applied (after saturation) during the previous one. The returned d̂ is a new array each
 period that the observer never mutates afterwards (callers must not mutate it either). Gains
 act per joint with the same bandwidth, so observers compare fairly.
 """
@@ -18,7 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from autarep_hw import schema
-from autarep_hw.model import RobotModel
+from autarep_hw.model import DynamicsTerms, RobotModel
 
 
 class Observer(ABC):
@@ -41,21 +42,21 @@ class Observer(ABC):
         return {"type": self.name, **{k: v.tolist() for k, v in self.params.items()}}
 
     @abstractmethod
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Start at state (q, qd); returns d̂ = 0."""
+    def reset(self, terms: DynamicsTerms) -> np.ndarray:
+        """Start at the measured state of ``terms``; returns d̂ = 0."""
 
     @abstractmethod
-    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
         """New estimate d̂ [N·m] from this period's state and last period's applied torque."""
 
 
 class NoObserver(Observer):
     name = "none"
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def reset(self, terms: DynamicsTerms) -> np.ndarray:
         return self.d_hat
 
-    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
         return self.d_hat
 
 

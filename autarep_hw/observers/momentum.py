@@ -15,6 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from autarep_hw.model import DynamicsTerms
 from autarep_hw.observers import Observer
 
 
@@ -22,22 +23,22 @@ class MomentumObserver(Observer):
     name = "momentum"
     PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
 
-    def _beta(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Cᵀ(q, q̇)q̇ − g(q) [N·m] (Christoffel C: Pinocchio's computeCoriolisMatrix)."""
-        r = self.robot
-        return qd.dot(r.coriolis_matrix(q, qd)) - r.gravity(q)        # q̇ᵀC = (Cᵀq̇)ᵀ
+    @staticmethod
+    def _beta(terms: DynamicsTerms) -> np.ndarray:
+        """Cᵀ(q, q̇)q̇ − g(q) [N·m] (Christoffel C)."""
+        return terms.qd.dot(terms.coriolis) - terms.gravity        # q̇ᵀC = (Cᵀq̇)ᵀ
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.k_o = 2 * math.pi * self.params["bandwidth_hz"]
-        self.p0 = self.robot.mass_matrix(q) @ qd
+        self.p0 = terms.mass.dot(terms.qd)
         self.integral = np.zeros(self.robot.nq)
-        self.beta_prev = self._beta(q, qd)
+        self.beta_prev = self._beta(terms)
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat
 
-    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
         self.integral += self.dt * (tau_applied + self.beta_prev + self.d_hat)
-        p = self.robot.mass_matrix(q).dot(qd)
+        p = terms.mass.dot(terms.qd)
         self.d_hat = self.k_o * (p - self.p0 - self.integral)     # a new array each period
-        self.beta_prev = self._beta(q, qd)
+        self.beta_prev = self._beta(terms)
         return self.d_hat

@@ -23,6 +23,7 @@ from typing import ClassVar
 import numpy as np
 import pinocchio as pin
 
+from autarep_hw.model import DynamicsTerms
 from autarep_hw.observers import Observer
 
 
@@ -30,23 +31,21 @@ class NonlinearObserver(Observer):
     name = "ndob"
     PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        m_diag = np.diag(self.robot.mass_matrix(q))
-        self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * m_diag   # X⁻¹ diagonal [N·m·s]
+    def reset(self, terms: DynamicsTerms) -> np.ndarray:
+        self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * terms.mass.diagonal()  # [N·m·s]
         augmented = self.robot.pin_model.copy()
         augmented.armature += self.dt * self.x_inv
         augmented.gravity = pin.Motion.Zero()
         self._augmented, self._augmented_data = augmented, augmented.createData()
         self._zero = np.zeros(self.robot.nq)
-        self.z = -self.x_inv * qd
+        self.z = -self.x_inv * terms.qd
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat.copy()
 
-    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
-        r = self.robot
-        p = self.x_inv * qd
-        w = r.nonlinear_effects(q, qd) - tau_applied - p
-        y = pin.aba(self._augmented, self._augmented_data, q, self._zero, self.z - w)
-        self.z = w + r.mass_matrix(q).dot(y)
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
+        p = self.x_inv * terms.qd
+        w = terms.nonlinear_effects() - tau_applied - p
+        y = pin.aba(self._augmented, self._augmented_data, terms.q, self._zero, self.z - w)
+        self.z = w + terms.mass.dot(y)
         self.d_hat = self.z + p                 # a new array each period
         return self.d_hat

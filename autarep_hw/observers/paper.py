@@ -1,7 +1,7 @@
 """The paper's disturbance observer (eq. 25–26): inverse dynamics on a measured q̈, then a low-pass.
 
     q̈_k ≈ (q̇_k − q̇_{k−1}) / Δt
-    τ̂  = M(q)q̈ + C(q, q̇)q̇ + g(q)             (eq. 25, RNEA on the nominal model)
+    τ̂  = M(q)q̈ + C(q, q̇)q̇ + g(q)             (eq. 25, on the nominal model)
     d̂  = LPF(τ̂ − τ_applied)                   (eq. 26; first order, cut-off ``cutoff_hz``)
 
 Double differentiation of encoder counts makes q̈ noisy: the cut-off trades noise for bandwidth.
@@ -15,6 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from autarep_hw.model import DynamicsTerms
 from autarep_hw.observers import Observer
 
 
@@ -22,15 +23,15 @@ class PaperObserver(Observer):
     name = "paper"
     PARAMS: ClassVar[dict[str, float]] = {"cutoff_hz": 40.0}
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.alpha = 1.0 - np.exp(-2 * math.pi * self.params["cutoff_hz"] * self.dt)
-        self.qd_prev = np.array(qd, dtype=float)
+        self.qd_prev = np.array(terms.qd, dtype=float)
         self.d_hat = np.zeros_like(self.qd_prev)
         return self.d_hat
 
-    def update(self, q: np.ndarray, qd: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
-        qdd = (qd - self.qd_prev) / self.dt
-        self.qd_prev = np.array(qd, dtype=float)
-        raw = self.robot.inverse_dynamics(q, qd, qdd) - tau_applied
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
+        qdd = (terms.qd - self.qd_prev) / self.dt
+        self.qd_prev = np.array(terms.qd, dtype=float)
+        raw = terms.mass.dot(qdd) + terms.nonlinear_effects() - tau_applied     # eq. 25 − τ
         self.d_hat = self.d_hat + self.alpha * (raw - self.d_hat)   # a new array each period
         return self.d_hat
