@@ -145,7 +145,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                 tau_ctrl = controller.torque(terms, q_d, qd_d, qdd_d)
                 tau, saturated = safety.clamp(tau_ctrl - d_hat)
                 controller.commit(saturated)
-                safety.check_tracking(q_d - state.q)
+                safety.check_tracking(q_d, state.q)
                 backend.write(tau)
                 tau_prev = tau
                 log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())

@@ -4,6 +4,10 @@ Checks each period, in order: device faults, non-finite measurement, soft joint 
 ([lower + margin, upper − margin]), velocity limit, tracking-error limit; then the command is
 checked for non-finite values and clamped to ± torque_limit_frac × each joint's torque limit.
 Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
+
+The every-period question "is everything within its limits?" is a compiled loop over the joints
+(numba; at n = 5 it costs less than two NumPy calls); only when the answer is no do the NumPy
+checks below work out which limit and which joint, in the order above.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from autarep_hw import schema
@@ -21,6 +26,26 @@ from autarep_hw.model import RobotModel
 
 KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "tracking_error_limit_rad")
+
+
+@numba.njit(cache=True)
+def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                        velocity_limit: np.ndarray) -> bool:
+    """True when every joint has lower ≤ q ≤ upper [rad] and |q̇| ≤ velocity_limit [rad/s];
+    False as soon as one has not, or is NaN."""
+    for i in range(q.shape[0]):
+        if not (lower[i] <= q[i] <= upper[i] and abs(qd[i]) <= velocity_limit[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: np.ndarray) -> bool:
+    """True when every joint has |q_d − q| ≤ limit [rad]; False otherwise or on NaN."""
+    for i in range(q.shape[0]):     # noqa: SIM110 (numba compiles loops, not all(generator))
+        if not abs(q_d[i] - q[i]) <= limit[i]:
+            return False
+    return True
 
 
 class SafetyStop(Exception):
@@ -68,12 +93,20 @@ class Safety:
                                                   positive=True),
         )
 
+    def __post_init__(self) -> None:
+        # compile (or load from numba's on-disk cache) the every-period checks now, before any
+        # arm is enabled, not in the first period of a run
+        state_within_limits(self.soft_lower, self.velocity_limit, self.soft_lower,
+                            self.soft_upper, self.velocity_limit)
+        tracking_within_limit(self.soft_lower, self.soft_lower, self.tracking_error_limit)
+
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
 
     def check_state(self, state: JointState) -> None:
-        if not state.status.faults and self._margin_to_limits(state) > 0.0:
-            return                      # the common case: one reduction, no per-joint search
+        if not state.status.faults and state_within_limits(
+                state.q, state.qd, self.soft_lower, self.soft_upper, self.velocity_limit):
+            return                      # the common case: one compiled pass, no search
         if state.status.faults:
             raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
                              f"{state.status.message}".strip())
@@ -88,18 +121,13 @@ class Safety:
             raise SafetyStop("velocity_limit", f"joint '{self._first(fast)}' exceeds its "
                              "velocity limit")
 
-    def _margin_to_limits(self, state: JointState) -> float:
-        """Smallest distance to a position or velocity limit; NaN when anything is non-finite
-        (so the comparison with 0 fails and the detailed checks run)."""
-        margin = np.minimum(state.q - self.soft_lower, self.soft_upper - state.q)
-        np.minimum(margin, self.velocity_limit - np.abs(state.qd), out=margin)
-        return float(margin.min())
-
-    def check_tracking(self, error: np.ndarray) -> None:
-        excess = np.abs(error) - self.tracking_error_limit
-        if float(excess.max()) > 0.0:
-            raise SafetyStop("tracking_error", f"joint '{self._first(excess > 0)}' tracking error "
-                             "exceeds its limit")
+    def check_tracking(self, q_d: np.ndarray, q: np.ndarray) -> None:
+        """Reference q_d and measured q [rad], shape (n,)."""
+        if tracking_within_limit(q_d, q, self.tracking_error_limit):
+            return
+        within = np.abs(q_d - q) <= self.tracking_error_limit
+        raise SafetyStop("tracking_error", f"joint '{self._first(~within)}' tracking error "
+                         "exceeds its limit")
 
     def clamp(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Command [N·m] clamped to the torque limits, and which joints the clamp changed (bool,

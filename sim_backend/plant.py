@@ -4,7 +4,7 @@
 
 - M_p, C_p, g_p: the model with link masses/inertias × ``mass_scale`` (armature unchanged).
 - sat: each joint's torque limit. f(q̇) = coulomb·tanh(q̇ / 0.02 rad/s) + viscous·q̇ (Coulomb
-  friction smoothed over ±0.02 rad/s so the 1 kHz RK4 step stays stable at zero speed).
+  friction smoothed over ±0.02 rad/s so the 1 kHz midpoint step stays stable at zero speed).
 - τ_stop: mechanical stops at the joint limits, a one-sided spring-damper whose stiffness is set
   per joint from its inertia at q0 for a 40 Hz contact mode (ζ = 0.7), so the stop is stiff but
   resolved by the integrator at 1 kHz.
@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -36,6 +37,33 @@ from sim_backend.disturbance import Disturbance, total
 FRICTION_SMOOTHING_RAD_S = 0.02
 STOP_FREQUENCY_HZ = 40.0
 STOP_DAMPING_RATIO = 0.7
+
+# rows of the (6, n) per-joint constants of joint_torque
+COULOMB, VISCOUS, LOWER, UPPER, STOP_K, STOP_C = range(6)
+
+
+@numba.njit(cache=True)
+def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
+                 joint: np.ndarray) -> np.ndarray:
+    """τ_in − f(q̇) + τ_stop(q, q̇) [N·m], shape (n,), at q [rad], v [rad/s] under input torque
+    tau_in [N·m]; ``joint`` holds each joint's constants in the rows COULOMB [N·m], VISCOUS
+    [N·m·s/rad], LOWER, UPPER [rad] (the stops), STOP_K [N·m/rad], STOP_C [N·m·s/rad].
+
+    Compiled (numba, cached on disk): at n = 5 one NumPy call costs about as much as this whole
+    loop, and the friction and stop terms would take a dozen of them.
+    """
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        tau = (tau_in[i] - joint[COULOMB, i] * math.tanh(v[i] / FRICTION_SMOOTHING_RAD_S)
+               - joint[VISCOUS, i] * v[i])
+        # the stop is a one-sided spring-damper: it pushes the joint out, never pulls it in
+        if q[i] < joint[LOWER, i]:
+            tau += max(joint[STOP_K, i] * (joint[LOWER, i] - q[i]) - joint[STOP_C, i] * v[i], 0.0)
+        elif q[i] > joint[UPPER, i]:
+            tau -= max(joint[STOP_K, i] * (q[i] - joint[UPPER, i]) + joint[STOP_C, i] * v[i], 0.0)
+        out[i] = tau
+    return out
+
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
               "encoder_offset_rad", "direction", "q0", "seed", "noise_rad")
@@ -103,7 +131,8 @@ class ArmPlant:
     """State (q [rad], v [rad/s], t [s]) of the true arm and its midpoint step.
 
     At n = 5 each NumPy call costs a fifth to a half of Pinocchio's ABA, so the step is written
-    with as few calls as it needs.
+    with as few calls as it needs, and the per-joint friction and stop torques are one compiled
+    loop (``joint_torque``).
     """
 
     def __init__(self, robot: RobotModel, params: PlantParams,
@@ -118,50 +147,33 @@ class ArmPlant:
         self.v = np.zeros(n)                         # [rad/s]
         self.t = 0.0
         self.torque_limit = robot.torque_limit.copy()
+        self._neg_torque_limit = -self.torque_limit
         self.d_true = np.zeros(n)
         self.tau_applied = np.zeros(n)
         m_diag = np.diag(self.true.mass_matrix(params.q0))
         omega = 2 * math.pi * STOP_FREQUENCY_HZ
-        self._stop_k = m_diag * omega**2                         # N·m/rad
-        self._stop_c = 2 * STOP_DAMPING_RATIO * m_diag * omega   # N·m·s/rad
+        self._joint = np.vstack([params.coulomb_nm, params.viscous_nm_s, self.true.lower,
+                                 self.true.upper, m_diag * omega**2,
+                                 2 * STOP_DAMPING_RATIO * m_diag * omega]).astype(float)
         self._model, self._data = self.true.pin_model, self.true.data
-        self._lower, self._upper = self.true.lower, self.true.upper
-        self._mid = 0.5 * (self._lower + self._upper)
-        self._inner = 0.5 * (self._upper - self._lower) - 0.01
-        self._inv_smoothing = 1.0 / FRICTION_SMOOTHING_RAD_S
-        self._neg_coulomb, self._neg_viscous = -params.coulomb_nm, -params.viscous_nm_s
         cpr = params.encoder_counts_per_rev.astype(float)
         self._counts_per_rad = cpr / (2 * math.pi)
         self._rad_per_count = np.where(cpr > 0, 2 * math.pi / np.maximum(cpr, 1.0), 0.0)
         self._quantised = cpr > 0
         self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
-        self._near_stop = True
+        self._accel(self.q, self.v, self.tau_applied)   # compiles (or loads) joint_torque now
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""
-        tau = np.tanh(v * self._inv_smoothing)
-        tau *= self._neg_coulomb
-        tau += tau_in
-        tau += self._neg_viscous * v
-        if self._near_stop:
-            penetration = np.maximum(q, self._lower)
-            np.minimum(penetration, self._upper, out=penetration)
-            penetration -= q               # > 0 below the lower stop, < 0 above the upper one
-            side = np.sign(penetration)    # the stop only pushes the joint out, never pulls
-            tau += side * np.maximum(side * (self._stop_k * penetration - self._stop_c * v), 0.0)
-        return pin.aba(self._model, self._data, q, v, tau)
+        return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joint))
 
     def step(self, tau: np.ndarray, dt: float) -> None:
         """Hold tau [N·m] (saturated here) and the disturbance for dt [s]; advance the state."""
-        tau_sat = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
         tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances else tau_sat
         q, v = self.q, self.v
-        # can any joint reach a stop within this period? (distance from mid-range beyond the
-        # half-range less 0.01 rad of slack, with every joint moving at the fastest one's speed)
-        self._near_stop = float((np.abs(q - self._mid) - self._inner).max()) \
-            > -float(np.abs(v).max()) * dt
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat

@@ -160,3 +160,12 @@ def test_gain_tables_of_other_types_are_checked_at_load(tmp_path: Path) -> None:
     path.write_text('[controller]\ntype = "smc"\n[controller.pbc]\nkd = 90.0\n')
     cfg = load_config(path).override(controller="pbc")
     assert cfg.make_controller().describe()["kd"] == [90.0] * 5
+
+
+@pytest.mark.parametrize("module", ["sim_backend.plant", "sim_backend.bridge_emulator",
+                                    "drivers.serial_bridge", "calibration.calibration_file",
+                                    "autarep_hw.loop"])
+def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -> None:
+    out = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr

@@ -81,9 +81,11 @@ def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> 
 
 
 def test_cli_run_exits_3_when_the_board_dies(tmp_path: Path) -> None:
-    with emulator("--stop-after", "1.0") as (_, port):
+    # lockstep: the arm does not fall onto its stops while the CLI process starts (which takes
+    # ~1 s); the board goes silent 3 s after its start, well inside the 60 s run
+    with emulator("--lockstep", "--stop-after", "3.0") as (_, port):
         out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
-                              f"serial:{port}", "--duration", "5", "--out", str(tmp_path)],
+                              f"serial:{port}", "--duration", "60", "--out", str(tmp_path)],
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 3, out.stderr
     assert json.loads((tmp_path / "summary.json").read_text())["stop_reason"] == "link_lost"
