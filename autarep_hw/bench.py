@@ -30,15 +30,28 @@ from autarep_hw.observers import Observer, observer_class
 
 
 def median_us(call: Callable[[], object], repeats: int, warmup: int = 200) -> float:
-    for _ in range(warmup):
-        call()
-    samples = []
+    return interleaved_medians_us({"call": call}, repeats, rounds=1, warmup=warmup)["call"]
+
+
+def interleaved_medians_us(calls: dict[str, Callable[[], object]], repeats: int,
+                           rounds: int = 20, warmup: int = 200) -> dict[str, float]:
+    """Median µs of ``repeats`` individually timed calls of each entry, taken in ``rounds``
+    round-robin blocks: a burst of load on this shared machine then falls on every entry
+    alike instead of on whichever was being timed, so ratios between entries stay fair."""
     clock = time.perf_counter_ns
-    for _ in range(repeats):
-        start = clock()
-        call()
-        samples.append(clock() - start)
-    return statistics.median(samples) / 1000.0
+    samples: dict[str, list[int]] = {name: [] for name in calls}
+    for call in calls.values():
+        for _ in range(warmup):
+            call()
+    block = max(repeats // rounds, 1)
+    for _ in range(rounds):
+        for name, call in calls.items():
+            times = samples[name]
+            for _ in range(block):
+                start = clock()
+                call()
+                times.append(clock() - start)
+    return {name: round(statistics.median(times) / 1000.0, 3) for name, times in samples.items()}
 
 
 def poses(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -68,13 +81,12 @@ def full_step(robot: RobotModel, controller: Controller, observer: Observer, qs:
     return step
 
 
-def control_steps(repeats: int) -> dict[str, float]:
-    """Median µs of one full step of each controller + observer."""
+def control_steps() -> dict[str, Callable[[], np.ndarray]]:
+    """One full step of each controller + observer, keyed "smc+momentum" etc."""
     robot = load_robot("autarep")
     qs, qds = poses(robot.nq, 64)
-    return {f"{c}+{o}": round(median_us(full_step(robot, controller_class(c)(robot, 1e-3),
-                                                  observer_class(o)(robot, 1e-3), qs, qds),
-                                        repeats), 3)
+    return {f"{c}+{o}": full_step(robot, controller_class(c)(robot, 1e-3),
+                                  observer_class(o)(robot, 1e-3), qs, qds)
             for c in CONTROLLERS for o in OBSERVERS}
 
 
@@ -83,8 +95,8 @@ TERMS_CALLS = ("crba", "coriolis", "gravity")
 OBSERVER_CALLS = {"none": (), "paper": (), "ndob": ("aba",), "momentum": ()}
 
 
-def pinocchio_calls(names: tuple[str, ...], repeats: int) -> float:
-    """Median µs of the named Pinocchio calls, made alone on the same states as the steps."""
+def pinocchio_calls(names: tuple[str, ...]) -> Callable[[], None]:
+    """The named Pinocchio calls, made alone on the same states as the steps."""
     robot = load_robot("autarep")
     model, data = robot.pin_model, robot.data
     qs, qds = poses(robot.nq, 64)
@@ -101,20 +113,18 @@ def pinocchio_calls(names: tuple[str, ...], repeats: int) -> float:
         for name in names:
             calls[name](qs[k], qds[k])
 
-    return round(median_us(run, repeats), 3)
+    return run
 
 
-def pinocchio_floor(repeats: int) -> float:
-    """crba + computeCoriolisMatrix + computeGeneralizedGravity, called alone."""
-    return pinocchio_calls(TERMS_CALLS, repeats)
-
-
-def own_calls(repeats: int) -> dict[str, float]:
-    """Median µs of exactly the Pinocchio calls each controller+observer period makes, alone
-    (the shared terms, plus the observer's own; the controllers make none of their own)."""
-    per_observer = {o: pinocchio_calls(TERMS_CALLS + OBSERVER_CALLS[o], repeats)
-                    for o in OBSERVERS}
-    return {f"{c}+{o}": per_observer[o] for c in CONTROLLERS for o in OBSERVERS}
+def step_timings(repeats: int) -> dict[str, Any]:
+    """Every control step, the floor (crba + computeCoriolisMatrix + computeGeneralizedGravity)
+    and each observer's own Pinocchio calls (the shared terms plus its own; the controllers
+    make none of their own), timed interleaved in one pool."""
+    own = {f"own:{o}": pinocchio_calls(TERMS_CALLS + OBSERVER_CALLS[o]) for o in OBSERVERS}
+    medians = interleaved_medians_us({**control_steps(), **own}, repeats)
+    steps = {k: v for k, v in medians.items() if not k.startswith("own:")}
+    own_by_pair = {pair: medians[f"own:{pair.split('+')[1]}"] for pair in steps}
+    return {"steps": steps, "floor": medians["own:none"], "own": own_by_pair}
 
 
 def toolbox_robot() -> Any:
@@ -184,8 +194,7 @@ def plant_period(repeats: int) -> dict[str, float]:
         plant.q, plant.v, plant.t = start
         arm.write(hold)
 
-    result = {"step_us": round(median_us(step, repeats), 3),
-              "write_us": round(median_us(write, repeats), 3)}
+    result = interleaved_medians_us({"step_us": step, "write_us": write}, repeats)
     arm.close()
     return result
 
@@ -266,9 +275,8 @@ def machine() -> dict[str, Any]:
 
 def run(quick: bool) -> dict[str, Any]:
     repeats = 2000 if quick else 20000
-    steps = control_steps(repeats)
-    floor = pinocchio_floor(repeats)
-    own = own_calls(repeats)
+    timings = step_timings(repeats)
+    steps, floor, own = timings["steps"], timings["floor"], timings["own"]
     peer, peer_diff = peer_step(repeats)
     slowest = max(steps.values())
     result: dict[str, Any] = {
@@ -281,7 +289,7 @@ def run(quick: bool) -> dict[str, Any]:
         "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
                                                                   1),
         "peer_model_max_difference": peer_diff,
-        "sim_real_time_factor": sim_real_time_factor(1 if quick else 3),
+        "sim_real_time_factor": sim_real_time_factor(1 if quick else 5),
         "plant_period_us": plant_period(repeats),
     }
     jitter = loop_jitter(1.0 if quick else 3.0)

@@ -126,6 +126,10 @@ def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: R
     lowest, highest = q_start + low, q_start + high
     for j, name in enumerate(robot.joint_names):
         lo, hi = robot.lower[j] + margin_rad, robot.upper[j] - margin_rad
+        if not lo - 1e-12 <= q_start[j] <= hi + 1e-12:
+            raise ConfigError(f"{where}: joint '{name}' starts at {q_start[j]:.3f} rad, outside "
+                              f"its soft limits [{lo:.3f}, {hi:.3f}] rad (resting on a stop?): "
+                              "move it inside before a run")
         if lowest[j] < lo - 1e-12 or highest[j] > hi + 1e-12:
             raise ConfigError(f"{where}: joint '{name}' would reach "
                               f"[{lowest[j]:.3f}, {highest[j]:.3f}] rad, outside its soft "

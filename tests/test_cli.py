@@ -68,6 +68,8 @@ GOOD = (Path(__file__).parents[1] / "examples" / "default.toml").read_text()
      ["[observer]", "'bandwidth_hz'"]),
     (("type = \"step\"\namplitude_rad = 0.5", "type = \"step\"\namplitude_rad = 3.0"),
      ["[trajectory]", "joint 'waist'", "soft limits"]),
+    (("mass_scale = 1.10", "mass_scale = 1.10\nq0 = [0.0, -1.49, 0.0, 0.0, 0.0]"),
+     ["[trajectory]", "joint 'shoulder' starts at -1.490 rad", "soft limits"]),
     (("[robot]", "[robots]"), ["unknown key 'robots'"]),
     (("type = \"step\"\namplitude_rad = 0.5", "type = \"step\"\namplitude_rad = 1.2"),
      ["[trajectory]", "joint 'waist'", "tracking_error_limit_rad = 1"]),
