@@ -25,13 +25,14 @@ class PaperObserver(Observer):
 
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.alpha = 1.0 - np.exp(-2 * math.pi * self.params["cutoff_hz"] * self.dt)
-        self.qd_prev = np.array(terms.qd, dtype=float)
-        self.d_hat = np.zeros_like(self.qd_prev)
+        self.inv_dt = np.full(self.robot.nq, 1.0 / self.dt)           # [1/s]
+        self.qd_prev = terms.qd           # terms are read-only: keeping the array is safe
+        self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat
 
     def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
-        qdd = (terms.qd - self.qd_prev) / self.dt
-        self.qd_prev = np.array(terms.qd, dtype=float)
+        qdd = (terms.qd - self.qd_prev) * self.inv_dt
+        self.qd_prev = terms.qd
         raw = terms.mass.dot(qdd) + terms.nonlinear_effects() - tau_applied     # eq. 25 − τ
         self.d_hat = self.d_hat + self.alpha * (raw - self.d_hat)   # a new array each period
         return self.d_hat
