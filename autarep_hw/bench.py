@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -269,7 +270,7 @@ def machine() -> dict[str, Any]:
                 model = line.split(":", 1)[1].strip()
                 break
     return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
-            "numpy": np.__version__, "pinocchio": pin.__version__,
+            "numpy": np.__version__, "pinocchio": pin.__version__, "numba": numba.__version__,
             "platform": platform.platform()}
 
 

@@ -56,7 +56,7 @@ def test_a_run_needs_its_calibration(tmp_path: Path) -> None:
     assert good["stop_reason"] == "completed" and worst_error_pct(good) < 0.5
     # without it the raw angles put the wrist pitch at 2.0 rad: refused before the arm moves
     with open_backend("sim", **options) as arm, \
-            pytest.raises(ConfigError, match="joint 'wrist_pitch' would reach"):
+            pytest.raises(ConfigError, match=r"joint 'wrist_pitch' starts at 2\.0"):
         run_experiment(cfg, arm)
 
 
