@@ -216,7 +216,7 @@ def loop_jitter(duration_s: float) -> dict[str, float]:
 
 def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
     """Round trip Command → State over a pty to the real-time emulator, and the highest loop
-    rate with < 1 % overruns (a fresh emulator per rate: a disabled arm falls onto its stops)."""
+    rate with < 1 % overruns (a fresh emulator per rate, each from the same start)."""
     from autarep_hw.backend import open_backend
     from drivers import protocol as p
     from sim_backend.emulate_cli import start_on_pty

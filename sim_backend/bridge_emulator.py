@@ -4,7 +4,10 @@
 ``tick`` that advances the arm on the board's own clock and runs the watchdog. ``serve_fd``
 runs it on a pseudo-terminal or a TCP connection. In real time (the default) the arm advances
 at ``rate_hz`` on the wall clock with the last set-point held; with ``lockstep`` every Command
-advances it exactly one period (fast, deterministic tests). Faults can be injected on request.
+advances it exactly one period (fast, deterministic tests). Whenever the outputs are off
+(disabled or faulted) the joints' holding brakes are engaged and the arm stays where it is;
+``brake=False`` emulates an unbraked arm that falls onto its stops under gravity instead.
+Faults can be injected on request.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ class FaultInjection:
 
 class BridgeBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
-                 faults: FaultInjection | None = None, start: float | None = None) -> None:
+                 faults: FaultInjection | None = None, start: float | None = None,
+                 brake: bool = True) -> None:
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
@@ -51,6 +55,7 @@ class BridgeBoard:
         self.dt = 1.0 / config.rate_hz
         self.rate_hz = config.rate_hz
         self.lockstep = lockstep
+        self.brake = brake
         self.faults = faults or FaultInjection()
         self.decoder = p.Decoder()
         self.rng = np.random.default_rng(self.plant.params.seed + 1)
@@ -64,8 +69,18 @@ class BridgeBoard:
         self._fault_fired = False
 
     # -- the clock -------------------------------------------------------------------------
-    def _outputs(self) -> np.ndarray:
-        return self.setpoint if self.enabled and not self.fault_bits else np.zeros(self.n)
+    def _outputs_on(self) -> bool:
+        return self.enabled and not self.fault_bits
+
+    def _advance(self, dt: float) -> None:
+        """One stretch of dt [s] of the arm: driven by the set-point, held by the brakes, or
+        (unbraked) falling with the outputs off."""
+        if self._outputs_on():
+            self.plant.step(self.setpoint, dt)
+        elif self.brake:
+            self.plant.hold(dt)
+        else:
+            self.plant.step(np.zeros(self.n), dt)
 
     def tick(self, now: float) -> None:
         """Advance the arm to ``now`` (real time) and run the watchdog and scheduled faults."""
@@ -80,9 +95,9 @@ class BridgeBoard:
             # the arm moves on the wall clock: whole periods, then the remainder, so a sample
             # taken now is the arm now (as a board that latches its counters on receipt)
             while self.plant.t + self.dt <= elapsed:
-                self.plant.step(self._outputs(), self.dt)
+                self._advance(self.dt)
             if elapsed - self.plant.t > 1e-6:
-                self.plant.step(self._outputs(), elapsed - self.plant.t)
+                self._advance(elapsed - self.plant.t)
 
     def _latch(self, bit: int) -> None:
         self.fault_bits |= bit | p.FAULT_LATCHED
@@ -126,7 +141,7 @@ class BridgeBoard:
             self.clipped = bool(np.any(np.abs(tau) > limit))
             self.setpoint = np.clip(tau, -limit, limit)
             if self.lockstep:
-                self.plant.step(self._outputs(), self.dt)
+                self._advance(self.dt)
             return self._state(message.seq, now)
         if isinstance(message, p.Poll):
             return self._state(0, now)

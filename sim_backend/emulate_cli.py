@@ -22,6 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--config", type=Path, help="the arm: [plant], [[disturbance]], [loop]")
     em.add_argument("--lockstep", action="store_true",
                     help="advance one period per Command instead of on the wall clock")
+    em.add_argument("--no-brake", action="store_true",
+                    help="an unbraked arm: with the outputs off it falls onto its stops "
+                    "(default: holding brakes keep it still)")
     em.add_argument("--drop-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--delay-ms", type=float, default=0.0, metavar="MS")
@@ -44,7 +47,8 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config) if args.config else default_config()
-    board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args))
+    board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),
+                        brake=not args.no_brake)
     try:
         if args.pty:
             serve_pty(board)

@@ -184,6 +184,12 @@ class ArmPlant:
         self.v = v + dt * a_mid
         self.t += dt
 
+    def hold(self, dt: float) -> None:
+        """Brakes engaged for dt [s]: every joint held still where it is; time passes."""
+        self.v = np.zeros(self.n)
+        self.tau_applied = np.zeros(self.n)
+        self.t += dt
+
     def encoder_angle(self) -> np.ndarray:
         """Raw encoder angle [rad] = direction·q + offset, quantised and with noise."""
         p = self.params

@@ -46,6 +46,31 @@ def test_real_time_board_over_the_pty() -> None:
     assert worst_error_pct(summary) < 2.0                        # (pure sim: 0.36 %)
 
 
+def pose_after(seconds: float, *extra: str) -> np.ndarray:
+    """Joint angles [rad] a host reads from a real-time board that sat disabled for a while."""
+    with emulator(*extra) as (_, port):
+        time.sleep(seconds)
+        with open_backend(f"serial:{port}") as arm:
+            return arm.read().q
+
+
+def test_disabled_board_holds_the_arm_on_its_brakes_unless_told_it_has_none() -> None:
+    np.testing.assert_allclose(pose_after(1.5), np.zeros(5), atol=1e-4)   # still at home
+    fallen = pose_after(1.5, "--no-brake")
+    assert fallen[1] < -1.45                      # the unbraked shoulder lies on its stop
+
+
+def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None:
+    """The two-terminal workflow: the board runs on its own, the host comes later."""
+    with emulator() as (_, port):
+        time.sleep(2.0)
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                              f"serial:{port}", "--duration", "1.2", "--out", str(tmp_path)],
+                             capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "summary.json").read_text())["stop_reason"] == "completed"
+
+
 def test_garbage_on_the_line_then_a_normal_run() -> None:
     with emulator("--lockstep") as (child, port):
         rng = np.random.default_rng(5)
