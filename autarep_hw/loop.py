@@ -30,7 +30,11 @@ from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop
 from autarep_hw.trajectory import Trajectory
 
-SPIN_S = 0.0004
+# time.sleep on the shared VM this was tuned on wakes late by 160 µs (median), 270 µs (p99) and
+# up to ~2 ms; spinning the last 0.9 ms keeps all but the worst wake-ups out of the period
+# (1 kHz period jitter p99 over 8 runs of 3 s: 0.1–109 µs, against 5–525 µs with 0.4 ms).
+# The cost: at 1 kHz the loop keeps one core busy.
+SPIN_S = 0.0009
 INTERRUPTED = "interrupted by the user (Ctrl-C)"
 
 
