@@ -40,7 +40,7 @@ class Status:
 
 @dataclass(frozen=True)
 class JointState:
-    """One measurement: t [s] device time, q [rad] and qd [rad/s] of shape (n,)."""
+    """One measurement: t [s] device time, q [rad] and qd [rad/s], float64 of shape (n,)."""
 
     t: float
     q: np.ndarray

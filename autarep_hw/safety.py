@@ -28,7 +28,12 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "tracking_error_limit_rad")
 
 
-@numba.njit(cache=True)
+# every float64 vector, whatever its layout or write flag: compiled (or loaded from numba's
+# on-disk cache) at import, so no array a backend returns can trigger a compile mid-run
+VECTOR = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
+
+
+@numba.njit(numba.types.boolean(VECTOR, VECTOR, VECTOR, VECTOR, VECTOR), cache=True)
 def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                         velocity_limit: np.ndarray) -> bool:
     """True when every joint has lower ≤ q ≤ upper [rad] and |q̇| ≤ velocity_limit [rad/s];
@@ -39,7 +44,7 @@ def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper:
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(numba.types.boolean(VECTOR, VECTOR, VECTOR), cache=True)
 def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: np.ndarray) -> bool:
     """True when every joint has |q_d − q| ≤ limit [rad]; False otherwise or on NaN."""
     for i in range(q.shape[0]):     # noqa: SIM110 (numba compiles loops, not all(generator))
@@ -92,13 +97,6 @@ class Safety:
                                                   "tracking_error_limit_rad", where, n,
                                                   positive=True),
         )
-
-    def __post_init__(self) -> None:
-        # compile (or load from numba's on-disk cache) the every-period checks now, before any
-        # arm is enabled, not in the first period of a run
-        state_within_limits(self.soft_lower, self.velocity_limit, self.soft_lower,
-                            self.soft_upper, self.velocity_limit)
-        tracking_within_limit(self.soft_lower, self.soft_lower, self.tracking_error_limit)
 
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]

@@ -42,7 +42,12 @@ STOP_DAMPING_RATIO = 0.7
 COULOMB, VISCOUS, LOWER, UPPER, STOP_K, STOP_C = range(6)
 
 
-@numba.njit(cache=True)
+VECTOR = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
+TABLE = numba.types.Array(numba.types.float64, 2, "A", readonly=True)
+
+
+# compiled (or loaded from numba's on-disk cache) at import, never in a run
+@numba.njit(numba.types.float64[::1](VECTOR, VECTOR, VECTOR, TABLE), cache=True)
 def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
                  joint: np.ndarray) -> np.ndarray:
     """τ_in − f(q̇) + τ_stop(q, q̇) [N·m], shape (n,), at q [rad], v [rad/s] under input torque
@@ -162,7 +167,6 @@ class ArmPlant:
         self._quantised = cpr > 0
         self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
-        self._accel(self.q, self.v, self.tau_applied)   # compiles (or loads) joint_torque now
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""

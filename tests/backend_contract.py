@@ -18,6 +18,7 @@ def check_lifecycle(make: Factory) -> None:
         assert isinstance(state, JointState)
         n = len(arm.joint_names)
         assert state.q.shape == state.qd.shape == (n,)
+        assert state.q.dtype == state.qd.dtype == np.float64
         assert np.all(np.isfinite(state.q)) and not state.status.enabled
         with pytest.raises(BackendStateError):
             arm.write(np.zeros(n))               # disabled

@@ -76,3 +76,14 @@ def test_compiled_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray) -> None
         expected_tracking = bool(np.all(np.abs(q - qd) <= SAFETY.tracking_error_limit))
     assert state_within_limits(q, qd, lower, upper, v_max) is expected_state
     assert tracking_within_limit(q, qd, SAFETY.tracking_error_limit) is expected_tracking
+
+
+def test_checks_take_read_only_and_strided_arrays_as_a_backend_may_return_them() -> None:
+    q = np.frombuffer(np.array([0.1, 0.2, 0.0, 0.0, 0.0]).tobytes())   # read-only, as from bytes
+    qd = np.zeros(10)[::2]                                               # a strided view
+    assert not q.flags.writeable and not qd.flags.c_contiguous
+    SAFETY.check_state(JointState(0.0, q, qd, Status(enabled=True)))
+    SAFETY.check_tracking(q, qd)
+    fast = np.frombuffer(np.array([0.0, 0.0, 0.0, 0.0, 9.0]).tobytes())
+    assert stop_of(lambda: SAFETY.check_state(JointState(0.0, q, fast, Status(True))))[0] \
+        == "velocity_limit"
