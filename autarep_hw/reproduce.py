@@ -61,14 +61,14 @@ def row(result: JobResult, config: ExperimentConfig) -> dict[str, Any]:
     obs = s["observer_rms_error_nm"]
     return {
         "controller": s["controller"], "observer": s["observer"],
-        "max_error_pct": round(metrics.worst(s["max_error_pct"]), 4),
+        "max_error_pct": round(metrics.worst(s["max_error_pct"]), 6),
         "max_error_pct_per_joint": s["max_error_pct"],
         "rms_error_rad": round(max(v for v in s["rms_error_rad"] if v is not None), 7),
         "settling_time_s": metrics.settling_time(c["t"], c["q_d"], c["q"], amplitude,
                                                  config.trajectory.start_s),
         "rms_torque_nm": round(float(np.sqrt(np.mean(c["tau"] ** 2))), 4),
         "chattering_nm_per_s": round(sum(metrics.chattering(c["tau"], config.duration_s)), 2),
-        "observer_rms_error_nm": None if s["observer"] == "none" else round(max(obs), 4),
+        "observer_rms_error_nm": None if s["observer"] == "none" else round(max(obs), 6),
         "stop_reason": s["stop_reason"],
     }
 

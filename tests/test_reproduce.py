@@ -97,3 +97,9 @@ def test_sweep_over_an_observer_parameter(tmp_path: Path) -> None:
     assert [(r.job.tag["observer.bandwidth_hz"], r.summary["observer"]) for r in results] == \
         [(10, "none"), (10, "momentum"), (40, "none"), (40, "momentum")]
     assert results[1].summary["gains"]["observer"]["bandwidth_hz"] == [10.0] * 5
+
+
+def test_readme_shows_the_committed_table() -> None:
+    root = Path(__file__).parents[1]
+    table = (root / "docs" / "figures" / "table1.md").read_text().strip()
+    assert table in (root / "README.md").read_text()
