@@ -24,18 +24,15 @@ BUILT_IN = ("autarep",)
 
 class DynamicsTerms(NamedTuple):
     """The model evaluated at one measured state: what a period's controller and observer share
-    (so both see the same M, C, g and each is computed once). q, qd, gravity: shape (n,);
-    mass, coriolis: shape (n, n). Treat as read-only."""
+    (so both see the same M, C, g and each is computed once). q, qd, gravity, nonlinear: shape
+    (n,); mass, coriolis: shape (n, n). Treat as read-only."""
 
     q: np.ndarray           # [rad]
     qd: np.ndarray          # [rad/s]
     mass: np.ndarray        # M(q) [kg·m²], armature included
     coriolis: np.ndarray    # C(q, q̇) [N·m·s/rad], Christoffel form
     gravity: np.ndarray     # g(q) [N·m]
-
-    def nonlinear_effects(self) -> np.ndarray:
-        """C(q, q̇)q̇ + g(q) [N·m]."""
-        return self.coriolis.dot(self.qd) + self.gravity
+    nonlinear: np.ndarray   # C(q, q̇)q̇ + g(q) [N·m]
 
 
 class RobotModel:
@@ -81,11 +78,13 @@ class RobotModel:
         return pin.computeGeneralizedGravity(self.pin_model, self.data, q)
 
     def terms(self, q: np.ndarray, qd: np.ndarray) -> DynamicsTerms:
-        """M, C and g at (q, qd): crba + computeCoriolisMatrix + computeGeneralizedGravity."""
+        """M, C, g and Cq̇ + g at (q, qd): crba + computeCoriolisMatrix +
+        computeGeneralizedGravity."""
         model, data = self.pin_model, self.data
-        return DynamicsTerms(q, qd, pin.crba(model, data, q),
-                             pin.computeCoriolisMatrix(model, data, q, qd),
-                             pin.computeGeneralizedGravity(model, data, q))
+        coriolis = pin.computeCoriolisMatrix(model, data, q, qd)
+        gravity = pin.computeGeneralizedGravity(model, data, q)
+        return DynamicsTerms(q, qd, pin.crba(model, data, q), coriolis, gravity,
+                             coriolis.dot(qd) + gravity)
 
     def nonlinear_effects(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q̇)q̇ + g(q) [N·m] in one RNEA pass (cheaper than forming C)."""

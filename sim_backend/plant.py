@@ -41,7 +41,6 @@ STOP_DAMPING_RATIO = 0.7
 # rows of the (6, n) per-joint constants of joint_torque
 COULOMB, VISCOUS, LOWER, UPPER, STOP_K, STOP_C = range(6)
 
-
 VECTOR = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
 TABLE = numba.types.Array(numba.types.float64, 2, "A", readonly=True)
 
@@ -61,7 +60,8 @@ def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
     for i in range(q.shape[0]):
         tau = (tau_in[i] - joint[COULOMB, i] * math.tanh(v[i] / FRICTION_SMOOTHING_RAD_S)
                - joint[VISCOUS, i] * v[i])
-        # the stop is a one-sided spring-damper: it pushes the joint out, never pulls it in
+        # a one-sided spring-damper: it pushes the joint back into its range, never pulls it
+        # towards the stop (so a joint leaving the stop fast feels nothing)
         if q[i] < joint[LOWER, i]:
             tau += max(joint[STOP_K, i] * (joint[LOWER, i] - q[i]) - joint[STOP_C, i] * v[i], 0.0)
         elif q[i] > joint[UPPER, i]:

@@ -170,8 +170,11 @@ def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> 
         summary = run_experiment(default_config().override(duration_s=3.0), arm).summary
     counters = summary["counters"]
     assert summary["stop_reason"] == "completed"
-    assert 5 <= counters["crc_errors"] + counters["framing_errors"] <= 100
-    assert counters["timeouts"] == counters["crc_errors"] + counters["framing_errors"]
+    corrupted = counters["crc_errors"] + counters["framing_errors"]
+    assert 5 <= corrupted <= 100
+    # every missed reply is explained: a corrupted frame, or (a loaded machine) a reply later
+    # than the 10 ms timeout, which then arrives as a stale one (seen: 31 = 14 + 15 + 2 late)
+    assert corrupted <= counters["timeouts"] <= corrupted + counters["stale_replies"] + 1
     assert worst_error_pct(summary) < 0.5
 
 

@@ -181,6 +181,20 @@ def test_nonlinear_effects_is_c_qd_plus_g(autarep: RobotModel, rng) -> None:
         np.testing.assert_allclose(autarep.nonlinear_effects(q, qd), expected, atol=1e-10)
 
 
+def test_terms_are_the_model_at_one_state_and_stay_valid(autarep: RobotModel, rng) -> None:
+    q, qd = random_pose(autarep, rng), rng.normal(size=5)
+    terms = autarep.terms(q, qd)
+    other = autarep.clone()
+    np.testing.assert_allclose(terms.mass, other.mass_matrix(q), atol=1e-12)
+    np.testing.assert_allclose(terms.coriolis, other.coriolis_matrix(q, qd), atol=1e-12)
+    np.testing.assert_allclose(terms.gravity, other.gravity(q), atol=1e-12)
+    np.testing.assert_allclose(terms.nonlinear, other.nonlinear_effects(q, qd), atol=1e-10)
+    kept = [a.copy() for a in terms]
+    autarep.terms(q + 0.3, -qd)                   # the next period's terms leave these alone
+    for a, b in zip(terms, kept, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_pinocchio_returns_new_arrays(autarep: RobotModel) -> None:
     # RobotModel hands Pinocchio's results out without copying; this is why that is safe
     q, qd = np.zeros(5), np.ones(5)

@@ -20,4 +20,4 @@ class ComputedTorque(Controller):
     def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:
         accel = qdd_d + self.gains["kd"] * (qd_d - terms.qd) + self.gains["kp"] * (q_d - terms.q)
-        return terms.mass.dot(accel) + terms.nonlinear_effects()
+        return terms.mass.dot(accel) + terms.nonlinear

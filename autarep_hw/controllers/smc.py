@@ -47,4 +47,4 @@ class SlidingMode(Controller):
         else:
             switch = self.k * np.sign(s)
         accel = qdd_d + self.lam * e_dot + self.i_gain * e + self.zeta * s + switch
-        return terms.mass.dot(accel) + terms.nonlinear_effects()     # .dot: cheaper than @
+        return terms.mass.dot(accel) + terms.nonlinear     # .dot: cheaper than @

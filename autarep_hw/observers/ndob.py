@@ -44,7 +44,7 @@ class NonlinearObserver(Observer):
 
     def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
         p = self.x_inv * terms.qd
-        w = terms.nonlinear_effects() - tau_applied - p
+        w = terms.nonlinear - tau_applied - p
         y = pin.aba(self._augmented, self._augmented_data, terms.q, self._zero, self.z - w)
         self.z = w + terms.mass.dot(y)
         self.d_hat = self.z + p                 # a new array each period

@@ -33,6 +33,6 @@ class PaperObserver(Observer):
     def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
         qdd = (terms.qd - self.qd_prev) * self.inv_dt
         self.qd_prev = terms.qd
-        raw = terms.mass.dot(qdd) + terms.nonlinear_effects() - tau_applied     # eq. 25 − τ
+        raw = terms.mass.dot(qdd) + terms.nonlinear - tau_applied     # eq. 25 − τ
         self.d_hat = self.d_hat + self.alpha * (raw - self.d_hat)   # a new array each period
         return self.d_hat
