@@ -34,9 +34,9 @@ class RunLog:
                  path: Path | None = None) -> None:
         self.n = len(joints)
         self.columns = header(joints, with_truth)
-        self.quantities = QUANTITIES + (("d_true",) if with_truth else ())
+        quantities = QUANTITIES + (("d_true",) if with_truth else ())
         self.t = np.zeros(capacity)
-        self.values = {name: np.zeros((capacity, self.n)) for name in self.quantities}
+        self.values = {name: np.zeros((capacity, self.n)) for name in quantities}
         self.count = 0
         self._flushed = 0
         self._file: IO[str] | None = None

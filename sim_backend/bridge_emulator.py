@@ -69,13 +69,10 @@ class BridgeBoard:
         self._fault_fired = False
 
     # -- the clock -------------------------------------------------------------------------
-    def _outputs_on(self) -> bool:
-        return self.enabled and not self.fault_bits
-
     def _advance(self, dt: float) -> None:
         """One stretch of dt [s] of the arm: driven by the set-point, held by the brakes, or
         (unbraked) falling with the outputs off."""
-        if self._outputs_on():
+        if self.enabled and not self.fault_bits:
             self.plant.step(self.setpoint, dt)
         elif self.brake:
             self.plant.hold(dt)
