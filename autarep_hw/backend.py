@@ -40,12 +40,18 @@ class Status:
 
 @dataclass(frozen=True)
 class JointState:
-    """One measurement: t [s] device time, q [rad] and qd [rad/s], float64 of shape (n,)."""
+    """One measurement: t [s] when it was sampled, on the device's clock (monotonic, never
+    wrapping; a backend without a device clock uses the host's at read), q [rad] and qd [rad/s],
+    float64 of shape (n,). ``tau_applied`` [N·m], shape (n,): the torque that acted on the arm
+    between the previous sample and this one, where the backend knows it better than "the last
+    command written" (the servo bridge latches a sample as each command starts, so the torque
+    before it is the command before the last); None otherwise."""
 
     t: float
     q: np.ndarray
     qd: np.ndarray
     status: Status = field(default_factory=lambda: Status(enabled=False))
+    tau_applied: np.ndarray | None = None
 
 
 class Backend(ABC):
@@ -93,7 +99,7 @@ class Backend(ABC):
             return state
         cal = self.calibration
         return JointState(state.t, cal.joint_angle(state.q), cal.joint_velocity(state.qd),
-                          state.status)
+                          state.status, state.tau_applied)
 
     def write(self, tau: np.ndarray) -> None:
         """Command joint torques tau [N·m], shape (n,), for the next control period."""

@@ -74,9 +74,9 @@ def full_step(robot: RobotModel, controller: Controller, observer: Observer, qs:
     def step() -> np.ndarray:
         k = state["k"] = (state["k"] + 1) % len(qs)
         terms = model.terms(qs[k], qds[k])
-        d_hat = observer.update(terms, zero)
+        d_hat = observer.update(terms, zero, 1e-3)
         tau = controller.torque(terms, zero, zero, zero) - d_hat
-        controller.commit(free)
+        controller.commit(free, 1e-3)
         return tau
 
     return step

@@ -13,7 +13,7 @@ from autarep_hw import metrics
 from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
 from autarep_hw.loop import LoopResult, Snapshot, run_loop
-from autarep_hw.runlog import RunLog
+from autarep_hw.runlog import FLUSH_ROWS, REALTIME_FLUSH_ROWS, RunLog
 from autarep_hw.trajectory import (
     Trajectory,
     check_step_within_tracking_limit,
@@ -50,7 +50,7 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
     has_truth = backend.true_disturbance() is not None
     obs_rms = (metrics.observer_rms(t, log.column("d_hat"), log.column("d_true"), spec.start_s)
                if has_truth else None)
-    simulated_s = loop.cycles / config.rate_hz
+    simulated_s = (loop.cycles + loop.skipped) / config.rate_hz
     return {
         "controller": config.controller_type,
         "observer": config.observer_type,
@@ -63,9 +63,11 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
         "rms_error_rad": _clean(rms),
         "observer_rms_error_nm": _clean(list(obs_rms)) if obs_rms is not None else None,
         "overruns": loop.overruns,
-        "period_jitter_p50_us": round(loop.jitter_us(50, 1 / config.rate_hz), 3),
-        "period_jitter_p99_us": round(loop.jitter_us(99, 1 / config.rate_hz), 3),
-        "period_jitter_max_us": round(loop.jitter_us(100, 1 / config.rate_hz), 3),
+        "skipped_periods": loop.skipped,
+        "longest_stall_ms": round(loop.longest_stall_s * 1e3, 3),
+        "period_jitter_p50_us": round(loop.jitter_us(50), 3),
+        "period_jitter_p99_us": round(loop.jitter_us(99), 3),
+        "period_jitter_max_us": round(loop.jitter_us(100), 3),
         "real_time_factor": round(simulated_s / loop.wall_s, 3) if loop.wall_s > 0 else None,
         "stop_reason": loop.stop_reason,
         "message": loop.message,
@@ -98,14 +100,15 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
+        realtime = config.realtime or not arm.lockstep
         log = RunLog(arm.joint_names, cycles, arm.true_disturbance() is not None,
-                     out / "log.csv" if out is not None else None)
+                     out / "log.csv" if out is not None else None,
+                     flush_rows=REALTIME_FLUSH_ROWS if realtime else FLUSH_ROWS)
         try:
             loop = run_loop(arm, config.robot, controller, observer,
                             Trajectory(config.trajectory, first.q),
                             config.safety, log, rate_hz=config.rate_hz, cycles=cycles,
-                            realtime=config.realtime or not arm.lockstep, first_state=first,
-                            on_period=on_period)
+                            realtime=realtime, on_period=on_period)
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)

@@ -1,18 +1,34 @@
-"""The control loop: a fixed period, each period read → observe → control → safety → write → log
-(control includes ``commit``: the controller learns which joints the clamp saturated). The model
-is evaluated once per period at the measured state (``RobotModel.terms``: M, C, g) and the same
+"""The control loop: each period read → observe → control → safety → write → log (control
+includes ``commit``: the controller learns which joints the clamp saturated). The model is
+evaluated once per period at the measured state (``RobotModel.terms``: M, C, g) and the same
 terms go to the observer and the controller.
 
-Simulated time runs as fast as the code allows; real time paces each period on the wall clock
-(sleep, then spin for the last ``SPIN_S``), measures every period, and counts overruns (a period
-that started after its deadline had already passed by a whole period; the schedule then restarts
-from now instead of bursting to catch up). Any fault ends the run with a named safe stop: the
-backend is disabled, and the log kept so far stays readable.
+Time is the sample's own: each period uses the time at which its measurement was taken
+(``JointState.t``, the device's clock where there is one) for the reference and the log, and the
+measured interval since the previous sample for the observer and the controller's integral. In
+lockstep (the simulated arm) that is the period count times the period; in real time it is what
+the clock says, so a period stretched by a stall is integrated as long as it really was and the
+reference never lags the arm. The observer is given the torque that acted over that interval:
+``JointState.tau_applied`` where the backend reports it (the servo bridge latches each sample as
+a Command starts, so it is the command before the last), else the last command written. Paired
+with the wrong command, a one-period sample-to-torque delay costs the observers dearly (SMC +
+momentum DO, 0.3 rad sine at 500 Hz on the simulated arm with [plant] delay_s = 2 ms: 2.6 % max
+error unpaired, 0.34 % paired; 0.10 % without the delay).
+
+Real time (``PeriodClock``): period k is due at start + k·Δt; the loop sleeps, then spins for
+the last ``SPIN_S``. A period that is more than a whole period late is an overrun: the periods
+whose slots have passed are skipped (never replayed in a burst; counted in ``skipped``) and the
+loop carries on at the slot it is in. A stall longer than ``[safety] max_stall_s`` — measured on
+the host's clock, or as the time between two samples on the device's — is the named stop
+``overrun``. Any fault ends the run with a named safe stop: the backend is disabled, and the log
+kept so far stays readable.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
+import math
 import signal
 import threading
 import time
@@ -35,59 +51,81 @@ from autarep_hw.trajectory import Trajectory
 # (1 kHz period jitter p99 over 8 runs of 3 s: 0.1–109 µs, against 5–525 µs with 0.4 ms).
 # The cost: at 1 kHz the loop keeps one core busy.
 SPIN_S = 0.0009
+# a measured interval this close to the nominal period is the nominal period: below any device
+# clock's resolution (the servo bridge counts µs), it is the rounding of summed doubles
+SAME_PERIOD_S = 1e-7
 INTERRUPTED = "interrupted by the user (Ctrl-C)"
 
 
-class WallClockPacer:
-    """Starts each period on the wall clock: sleep until ``SPIN_S`` before the deadline, then
-    spin. A period that starts more than a whole period late is an overrun: counted, and the
-    schedule restarts from now. Measured periods [µs] are kept for the jitter figures."""
+class PeriodClock:
+    """The real-time schedule: period k is due at ``start + k·dt`` [s, perf_counter].
 
-    def __init__(self, dt: float) -> None:
+    ``wait(k)`` returns the period to run now: k itself, after sleeping until it is due; or,
+    when k's slot (and maybe more) has already passed by more than a whole period, the period
+    whose slot it is now — the passed ones are skipped and counted, one overrun per event.
+    A stall longer than ``max_stall_s`` raises ``SafetyStop("overrun")``. ``lateness_us`` keeps
+    how late each period started after its slot [µs], for the jitter figures.
+    """
+
+    def __init__(self, dt: float, max_stall_s: float) -> None:
         self.dt = dt
-        self.deadline = time.perf_counter()
-        self.last_start: float | None = None
+        self.max_stall_s = max_stall_s
+        self.start = time.perf_counter()
         self.overruns = 0
-        self.period_us: list[float] = []
+        self.skipped = 0
+        self.longest_stall_s = 0.0
+        self.lateness_us: list[float] = []
 
-    def wait(self) -> None:
+    def wait(self, k: int) -> int:
+        due = self.start + k * self.dt
         now = time.perf_counter()
-        if now - self.deadline > self.dt:
+        late = now - due
+        if late > self.dt:
+            self.longest_stall_s = max(self.longest_stall_s, late)
+            if late > self.max_stall_s:
+                raise SafetyStop("overrun", f"the loop stalled for {late * 1e3:.1f} ms, longer "
+                                 f"than [safety] max_stall_s = {self.max_stall_s * 1e3:g} ms")
+            passed = int(late // self.dt)
             self.overruns += 1
-            self.deadline = now
+            self.skipped += passed
+            k += passed
+            due += passed * self.dt
         else:
-            remaining = self.deadline - now
+            remaining = due - now
             if remaining > SPIN_S:
                 time.sleep(remaining - SPIN_S)
-            while time.perf_counter() < self.deadline:
+            while time.perf_counter() < due:
                 pass
             now = time.perf_counter()
-        if self.last_start is not None:
-            self.period_us.append((now - self.last_start) * 1e6)
-        self.last_start = now
-        self.deadline += self.dt
+        self.lateness_us.append((now - due) * 1e6)
+        return k
 
 
 @dataclass
 class LoopResult:
+    """How a run ended. ``cycles``: periods run (logged); ``skipped``: periods skipped after
+    overruns; ``lateness_us``: how late each period started after its slot [µs] (real time)."""
+
     cycles: int = 0
     stop_reason: str = "completed"
     message: str = ""
     overruns: int = 0
-    period_us: list[float] = field(default_factory=list)
+    skipped: int = 0
+    longest_stall_s: float = 0.0
+    lateness_us: list[float] = field(default_factory=list)
     wall_s: float = 0.0
 
-    def jitter_us(self, percentile: float, period_s: float) -> float:
-        """Percentile of |measured period − nominal period| [µs]; 0 without measurements."""
-        if not self.period_us:
+    def jitter_us(self, percentile: float) -> float:
+        """Percentile of the periods' start lateness [µs]; 0 without measurements."""
+        if not self.lateness_us:
             return 0.0
-        dev = np.abs(np.array(self.period_us) - period_s * 1e6)
-        return float(np.percentile(dev, percentile))
+        return float(np.percentile(np.array(self.lateness_us), percentile))
 
 
 @dataclass
 class Snapshot:
-    """What a watcher (dashboard, progress) sees after each period."""
+    """What a watcher (dashboard, progress) sees after each period: k the period's slot,
+    t [s] the measured time of its sample since the run's first."""
 
     k: int
     t: float
@@ -113,49 +151,77 @@ def interrupt_as_flag() -> Iterator[Callable[[], bool]]:
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def collector_frozen(frozen: bool) -> Iterator[None]:
+    """With ``frozen``: collect once, then move every object into the collector's permanent
+    generation for the run (``gc.freeze``), so no collection pass has to walk the ~100 000
+    objects the imports left — measured here, a full pass over them takes 24 ms and a
+    generation-1 pass 0.6 ms, both far beyond a period's slack. Objects made during the run are
+    still collected."""
+    if not frozen:
+        yield
+        return
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observer: Observer,
              trajectory: Trajectory, safety: Safety, log: RunLog, *, rate_hz: float,
-             cycles: int, realtime: bool, first_state: JointState,
+             cycles: int, realtime: bool,
              on_period: Callable[[Snapshot], None] | None = None) -> LoopResult:
-    """Run ``cycles`` periods; returns how it ended. The backend is disabled on every exit.
-    ``robot`` is the nominal model (the loop evaluates its own clone)."""
+    """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
+    The backend is disabled on every exit. ``robot`` is the nominal model (the loop evaluates
+    its own clone). The first period starts from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
     result = LoopResult()
     tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
-    pacer = WallClockPacer(dt) if realtime else None
-    with interrupt_as_flag() as interrupted:
+    with interrupt_as_flag() as interrupted, collector_frozen(realtime):
+        clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
         try:
             backend.enable()
-            state = first_state
+            state = backend.read()
             controller.reset(state.q)
             terms = model.terms(state.q, state.qd)
             d_hat = observer.reset(terms)
-            for k in range(cycles):
+            t_first = t_sample = state.t
+            interval = dt                  # the first period integrates one nominal period
+            k = 0                          # this period's slot
+            while k < cycles:
                 if interrupted():
                     result.stop_reason, result.message = "interrupted", INTERRUPTED
                     break
-                if pacer is not None:
-                    pacer.wait()
-                t = k * dt
-                if k > 0:
+                if clock is not None:
+                    k = clock.wait(k)
+                    if k >= cycles:
+                        break
+                if result.cycles > 0:
                     state = backend.read()
+                    interval = _interval(state.t - t_sample, dt, safety.max_stall_s)
                 safety.check_state(state)
-                if k > 0:
+                if result.cycles > 0 and interval > 0.0:    # 0: no new sample (a missed reply)
+                    t_sample = state.t
                     terms = model.terms(state.q, state.qd)
-                    d_hat = observer.update(terms, tau_prev)
+                    applied = tau_prev if state.tau_applied is None else state.tau_applied
+                    d_hat = observer.update(terms, applied, interval)
+                t = t_sample - t_first
                 q_d, qd_d, qdd_d = trajectory(t)
                 tau_ctrl = controller.torque(terms, q_d, qd_d, qdd_d)
                 tau, saturated = safety.clamp(tau_ctrl - d_hat)
-                controller.commit(saturated)
+                controller.commit(saturated, interval)
                 safety.check_tracking(q_d, state.q)
                 backend.write(tau)
                 tau_prev = tau
                 log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())
-                result.cycles = k + 1
+                result.cycles += 1
                 if on_period is not None:
                     on_period(Snapshot(k, t, state, q_d, tau, d_hat))
+                k += 1
         except SafetyStop as stop:
             result.stop_reason, result.message = stop.reason, str(stop)
         except (LinkLostError, BackendTimeoutError) as exc:
@@ -166,8 +232,10 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             result.stop_reason, result.message = "interrupted", INTERRUPTED
         finally:
             result.wall_s = time.perf_counter() - wall_start
-            if pacer is not None:
-                result.overruns, result.period_us = pacer.overruns, pacer.period_us
+            if clock is not None:
+                result.overruns, result.skipped = clock.overruns, clock.skipped
+                result.longest_stall_s, result.lateness_us = (clock.longest_stall_s,
+                                                              clock.lateness_us)
             try:
                 if not backend.closed:
                     backend.disable()
@@ -175,3 +243,18 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                 pass        # the link is gone; the device's own watchdog takes over
             log.flush()
     return result
+
+
+def _interval(measured: float, dt: float, max_stall_s: float) -> float:
+    """The time [s] between two samples as the laws integrate it: the nominal period when the
+    measurement is that within ``SAME_PERIOD_S``; 0 for the same sample again. Longer than
+    ``max_stall_s`` (the arm ran that long on one held command): SafetyStop("overrun")."""
+    if abs(measured - dt) < SAME_PERIOD_S:
+        return dt
+    if not math.isfinite(measured) or measured < 0.0:
+        raise SafetyStop("nonfinite", f"the device clock went backwards or is not finite "
+                         f"({measured!r} s between samples)")
+    if measured > max_stall_s:
+        raise SafetyStop("overrun", f"{measured * 1e3:.1f} ms between two samples, longer than "
+                         f"[safety] max_stall_s = {max_stall_s * 1e3:g} ms")
+    return measured

@@ -3,7 +3,9 @@
 Header: ``t`` [s], then per joint ``q_d_<joint>``, ``q_<joint>`` [rad], ``qd_<joint>`` [rad/s],
 ``tau_<joint>`` [N·m, the command written], ``d_hat_<joint>`` [N·m]; on the simulated arm also
 ``d_true_<joint>`` [N·m] (the lumped disturbance the plant applied). Rows are flushed to disk
-every ``FLUSH_ROWS`` periods, so a run that stops early leaves a readable log.
+every ``flush_rows`` periods, so a run that stops early leaves a readable log: ``FLUSH_ROWS`` in
+simulated time; ``REALTIME_FLUSH_ROWS`` in real time, where formatting 500 rows at once took 4 ms
+here (a stall every half second) and 10 rows take 0.1 ms.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import IO
 import numpy as np
 
 FLUSH_ROWS = 500
+REALTIME_FLUSH_ROWS = 10
 QUANTITIES = ("q_d", "q", "qd", "tau", "d_hat")
 
 
@@ -31,8 +34,9 @@ class RunLog:
     quantity (filled row by row: one contiguous copy per quantity and period)."""
 
     def __init__(self, joints: list[str], capacity: int, with_truth: bool,
-                 path: Path | None = None) -> None:
+                 path: Path | None = None, flush_rows: int = FLUSH_ROWS) -> None:
         self.n = len(joints)
+        self.flush_rows = flush_rows
         self.columns = header(joints, with_truth)
         quantities = QUANTITIES + (("d_true",) if with_truth else ())
         self.t = np.zeros(capacity)
@@ -53,7 +57,7 @@ class RunLog:
         if d_true is not None and "d_true" in v:
             v["d_true"][k] = d_true
         self.count = k + 1
-        if self.count - self._flushed >= FLUSH_ROWS:
+        if self.count - self._flushed >= self.flush_rows:
             self.flush()
 
     def table(self, start: int = 0, stop: int | None = None) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The safety layer between control law and backend (``[safety]``), and the named safe stop.
 
-Checks each period, in order: device faults, non-finite measurement, soft joint limits
+``max_stall_s`` bounds a real-time stall (the loop checks it; see autarep_hw/loop.py). Checks
+each period, in order: device faults, non-finite measurement, soft joint limits
 ([lower + margin, upper − margin]), velocity limit, tracking-error limit; then the command is
 checked for non-finite values and clamped to ± torque_limit_frac × each joint's torque limit.
 Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
@@ -25,7 +26,11 @@ from autarep_hw.backend import JointState
 from autarep_hw.model import RobotModel
 
 KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
-        "tracking_error_limit_rad")
+        "tracking_error_limit_rad", "max_stall_s")
+# a shared machine deschedules a process for 10–20 ms now and then; the loop rides that out
+# (skipping the periods, keeping time by the clock) and stops beyond this; the servo bridge's own
+# watchdog (100 ms by default) sits behind it
+DEFAULT_MAX_STALL_S = 0.05
 
 
 # every float64 vector, whatever its layout or write flag: compiled (or loaded from numba's
@@ -72,6 +77,7 @@ class Safety:
     velocity_limit: np.ndarray
     torque_limit: np.ndarray
     tracking_error_limit: np.ndarray
+    max_stall_s: float = DEFAULT_MAX_STALL_S    # longest tolerated real-time stall [s]
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -96,6 +102,8 @@ class Safety:
             tracking_error_limit=schema.per_joint(table.get("tracking_error_limit_rad", 1.0),
                                                   "tracking_error_limit_rad", where, n,
                                                   positive=True),
+            max_stall_s=schema.number(table.get("max_stall_s", DEFAULT_MAX_STALL_S),
+                                      "max_stall_s", where, positive=True),
         )
 
     def _first(self, mask: np.ndarray) -> str:

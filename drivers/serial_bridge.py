@@ -7,6 +7,12 @@ the State with the same sequence number; a missing reply is counted and the prev
 ``max_missed`` consecutive misses, or a port that goes away, raise LinkLostError. Counts become
 radians with the counts-per-revolution of the handshake (raw encoder angle; calibration maps it
 to joint angles when a calibration is applied).
+
+Time: a State's ``time_us`` is when the board latched the counts, on the board's clock; the
+driver unwraps it (u32 µs wraps every 71.6 min) into ``JointState.t`` [s], so the loop and the
+velocity estimate use the board's own intervals. The board latches a sample as each Command
+starts, so the torque that acted up to that sample is the *previous* Command's: the State carries
+it as ``tau_applied`` for the observers.
 """
 
 from __future__ import annotations
@@ -61,6 +67,8 @@ class SerialBridgeBackend(Backend):
         self._velocity = VelocityEstimator(model.nq, self.rate_hz, velocity_cutoff_hz)
         self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
         self._time_us = 0
+        self._time_s = 0.0                           # the board's clock, unwrapped [s]
+        self._tau_active = np.zeros(model.nq)        # what the board applies now [N·m]
         try:
             self._handshake(where, model, schema.integer(watchdog_ms, "watchdog_ms", where,
                                                          minimum=10))
@@ -78,15 +86,18 @@ class SerialBridgeBackend(Backend):
 
     def _receive(self, wanted: type[p.Message], timeout_s: float,
                  seq: int | None = None) -> p.Message | None:
-        """The first ``wanted`` message (with sequence ``seq`` for State) before the deadline."""
+        """The first ``wanted`` message (with sequence ``seq`` for State) before the deadline.
+        What is already waiting is always read, also after the deadline: a host that was
+        descheduled past its deadline finds the board's reply in the buffer, not a timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            waiting = self._waiting()
+            if remaining <= 0 and not waiting:
                 return None
             try:
-                self.port.timeout = remaining
-                data = self.port.read(max(1, self.port.in_waiting))
+                self.port.timeout = max(remaining, 0.0)
+                data = self.port.read(max(1, waiting))
             except (serial.SerialException, OSError) as exc:
                 raise LinkLostError(f"{self.url}: the port went away: {exc}") from exc
             for message in self.decoder.feed(data):
@@ -96,6 +107,12 @@ class SerialBridgeBackend(Backend):
                     self.counters_["stale_replies"] += 1
                     continue
                 return message
+
+    def _waiting(self) -> int:
+        try:
+            return int(self.port.in_waiting)
+        except (serial.SerialException, OSError) as exc:
+            raise LinkLostError(f"{self.url}: the port went away: {exc}") from exc
 
     def _transact(self, message: p.Message, wanted: type[p.Message], attempts: int = 3,
                   timeout_s: float = 0.2) -> p.Message:
@@ -137,17 +154,20 @@ class SerialBridgeBackend(Backend):
         self._update(state, first=True)
 
     # -- state ------------------------------------------------------------------------------
-    def _update(self, state: p.State, first: bool = False) -> None:
+    def _update(self, state: p.State, first: bool = False,
+                tau_applied: np.ndarray | None = None) -> None:
         q = np.array(state.counts, dtype=float) * self._rad_per_count
         if first:
             self._velocity.reset(q)
             qd = np.zeros_like(q)
+            self._time_s = state.time_us * 1e-6
         else:
             dt = ((state.time_us - self._time_us) % 2**32) * 1e-6     # device clock, wraps
             qd = self._velocity.update(q, dt)
+            self._time_s += dt
         self._time_us = state.time_us
         self.counters_["device_rx_errors"] = state.rx_errors
-        self._state = JointState(state.time_us * 1e-6, q, qd, self._status(state.status))
+        self._state = JointState(self._time_s, q, qd, self._status(state.status), tau_applied)
 
     @staticmethod
     def _status(bits: int) -> Status:
@@ -171,6 +191,9 @@ class SerialBridgeBackend(Backend):
         return ack
 
     def _enable(self) -> None:
+        """Enable, then Poll: the next read is a sample taken after enabling (the board zeroes
+        its set-points, so zero torque acts from then until the first Command)."""
+        self._tau_active = np.zeros(len(self.joint_names))
         if self._ack(p.Enable()).result == p.ACK_REFUSED:
             if not self.clear_faults:
                 raise DeviceFaultError(f"{self.url}: the bridge has a latched fault and refuses "
@@ -179,6 +202,9 @@ class SerialBridgeBackend(Backend):
             self._ack(p.ClearFault())
             if self._ack(p.Enable()).result != p.ACK_OK:
                 raise DeviceFaultError(f"{self.url}: the bridge refuses to enable")
+        state = self._transact(p.Poll(), p.State)
+        assert isinstance(state, p.State)
+        self._update(state, tau_applied=self._tau_active)
 
     def _disable(self) -> None:
         self._ack(p.Disable())
@@ -188,8 +214,9 @@ class SerialBridgeBackend(Backend):
 
     def _write(self, tau: np.ndarray) -> None:
         self.seq = (self.seq + 1) % 65536
-        mnm = np.clip(np.round(tau * 1000.0), -32767, 32767).astype(int)
+        mnm = np.clip(np.round(tau * 1000.0), -32767, 32767)
         self._send(p.Command(self.seq, tuple(int(v) for v in mnm), self._gripper))
+        before, self._tau_active = self._tau_active, mnm / 1000.0
         reply = self._receive(p.State, self.reply_timeout_s, seq=self.seq)
         if reply is None:
             self.counters_["timeouts"] += 1
@@ -199,7 +226,7 @@ class SerialBridgeBackend(Backend):
             return
         assert isinstance(reply, p.State)
         self.missed = 0
-        self._update(reply)
+        self._update(reply, tau_applied=before)
 
     def _set_gripper(self, opening: float) -> None:
         self._gripper = round(opening * 65535)

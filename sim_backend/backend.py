@@ -1,7 +1,8 @@
 """``open_backend("sim", …)``: the simulated arm behind the Backend interface, in lockstep.
 
 Each ``write(tau)`` holds tau for one control period (1/rate_hz) and advances the plant;
-``read()`` returns the measurement of the current period: the quantised encoder angle
+``read()`` returns the measurement of the current period, sampled at t = periods advanced × period
+(the same number as the loop's period count, not a sum of periods): the quantised encoder angle
 (raw angle = direction·q + encoder_offset_rad, as a board would report before calibration) and
 the velocity from ``autarep_hw.velocity`` — the same estimator a hardware backend uses.
 """
@@ -40,6 +41,7 @@ class SimBackend(Backend):
         super().__init__("sim", model.joint_names, model.torque_limit, rate_hz)
         self.plant = build_plant(model, plant, disturbance, "sim backend")
         self.dt = 1.0 / rate_hz
+        self.steps = 0                  # periods advanced; the sample time is steps·dt
         self.gripper_opening = 0.0
         self._velocity = VelocityEstimator(model.nq, rate_hz,
                                            schema.number(velocity_cutoff_hz, "velocity_cutoff_hz",
@@ -57,11 +59,12 @@ class SimBackend(Backend):
         pass
 
     def _read(self) -> JointState:
-        return JointState(self.plant.t, self._q_meas.copy(), self._qd_meas.copy(),
+        return JointState(self.steps * self.dt, self._q_meas.copy(), self._qd_meas.copy(),
                           STATUS[self._enabled])
 
     def _write(self, tau: np.ndarray) -> None:
         self.plant.step(tau, self.dt)
+        self.steps += 1
         self._measure()
 
     def _set_gripper(self, opening: float) -> None:

@@ -12,6 +12,7 @@ Faults can be injected on request.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import select
@@ -190,7 +191,11 @@ class BridgeBoard:
 
 
 def serve_fd(board: BridgeBoard, fd: int, *, stop_on_eof: bool = True) -> None:
-    """Serve the board on a file descriptor (pty master or socket) until EOF or killed."""
+    """Serve the board on a file descriptor (pty master or socket) until EOF or killed. The
+    objects left by the imports are frozen out of the garbage collector first (a full pass over
+    them takes ~24 ms: a firmware does not stop for that; see autarep_hw.loop)."""
+    gc.collect()
+    gc.freeze()
     pending: list[tuple[float, bytes]] = []
     while True:
         now = time.monotonic()

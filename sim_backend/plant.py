@@ -21,6 +21,7 @@ true q̈ at the start of the period, is kept so observers can be scored.
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -71,7 +72,7 @@ def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
 
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
-              "encoder_offset_rad", "direction", "q0", "seed", "noise_rad")
+              "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s")
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,7 @@ class PlantParams:
     q0: np.ndarray
     seed: int
     noise_rad: np.ndarray
+    delay_s: float = 0.0          # a command takes effect this long after it is written [s]
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -129,6 +131,7 @@ class PlantParams:
             q0=q0,
             seed=schema.integer(table.get("seed", 0), "seed", where, minimum=0),
             noise_rad=get("noise_rad", 0.0, minimum=0.0),
+            delay_s=schema.number(table.get("delay_s", 0.0), "delay_s", where, minimum=0.0),
         )
 
 
@@ -155,6 +158,9 @@ class ArmPlant:
         self._neg_torque_limit = -self.torque_limit
         self.d_true = np.zeros(n)
         self.tau_applied = np.zeros(n)
+        self.delay_s = params.delay_s
+        # commands written but not yet in effect: (time they take effect [s], torque [N·m])
+        self._pending: collections.deque[tuple[float, np.ndarray]] = collections.deque()
         m_diag = np.diag(self.true.mass_matrix(params.q0))
         omega = 2 * math.pi * STOP_FREQUENCY_HZ
         self._joint = np.vstack([params.coulomb_nm, params.viscous_nm_s, self.true.lower,
@@ -173,8 +179,29 @@ class ArmPlant:
         return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joint))
 
     def step(self, tau: np.ndarray, dt: float) -> None:
-        """Hold tau [N·m] (saturated here) and the disturbance for dt [s]; advance the state."""
+        """Write tau [N·m] (saturated here) and advance the state by dt [s]. Without a delay tau
+        acts over the whole step; with ``delay_s`` it takes effect delay_s after now, and until
+        then the torque written before it acts (the step is split where a command takes
+        effect), as a sample-to-torque delay on the bench would."""
         tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
+        if self.delay_s == 0.0:
+            self._hold_for(tau_sat, dt)
+            return
+        self._pending.append((self.t + self.delay_s, tau_sat))
+        end = self.t + dt
+        while True:
+            while self._pending and self._pending[0][0] <= self.t + 1e-12:
+                self.tau_applied = self._pending.popleft()[1]
+            until = min(self._pending[0][0], end) if self._pending else end
+            if until - self.t > 1e-12:
+                self._hold_for(self.tau_applied, until - self.t)
+            if until >= end - 1e-12:
+                self.t = end
+                return
+
+    def _hold_for(self, tau_sat: np.ndarray, dt: float) -> None:
+        """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint
+        step."""
         tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances else tau_sat
         q, v = self.q, self.v

@@ -111,7 +111,7 @@ def test_saturation_is_handled_and_observer_sees_applied_torque() -> None:
     assert result.summary["stop_reason"] == "completed"
 
 
-def test_realtime_mode_keeps_rate_and_counts_overruns() -> None:
+def test_realtime_mode_skips_late_periods_and_counts_them() -> None:
     cfg = experiment("pbc", duration=0.6, extra={"loop": {"duration_s": 0.6, "rate_hz": 500.0,
                                                           "realtime": True}})
     slept = []
@@ -119,16 +119,34 @@ def test_realtime_mode_keeps_rate_and_counts_overruns() -> None:
     def stall(snapshot: Snapshot) -> None:
         if snapshot.k == 100 and not slept:
             slept.append(True)
-            time.sleep(0.02)           # ten periods lost once
+            time.sleep(0.02)           # ten periods' slots pass once
     start = time.perf_counter()
     result = run_experiment(cfg, on_period=stall)
     wall = time.perf_counter() - start
     s = result.summary
-    assert s["cycles"] == 300 and s["stop_reason"] == "completed"
+    assert s["stop_reason"] == "completed"
+    # skipped, not replayed: every slot is either run or counted as skipped, and the run ends
+    # on time instead of 20 ms late
+    assert s["skipped_periods"] >= 9 and s["cycles"] + s["skipped_periods"] == 300
+    assert s["longest_stall_ms"] >= 18.0
     assert 0.55 < wall < 1.5                                      # real time, not as fast
     assert s["overruns"] >= 1
     assert s["period_jitter_p50_us"] < 1000                      # loose: a shared machine
     assert 0.5 < s["real_time_factor"] < 1.2
+
+
+def test_a_stall_longer_than_the_bound_is_a_named_stop(tmp_path) -> None:
+    cfg = experiment("pbc", duration=1.0, extra={"loop": {"duration_s": 1.0, "realtime": True},
+                                                 "safety": {"max_stall_s": 0.03}})
+
+    def stall(snapshot: Snapshot) -> None:
+        if snapshot.k == 200:
+            time.sleep(0.06)
+    result = run_experiment(cfg, on_period=stall, out_dir=tmp_path)
+    assert result.summary["stop_reason"] == "overrun" and result.exit_code == 3
+    assert "max_stall_s = 30 ms" in result.summary["message"]
+    rows = (tmp_path / "log.csv").read_text().splitlines()
+    assert len(rows) == 1 + result.summary["cycles"] and 200 <= result.summary["cycles"] <= 202
 
 
 def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:

@@ -4,8 +4,9 @@ Each controller gets the robot model at construction (and clones its own Pinocch
 control period dt [s]. ``torque(terms, q_d, qd_d, qdd_d)`` returns τ_ctrl [N·m], shape (n,), from
 the measured state and the model evaluated there (``terms``: q, q̇, M, C, g of this period, shared
 with the observer) and the reference q_d [rad], q̇_d [rad/s], q̈_d [rad/s²];
-``commit(saturated)`` then tells it which joints' *applied* torque (after DO compensation and the
-safety clamp) sat at its limit, and advances the integral of the others (anti-windup on what the
+``commit(saturated, dt)`` then tells it which joints' *applied* torque (after DO compensation and
+the safety clamp) sat at its limit, and advances the integral of the others by the measured time
+dt [s] since the previous sample (anti-windup on what the
 arm really got, not on τ_ctrl — with a DO cancelling most of the load, τ_ctrl can be small while
 the applied torque is saturated).
 Sign convention everywhere: tracking error e = q_d − q, ė = q̇_d − q̇.
@@ -52,11 +53,12 @@ class Controller(ABC):
         """Start a run from pose q [rad]: clear the integral."""
         self.integral[:] = 0.0
 
-    def commit(self, saturated: np.ndarray) -> None:
-        """After the torque of this period was applied: integrate the last error on every joint
-        whose applied torque was not at its limit (``saturated``: bool, shape (n,)) —
-        conditional-integration anti-windup."""
-        np.add(self.integral, self.error * self.dt, out=self.integral, where=~saturated)
+    def commit(self, saturated: np.ndarray, dt: float) -> None:
+        """After the torque of this period was applied: integrate the last error over dt [s]
+        (the measured time since the previous sample) on every joint whose applied torque was
+        not at its limit (``saturated``: bool, shape (n,)) — conditional-integration
+        anti-windup."""
+        np.add(self.integral, self.error * dt, out=self.integral, where=~saturated)
 
     def describe(self) -> dict[str, Any]:
         """Gains as plain lists, for summary.json and table1.json."""

@@ -3,11 +3,13 @@
     M(q)q̈ + C(q, q̇)q̇ + g(q) = τ + d,   d = τ_d − f(q̇) + model error,
 
 so the loop cancels it with τ = τ_ctrl − d̂. Pure: ``reset(terms)`` at the first period, then
-``update(terms, tau_applied)`` every later period with this period's measured state and the model
-evaluated there (``terms``: q, q̇, M, C, g, shared with the controller) and the torque actually
-applied (after saturation) during the previous one. The returned d̂ is a new array each
-period that the observer never mutates afterwards (callers must not mutate it either). Gains
-act per joint with the same bandwidth, so observers compare fairly.
+``update(terms, tau_applied, dt)`` at every later sample with that sample's measured state and the
+model evaluated there (``terms``: q, q̇, M, C, g, shared with the controller), the torque that
+acted on the arm since the previous sample (after saturation), and the measured time dt [s]
+between the two samples (the nominal period in lockstep; in real time the device's clock, so an
+interval stretched by a stall is integrated as long as it really was). The returned d̂ is a new
+array each period that the observer never mutates afterwards (callers must not mutate it
+either). Gains act per joint with the same bandwidth, so observers compare fairly.
 """
 
 from __future__ import annotations
@@ -46,8 +48,9 @@ class Observer(ABC):
         """Start at the measured state of ``terms``; returns d̂ = 0."""
 
     @abstractmethod
-    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
-        """New estimate d̂ [N·m] from this period's state and last period's applied torque."""
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray, dt: float) -> np.ndarray:
+        """New estimate d̂ [N·m] from this sample's state, the torque applied since the previous
+        sample and the time dt [s] > 0 between the two."""
 
 
 class NoObserver(Observer):
@@ -56,7 +59,7 @@ class NoObserver(Observer):
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
         return self.d_hat
 
-    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray, dt: float) -> np.ndarray:
         return self.d_hat
 
 

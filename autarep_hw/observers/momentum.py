@@ -4,7 +4,8 @@
     r = K_O [p − p(0) − ∫(τ + Cᵀq̇ − g + r) dt]   ⇒   ṙ = K_O (d − r)
 
 a decoupled first-order filter of d per joint: no q̈, no M⁻¹. Discrete: the integral advances by
-one period with the previous period's torque and state (forward Euler), stable for K_O·Δt < 2.
+the measured interval Δt with the previous sample's torque and state (forward Euler), stable for
+K_O·Δt < 2 (at 40 Hz: Δt < 8 ms; a longer stall is a named stop before it gets here).
 Parameter: bandwidth_hz [Hz] (per joint), K_O = 2π·bandwidth_hz.
 """
 
@@ -36,8 +37,8 @@ class MomentumObserver(Observer):
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat
 
-    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
-        self.integral += self.dt * (tau_applied + self.beta_prev + self.d_hat)
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray, dt: float) -> np.ndarray:
+        self.integral += dt * (tau_applied + self.beta_prev + self.d_hat)
         p = terms.mass.dot(terms.qd)
         self.d_hat = self.k_o * (p - self.p0 - self.integral)     # a new array each period
         self.beta_prev = self._beta(terms)

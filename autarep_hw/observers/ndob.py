@@ -11,7 +11,9 @@ Discrete step, implicit Euler (stable for any LΔt):
 Since (I + LΔt) = (M + ΔtX⁻¹) M⁻¹, this is exactly
     z⁺ = w + M (M + ΔtX⁻¹)⁻¹ (z − w),
 and M + ΔtX⁻¹ is the mass matrix of the same arm with armature increased by Δt·X⁻¹: one ABA on
-that augmented model (zero velocity, zero gravity) applies its inverse. No M⁻¹, no solve.
+that augmented model (zero velocity, zero gravity) applies its inverse. No M⁻¹, no solve. Δt is
+the measured time between samples; the augmented armature is re-set when it differs from the
+last one (in lockstep, never).
 Parameter: bandwidth_hz [Hz] (per joint).
 """
 
@@ -34,15 +36,22 @@ class NonlinearObserver(Observer):
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * terms.mass.diagonal()  # [N·m·s]
         augmented = self.robot.pin_model.copy()
-        augmented.armature += self.dt * self.x_inv
         augmented.gravity = pin.Motion.Zero()
         self._augmented, self._augmented_data = augmented, augmented.createData()
+        self._set_step(self.dt)
         self._zero = np.zeros(self.robot.nq)
         self.z = -self.x_inv * terms.qd
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat.copy()
 
-    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray) -> np.ndarray:
+    def _set_step(self, dt: float) -> None:
+        """Armature of the augmented model for a step of dt [s]: M + Δt·X⁻¹."""
+        self._augmented.armature = self.robot.pin_model.armature + dt * self.x_inv
+        self._step_dt = dt
+
+    def update(self, terms: DynamicsTerms, tau_applied: np.ndarray, dt: float) -> np.ndarray:
+        if dt != self._step_dt:
+            self._set_step(dt)
         p = self.x_inv * terms.qd
         w = terms.nonlinear - tau_applied - p
         y = pin.aba(self._augmented, self._augmented_data, terms.q, self._zero, self.z - w)
