@@ -21,7 +21,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from autarep_hw.config import default_config
+from autarep_hw.config import ExperimentConfig, default_config
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
@@ -241,15 +241,8 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
         child.wait()
     best, tried = 0.0, {}
     for rate in rates:
-        config = default_config().override(duration_s=rate_run_s, rate_hz=rate,
-                                           controller="pbc")
-        child, port = start_on_pty()
-        try:
-            with open_backend(f"serial:{port}", rate_hz=rate) as arm:
-                s = run_experiment(config, arm).summary
-        finally:
-            child.kill()
-            child.wait()
+        s = run_on_emulator(default_config().override(duration_s=rate_run_s, rate_hz=rate,
+                                                      controller="pbc"), None)
         share = s["overruns"] / max(s["cycles"], 1)
         tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
                                  "timeouts": s["counters"]["timeouts"]}
@@ -259,6 +252,46 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
         p.State(1, 0, (0,) * 5, 0, 0)))
     return {"round_trip": rtt, "max_rate_hz": best, "rates": tried,
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
+
+
+def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None) -> dict[str, Any]:
+    """The summary of one run of ``config`` over a fresh real-time bridge emulator on a pty
+    (its arm from ``emulator_config``, default: the built-in scenario)."""
+    from autarep_hw.backend import open_backend
+    from sim_backend.emulate_cli import start_on_pty
+
+    child, port = start_on_pty(emulator_config)
+    try:
+        with open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
+            return run_experiment(config, arm).summary
+    finally:
+        child.kill()
+        child.wait()
+
+
+def realtime_tracking(duration_s: float) -> dict[str, Any]:
+    """Max error % of the moving-reference example (examples/sine_realtime.toml) on the
+    simulated arm and over the real-time bridge emulator on a pty, side by side: SMC and PBC
+    with the momentum DO at 1 kHz and 500 Hz. Target: HIL ≤ 2 × simulated + 0.1."""
+    from autarep_hw.config import load_config
+    from autarep_hw.experiment import worst_error_pct
+
+    path = Path(__file__).parent / "examples" / "sine_realtime.toml"
+    out = {}
+    for controller in ("smc", "pbc"):
+        for rate in (1000.0, 500.0):
+            config = load_config(path).override(controller=controller, rate_hz=rate,
+                                                duration_s=duration_s)
+            simulated = worst_error_pct(run_experiment(config).summary)
+            s = run_on_emulator(config, path)
+            hil_pct = worst_error_pct(s)
+            out[f"{controller}+momentum@{int(rate)}"] = {
+                "simulated_pct": round(simulated, 3), "hil_pct": round(hil_pct, 3),
+                "bound_pct": round(2 * simulated + 0.1, 3),
+                "met": s["stop_reason"] == "completed" and hil_pct <= 2 * simulated + 0.1,
+                "stop_reason": s["stop_reason"], "skipped_periods": s["skipped_periods"],
+                "longest_stall_ms": s["longest_stall_ms"]}
+    return out
 
 
 def machine() -> dict[str, Any]:
@@ -301,6 +334,7 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_round_trip_p99_us"] = hil_result["round_trip"]["p99_us"]
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
+    result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
     result["machine"] = machine()
     result["quick"] = quick
     return result
@@ -328,7 +362,12 @@ def report(result: dict[str, Any]) -> str:
               f"{result['loop_jitter']['cycles']} periods",
               f"HIL over a pty: round trip p99 {result['hil_round_trip_p99_us']:.0f} µs, "
               f"max rate with < 1 % overruns {result['hil_max_rate_hz']:.0f} Hz, "
-              f"{result['hil']['bytes_per_cycle']} bytes per cycle"]
+              f"{result['hil']['bytes_per_cycle']} bytes per cycle",
+              "moving reference (examples/sine_realtime.toml), max error %, simulated → "
+              "real-time HIL (target ≤ 2× + 0.1):"]
+    lines += [f"  {name:<20} {r['simulated_pct']:.3f} → {r['hil_pct']:.3f}  "
+              f"({'met' if r['met'] else 'NOT met'}; {r['skipped_periods']} periods skipped)"
+              for name, r in result["realtime_tracking"].items()]
     return "\n".join(lines)
 
 

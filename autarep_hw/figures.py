@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -90,6 +91,24 @@ def fig9(out: Path, runs: dict[tuple[str, str], JobResult], amplitude: np.ndarra
         ax.legend(fontsize=8, loc="upper right")
     axes[0].set_ylabel("max over joints |q_d − q| / step [%]")
     fig.savefig(out / "fig9_with_without_do.png")
+    plt.close(fig)
+
+
+def fig10(out: Path, margin: dict[str, Any]) -> None:
+    """Max error against the sample-to-torque delay (``delay_margin.table``)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    periods = np.array(margin["delay_periods"])
+    for ax, controller, label in zip(axes, ("smc", "pbc"), ("(a) SMC", "(b) PBC"), strict=True):
+        for obs, style in (("none", "C3"), ("paper", "C1"), ("ndob", "C2"), ("momentum", "C0")):
+            errors = margin["runs"][f"{controller}+{obs}"]
+            ax.semilogy(periods, errors, style, marker="o", ms=4,
+                        label="without DO" if obs == "none" else f"with DO: {obs}")
+        ax.axvline(1.0, color="grey", ls=":", lw=1)
+        ax.set(title=f"Fig. 10 {label} — delay margin", xlabel="sample-to-torque delay "
+               f"[periods of {1e3 / margin['rate_hz']:g} ms]")
+        ax.legend(fontsize=8, loc="center left")
+    axes[0].set_ylabel("max error % (Table 1 scenario)")
+    fig.savefig(out / "fig10_delay_margin.png")
     plt.close(fig)
 
 

@@ -184,6 +184,9 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
     with interrupt_as_flag() as interrupted, collector_frozen(realtime):
         clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
         try:
+            # never enable an arm that is faulted or outside its limits; also the first call of
+            # the compiled checks (~9 ms, numba's runtime starts), before the clock matters
+            safety.check_state(backend.read())
             backend.enable()
             state = backend.read()
             controller.reset(state.q)

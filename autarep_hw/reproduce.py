@@ -1,4 +1,5 @@
-"""``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario.
+"""``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario,
+and the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json).
 
 The scenario is ``examples/default.toml`` (also recorded in table1.json); the figure runs are the
 ``examples/fig*.toml`` files. All runs are independent and go to one process per core.
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw import metrics
+from autarep_hw import delay_margin, metrics
 from autarep_hw.config import ExperimentConfig, default_config
 from autarep_hw.jobs import Job, JobResult, run_jobs
 
@@ -137,12 +138,16 @@ def reproduce(out_dir: Path) -> dict[str, Any]:
     from autarep_hw import figures  # matplotlib only when figures are drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    tjobs, fjobs = table_jobs(), figure_jobs()
-    results = run_jobs(tjobs + fjobs)
-    table_results, figure_results = results[: len(tjobs)], results[len(tjobs) :]
+    tjobs, fjobs, djobs = table_jobs(), figure_jobs(), delay_margin.jobs()
+    results = run_jobs(tjobs + fjobs + djobs)
+    table_results = results[: len(tjobs)]
+    figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
     t = table(table_results)
     (out_dir / "table1.json").write_text(json.dumps(t, indent=2) + "\n")
     (out_dir / "table1.md").write_text(markdown(t))
+    margin = delay_margin.table(results[len(tjobs) + len(fjobs) :])
+    (out_dir / "delay_margin.json").write_text(json.dumps(margin, indent=2) + "\n")
+    figures.fig10(out_dir, margin)
     by_figure = {r.job.tag["figure"]: r for r in figure_results}
     by_run = {(r.job.tag["controller"], r.job.tag["observer"]): r for r in table_results}
     config = default_config()

@@ -80,14 +80,15 @@ class BridgeBoard:
         else:
             self.plant.step(np.zeros(self.n), dt)
 
-    def tick(self, now: float) -> None:
-        """Advance the arm to ``now`` (real time) and run the watchdog and scheduled faults."""
+    def tick(self, now: float, watchdog: bool = True) -> None:
+        """Advance the arm to ``now`` (real time) and run the scheduled faults and (unless
+        ``watchdog`` is False) the watchdog."""
         elapsed = now - self.start
         f = self.faults
         if f.fault_after_s is not None and elapsed >= f.fault_after_s and not self._fault_fired:
             self._fault_fired = True
             self._latch(p.DRIVER_FAULT)
-        if self.enabled and now - self.last_command > self.watchdog_s:
+        if watchdog and self.enabled and now - self.last_command > self.watchdog_s:
             self._latch(p.WATCHDOG)
         if not self.lockstep:
             # the arm moves on the wall clock: whole periods, then the remainder, so a sample
@@ -170,8 +171,11 @@ class BridgeBoard:
         return p.Nak(message.TYPE, p.NAK_UNKNOWN_TYPE)   # a device-to-host message
 
     def receive(self, data: bytes, now: float) -> list[bytes]:
-        """Feed received bytes; returns the reply frames to send (possibly corrupted)."""
-        self.tick(now)
+        """Feed received bytes; returns the reply frames to send (possibly corrupted). The
+        watchdog is not run here: bytes that are waiting arrived while this process was not
+        running (a board does not stall), so a Command among them was in time; the idle ticks
+        between receptions run it."""
+        self.tick(now, watchdog=False)
         if self.silent(now):
             return []
         frames = []

@@ -173,6 +173,9 @@ class ArmPlant:
         self._quantised = cpr > 0
         self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
+        # the first call of a compiled function in a process costs ~9 ms (numba's runtime
+        # starts): paid here, not in the first period on a real-time board's clock
+        joint_torque(self.q, self.v, self.v, self._joint)
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""

@@ -11,6 +11,7 @@ from autarep_hw import load_robot, open_backend, run_experiment
 from autarep_hw.config import default_config, from_dict
 from autarep_hw.experiment import worst_error_pct
 from autarep_hw.loop import Snapshot
+from autarep_hw.safety import SafetyStop
 
 IDEAL_PLANT = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0}
 
@@ -181,3 +182,52 @@ def test_anti_windup_follows_the_applied_torque_not_the_control_law() -> None:
     assert with_do["stop_reason"] == without["stop_reason"] == "completed"
     assert worst_error_pct(with_do) < 0.5
     assert worst_error_pct(with_do) * 5 < worst_error_pct(without)
+
+
+def test_sample_intervals_are_snapped_zeroed_or_refused() -> None:
+    from autarep_hw.loop import _interval
+    assert _interval(0.001 + 3e-16, 0.001, 0.05) == 0.001       # rounding of summed doubles
+    assert _interval(0.0013, 0.001, 0.05) == 0.0013             # measured, as it was
+    assert _interval(0.0, 0.001, 0.05) == 0.0                   # the same sample again
+    with pytest.raises(SafetyStop, match=r"80\.0 ms between two samples") as stop:
+        _interval(0.08, 0.001, 0.05)
+    assert stop.value.reason == "overrun"
+    with pytest.raises(SafetyStop) as stop:
+        _interval(-0.002, 0.001, 0.05)
+    assert stop.value.reason == "nonfinite"
+
+
+@pytest.mark.parametrize("kind", ["momentum", "ndob", "paper"])
+def test_observers_integrate_the_measured_interval(kind) -> None:
+    """A moving arm sampled at irregular intervals (0.5 … 3 ms, as a stalled host sees it)
+    under a constant disturbance: given the measured intervals, each observer recovers it; given
+    the nominal period instead, it does not (so the test can tell the two apart)."""
+    from autarep_hw.observers import observer_class
+    from sim_backend.plant import build_plant
+    robot = load_robot("autarep")
+    d = np.array([0.5, -1.0, 0.4, 0.2, 0.05])
+    rng = np.random.default_rng(3)
+    intervals = rng.uniform(0.0005, 0.003, 1500)
+    q0 = np.array([0.0, 0.3, 0.5, 0.0, 0.0])
+    estimates = {}
+    for measured in (True, False):
+        plant = build_plant(robot, {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "q0": q0.tolist()},
+                            [{"type": "step", "amplitude_nm": d.tolist()}], "test")
+        observer = observer_class(kind)(robot, 1e-3, {})
+        model = robot.clone()
+        d_hat = observer.reset(model.terms(plant.q.copy(), plant.v.copy()))
+
+        def track(t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+            """A PD towards q0 + 0.3 sin(2π t) on every joint, with gravity compensation."""
+            return (robot.gravity(q) + 40.0 * (q0 + 0.3 * math.sin(2 * math.pi * t) - q)
+                    - 4.0 * v)
+        tau, errors = track(0.0, plant.q, plant.v), []
+        for h in intervals:
+            plant.step(tau, h)
+            terms = model.terms(plant.q.copy(), plant.v.copy())
+            d_hat = observer.update(terms, tau, h if measured else 1e-3)
+            tau = track(plant.t, plant.q, plant.v)
+            errors.append(np.abs(d_hat - d).max())
+        estimates[measured] = max(errors[len(errors) // 2:])     # worst over the second half
+    assert estimates[True] < 0.05 * np.abs(d).max()
+    assert estimates[False] > 3 * estimates[True]

@@ -2,6 +2,7 @@
 a separate process on a real pseudo-terminal."""
 
 import json
+import signal
 import subprocess
 import sys
 import threading
@@ -13,7 +14,7 @@ import pytest
 import serial
 
 from autarep_hw import open_backend, run_experiment
-from autarep_hw.config import default_config
+from autarep_hw.config import default_config, load_config
 from autarep_hw.errors import ConfigError, DeviceFaultError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
@@ -96,7 +97,8 @@ def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> 
         threading.Thread(target=kill_later, daemon=True).start()
         result = run_experiment(config, arm, out_dir=tmp_path)
         stopped = time.monotonic()
-    assert result.summary["stop_reason"] == "link_lost" and result.exit_code == 3
+    assert result.summary["stop_reason"] == "link_lost", result.summary["message"]
+    assert result.exit_code == 3
     assert stopped - killed["t"] < 0.5
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["stop_reason"] == "link_lost"
@@ -238,3 +240,71 @@ def test_a_port_without_a_board_is_exit_2() -> None:
                          timeout=60)
     assert out.returncode == 2 and "no servo bridge answers" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+SINE = Path(__file__).parents[1] / "autarep_hw" / "examples" / "sine_realtime.toml"
+
+
+def error_pct(log: np.ndarray, names: tuple[str, ...], amplitude: float) -> np.ndarray:
+    """Worst joint's |q_d − q| / amplitude × 100 per row of a log.csv read with names."""
+    joints = [n[2:] for n in names if n.startswith("q_") and not n.startswith("q_d_")]
+    return np.max([np.abs(log[f"q_d_{j}"] - log[f"q_{j}"]) for j in joints], axis=0) \
+        / amplitude * 100
+
+
+@pytest.mark.parametrize(("controller", "rate_hz"), [("smc", 1000.0), ("pbc", 500.0)])
+def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate_hz) -> None:
+    """A moving reference over the real-time board: the loop's clock is the board's, so the
+    reference never lags the arm. Target 2x the simulation + 0.1 % (met in `autarep bench`,
+    BENCHMARKS.md); asserted with room for a loaded CI machine (the bug this guards against
+    gave 3–8 %)."""
+    config = load_config(SINE).override(controller=controller, rate_hz=rate_hz,
+                                        duration_s=3.0)
+    pure = worst_error_pct(run_experiment(config).summary)
+    with emulator(config=SINE) as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=rate_hz) as arm:
+        assert not arm.lockstep
+        hil = run_experiment(config, arm).summary
+    assert hil["stop_reason"] == "completed", hil["message"]
+    assert hil["cycles"] + hil["skipped_periods"] == round(3.0 * rate_hz)
+    assert worst_error_pct(hil) <= 5 * pure + 0.5, (worst_error_pct(hil), pure)
+
+
+def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: Path) -> None:
+    """SIGSTOP/SIGCONT of the host process mid-run, twice: the board's arm runs on under the
+    held torque; the loop skips the lost periods, keeps the reference on the clock, and tracks
+    as well as before within 0.3 s."""
+    config = load_config(SINE)
+    pure = worst_error_pct(run_experiment(config).summary)
+    with emulator(config=SINE) as (_, port):
+        host = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                                 f"serial:{port}", "--config", str(SINE), "--out",
+                                 str(tmp_path)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        log_path = tmp_path / "log.csv"
+
+        def rows() -> int:
+            return len(log_path.read_text().splitlines()) if log_path.exists() else 0
+        for start_row in (1200, 2400):          # at ≈ 1.2 s and ≈ 2.4 s of the 4 s run
+            deadline = time.monotonic() + 30
+            while rows() < start_row and time.monotonic() < deadline:
+                time.sleep(0.005)
+            host.send_signal(signal.SIGSTOP)
+            time.sleep(0.012)
+            host.send_signal(signal.SIGCONT)
+        _, err = host.communicate(timeout=60)
+    assert host.returncode == 0, err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_reason"] == "completed"
+    assert summary["overruns"] >= 2 and summary["skipped_periods"] >= 2 * 10
+    log = np.genfromtxt(log_path, delimiter=",", names=True)
+    names = log.dtype.names
+    assert names is not None
+    gaps = np.flatnonzero(np.diff(log["t"]) >= 0.010)       # the board's clock ran on
+    stalls = log["t"][gaps + 1]
+    assert len(stalls) >= 2
+    err = error_pct(log, names, 0.3)
+    bound = 5 * pure + 0.5
+    for t_stall in stalls:
+        after = (log["t"] >= t_stall + 0.3) & (log["t"] < t_stall + 0.8)
+        assert err[after].max() <= bound, (t_stall, err[after].max(), pure)

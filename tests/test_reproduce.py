@@ -33,6 +33,16 @@ def test_reproduce_beats_the_paper(tmp_path: Path, capsys) -> None:
         data = (tmp_path / f"{name}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     assert "| SMC | none |" in (tmp_path / "table1.md").read_text()
+    # the delay margin: its zero-delay end is Table 1; one period of delay keeps every DO run
+    # stable and within 2x of its zero-delay error
+    margin = json.loads((tmp_path / "delay_margin.json").read_text())
+    assert margin["delay_periods"][0] == 0.0 and margin["delay_periods"][-1] == 2.0
+    for r in table["rows"]:
+        key = f"{r['controller']}+{r['observer']}"
+        assert margin["runs"][key][0] == r["max_error_pct"]
+        assert all(margin["stable"][key])
+        assert margin["ratio_at_one_period"][key] <= 2.0
+    assert (tmp_path / "fig10_delay_margin.png").read_bytes()[:4] == b"\x89PNG"
     assert "improvement" in capsys.readouterr().out
 
 

@@ -186,3 +186,34 @@ def test_joint_torque_is_friction_plus_a_stop_that_only_pushes_out() -> None:
     # … but leaving it fast enough, never pulled back in
     assert np.all(joint_torque(q_in, np.full(n, -50.0), zero, one) == 0)
     assert np.all(joint_torque(q_out, np.full(n, 50.0), zero, one) == 0)
+
+
+@pytest.mark.parametrize("delay_periods", [0.0, 0.4, 1.0, 1.7])
+def test_a_delayed_command_takes_effect_delay_s_after_it_is_written(delay_periods) -> None:
+    """Zero-gravity arm at rest: a torque written at t = 0 and zero afterwards gives the waist a
+    momentum J·ω = τ·(one period), whenever it acts; it starts acting delay_s later."""
+    dt = 1e-3
+    delay = delay_periods * dt
+    plant = {**IDEAL, "delay_s": delay}
+    with open_backend("sim", robot=str(DATA / "zero_gravity.toml"), plant=plant) as arm:
+        arm.enable()
+        t_moving = None
+        arm.write(np.array([0.5, 0.0, 0.0]))
+        for k in range(1, 6):
+            if t_moving is None and arm.true_state().qd[0] != 0.0:
+                t_moving = (k - 1) * dt          # it moved during the step ending at k·dt
+            arm.write(np.zeros(3))
+        inertia = arm.plant.true.mass_matrix(np.zeros(3))[0, 0]
+        assert arm.true_state().qd[0] == pytest.approx(0.5 * dt / inertia, rel=1e-6)
+    assert t_moving is not None and t_moving <= delay < t_moving + dt
+
+
+def test_zero_delay_is_the_undelayed_arm_exactly() -> None:
+    tau = np.array([1.0, -2.0, 0.5, 0.3, 0.1])
+    runs = []
+    for plant in ({}, {"delay_s": 0.0}):
+        with open_backend("sim", plant=plant) as arm:
+            arm.enable()
+            run(arm, tau, 50)
+            runs.append(arm.true_state().q)
+    np.testing.assert_array_equal(runs[0], runs[1])
