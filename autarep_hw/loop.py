@@ -182,7 +182,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
     tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
     with interrupt_as_flag() as interrupted, collector_frozen(realtime):
-        clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
+        clock: PeriodClock | None = None
         try:
             # never enable an arm that is faulted or outside its limits; also the first call of
             # the compiled checks (~9 ms, numba's runtime starts), before the clock matters
@@ -192,6 +192,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             controller.reset(state.q)
             terms = model.terms(state.q, state.qd)
             d_hat = observer.reset(terms)
+            # the schedule starts now: enabling (two round trips on the bridge) is not a stall
+            clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
             t_first = t_sample = state.t
             interval = dt                  # the first period integrates one nominal period
             k = 0                          # this period's slot
