@@ -93,7 +93,8 @@ def _print_run(result: ExperimentResult) -> None:
     if s["period_jitter_p99_us"] or s["overruns"]:
         print(f"real time: period jitter p50 {s['period_jitter_p50_us']:.0f} µs, p99 "
               f"{s['period_jitter_p99_us']:.0f} µs, max {s['period_jitter_max_us']:.0f} µs; "
-              f"{s['overruns']} overruns")
+              f"{s['overruns']} overruns, {s['skipped_periods']} periods skipped, longest "
+              f"stall {s['longest_stall_ms']:.1f} ms")
     if s["counters"]:
         print("link: " + ", ".join(f"{k} {v}" for k, v in s["counters"].items()))
     if s["message"]:
