@@ -92,10 +92,10 @@ class SerialBridgeBackend(Backend):
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
-            waiting = self._waiting()
-            if remaining <= 0 and not waiting:
-                return None
             try:
+                waiting = self.port.in_waiting
+                if remaining <= 0 and not waiting:
+                    return None
                 self.port.timeout = max(remaining, 0.0)
                 data = self.port.read(max(1, waiting))
             except (serial.SerialException, OSError) as exc:
@@ -107,12 +107,6 @@ class SerialBridgeBackend(Backend):
                     self.counters_["stale_replies"] += 1
                     continue
                 return message
-
-    def _waiting(self) -> int:
-        try:
-            return int(self.port.in_waiting)
-        except (serial.SerialException, OSError) as exc:
-            raise LinkLostError(f"{self.url}: the port went away: {exc}") from exc
 
     def _transact(self, message: p.Message, wanted: type[p.Message], attempts: int = 3,
                   timeout_s: float = 0.2) -> p.Message:
