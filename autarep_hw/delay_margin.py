@@ -2,9 +2,9 @@
 
 A bench has a delay between sampling the encoders and the torque taking effect (USB, the board,
 the computation): a fraction of a period up to about one. On the simulated arm ``[plant]
-delay_s`` is that delay; the control laws and observers do not know it. This sweeps it over the
-Table 1 scenario for SMC and PBC without and with each DO, in ``STEPS`` steps of a quarter
-period. The zero-delay end is Table 1 itself (same scenario, same runs).
+delay_s`` is that delay; the control laws and observers do not know it. This reruns the Table 1
+runs (SMC and PBC without and with each DO) at each delay of ``DELAY_PERIODS``, quarter-period
+steps. The zero-delay end must equal Table 1 (the reproduce test checks it).
 """
 
 from __future__ import annotations
@@ -16,25 +16,19 @@ from autarep_hw import metrics
 from autarep_hw.config import default_config
 from autarep_hw.jobs import Job, JobResult
 
-CONTROLLERS = ("smc", "pbc")
-OBSERVERS = ("none", "paper", "ndob", "momentum")
 DELAY_PERIODS = tuple(i / 4 for i in range(9))          # 0, 0.25, … 2 periods
 
 
-def jobs() -> list[Job]:
-    base = default_config()
-    period = 1.0 / base.rate_hz
+def jobs(table_jobs: list[Job]) -> list[Job]:
+    """Each of the Table 1 jobs again at each delay, tagged with ``delay_periods``."""
+    period = 1.0 / default_config().rate_hz
     out = []
-    for controller in CONTROLLERS:
-        for observer in OBSERVERS:
-            for periods in DELAY_PERIODS:
-                doc = copy.deepcopy(base.doc)
-                doc["controller"] = {"type": controller}
-                doc["observer"] = {"type": observer}
-                doc.setdefault("plant", {})["delay_s"] = periods * period
-                out.append(Job(doc, f"delay {controller}+{observer} {periods}", (),
-                               {"controller": controller, "observer": observer,
-                                "delay_periods": periods}))
+    for job in table_jobs:
+        for periods in DELAY_PERIODS:
+            doc = copy.deepcopy(job.doc)
+            doc.setdefault("plant", {})["delay_s"] = periods * period
+            out.append(Job(doc, f"{job.source}, delay {periods} periods", (),
+                           {**job.tag, "delay_periods": periods}))
     return out
 
 

@@ -138,7 +138,8 @@ def reproduce(out_dir: Path) -> dict[str, Any]:
     from autarep_hw import figures  # matplotlib only when figures are drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    tjobs, fjobs, djobs = table_jobs(), figure_jobs(), delay_margin.jobs()
+    tjobs, fjobs = table_jobs(), figure_jobs()
+    djobs = delay_margin.jobs(tjobs)
     results = run_jobs(tjobs + fjobs + djobs)
     table_results = results[: len(tjobs)]
     figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
