@@ -52,14 +52,22 @@ class TrajectorySpec:
         schema.check_keys(table, _KEYS[kind], where)
         n = robot.nq
         joints = table.get("joints", robot.joint_names)
-        if not isinstance(joints, list) or not all(j in robot.joint_names for j in joints):
-            raise ConfigError(f"{where}: key 'joints' must list joint names from "
+        if (not isinstance(joints, list) or not all(j in robot.joint_names for j in joints)
+                or len(set(joints)) != len(joints)):
+            raise ConfigError(f"{where}: key 'joints' must list distinct joint names from "
                               f"{robot.joint_names}, got {joints!r}")
         moving = np.array([name in joints for name in robot.joint_names])
 
         def get(key: str, default: float, **kw: Any) -> np.ndarray:
-            return np.where(moving, schema.per_joint(table.get(key, default), key, where, n, **kw),
-                            0.0)
+            value = table.get(key, default)
+            if isinstance(value, list) and len(value) != n:
+                if len(value) != len(joints):
+                    raise ConfigError(f"{where}: key '{key}' needs one value per listed joint "
+                                      f"({len(joints)}) or per robot joint ({n}), "
+                                      f"got {len(value)}")
+                listed = dict(zip(joints, value, strict=True))     # in the order of `joints`
+                value = [listed.get(name, 0.0) for name in robot.joint_names]
+            return np.where(moving, schema.per_joint(value, key, where, n, **kw), 0.0)
 
         return cls(
             kind=kind,
