@@ -16,6 +16,7 @@ holding α_{i−1}, a_{i−1}; joint i turns about zᵢ.  θᵢ = qᵢ + theta_o
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from autarep_hw.errors import RobotFileError
+from autarep_hw.errors import RobotFileError, RobotFileWarning
 from autarep_hw.schema import read_toml
 
 _REQUIRED_LINK_KEYS = ("name", "a", "alpha", "d", "mass", "com", "inertia", "lower", "upper",
@@ -55,11 +56,25 @@ def _vector(path: Path, where: str, key: str, value: Any, size: int) -> np.ndarr
 
 
 def check_inertia(path: Path, link: str, mass: float, inertia: np.ndarray) -> None:
-    """Raise RobotFileError naming ``link`` unless mass > 0 and the 3×3 inertia is PD."""
-    if mass <= 0.0:
-        raise RobotFileError(f"{path}: link '{link}': mass must be positive, got {mass}")
-    if not np.allclose(inertia, inertia.T) or np.linalg.eigvalsh(inertia).min() <= 0.0:
-        raise RobotFileError(f"{path}: link '{link}': inertia is not positive definite")
+    """Raise RobotFileError naming ``link`` unless mass ≥ 0 [kg] and the 3×3 inertia [kg·m²] is
+    symmetric positive semi-definite (textbook and vendor models have massless links and
+    degenerate inertias, and Pinocchio takes them). A physical rigid body also satisfies the
+    triangle inequality of its principal moments (I₁ + I₂ ≥ I₃); breaking it is a
+    RobotFileWarning, not an error, since such models are published (Corke's Puma 560, link 1)."""
+    if mass < 0.0:
+        raise RobotFileError(f"{path}: link '{link}': mass must be ≥ 0, got {mass}")
+    scale = max(1.0, float(np.abs(inertia).max()))
+    if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * scale):
+        raise RobotFileError(f"{path}: link '{link}': inertia is not symmetric")
+    moments = np.linalg.eigvalsh(inertia)           # ascending
+    if moments[0] < -1e-12 * scale:
+        raise RobotFileError(f"{path}: link '{link}': inertia is not positive semi-definite "
+                             f"(principal moment {moments[0]:.3g} kg·m²)")
+    if moments[0] + moments[1] < moments[2] - 1e-12 * scale:
+        warnings.warn(f"{path}: link '{link}': principal moments "
+                      f"({', '.join(f'{m:.3g}' for m in moments)}) kg·m² break the triangle "
+                      "inequality I1 + I2 ≥ I3 (no rigid body has them); loaded as written",
+                      RobotFileWarning, stacklevel=2)
 
 
 def _inertia_matrix(i: np.ndarray) -> np.ndarray:

@@ -20,6 +20,10 @@ class RobotFileError(ConfigError):
     """A robot description (URDF or DH TOML) is missing, malformed or physically invalid."""
 
 
+class RobotFileWarning(UserWarning):
+    """A robot description that loads but is unphysical (the CLI prints it as one line)."""
+
+
 class BackendError(AutarepError):
     """The backend (simulated arm or hardware) failed or refused an operation."""
 

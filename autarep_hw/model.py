@@ -125,4 +125,12 @@ def load_robot(name_or_path: str | Path) -> RobotModel:
         model, drive = load_dh(path)
     else:
         raise RobotFileError(f"{text}: not a robot: use 'autarep', a .urdf or a DH .toml file")
-    return RobotModel(model, drive, str(path))
+    robot = RobotModel(model, drive, str(path))
+    # massless links are allowed, but each joint must move some inertia: M(q) invertible
+    home = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+    inertia_seen = np.diag(robot.mass_matrix(home))
+    if np.any(inertia_seen <= 0.0):
+        joint = robot.joint_names[int(np.argmin(inertia_seen))]
+        raise RobotFileError(f"{path}: joint '{joint}' moves no inertia (M(q) is singular): give "
+                             "the links after it mass or inertia, or the joint an armature")
+    return robot

@@ -1,12 +1,14 @@
 """RobotModel dynamics: structure, consistency, agreement with independent implementations."""
 
+import json
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from autarep_hw import RobotModel, load_robot
-from autarep_hw.errors import RobotFileError
+from autarep_hw.errors import RobotFileError, RobotFileWarning
 from tests.conftest import DATA, random_pose
 from tests.dynamics_reference import DHReference
 
@@ -136,8 +138,11 @@ torque_limit = 5.0
 
 
 @pytest.mark.parametrize(("mass", "inertia", "extra", "message"), [
-    ("-1.0", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "", "link 'arm': mass must be positive"),
-    ("1.0", "[0.01, 0.01, -0.01, 0.0, 0.0, 0.0]", "", "link 'arm': inertia is not positive"),
+    ("-1.0", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "", "link 'arm': mass must be ≥ 0"),
+    ("1.0", "[0.01, 0.01, -0.01, 0.0, 0.0, 0.0]", "", "link 'arm': inertia is not positive semi"),
+    ("1.0", "[0.01, 0.01, 0.01, 0.02, 0.0, 0.0]", "", "link 'arm': inertia is not positive semi"),
+    ("1.0", "[0.01, 0.01, inf, 0.0, 0.0, 0.0]", "", "key 'inertia' must be a finite number"),
+    ("0.0", "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "", "joint 'arm' moves no inertia"),
     ("1.0", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "colour = 1", "unknown key 'colour'"),
     ("1.0", "[0.01, 0.01]", "", "key 'inertia' must be a list of 6"),
     ("nan", "[0.01, 0.01, 0.01, 0.0, 0.0, 0.0]", "", "key 'mass' must be a finite number"),
@@ -167,7 +172,7 @@ def test_bad_urdf_names_link(tmp_path, autarep: RobotModel) -> None:
     text = Path(autarep.source).with_suffix(".urdf").read_text()
     bad = tmp_path / "neg.urdf"
     bad.write_text(text.replace('<mass value="0.7"/>', '<mass value="-0.7"/>'))
-    with pytest.raises(RobotFileError, match="link 'link_elbow': mass must be positive"):
+    with pytest.raises(RobotFileError, match="link 'link_elbow': mass must be ≥ 0"):
         load_robot(bad)
     (tmp_path / "junk.urdf").write_text("<robot><link></robot>")
     with pytest.raises(RobotFileError, match=r"junk\.urdf: malformed URDF"):
@@ -206,24 +211,39 @@ def test_pinocchio_returns_new_arrays(autarep: RobotModel) -> None:
     assert not np.shares_memory(autarep.gravity(q), autarep.data.g)
 
 
-@pytest.mark.parametrize(("name", "link_class"), [("textbook_standard.toml", "RevoluteDH"),
-                                                  ("textbook_modified.toml", "RevoluteMDH")])
-def test_dh_loader_matches_robotics_toolbox(name: str, link_class: str, rng) -> None:
-    """Corke's own toolbox (the convention's reference), where the bench extra is installed."""
-    rtb = pytest.importorskip("roboticstoolbox")
-    import tomllib
-    doc = tomllib.loads((DATA / name).read_text())
-    links = [getattr(rtb, link_class)(d=k["d"], a=k["a"], alpha=k["alpha"],
-                                      offset=k.get("theta_offset", 0.0), m=k["mass"], r=k["com"],
-                                      I=k["inertia"], Jm=k.get("armature", 0.0), G=1.0)
-             for k in doc["link"]]
-    peer = rtb.DHRobot(links, gravity=doc["gravity"])
-    robot = load_robot(DATA / name)
-    for _ in range(5):
-        q, qd = random_pose(robot, rng), rng.normal(size=robot.nq)
-        np.testing.assert_allclose(robot.mass_matrix(q), peer.inertia(q), atol=1e-10)
-        np.testing.assert_allclose(robot.coriolis_matrix(q, qd), peer.coriolis(q, qd), atol=1e-10)
-        np.testing.assert_allclose(robot.gravity(q), peer.gravload(q), atol=1e-10)
+@pytest.mark.parametrize("name", ["puma560.toml", "textbook_standard.toml",
+                                  "textbook_modified.toml"])
+def test_dh_loader_matches_robotics_toolbox(name: str) -> None:
+    """Corke's Robotics Toolbox (the conventions' own reference) computed M, C q̇, g and inverse
+    dynamics at seeded states with large velocities; its answers are stored as test data
+    (tests/data/toolbox_reference.py regenerates them), so every run checks against them.
+    puma560.toml is the toolbox's Puma 560 as written: a massless link 1 whose inertia breaks
+    the triangle inequality loads (with a warning), as it does in the toolbox and Pinocchio."""
+    reference = json.loads((DATA / "toolbox_reference.json").read_text())["robots"][name]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        robot = load_robot(DATA / name)
+    unphysical = {str(w.message).split("'")[1] for w in caught
+                  if issubclass(w.category, RobotFileWarning)}
+    assert unphysical == ({"j1", "j3"} if name == "puma560.toml" else set())
+    assert len(reference) >= 4
+    for state in reference:
+        q, qd, qdd = (np.array(state[k]) for k in ("q", "qd", "qdd"))
+        np.testing.assert_allclose(robot.mass_matrix(q), state["mass_matrix"], atol=1e-10)
+        np.testing.assert_allclose(robot.coriolis_matrix(q, qd) @ qd, state["coriolis_qd"],
+                                   atol=1e-9)
+        np.testing.assert_allclose(robot.gravity(q), state["gravity"], atol=1e-10)
+        np.testing.assert_allclose(robot.inverse_dynamics(q, qd, qdd),
+                                   state["inverse_dynamics"], atol=1e-9)
+
+
+def test_a_physical_inertia_loads_without_a_warning(tmp_path) -> None:
+    path = tmp_path / "ok.toml"
+    path.write_text(BAD_LINK.format(mass="0.0", inertia="[0.0, 0.01, 0.01, 0.0, 0.0, 0.0]",
+                                    extra=""))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_robot(path).nq == 1      # massless, a thin rod's semi-definite inertia
 
 
 def test_shipped_urdf_is_generated_from_the_dh_file(autarep: RobotModel) -> None:
