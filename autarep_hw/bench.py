@@ -10,14 +10,16 @@ import json
 import math
 import os
 import platform
+import re
 import statistics
+import subprocess
+import sys
 import time
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 import pinocchio as pin
 
@@ -200,10 +202,36 @@ def plant_period(repeats: int) -> dict[str, float]:
     return result
 
 
-def sim_real_time_factor(runs: int) -> float:
-    config = default_config()
-    return float(statistics.median(run_experiment(config).summary["real_time_factor"]
-                                   for _ in range(runs)))
+def autarep_command() -> list[str]:
+    """The ``autarep`` console script a user runs (beside this interpreter), else ``python -m``."""
+    script = Path(sys.executable).with_name("autarep")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "autarep_hw.cli"]
+
+
+REAL_TIME_FACTOR = re.compile(r"real-time factor ([0-9.]+)")
+
+
+def cli_processes(runs: int) -> dict[str, Any]:
+    """What a user waits for: the wall time [s] of whole ``autarep --version`` and ``autarep
+    sim`` (the default 6 s scenario) processes, and the real-time factor the latter prints;
+    medians of ``runs``, the two commands interleaved so they see the same machine."""
+    command = autarep_command()
+    version_s: list[float] = []
+    sim_s: list[float] = []
+    factors: list[float] = []
+    for _ in range(runs):
+        for args, times in ((["--version"], version_s), (["sim"], sim_s)):
+            start = time.perf_counter()
+            done = subprocess.run([*command, *args], capture_output=True, text=True, check=True)
+            times.append(time.perf_counter() - start)
+            if args == ["sim"]:
+                match = REAL_TIME_FACTOR.search(done.stdout)
+                if match is None:
+                    raise RuntimeError(f"autarep sim printed no real-time factor: {done.stdout!r}")
+                factors.append(float(match.group(1)))
+    return {"version_s": round(statistics.median(version_s), 3),
+            "sim_s": round(statistics.median(sim_s), 3),
+            "sim_real_time_factor": statistics.median(factors), "runs": runs}
 
 
 def loop_jitter(duration_s: float) -> dict[str, float]:
@@ -303,8 +331,21 @@ def machine() -> dict[str, Any]:
                 model = line.split(":", 1)[1].strip()
                 break
     return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
-            "numpy": np.__version__, "pinocchio": pin.__version__, "numba": numba.__version__,
+            "numpy": np.__version__, "pinocchio": pin.__version__,
             "platform": platform.platform()}
+
+
+def ratios(steps: dict[str, float], floor: float, own: dict[str, float],
+           peer: float | None) -> dict[str, Any]:
+    """The derived figures from the timings [µs] of one run: the slowest control step over the
+    Pinocchio floor, each step over its own Pinocchio calls, the peer's step over ours (SMC +
+    momentum observer; None without the peer). Each > 1 means "slower than"."""
+    return {
+        "slowest_step_over_floor": round(max(steps.values()) / floor, 2),
+        "step_over_own_calls": {k: round(v / own[k], 2) for k, v in steps.items() if own[k] > 0},
+        "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
+                                                                  1),
+    }
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -312,18 +353,14 @@ def run(quick: bool) -> dict[str, Any]:
     timings = step_timings(repeats)
     steps, floor, own = timings["steps"], timings["floor"], timings["own"]
     peer, peer_diff = peer_step(repeats)
-    slowest = max(steps.values())
     result: dict[str, Any] = {
         "control_step_us": steps,
         "pinocchio_floor_us": floor,
         "peer_step_us": {"roboticstoolbox": peer},
-        "slowest_step_over_floor": round(slowest / floor, 2),
         "own_pinocchio_calls_us": own,
-        "step_over_own_calls": {k: round(v / own[k], 2) for k, v in steps.items() if own[k] > 0},
-        "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
-                                                                  1),
+        **ratios(steps, floor, own, peer),
         "peer_model_max_difference": peer_diff,
-        "sim_real_time_factor": sim_real_time_factor(1 if quick else 5),
+        "cli": cli_processes(3 if quick else 11),
         "plant_period_us": plant_period(repeats),
     }
     jitter = loop_jitter(1.0 if quick else 3.0)
@@ -341,7 +378,7 @@ def run(quick: bool) -> dict[str, Any]:
 
 
 def report(result: dict[str, Any]) -> str:
-    steps = result["control_step_us"]
+    steps, cli = result["control_step_us"], result["cli"]
     lines = ["control step (observe + control + compensate), median µs:"]
     lines += [f"  {name:<16} {us:8.2f}" for name, us in steps.items()]
     peer = result["peer_step_us"]["roboticstoolbox"]
@@ -354,7 +391,8 @@ def report(result: dict[str, Any]) -> str:
                                                if peer is None else
                                                f"{peer:.1f} µs → "
                                                f"{result['peer_over_smc_momentum']}× slower"),
-              f"simulation: {result['sim_real_time_factor']:.1f}× real time (6 s at 1 kHz); "
+              f"autarep --version: {cli['version_s']:.2f} s; autarep sim (6 s at 1 kHz): "
+              f"{cli['sim_s']:.2f} s of wall time, {cli['sim_real_time_factor']:.1f}× real time; "
               f"plant step {result['plant_period_us']['step_us']:.1f} µs, whole write "
               f"{result['plant_period_us']['write_us']:.1f} µs per period",
               f"real-time loop at 1 kHz: jitter p99 {result['loop_jitter_p99_us']:.0f} µs, "

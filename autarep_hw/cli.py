@@ -5,20 +5,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING, TextIO
 
 from autarep_hw import __version__
-from autarep_hw.backend import open_backend
-from autarep_hw.config import ExperimentConfig, default_config, load_config
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.errors import AutarepError, ConfigError
-from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
-from autarep_hw.model import load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
-from calibration.calibration_file import load_calibration
 from sim_backend import emulate_cli
+
+if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
+    from autarep_hw.config import ExperimentConfig
+    from autarep_hw.experiment import ExperimentResult
 
 
 def _positive(text: str) -> float:
@@ -79,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:
+    from autarep_hw.config import default_config, load_config
     base = load_config(args.config) if args.config else default_config()
     return base.override(controller=args.controller, observer=args.observer,
                          duration_s=args.duration, realtime=args.realtime)
@@ -102,6 +102,9 @@ def _print_run(result: ExperimentResult) -> None:
 
 
 def cmd_run(args: argparse.Namespace, url: str) -> int:
+    from autarep_hw.backend import open_backend
+    from autarep_hw.experiment import run_experiment
+    from calibration.calibration_file import load_calibration
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
@@ -126,6 +129,8 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from autarep_hw.config import default_config, load_config
+    from autarep_hw.experiment import run_experiment, worst_error_pct
     base = load_config(args.config) if args.config else default_config()
     name = base.source if args.config else "built-in examples/default.toml"
     print(f"scenario: {name} ({base.duration_s:g} s at {base.rate_hz:g} Hz, "
@@ -156,6 +161,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from autarep_hw.config import default_config, load_config
     from autarep_hw.sweep import Variation, dask_executor, sweep
     config = load_config(args.config) if args.config else default_config()
     variations = [Variation.parse(v) for v in args.vary]
@@ -167,6 +173,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_model(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from autarep_hw.model import load_robot
     robot = load_robot(args.robot)
     q, qd = np.zeros(robot.nq), np.zeros(robot.nq)
     np.set_printoptions(precision=4, suppress=True, linewidth=120)
@@ -181,8 +190,19 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                   file: TextIO | None = None, line: str | None = None) -> None:
+    print(f"autarep: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    with warnings.catch_warnings():     # a warning is one line, as errors are
+        warnings.showwarning = _print_warning
+        return _run_command(args)
+
+
+def _run_command(args: argparse.Namespace) -> int:
     try:
         if args.command == "sim":
             return cmd_run(args, "sim")

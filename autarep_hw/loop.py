@@ -184,8 +184,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
     with interrupt_as_flag() as interrupted, collector_frozen(realtime):
         clock: PeriodClock | None = None
         try:
-            # never enable an arm that is faulted or outside its limits; also the first call of
-            # the compiled checks (~9 ms, numba's runtime starts), before the clock matters
+            # never enable an arm that is faulted or outside its limits
             safety.check_state(backend.read())
             backend.enable()
             state = backend.read()

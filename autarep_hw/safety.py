@@ -6,9 +6,9 @@ each period, in order: device faults, non-finite measurement, soft joint limits
 checked for non-finite values and clamped to ± torque_limit_frac × each joint's torque limit.
 Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
 
-The every-period question "is everything within its limits?" is a compiled loop over the joints
-(numba; at n = 5 it costs less than two NumPy calls); only when the answer is no do the NumPy
-checks below work out which limit and which joint, in the order above.
+The every-period question "is everything within its limits?" is one plain loop over the
+joints' floats (at n = 5 about 1 µs, less than two NumPy calls); only when the answer is no do
+the NumPy checks below work out which limit and which joint, in the order above.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
-import numba
 import numpy as np
 
 from autarep_hw import schema
@@ -33,27 +33,22 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
 DEFAULT_MAX_STALL_S = 0.05
 
 
-# every float64 vector, whatever its layout or write flag: compiled (or loaded from numba's
-# on-disk cache) at import, so no array a backend returns can trigger a compile mid-run
-VECTOR = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
-
-
-@numba.njit(numba.types.boolean(VECTOR, VECTOR, VECTOR, VECTOR, VECTOR), cache=True)
-def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                        velocity_limit: np.ndarray) -> bool:
+def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: tuple[float, ...],
+                        upper: tuple[float, ...], velocity_limit: tuple[float, ...]) -> bool:
     """True when every joint has lower ≤ q ≤ upper [rad] and |q̇| ≤ velocity_limit [rad/s];
-    False as soon as one has not, or is NaN."""
-    for i in range(q.shape[0]):
-        if not (lower[i] <= q[i] <= upper[i] and abs(qd[i]) <= velocity_limit[i]):
+    False as soon as one has not, or is NaN. q, qd: shape (n,); the limits: n floats."""
+    for x, v, lo, up, v_max in zip(q.tolist(), qd.tolist(), lower, upper, velocity_limit,
+                                   strict=True):
+        if not (lo <= x <= up and abs(v) <= v_max):
             return False
     return True
 
 
-@numba.njit(numba.types.boolean(VECTOR, VECTOR, VECTOR), cache=True)
-def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: np.ndarray) -> bool:
+def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: tuple[float, ...]) -> bool:
     """True when every joint has |q_d − q| ≤ limit [rad]; False otherwise or on NaN."""
-    for i in range(q.shape[0]):     # noqa: SIM110 (numba compiles loops, not all(generator))
-        if not abs(q_d[i] - q[i]) <= limit[i]:
+    for a, b, lim in zip(q_d.tolist(), q.tolist(), limit, strict=True):  # noqa: SIM110 (a
+        # generator costs a call per joint: this runs every period)
+        if not abs(a - b) <= lim:
             return False
     return True
 
@@ -106,13 +101,23 @@ class Safety:
                                       "max_stall_s", where, positive=True),
         )
 
+    @cached_property
+    def _state_limits(self) -> tuple[tuple[float, ...], ...]:
+        """(soft lower, soft upper, velocity limit) as float tuples, for the per-period check."""
+        return (tuple(self.soft_lower.tolist()), tuple(self.soft_upper.tolist()),
+                tuple(self.velocity_limit.tolist()))
+
+    @cached_property
+    def _tracking_limit(self) -> tuple[float, ...]:
+        return tuple(self.tracking_error_limit.tolist())
+
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
 
     def check_state(self, state: JointState) -> None:
         if not state.status.faults and state_within_limits(
-                state.q, state.qd, self.soft_lower, self.soft_upper, self.velocity_limit):
-            return                      # the common case: one compiled pass, no search
+                state.q, state.qd, *self._state_limits):
+            return                      # the common case: one pass, no search
         if state.status.faults:
             raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
                              f"{state.status.message}".strip())
@@ -129,7 +134,7 @@ class Safety:
 
     def check_tracking(self, q_d: np.ndarray, q: np.ndarray) -> None:
         """Reference q_d and measured q [rad], shape (n,)."""
-        if tracking_within_limit(q_d, q, self.tracking_error_limit):
+        if tracking_within_limit(q_d, q, self._tracking_limit):
             return
         within = np.abs(q_d - q) <= self.tracking_error_limit
         raise SafetyStop("tracking_error", f"joint '{self._first(~within)}' tracking error "

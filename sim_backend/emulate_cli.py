@@ -6,10 +6,12 @@ import argparse
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from autarep_hw.config import default_config, load_config
 from autarep_hw.errors import ConfigError
-from sim_backend.bridge_emulator import BridgeBoard, FaultInjection, serve_pty, serve_socket
+
+if TYPE_CHECKING:
+    from sim_backend.bridge_emulator import FaultInjection
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def faults_from(args: argparse.Namespace) -> FaultInjection:
+    from sim_backend.bridge_emulator import FaultInjection
     for name in ("drop_rate", "corrupt_rate"):
         value = getattr(args, name)
         if not 0.0 <= value <= 1.0:
@@ -46,6 +49,8 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
 
 
 def run(args: argparse.Namespace) -> int:
+    from autarep_hw.config import default_config, load_config
+    from sim_backend.bridge_emulator import BridgeBoard, serve_pty, serve_socket
     config = load_config(args.config) if args.config else default_config()
     board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),
                         brake=not args.no_brake)

@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import collections
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import pinocchio as pin
 
@@ -39,36 +38,32 @@ FRICTION_SMOOTHING_RAD_S = 0.02
 STOP_FREQUENCY_HZ = 40.0
 STOP_DAMPING_RATIO = 0.7
 
-# rows of the (6, n) per-joint constants of joint_torque
-COULOMB, VISCOUS, LOWER, UPPER, STOP_K, STOP_C = range(6)
-
-VECTOR = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
-TABLE = numba.types.Array(numba.types.float64, 2, "A", readonly=True)
+# one joint's constants for joint_torque: Coulomb [N·m], viscous [N·m·s/rad], the stops' lower
+# and upper angle [rad], stiffness [N·m/rad] and damping [N·m·s/rad]
+JointConstants = tuple[float, float, float, float, float, float]
 
 
-# compiled (or loaded from numba's on-disk cache) at import, never in a run
-@numba.njit(numba.types.float64[::1](VECTOR, VECTOR, VECTOR, TABLE), cache=True)
 def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
-                 joint: np.ndarray) -> np.ndarray:
+                 joints: Sequence[JointConstants]) -> np.ndarray:
     """τ_in − f(q̇) + τ_stop(q, q̇) [N·m], shape (n,), at q [rad], v [rad/s] under input torque
-    tau_in [N·m]; ``joint`` holds each joint's constants in the rows COULOMB [N·m], VISCOUS
-    [N·m·s/rad], LOWER, UPPER [rad] (the stops), STOP_K [N·m/rad], STOP_C [N·m·s/rad].
+    tau_in [N·m], each shape (n,); ``joints`` holds each joint's constants.
 
-    Compiled (numba, cached on disk): at n = 5 one NumPy call costs about as much as this whole
-    loop, and the friction and stop terms would take a dozen of them.
+    A plain loop over floats: at n = 5 it costs about two NumPy calls (2 µs), where the friction
+    and stop terms in NumPy would take a dozen; a compiled loop (numba) saved 1.5 µs a call but
+    cost 0.28 s of start-up in every process (BENCHMARKS.md).
     """
-    out = np.empty(q.shape[0])
-    for i in range(q.shape[0]):
-        tau = (tau_in[i] - joint[COULOMB, i] * math.tanh(v[i] / FRICTION_SMOOTHING_RAD_S)
-               - joint[VISCOUS, i] * v[i])
+    out = []
+    for qi, vi, tau, (coulomb, viscous, lower, upper, k, c) in zip(
+            q.tolist(), v.tolist(), tau_in.tolist(), joints, strict=True):
+        tau -= coulomb * math.tanh(vi / FRICTION_SMOOTHING_RAD_S) + viscous * vi
         # a one-sided spring-damper: it pushes the joint back into its range, never pulls it
         # towards the stop (so a joint leaving the stop fast feels nothing)
-        if q[i] < joint[LOWER, i]:
-            tau += max(joint[STOP_K, i] * (joint[LOWER, i] - q[i]) - joint[STOP_C, i] * v[i], 0.0)
-        elif q[i] > joint[UPPER, i]:
-            tau -= max(joint[STOP_K, i] * (q[i] - joint[UPPER, i]) + joint[STOP_C, i] * v[i], 0.0)
-        out[i] = tau
-    return out
+        if qi < lower:
+            tau += max(k * (lower - qi) - c * vi, 0.0)
+        elif qi > upper:
+            tau -= max(k * (qi - upper) + c * vi, 0.0)
+        out.append(tau)
+    return np.array(out)
 
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
@@ -139,8 +134,8 @@ class ArmPlant:
     """State (q [rad], v [rad/s], t [s]) of the true arm and its midpoint step.
 
     At n = 5 each NumPy call costs a fifth to a half of Pinocchio's ABA, so the step is written
-    with as few calls as it needs, and the per-joint friction and stop torques are one compiled
-    loop (``joint_torque``).
+    with as few calls as it needs, and the per-joint friction and stop torques are one loop over
+    floats (``joint_torque``).
     """
 
     def __init__(self, robot: RobotModel, params: PlantParams,
@@ -163,9 +158,10 @@ class ArmPlant:
         self._pending: collections.deque[tuple[float, np.ndarray]] = collections.deque()
         m_diag = np.diag(self.true.mass_matrix(params.q0))
         omega = 2 * math.pi * STOP_FREQUENCY_HZ
-        self._joint = np.vstack([params.coulomb_nm, params.viscous_nm_s, self.true.lower,
-                                 self.true.upper, m_diag * omega**2,
-                                 2 * STOP_DAMPING_RATIO * m_diag * omega]).astype(float)
+        self._joints: list[JointConstants] = list(zip(
+            params.coulomb_nm.tolist(), params.viscous_nm_s.tolist(), self.true.lower.tolist(),
+            self.true.upper.tolist(), (m_diag * omega**2).tolist(),
+            (2 * STOP_DAMPING_RATIO * m_diag * omega).tolist(), strict=True))
         self._model, self._data = self.true.pin_model, self.true.data
         cpr = params.encoder_counts_per_rev.astype(float)
         self._counts_per_rad = cpr / (2 * math.pi)
@@ -173,13 +169,10 @@ class ArmPlant:
         self._quantised = cpr > 0
         self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
-        # the first call of a compiled function in a process costs ~9 ms (numba's runtime
-        # starts): paid here, not in the first period on a real-time board's clock
-        joint_torque(self.q, self.v, self.v, self._joint)
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""
-        return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joint))
+        return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joints))
 
     def step(self, tau: np.ndarray, dt: float) -> None:
         """Write tau [N·m] (saturated here) and advance the state by dt [s]. Without a delay tau

@@ -4,6 +4,7 @@ thresholds here: speed is judged by the benchmark itself, on a quiet machine).""
 import json
 from pathlib import Path
 
+from autarep_hw.bench import ratios
 from autarep_hw.cli import main
 
 
@@ -11,13 +12,25 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
-    for key in ("control_step_us", "pinocchio_floor_us", "peer_step_us", "sim_real_time_factor",
+    for key in ("control_step_us", "pinocchio_floor_us", "peer_step_us", "cli",
                 "plant_period_us",
                 "loop_jitter_p99_us", "hil_round_trip_p99_us", "hil_max_rate_hz", "machine"):
         assert key in result
     assert len(result["control_step_us"]) == 16 and "smc+momentum" in result["control_step_us"]
     assert all(v > 0 for v in result["control_step_us"].values())
-    assert result["pinocchio_floor_us"] > 0 and result["sim_real_time_factor"] > 0
+    assert result["pinocchio_floor_us"] > 0 and result["cli"]["sim_real_time_factor"] > 0
+    assert 0 < result["cli"]["version_s"] < result["cli"]["sim_s"]
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 60
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
+
+
+def test_ratios_from_known_timings() -> None:
+    """Hand-computed: slowest step 30 µs over a 10 µs floor = 3; each step over its own calls;
+    a peer of 150 µs against smc+momentum's 30 µs = 5× slower; no peer, no ratio."""
+    steps = {"smc+momentum": 30.0, "pid+none": 12.0}
+    own = {"smc+momentum": 15.0, "pid+none": 0.0}
+    got = ratios(steps, 10.0, own, 150.0)
+    assert got == {"slowest_step_over_floor": 3.0, "step_over_own_calls": {"smc+momentum": 2.0},
+                   "peer_over_smc_momentum": 5.0}
+    assert ratios(steps, 10.0, own, None)["peer_over_smc_momentum"] is None

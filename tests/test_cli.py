@@ -10,6 +10,7 @@ import pytest
 
 from autarep_hw import __version__
 from autarep_hw.config import default_config
+from autarep_hw.errors import ConfigError
 
 SUMMARY_KEYS = {"controller", "observer", "backend", "joints", "rate_hz", "duration_s", "cycles",
                 "max_error_pct", "rms_error_rad", "observer_rms_error_nm", "overruns",
@@ -149,12 +150,11 @@ def test_bad_robot_file_is_one_line_exit_2(tmp_path: Path) -> None:
         out = autarep(*args)
         lines = out.stderr.strip().splitlines()
         assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr
-        assert str(robot) in lines[0] and "link 'j2': mass must be positive" in lines[0]
+        assert str(robot) in lines[0] and "link 'j2': mass must be ≥ 0" in lines[0]
 
 
 def test_gain_tables_of_other_types_are_checked_at_load(tmp_path: Path) -> None:
     from autarep_hw import load_config
-    from autarep_hw.errors import ConfigError
     path = tmp_path / "exp.toml"
     path.write_text('[controller]\ntype = "smc"\n[controller.pbc]\nkd = 90.0\nkdd = 1.0\n')
     with pytest.raises(ConfigError, match=r"\[controller\]: unknown key 'kdd'"):
@@ -171,6 +171,36 @@ def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -
     out = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
+
+
+def test_help_and_version_import_no_dynamics() -> None:
+    """The start-up budget of `--help`/`--version` (BENCHMARKS.md) rests on importing neither
+    Pinocchio nor the loop; a module-level import that pulls them in fails here."""
+    code = ("import sys; from autarep_hw.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('pinocchio', 'autarep_hw.loop', 'serial', 'matplotlib') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_per_joint_lists_follow_the_listed_joints() -> None:
+    from autarep_hw.config import from_dict
+    doc = {"trajectory": {"type": "sine", "joints": ["elbow", "shoulder"],
+                          "amplitude_rad": [0.1, 0.2], "frequency_hz": [0.5, 0.25]}}
+    spec = from_dict(doc).trajectory
+    assert spec.amplitude_rad.tolist() == [0.0, 0.2, 0.1, 0.0, 0.0]
+    assert spec.frequency_hz.tolist() == [0.0, 0.25, 0.5, 0.0, 0.0]
+    # a list of every robot joint's value stays valid, in the robot's order
+    doc["trajectory"]["amplitude_rad"] = [0.3, 0.2, 0.1, 0.4, 0.5]
+    assert from_dict(doc).trajectory.amplitude_rad.tolist() == [0.0, 0.2, 0.1, 0.0, 0.0]
+    doc["trajectory"]["amplitude_rad"] = [0.1, 0.2, 0.3]
+    with pytest.raises(ConfigError, match=r"'amplitude_rad' needs one value per listed joint "
+                       r"\(2\) or per robot joint \(5\), got 3"):
+        from_dict(doc)
+    doc["trajectory"].update(joints=["elbow", "elbow"], amplitude_rad=0.1)
+    with pytest.raises(ConfigError, match="distinct joint names"):
+        from_dict(doc)
 
 
 def test_readme_python_api_example_runs(monkeypatch: pytest.MonkeyPatch) -> None:

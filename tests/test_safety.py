@@ -1,4 +1,4 @@
-"""The safety layer: every check stops with its named reason and joint, and the compiled
+"""The safety layer: every check stops with its named reason and joint, and the fast
 every-period checks agree with the NumPy definition of "within limits" on any input."""
 
 import math
@@ -69,13 +69,15 @@ vectors = st.lists(values, min_size=5, max_size=5).map(np.array)
 
 @settings(deadline=None, max_examples=300)
 @given(vectors, vectors)
-def test_compiled_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray) -> None:
+def test_fast_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray) -> None:
     lower, upper, v_max = SAFETY.soft_lower, SAFETY.soft_upper, SAFETY.velocity_limit
     with np.errstate(invalid="ignore"):
         expected_state = bool(np.all((lower <= q) & (q <= upper) & (np.abs(qd) <= v_max)))
         expected_tracking = bool(np.all(np.abs(q - qd) <= SAFETY.tracking_error_limit))
-    assert state_within_limits(q, qd, lower, upper, v_max) is expected_state
-    assert tracking_within_limit(q, qd, SAFETY.tracking_error_limit) is expected_tracking
+    limits = (tuple(lower.tolist()), tuple(upper.tolist()), tuple(v_max.tolist()))
+    assert state_within_limits(q, qd, *limits) is expected_state
+    assert tracking_within_limit(q, qd, tuple(SAFETY.tracking_error_limit.tolist())) \
+        is expected_tracking
 
 
 def test_checks_take_read_only_and_strided_arrays_as_a_backend_may_return_them() -> None:

@@ -20,12 +20,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from autarep_hw import schema
-from autarep_hw.model import DynamicsTerms, RobotModel
+
+if TYPE_CHECKING:     # not at run time: `autarep --help` lists the kinds without Pinocchio
+    from autarep_hw.model import DynamicsTerms, RobotModel
 
 
 class Controller(ABC):
