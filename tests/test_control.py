@@ -231,3 +231,22 @@ def test_observers_integrate_the_measured_interval(kind) -> None:
         estimates[measured] = max(errors[len(errors) // 2:])     # worst over the second half
     assert estimates[True] < 0.05 * np.abs(d).max()
     assert estimates[False] > 3 * estimates[True]
+
+
+@pytest.mark.parametrize("robot_name", ["autarep", "tests/data/textbook_standard.toml"])
+@pytest.mark.parametrize("kind", ["smc", "pbc", "ctc"])
+def test_model_based_law_on_its_reference_is_inverse_dynamics(kind: str, robot_name: str) -> None:
+    """On the reference (e = ė = ∫e = 0) every feedback term vanishes and a model-based law is
+    the inverse dynamics M q̈_d + C q̇_d q̇_d + g (RNEA, computed independently of the law's
+    M, C, g), at random states with large velocities where a missing C q̇ shows."""
+    from autarep_hw.controllers import controller_class
+    robot = load_robot(robot_name)
+    rng = np.random.default_rng(11)
+    law = controller_class(kind)(robot, 1e-3)
+    for _ in range(20):
+        q = rng.uniform(robot.lower, robot.upper)
+        qd, qdd = rng.normal(0.0, 4.0, robot.nq), rng.normal(0.0, 10.0, robot.nq)
+        law.reset(q)
+        tau = law.torque(robot.terms(q, qd), q, qd, qdd)
+        np.testing.assert_allclose(tau, robot.inverse_dynamics(q, qd, qdd), rtol=1e-9,
+                                   atol=1e-9)

@@ -15,7 +15,7 @@ import serial
 
 from autarep_hw import open_backend, run_experiment
 from autarep_hw.config import default_config, load_config
-from autarep_hw.errors import ConfigError, DeviceFaultError
+from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
 from tests.backend_contract import check_lifecycle
@@ -221,16 +221,35 @@ def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
         summary = run_experiment(default_config().override(duration_s=2.0), arm).summary
     assert summary["stop_reason"] == "completed"
     assert 10 <= summary["counters"]["timeouts"] <= 120       # ≈ 2 % of 2000 Commands
+    # a reply 3 ms late is waited for, not counted: with a reply timeout far beyond what a
+    # loaded machine adds to the 3 ms (a 10 ms timeout made this depend on the scheduler)
     with emulator("--lockstep", "--delay-ms", "3") as (_, port), \
-            open_backend(f"serial:{port}") as arm:
+            open_backend(f"serial:{port}", reply_timeout_s=1.0) as arm:
         arm.enable()
         start = time.perf_counter()
         for _ in range(20):
             arm.write(np.zeros(5))
         per_cycle = (time.perf_counter() - start) / 20
-        # 3 ms is well inside the 10 ms reply timeout; allow one reply that a loaded machine
-        # delivers later than that
-        assert per_cycle >= 0.003 and arm.counters()["timeouts"] <= 1
+        assert per_cycle >= 0.003 and arm.counters()["timeouts"] == 0
+
+
+def test_the_link_is_lost_on_exactly_the_third_missing_reply() -> None:
+    """A board that stops answering (SIGSTOP: it cannot reply at all, whatever the scheduler
+    does): two misses are counted and the previous state kept, the third is LinkLostError."""
+    with emulator("--lockstep") as (child, port), \
+            open_backend(f"serial:{port}", reply_timeout_s=0.02) as arm:
+        arm.enable()
+        arm.write(np.zeros(5))
+        before = arm.read()
+        child.send_signal(signal.SIGSTOP)
+        try:
+            for missed in (1, 2):
+                arm.write(np.zeros(5))
+                assert arm.counters()["timeouts"] == missed and arm.read().t == before.t
+            with pytest.raises(LinkLostError, match="3 consecutive replies missing"):
+                arm.write(np.zeros(5))
+        finally:
+            child.send_signal(signal.SIGCONT)
 
 
 def test_a_port_without_a_board_is_exit_2() -> None:

@@ -121,3 +121,27 @@ def test_bit_flips_and_truncation_never_yield_a_corrupted_message(message, data)
     assert all(m == message for m in out)
     follow = p.encode(p.Ping(42))
     assert decoder.feed(follow) == [p.Ping(42)]        # and the stream recovers at once
+
+
+def test_decoder_at_every_length_boundary() -> None:
+    """Decoded frames of 0–11 bytes (payload 0–7 bytes + CRC, the CRC valid where there is
+    room for one): shorter than 5 decoded bytes is a framing error (never an IndexError: the
+    frame 01 01 01 01 01 00 is four zero bytes, the CRC of an empty payload), 5 or more is a
+    message or Unusable; after each, a valid frame still decodes."""
+    ping = p.Ping(0xABCD)
+    for size in range(12):
+        if size >= 4:
+            payload = bytes([p.Ping.TYPE]) + bytes(range(1, size - 4))
+            raw = payload[: size - 4] + struct.pack("<I", p.crc32(payload[: size - 4]))
+        else:
+            raw = bytes(size)
+        decoder = p.Decoder()
+        out = decoder.feed(cobs.encode(raw) + b"\x00" + p.encode(ping))
+        assert out[-1] == ping, size
+        if size < 5:
+            assert out == [ping] and decoder.stats.framing_errors == 1, size
+        elif size == 9:                                   # type + the u32 token: a real Ping
+            assert out[0] == p.Ping(int.from_bytes(raw[1:5], "little")), size
+        else:
+            assert out[0] == p.Unusable(p.Ping.TYPE, p.NAK_BAD_LENGTH), size
+        assert decoder.stats.frames == len(out)

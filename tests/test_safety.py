@@ -63,6 +63,24 @@ def test_clamp_reports_the_joints_it_changed() -> None:
     assert stop_of(lambda: SAFETY.clamp(np.array([0, 0, math.nan, 0, 0])))[0] == "nonfinite"
 
 
+def test_torque_limit_frac_scales_the_clamp_in_a_run() -> None:
+    """[safety] torque_limit_frac = 0.4: the clamp sits at 0.4 × each joint's limit, and a run
+    whose law asks for more than that never writes more (a 1 rad step saturates at once)."""
+    from autarep_hw.config import default_config, from_dict
+    from autarep_hw.experiment import run_experiment
+    half = Safety.from_dict({"torque_limit_frac": 0.4}, ROBOT)
+    np.testing.assert_allclose(half.torque_limit, 0.4 * ROBOT.torque_limit)
+    tau, saturated = half.clamp(ROBOT.torque_limit.copy())
+    np.testing.assert_allclose(tau, 0.4 * ROBOT.torque_limit)
+    assert saturated.all()
+    config = default_config()
+    doc = {**config.doc, "safety": {"torque_limit_frac": 0.4}}
+    result = run_experiment(from_dict(doc).override(duration_s=0.3))
+    applied = np.abs(result.log.column("tau")).max(axis=0)
+    assert np.all(applied <= 0.4 * ROBOT.torque_limit + 1e-12)
+    assert np.any(applied >= 0.4 * ROBOT.torque_limit - 1e-9)     # the clamp was reached
+
+
 values = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.floats(-3.0, 3.0)
 vectors = st.lists(values, min_size=5, max_size=5).map(np.array)
 
