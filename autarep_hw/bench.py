@@ -234,6 +234,33 @@ def cli_processes(runs: int) -> dict[str, Any]:
             "sim_real_time_factor": statistics.median(factors), "runs": runs}
 
 
+HELD_TORQUE_POSES = ([0.0, 0.0, 0.0, 0.0, 0.0], [0.5, -0.7, 0.8, 0.5, 0.5])
+
+
+def held_torque_travel(hold_ms: tuple[int, ...] = (10, 20, 30, 50, 100)) -> dict[str, Any]:
+    """How far [mrad] each joint of the simulated arm moves, worst case, while the bridge holds
+    the last torque until its watchdog trips: every joint at ± its torque limit from rest, at
+    home and at a bent pose (nominal friction). The figure the default watchdog is chosen by."""
+    from autarep_hw.backend import open_backend
+    from sim_backend.backend import SimBackend
+
+    robot = default_config().robot
+    travel = {}
+    for ms in hold_ms:
+        worst = np.zeros(robot.nq)
+        for sign in (1.0, -1.0):
+            for q0 in HELD_TORQUE_POSES:
+                with open_backend("sim", robot=robot, plant={"q0": q0}) as arm:
+                    assert isinstance(arm, SimBackend)
+                    arm.enable()
+                    for _ in range(ms):                     # 1 kHz: one period a millisecond
+                        arm.write(sign * robot.torque_limit)
+                    moved = np.abs(arm.true_state().q - np.array(q0))
+                worst = np.maximum(worst, moved)
+        travel[str(ms)] = [round(float(v) * 1e3, 1) for v in worst]
+    return {"joints": robot.joint_names, "mrad_after_ms": travel}
+
+
 def loop_jitter(duration_s: float) -> dict[str, float]:
     summary = run_experiment(default_config().override(duration_s=duration_s, realtime=True,
                                                        controller="pbc")).summary
@@ -269,26 +296,29 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
         child.wait()
     best, tried = 0.0, {}
     for rate in rates:
+        # a pty has no wire limit: the emulator is told to accept the rates tried
         s = run_on_emulator(default_config().override(duration_s=rate_run_s, rate_hz=rate,
-                                                      controller="pbc"), None)
+                                                      controller="pbc"), None,
+                            ["--max-rate-hz", str(int(max(rates)))])
         share = s["overruns"] / max(s["cycles"], 1)
         tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
                                  "timeouts": s["counters"]["timeouts"]}
         if s["stop_reason"] == "completed" and share < 0.01:
             best = max(best, rate)
-    frame_bytes = len(p.encode(p.Command(1, (0,) * 5))) + len(p.encode(
-        p.State(1, 0, (0,) * 5, 0, 0)))
+    frame_bytes = p.cycle_bytes(5)
     return {"round_trip": rtt, "max_rate_hz": best, "rates": tried,
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
 
 
-def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None) -> dict[str, Any]:
+def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None,
+                    emulator_args: list[str] | None = None) -> dict[str, Any]:
     """The summary of one run of ``config`` over a fresh real-time bridge emulator on a pty
-    (its arm from ``emulator_config``, default: the built-in scenario)."""
+    (its arm from ``emulator_config``, default: the built-in scenario; ``emulator_args``: more
+    ``autarep emulate serial`` options)."""
     from autarep_hw.backend import open_backend
     from sim_backend.emulate_cli import start_on_pty
 
-    child, port = start_on_pty(emulator_config)
+    child, port = start_on_pty(emulator_config, emulator_args)
     try:
         with open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
             return run_experiment(config, arm).summary
@@ -372,6 +402,7 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
+    result["held_torque_travel"] = held_torque_travel()
     result["machine"] = machine()
     result["quick"] = quick
     return result
@@ -401,6 +432,9 @@ def report(result: dict[str, Any]) -> str:
               f"HIL over a pty: round trip p99 {result['hil_round_trip_p99_us']:.0f} µs, "
               f"max rate with < 1 % overruns {result['hil_max_rate_hz']:.0f} Hz, "
               f"{result['hil']['bytes_per_cycle']} bytes per cycle",
+              "worst travel under a held full torque [mrad, max over joints]: " + ", ".join(
+                  f"{ms} ms {max(v):.0f}"
+                  for ms, v in result["held_torque_travel"]["mrad_after_ms"].items()),
               "moving reference (examples/sine_realtime.toml), max error %, simulated → "
               "real-time HIL (target ≤ 2× + 0.1):"]
     lines += [f"  {name:<20} {r['simulated_pct']:.3f} → {r['hil_pct']:.3f}  "

@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="sim, or serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …)")
     run.add_argument("--emulate", action="store_true",
                      help="with --backend serial: start the bridge emulator on a pty and use it")
+    run.add_argument("--clear-faults", action="store_true",
+                     help="with --backend serial: clear a fault the board has latched before "
+                     "enabling (check the arm and the cause first)")
     _add_run_options(run)
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
@@ -117,6 +120,10 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         print(f"bridge emulator on {port} (pid {emulator.pid})")
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
+    if getattr(args, "clear_faults", False):
+        if url.partition(":")[0] != "serial":
+            raise ConfigError(f"--clear-faults needs --backend serial, got '{url}'")
+        options["clear_faults"] = True
     try:
         with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)

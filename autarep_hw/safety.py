@@ -29,7 +29,7 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "tracking_error_limit_rad", "max_stall_s")
 # a shared machine deschedules a process for 10–20 ms now and then; the loop rides that out
 # (skipping the periods, keeping time by the clock) and stops beyond this; the servo bridge's own
-# watchdog (100 ms by default) sits behind it
+# watchdog (30 ms by default: docs/protocol.md §6) acts first on the bench
 DEFAULT_MAX_STALL_S = 0.05
 
 

@@ -1,4 +1,4 @@
-"""Servo-bridge wire protocol v1: a pure codec, bytes in → messages out (docs/protocol.md).
+"""Servo-bridge wire protocol v2: a pure codec, bytes in → messages out (docs/protocol.md).
 
 Frame on the wire: COBS( payload ‖ CRC-32(payload) little-endian ) ‖ 0x00, where payload =
 type (u8) ‖ body (little-endian fields). CRC-32 is the ISO-HDLC / IEEE 802.3 CRC (zlib.crc32:
@@ -15,9 +15,13 @@ from typing import ClassVar
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer runs are garbage
 MAX_JOINTS = 16
+# the watchdog after power-up and the host's default: 1.5× the longest host stall seen on a
+# shared machine (20 ms); the worst held torque moves a joint of the simulated arm at most
+# 77 mrad in 30 ms, against 0.76 rad in 100 ms (docs/protocol.md §6, `autarep bench`)
+DEFAULT_WATCHDOG_MS = 30
 
 # status bits (u16) in State, Ack and Identity replies
 ENABLED = 1 << 0
@@ -131,23 +135,35 @@ class Poll(Message):
 
 @dataclass(frozen=True)
 class Identity(Message):
-    """Device → host, reply to Hello."""
+    """Device → host, reply to Hello: the board's version, capabilities, rate, firmware, and per
+    joint its encoder counts per revolution and the torque limit it clips to [mN·m]."""
     TYPE = 0x81
     version: int
     capabilities: int
     max_rate_hz: int
     firmware: int
     counts_per_rev: tuple[int, ...]
+    torque_limit_mnm: tuple[int, ...]
 
     def pack_body(self) -> bytes:
         n = len(self.counts_per_rev)
-        return struct.pack(f"<HBBHI{n}I", self.version, n, self.capabilities, self.max_rate_hz,
-                           self.firmware, *self.counts_per_rev)
+        return struct.pack(f"<HBBHI{n}I{n}H", self.version, n, self.capabilities,
+                           self.max_rate_hz, self.firmware, *self.counts_per_rev,
+                           *self.torque_limit_mnm)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> Identity:
-        (version, _, caps, rate, firmware), counts, _ = unpack_counted(body, "HBBHI", 1, "I", "")
-        return cls(version, caps, rate, firmware, counts)
+        """The version is the first field in every protocol version: another version's
+        Identity yields just its version (the rest empty), so a host can name the mismatch."""
+        (version,) = struct.unpack_from("<H", body)
+        if version != PROTOCOL_VERSION:
+            return cls(version, 0, 0, 0, (), ())
+        (_, n, caps, rate, firmware) = struct.unpack_from("<HBBHI", body)
+        layout = f"<{n}I{n}H"
+        if n > MAX_JOINTS or len(body) != 10 + struct.calcsize(layout):
+            raise struct.error("length does not match the count")
+        values = struct.unpack_from(layout, body, 10)
+        return cls(version, caps, rate, firmware, values[:n], values[n:])
 
 
 @dataclass(frozen=True)
@@ -213,13 +229,29 @@ MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
     Identity, Ack, Pong, State, Nak)}
 
 
+def cycle_bytes(n: int) -> int:
+    """Bytes on the wire per Command/State pair for n joints, delimiters included."""
+    return len(encode(Command(0, (0,) * n))) + len(encode(State(0, 0, (0,) * n, 0, 0)))
+
+
+def wire_limited_rate_hz(n: int, baudrate: int = 1_000_000) -> int:
+    """The highest sequential cycle rate a UART at ``baudrate`` 8N1 (10 bits a byte) carries
+    for n joints, ignoring both sides' processing time (§8 of docs/protocol.md)."""
+    return baudrate // 10 // cycle_bytes(n)
+
+
 def crc32(data: bytes) -> int:
     return zlib.crc32(data) & 0xFFFFFFFF
 
 
 def encode(message: Message) -> bytes:
     """One frame, delimiter included."""
-    payload = bytes([message.TYPE]) + message.pack_body()
+    return encode_payload(bytes([message.TYPE]) + message.pack_body())
+
+
+def encode_payload(payload: bytes) -> bytes:
+    """The frame of any payload (type ‖ body), delimiter included: how tests and probes build
+    frames no message class describes."""
     return cobs.encode(payload + struct.pack("<I", crc32(payload))) + b"\x00"
 
 
@@ -256,16 +288,20 @@ def decode_frame(chunk: bytes) -> Message | Unusable:
 class DecoderStats:
     frames: int = 0              # intact frames (messages and Unusable ones)
     crc_errors: int = 0
-    framing_errors: int = 0      # bad COBS, shorter than 5 bytes, longer than MAX_FRAME
+    framing_errors: int = 0      # bad COBS, shorter than 5 decoded bytes, an over-long run
     unusable: int = 0            # intact frames of unknown type or wrong body length
     bytes_discarded: int = 0
 
 
 class Decoder:
-    """Streaming decoder: ``feed(data)`` returns the complete valid messages it found."""
+    """Streaming decoder: ``feed(data)`` returns the complete valid messages it found.
+
+    An over-long run (more than MAX_FRAME bytes without a delimiter) is discarded up to the next
+    delimiter and counted once, however long it is and however the bytes arrive."""
 
     def __init__(self) -> None:
         self._buffer = bytearray()
+        self._in_long_run = False        # discarding up to the next delimiter
         self.stats = DecoderStats()
 
     def feed(self, data: bytes) -> list[Message | Unusable]:
@@ -274,19 +310,18 @@ class Decoder:
         while True:
             end = self._buffer.find(0)
             if end < 0:
-                if len(self._buffer) > MAX_FRAME:          # garbage without a delimiter
-                    self.stats.bytes_discarded += len(self._buffer)
-                    self.stats.framing_errors += 1
+                if self._in_long_run or len(self._buffer) > MAX_FRAME:
+                    self._discard_long_run(len(self._buffer))
                     self._buffer.clear()
                 return out
             chunk = bytes(self._buffer[:end])
             del self._buffer[: end + 1]
+            if self._in_long_run or len(chunk) > MAX_FRAME:
+                self._discard_long_run(len(chunk))
+                self._in_long_run = False                   # the delimiter ends the run
+                continue
             if not chunk:
                 continue                                    # back-to-back delimiters
-            if len(chunk) > MAX_FRAME:
-                self.stats.bytes_discarded += len(chunk)
-                self.stats.framing_errors += 1
-                continue
             try:
                 decoded = decode_frame(chunk)
                 out.append(decoded)
@@ -299,3 +334,9 @@ class Decoder:
                     self.stats.crc_errors += 1
                 else:
                     self.stats.framing_errors += 1
+
+    def _discard_long_run(self, size: int) -> None:
+        if not self._in_long_run:
+            self.stats.framing_errors += 1
+        self._in_long_run = True
+        self.stats.bytes_discarded += size

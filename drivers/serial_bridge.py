@@ -32,16 +32,45 @@ from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
 from drivers import protocol as p
 
 BAUDRATE = 1_000_000
+LATCHED_HINT = ("a fault is latched on the bridge; clear it with autarep run --clear-faults "
+                "(clear_faults=True) after checking the arm")
+
+
+def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz: float) -> None:
+    """Refuse a board that disagrees with the robot model (ConfigError naming the joint and both
+    values): the joint count; the torque limit it clips to (to the mN·m the wire carries); the
+    counts per revolution where the robot file states them (0 there: the board's are used);
+    a rate above the board's max_rate_hz."""
+    counts, limits = identity.counts_per_rev, identity.torque_limit_mnm
+    if len(counts) != model.nq:
+        raise ConfigError(f"{where}: the bridge reports {len(counts)} joints, the robot model "
+                          f"({model.source}) has {model.nq}")
+    for name, board_counts, file_counts, board_mnm, file_nm in zip(
+            model.joint_names, counts, model.drive.encoder_counts_per_rev.tolist(), limits,
+            model.torque_limit.tolist(), strict=True):
+        if board_counts <= 0:
+            raise ConfigError(f"{where}: joint '{name}': the bridge reports {board_counts} "
+                              "encoder counts per revolution")
+        if file_counts > 0 and board_counts != file_counts:
+            raise ConfigError(f"{where}: joint '{name}': the bridge counts {board_counts} per "
+                              f"revolution, the robot file {file_counts}; make them agree")
+        if board_mnm != round(file_nm * 1000):
+            raise ConfigError(f"{where}: joint '{name}': the bridge clips torque at "
+                              f"{board_mnm / 1000:g} N·m, the robot file's torque_limit is "
+                              f"{file_nm:g} N·m; make them agree")
+    if rate_hz > identity.max_rate_hz:
+        raise ConfigError(f"{where}: rate_hz {rate_hz:g} is above the bridge's maximum of "
+                          f"{identity.max_rate_hz} Hz")
 
 
 class SerialBridgeBackend(Backend):
     """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01), ``max_missed`` (3),
-    ``watchdog_ms`` (100), ``clear_faults`` (False: a latched fault refuses enable),
+    ``watchdog_ms`` (30), ``clear_faults`` (False: a latched fault refuses enable),
     ``robot`` ("autarep"), ``velocity_cutoff_hz``."""
 
     def __init__(self, address: str, *, rate_hz: float = 1000.0, reply_timeout_s: float = 0.01,
-                 max_missed: int = 3, watchdog_ms: int = 100, clear_faults: bool = False,
-                 robot: RobotModel | str = "autarep",
+                 max_missed: int = 3, watchdog_ms: int = p.DEFAULT_WATCHDOG_MS,
+                 clear_faults: bool = False, robot: RobotModel | str = "autarep",
                  velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> None:
         where = f"backend 'serial:{address}'"
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
@@ -133,10 +162,7 @@ class SerialBridgeBackend(Backend):
             raise ConfigError(f"{where}: the bridge speaks protocol v{identity.version}, this "
                               f"host speaks v{p.PROTOCOL_VERSION}; update the firmware or "
                               "autarep-hw so they match")
-        if len(identity.counts_per_rev) != model.nq or min(identity.counts_per_rev) <= 0:
-            raise ConfigError(f"{where}: the bridge reports {len(identity.counts_per_rev)} "
-                              f"joints (counts {identity.counts_per_rev}), the robot model has "
-                              f"{model.nq}")
+        check_identity(where, identity, model, self.rate_hz)
         self.identity = identity
         self.lockstep = bool(identity.capabilities & p.CAP_LOCKSTEP)
         self._rad_per_count = 2 * math.pi / np.array(identity.counts_per_rev, dtype=float)
@@ -145,6 +171,10 @@ class SerialBridgeBackend(Backend):
             raise ConfigError(f"{where}: the bridge refused watchdog_ms={watchdog_ms}")
         state = self._transact(p.Poll(), p.State)
         assert isinstance(state, p.State)
+        if self.clear_faults and state.status & p.FAULT_LATCHED:
+            self._clear_fault()
+            state = self._transact(p.Poll(), p.State)
+            assert isinstance(state, p.State)
         self._update(state, first=True)
 
     # -- state ------------------------------------------------------------------------------
@@ -168,7 +198,8 @@ class SerialBridgeBackend(Backend):
         faults = tuple(name for bit, name in p.FAULT_NAMES.items() if bits & bit)
         if bits & p.FAULT_LATCHED and not faults:
             faults = ("latched",)
-        return Status(enabled=bool(bits & p.ENABLED), faults=faults)
+        return Status(enabled=bool(bits & p.ENABLED), faults=faults,
+                      message=LATCHED_HINT if faults else "")
 
     def counters(self) -> dict[str, int]:
         stats = self.decoder.stats
@@ -190,15 +221,20 @@ class SerialBridgeBackend(Backend):
         self._tau_active = np.zeros(len(self.joint_names))
         if self._ack(p.Enable()).result == p.ACK_REFUSED:
             if not self.clear_faults:
-                raise DeviceFaultError(f"{self.url}: the bridge has a latched fault and refuses "
-                                       "to enable; clear it (clear_faults=True) after checking "
-                                       "the arm")
-            self._ack(p.ClearFault())
+                raise DeviceFaultError(f"{self.url}: the bridge refuses to enable: {LATCHED_HINT}")
+            self._clear_fault()
             if self._ack(p.Enable()).result != p.ACK_OK:
                 raise DeviceFaultError(f"{self.url}: the bridge refuses to enable")
         state = self._transact(p.Poll(), p.State)
         assert isinstance(state, p.State)
         self._update(state, tau_applied=self._tau_active)
+
+    def _clear_fault(self) -> None:
+        cleared = self._ack(p.ClearFault())
+        if cleared.result != p.ACK_OK:
+            faults = ", ".join(self._status(cleared.status).faults)
+            raise DeviceFaultError(f"{self.url}: the fault persists after ClearFault "
+                                   f"({faults}): its cause is still there; check the arm")
 
     def _disable(self) -> None:
         self._ack(p.Disable())

@@ -4,7 +4,9 @@
 ``tick`` that advances the arm on the board's own clock and runs the watchdog. ``serve_fd``
 runs it on a pseudo-terminal or a TCP connection. In real time (the default) the arm advances
 at ``rate_hz`` on the wall clock with the last set-point held; with ``lockstep`` every Command
-advances it exactly one period (fast, deterministic tests). Whenever the outputs are off
+advances it exactly one period (fast, deterministic tests): the board's time is then the host's
+Commands, so a silent host stops time and the watchdog never trips (it is a wall-clock rule,
+tested on the real-time board). Whenever the outputs are off
 (disabled or faulted) the joints' holding brakes are engaged and the arm stays where it is;
 ``brake=False`` emulates an unbraked arm that falls onto its stops under gravity instead.
 Faults can be injected on request.
@@ -39,13 +41,16 @@ class FaultInjection:
     delay_s: float = 0.0              # added before every reply
     stop_after_s: float | None = None    # then answer nothing (a hung board)
     fault_after_s: float | None = None   # then latch a driver fault
+    fault_persists: bool = False         # … whose cause stays: ClearFault cannot clear it
     protocol_version: int = p.PROTOCOL_VERSION
 
 
 class BridgeBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
                  faults: FaultInjection | None = None, start: float | None = None,
-                 brake: bool = True) -> None:
+                 brake: bool = True, max_rate_hz: int | None = None) -> None:
+        """``max_rate_hz`` (reported in Identity): default the 1 Mbaud wire limit for the
+        arm's joint count (a real board's ceiling; a pty has none)."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
@@ -54,7 +59,8 @@ class BridgeBoard:
             self.counts_per_rev = robot.drive.encoder_counts_per_rev.copy()
         self.n = robot.nq
         self.dt = 1.0 / config.rate_hz
-        self.rate_hz = config.rate_hz
+        self.max_rate_hz = p.wire_limited_rate_hz(self.n) if max_rate_hz is None else max_rate_hz
+        self.torque_limit_mnm = tuple(int(v) for v in np.round(self.plant.torque_limit * 1000))
         self.lockstep = lockstep
         self.brake = brake
         self.faults = faults or FaultInjection()
@@ -62,7 +68,7 @@ class BridgeBoard:
         self.rng = np.random.default_rng(self.plant.params.seed + 1)
         self.enabled = False
         self.fault_bits = 0
-        self.watchdog_s = 0.1
+        self.watchdog_s = p.DEFAULT_WATCHDOG_MS / 1000.0
         self.start = time.monotonic() if start is None else start
         self.last_command = self.start
         self.setpoint = np.zeros(self.n)
@@ -88,7 +94,8 @@ class BridgeBoard:
         if f.fault_after_s is not None and elapsed >= f.fault_after_s and not self._fault_fired:
             self._fault_fired = True
             self._latch(p.DRIVER_FAULT)
-        if watchdog and self.enabled and now - self.last_command > self.watchdog_s:
+        if (watchdog and not self.lockstep and self.enabled
+                and now - self.last_command > self.watchdog_s):
             self._latch(p.WATCHDOG)
         if not self.lockstep:
             # the arm moves on the wall clock: whole periods, then the remainder, so a sample
@@ -146,8 +153,9 @@ class BridgeBoard:
             return self._state(0, now)
         if isinstance(message, p.Hello):
             caps = p.CAP_TORQUE | p.CAP_GRIPPER | (p.CAP_LOCKSTEP if self.lockstep else 0)
-            return p.Identity(self.faults.protocol_version, caps, int(self.rate_hz), FIRMWARE,
-                              tuple(int(c) for c in self.counts_per_rev))
+            return p.Identity(self.faults.protocol_version, caps, self.max_rate_hz, FIRMWARE,
+                              tuple(int(c) for c in self.counts_per_rev),
+                              self.torque_limit_mnm)
         if isinstance(message, p.Enable):
             if self.fault_bits:
                 return self._ack(message, p.ACK_REFUSED)
@@ -157,10 +165,13 @@ class BridgeBoard:
             return self._ack(message)
         if isinstance(message, p.Disable):
             self.enabled = False
+            self.setpoint = np.zeros(self.n)
             return self._ack(message)
         if isinstance(message, p.ClearFault):
-            self.fault_bits = 0
-            return self._ack(message)
+            # a cause that persists re-latches at once: the bit stays, the Ack says REFUSED
+            self.fault_bits = (p.DRIVER_FAULT | p.FAULT_LATCHED
+                               if self._fault_fired and self.faults.fault_persists else 0)
+            return self._ack(message, p.ACK_REFUSED if self.fault_bits else p.ACK_OK)
         if isinstance(message, p.SetWatchdog):
             if not 10 <= message.timeout_ms <= 1000:
                 return self._ack(message, p.ACK_BAD_ARGUMENT)

@@ -27,11 +27,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--no-brake", action="store_true",
                     help="an unbraked arm: with the outputs off it falls onto its stops "
                     "(default: holding brakes keep it still)")
+    em.add_argument("--max-rate-hz", type=int, metavar="HZ",
+                    help="the highest rate the board accepts (default: the 1 Mbaud wire limit, "
+                    "1666 Hz for 5 joints)")
     em.add_argument("--drop-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--delay-ms", type=float, default=0.0, metavar="MS")
     em.add_argument("--stop-after", type=float, metavar="S", help="stop answering after S s")
     em.add_argument("--fault-after", type=float, metavar="S", help="latch a fault after S s")
+    em.add_argument("--fault-persists", action="store_true",
+                    help="with --fault-after: the fault's cause stays (ClearFault is refused)")
     em.add_argument("--protocol-version", type=int, default=None, help=argparse.SUPPRESS)
 
 
@@ -45,15 +50,17 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
         raise ConfigError(f"--delay-ms must be ≥ 0, got {args.delay_ms}")
     extra = {} if args.protocol_version is None else {"protocol_version": args.protocol_version}
     return FaultInjection(args.drop_rate, args.corrupt_rate, args.delay_ms / 1000.0,
-                          args.stop_after, args.fault_after, **extra)
+                          args.stop_after, args.fault_after, args.fault_persists, **extra)
 
 
 def run(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
     from sim_backend.bridge_emulator import BridgeBoard, serve_pty, serve_socket
     config = load_config(args.config) if args.config else default_config()
+    if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
+        raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
     board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),
-                        brake=not args.no_brake)
+                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz)
     try:
         if args.pty:
             serve_pty(board)

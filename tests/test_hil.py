@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import serial
 
-from autarep_hw import open_backend, run_experiment
+from autarep_hw import load_robot, open_backend, run_experiment
 from autarep_hw.config import default_config, load_config
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
@@ -39,7 +39,9 @@ def test_tracking_over_the_pty_matches_the_simulation() -> None:
 
 def test_real_time_board_over_the_pty() -> None:
     config = default_config().override(duration_s=1.5, controller="pbc")
-    with emulator() as (_, port), open_backend(f"serial:{port}") as arm:
+    # a tracking test, not a watchdog test (those are below): a 100 ms watchdog, so a stall of
+    # this shared machine past the default 30 ms ends the run only past [safety] max_stall_s
+    with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=100) as arm:
         assert not arm.lockstep
         summary = run_experiment(config, arm).summary
     assert summary["stop_reason"] == "completed"
@@ -148,21 +150,59 @@ def test_board_watchdog_disables_when_the_host_stops_sending() -> None:
 def test_latched_fault_refuses_enable_through_the_driver() -> None:
     with emulator("--lockstep", "--fault-after", "0.0") as (_, port):
         with open_backend(f"serial:{port}") as arm, pytest.raises(DeviceFaultError,
-                                                                   match="latched fault"):
+                                                                   match="a fault is latched"):
             arm.enable()
         with open_backend(f"serial:{port}", clear_faults=True) as arm:
             arm.enable()                       # the fault is cleared, the board enables
             assert arm.enabled
 
 
+def test_clear_faults_from_the_cli_and_a_fault_that_persists() -> None:
+    def run(port: str, *extra: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+                               f"serial:{port}", "--duration", "0.3", *extra],
+                              capture_output=True, text=True, timeout=60)
+
+    with emulator("--lockstep", "--fault-after", "0.0") as (_, port):
+        refused = run(port)
+        assert refused.returncode == 3 and "--clear-faults" in refused.stdout
+        assert run(port, "--clear-faults").returncode == 0
+    with emulator("--lockstep", "--fault-after", "0.0", "--fault-persists") as (_, port), \
+            pytest.raises(DeviceFaultError, match=r"persists after ClearFault \(driver_fault"):
+        open_backend(f"serial:{port}", clear_faults=True)
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "sim",
+                          "--clear-faults"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--clear-faults needs --backend serial" in out.stderr
+
+
+def test_a_board_that_disagrees_with_the_robot_file_is_refused(tmp_path: Path) -> None:
+    """The board reports its counts per revolution and torque limits in Identity; a robot file
+    that says otherwise (or a rate above the board's maximum) is a one-line error at open."""
+    robot = tmp_path / "arm.toml"
+    text = Path(load_robot("autarep").source).read_text()
+    with emulator("--lockstep") as (_, port):
+        robot.write_text(text.replace("torque_limit = 20.0", "torque_limit = 25.0", 1))
+        with pytest.raises(ConfigError, match=r"joint 'shoulder': the bridge clips torque at "
+                           r"20 N·m, the robot file's torque_limit is 25 N·m"):
+            open_backend(f"serial:{port}", robot=str(robot))
+        robot.write_text(text.replace("encoder_counts_per_rev = 307200",
+                                      "encoder_counts_per_rev = 4096", 1))
+        with pytest.raises(ConfigError, match=r"joint 'waist': the bridge counts 307200 per "
+                           r"revolution, the robot file 4096"):
+            open_backend(f"serial:{port}", robot=str(robot))
+        with pytest.raises(ConfigError, match=r"rate_hz 2000 is above the bridge's maximum of "
+                           r"1666 Hz"):
+            open_backend(f"serial:{port}", rate_hz=2000.0)
+
+
 def test_version_mismatch_is_a_clear_error() -> None:
-    with emulator("--protocol-version", "2") as (_, port):
-        with pytest.raises(ConfigError, match="protocol v2, this host speaks v1"):
+    with emulator("--protocol-version", "1") as (_, port):
+        with pytest.raises(ConfigError, match="protocol v1, this host speaks v2"):
             open_backend(f"serial:{port}")
         out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1"], capture_output=True,
                              text=True, timeout=60)
-    assert out.returncode == 2 and "protocol v2" in out.stderr
+    assert out.returncode == 2 and "protocol v1" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
 
 
@@ -281,7 +321,7 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
                                         duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator(config=SINE) as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=rate_hz) as arm:
+            open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=100) as arm:  # as above
         assert not arm.lockstep
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed", hil["message"]

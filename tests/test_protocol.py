@@ -77,9 +77,11 @@ messages = st.one_of(
     st.builds(p.State, st.integers(0, 65535), st.integers(0, 2**32 - 1),
               st.lists(st.integers(-2**31, 2**31 - 1), max_size=16).map(tuple),
               st.integers(0, 65535), st.integers(0, 65535)),
-    st.builds(p.Identity, st.integers(0, 65535), st.integers(0, 255), st.integers(0, 65535),
-              st.integers(0, 2**32 - 1), st.lists(st.integers(0, 2**32 - 1), max_size=16)
-              .map(tuple)),
+    st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
+        p.Identity, st.just(p.PROTOCOL_VERSION), st.integers(0, 255), st.integers(0, 65535),
+        st.integers(0, 2**32 - 1),
+        st.lists(st.integers(0, 2**32 - 1), min_size=n, max_size=n).map(tuple),
+        st.lists(st.integers(0, 65535), min_size=n, max_size=n).map(tuple))),
     st.builds(p.Ack, st.integers(0, 255), st.integers(0, 255), st.integers(0, 65535)),
     st.builds(p.Pong, st.integers(0, 2**32 - 1)),
     st.builds(p.Nak, st.integers(0, 255), st.integers(0, 255)),
@@ -145,3 +147,11 @@ def test_decoder_at_every_length_boundary() -> None:
         else:
             assert out[0] == p.Unusable(p.Ping.TYPE, p.NAK_BAD_LENGTH), size
         assert decoder.stats.frames == len(out)
+
+
+def test_an_identity_of_another_version_yields_its_version_only() -> None:
+    """The version keeps its place in every version: a v1 board's Identity (10 + 4n bytes, no
+    torque limits) decodes to its version, so the host can name the mismatch."""
+    v1_body = struct.pack("<HBBHI5I", 1, 5, 3, 1000, 0x10000, *([4096] * 5))
+    assert p.decode_frame(p.encode_payload(bytes([p.Identity.TYPE]) + v1_body)[:-1]) == \
+        p.Identity(1, 0, 0, 0, (), ())

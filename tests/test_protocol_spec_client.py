@@ -34,12 +34,14 @@ def exchange(port: serial.Serial, request: bytes) -> tuple[int, bytes]:
 def test_client_from_the_spec_runs_a_few_cycles() -> None:
     with emulator("--lockstep") as (_, path), serial.Serial(path, 1_000_000, timeout=0.05) as port:
         port.write(b"\x00")
-        kind, body = exchange(port, frame(0x01, struct.pack("<H", 1)))          # Hello
+        kind, body = exchange(port, frame(0x01, struct.pack("<H", 2)))          # Hello
         assert kind == 0x81
         version, n, caps, max_rate, _firmware = struct.unpack_from("<HBBHI", body)
         counts_per_rev = struct.unpack_from(f"<{n}I", body, 10)
-        assert (version, n) == (1, 5) and len(body) == 10 + 4 * n and caps & 1
+        torque_limit_mnm = struct.unpack_from(f"<{n}H", body, 10 + 4 * n)
+        assert (version, n) == (2, 5) and len(body) == 10 + 6 * n and caps & 1
         assert all(c > 0 for c in counts_per_rev) and max_rate >= 1000
+        assert torque_limit_mnm[1] == 20000                 # the shoulder's 20 N·m
 
         kind, body = exchange(port, frame(0x04, struct.pack("<H", 200)))        # SetWatchdog
         assert kind == 0x80 and struct.unpack("<BBH", body)[:2] == (0x04, 0)
