@@ -9,10 +9,11 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from autarep_hw import __version__
+from autarep_hw import __version__, latch
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.errors import AutarepError, ConfigError
 from autarep_hw.observers import KINDS as OBSERVERS
+from autarep_hw.stop_reasons import DEVICE_LATCHED, UNLATCHED
 from sim_backend import emulate_cli
 
 if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
@@ -63,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
     emulate_cli.add_parser(sub)
+    reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
+    reset.add_argument("--backend", required=True, metavar="URL",
+                       help="the backend of the stopped run, e.g. serial:/dev/ttyACM0")
     rep = sub.add_parser("reproduce", help="the paper's Table 1 and Figures 3–9")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
@@ -124,6 +128,15 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         if url.partition(":")[0] != "serial":
             raise ConfigError(f"--clear-faults needs --backend serial, got '{url}'")
         options["clear_faults"] = True
+    # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated board
+    # started for this run, and the simulated arm, start fresh
+    persistent = url != "sim" and emulator is None
+    latched = latch.read_latch(url) if persistent else None
+    if latched is not None:
+        print(f"autarep: stopped: {url}: a stop is latched since {latched['since']} "
+              f"({latched['reason']}: {latched['message']}); check the arm, then run "
+              f"autarep reset --backend {url}", file=sys.stderr)
+        return 3
     try:
         with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)
@@ -132,7 +145,21 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
             emulator.kill()
             emulator.wait()
     _print_run(result)
+    reason = result.summary["stop_reason"]
+    if persistent and reason not in UNLATCHED | DEVICE_LATCHED:
+        path = latch.write_latch(url, reason, result.summary["message"])
+        print(f"latched: {path} (autarep reset --backend {url} clears it)")
     return result.exit_code
+
+
+def cmd_reset(args: argparse.Namespace) -> int:
+    cleared = latch.clear_latch(args.backend)
+    if cleared is None:
+        print(f"{args.backend}: nothing latched")
+    else:
+        print(f"{args.backend}: cleared the stop latched since {cleared['since']} "
+              f"({cleared['reason']}: {cleared['message']})")
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -219,6 +246,8 @@ def _run_command(args: argparse.Namespace) -> int:
             return cmd_demo(args)
         if args.command == "reproduce":
             return cmd_reproduce(args)
+        if args.command == "reset":
+            return cmd_reset(args)
         if args.command == "sweep":
             return cmd_sweep(args)
         if args.command == "emulate":

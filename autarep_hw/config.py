@@ -123,7 +123,7 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
     if not isinstance(disturbances, list):
         raise ConfigError(f"{source}: [[disturbance]] must be an array of tables")
     for i, entry in enumerate(disturbances):
-        Disturbance.from_dict(entry, robot.nq, f"{source}: [[disturbance]] #{i + 1}")
+        Disturbance.from_dict(entry, robot.joint_names, f"{source}: [[disturbance]] #{i + 1}")
     PlantParams.from_dict(doc.get("plant", {}), robot, f"{source}: [plant]")
     cfg = ExperimentConfig(
         doc=doc, source=source, robot=robot,
@@ -133,6 +133,10 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
                                             f"{source}: [trajectory]"),
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
     )
+    if cfg.safety.collision_threshold is not None and cfg.observer_type == "none":
+        raise ConfigError(f"{source}: [safety] collision_threshold_nm needs a disturbance "
+                          "observer (its estimate is the collision signal), but [observer] type "
+                          "is none")
     # every gain table is checked now, also those of types only a command-line option selects
     for kind in CONTROLLER_KINDS:
         if kind == cfg.controller_type or kind in doc.get("controller", {}):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,15 +13,17 @@ from typing import Any
 from autarep_hw import metrics
 from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
-from autarep_hw.loop import LoopResult, Snapshot, run_loop
-from autarep_hw.runlog import FLUSH_ROWS, REALTIME_FLUSH_ROWS, RunLog
+from autarep_hw.loop import LoopResult, Snapshot, StopFlag, run_loop
+from autarep_hw.runlog import REALTIME_FLUSH_ROWS, RunLog, flush_rows_for
+from autarep_hw.safety import Supervisor
+from autarep_hw.stop_reasons import STOP_REASONS
 from autarep_hw.trajectory import (
     Trajectory,
     check_step_within_tracking_limit,
     check_within_soft_limits,
 )
 
-EXIT_CODES = {"completed": 0, "interrupted": 130}    # every other stop reason: 3
+EXIT_CODES = {reason: code for reason, (_, code) in STOP_REASONS.items()}
 
 
 @dataclass
@@ -31,7 +34,7 @@ class ExperimentResult:
 
     @property
     def exit_code(self) -> int:
-        return EXIT_CODES.get(self.summary["stop_reason"], 3)
+        return EXIT_CODES[self.summary["stop_reason"]]
 
 
 def _clean(values: list[float | None] | None) -> list[float | None] | None:
@@ -71,6 +74,9 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
         "real_time_factor": round(simulated_s / loop.wall_s, 3) if loop.wall_s > 0 else None,
         "stop_reason": loop.stop_reason,
         "message": loop.message,
+        "stop_action": loop.stop_action,
+        "stop_travel_rad": _clean(None if loop.stop_travel_rad is None
+                                  else loop.stop_travel_rad.tolist()),
         "metric_window_start_s": spec.start_s + metrics.WINDOW_AFTER_START_S,
         "gains": {"controller": controller, "observer": observer},
         "counters": backend.counters(),
@@ -78,14 +84,30 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
     }
 
 
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that no reader ever sees a partial file: a temporary file
+    beside it, flushed to disk, then renamed over it (atomic on POSIX)."""
+    temporary = path.with_name(f".{path.name}.partial")
+    with temporary.open("w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+
+
 def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                    out_dir: str | Path | None = None,
-                   on_period: Callable[[Snapshot], None] | None = None) -> ExperimentResult:
+                   on_period: Callable[[Snapshot], None] | None = None,
+                   supervisor: Supervisor | None = None,
+                   stop_flag: StopFlag | None = None) -> ExperimentResult:
     """Run the experiment on ``backend`` (default: the simulated arm of the config's [plant] and
-    [[disturbance]]). With ``out_dir``, writes ``log.csv`` as it runs and ``summary.json`` at
-    the end — also after a safe stop. Raises ConfigError before the arm moves if the reference
-    leaves the soft limits. A backend passed in is left open; one opened here is closed.
-    A backend on its own clock (``lockstep`` False: hardware) always runs in real time."""
+    [[disturbance]]). With ``out_dir``, streams ``log.csv`` as it runs (flushed at least every
+    100 ms of run time) and writes ``summary.json`` atomically at the end — also after a safe
+    stop. Raises ConfigError before the arm moves if the reference leaves the soft limits. A
+    backend passed in is left open; one opened here is closed. A backend on its own clock
+    (``lockstep`` False: hardware) always runs in real time. ``supervisor``: the arm's safety
+    supervisor, kept across runs (default: a new one from [safety]); a latched one refuses to
+    start (stop_reason "latched") until reset. ``stop_flag``: ends the run on request."""
     own_backend = backend is None
     arm = backend if backend is not None else open_backend("sim", **config.sim_options())
     out = Path(out_dir) if out_dir is not None else None
@@ -103,17 +125,19 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         realtime = config.realtime or not arm.lockstep
         log = RunLog(arm.joint_names, cycles, arm.true_disturbance() is not None,
                      out / "log.csv" if out is not None else None,
-                     flush_rows=REALTIME_FLUSH_ROWS if realtime else FLUSH_ROWS)
+                     flush_rows=(REALTIME_FLUSH_ROWS if realtime
+                                 else flush_rows_for(config.rate_hz)))
         try:
             loop = run_loop(arm, config.robot, controller, observer,
                             Trajectory(config.trajectory, first.q),
-                            config.safety, log, rate_hz=config.rate_hz, cycles=cycles,
-                            realtime=realtime, on_period=on_period)
+                            supervisor if supervisor is not None else Supervisor(config.safety),
+                            log, rate_hz=config.rate_hz, cycles=cycles, realtime=realtime,
+                            on_period=on_period, stop_flag=stop_flag)
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)
         if out is not None:
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
         return ExperimentResult(summary, log, loop)
     finally:
         if own_backend:

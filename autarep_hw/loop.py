@@ -34,6 +34,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,8 @@ from autarep_hw.errors import BackendError, BackendTimeoutError, LinkLostError
 from autarep_hw.model import RobotModel
 from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
-from autarep_hw.safety import Safety, SafetyStop
+from autarep_hw.safety import Safety, SafetyStop, Supervisor
+from autarep_hw.stop_reasons import DISABLE_AT_ONCE
 from autarep_hw.trajectory import Trajectory
 
 # time.sleep on the shared VM this was tuned on wakes late by 160 µs (median), 270 µs (p99) and
@@ -114,6 +116,8 @@ class LoopResult:
     longest_stall_s: float = 0.0
     lateness_us: list[float] = field(default_factory=list)
     wall_s: float = 0.0
+    stop_action: str = "none"                       # "hold", "disable" or "none"
+    stop_travel_rad: np.ndarray | None = None       # each joint's motion during the hold
 
     def jitter_us(self, percentile: float) -> float:
         """Percentile of the periods' start lateness [µs]; 0 without measurements."""
@@ -135,20 +139,48 @@ class Snapshot:
     d_hat: np.ndarray
 
 
+class StopFlag:
+    """A stop asked for from outside the loop (a signal, the dashboard's keys): the loop checks
+    it once per period and ends the run with the reason given. Thread-safe; the first request
+    wins."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._request: tuple[str, str] | None = None
+
+    def request(self, reason: str, message: str) -> None:
+        with self._lock:
+            if self._request is None:
+                self._request = (reason, message)
+
+    def pending(self) -> tuple[str, str] | None:
+        return self._request
+
+
+# signal → (stop_reason, message); SIGHUP (the terminal went away) is treated like SIGTERM
+SIGNAL_STOPS = {signal.SIGINT: ("interrupted", INTERRUPTED),
+                signal.SIGTERM: ("terminated", "terminated by SIGTERM"),
+                signal.SIGHUP: ("terminated", "terminated by SIGHUP")}
+
+
 @contextlib.contextmanager
-def interrupt_as_flag() -> Iterator[Callable[[], bool]]:
-    """While the loop runs in the main thread, Ctrl-C (SIGINT) sets a flag instead of raising
-    KeyboardInterrupt wherever the code happens to be (mid log write, mid serial frame); the loop
-    checks the flag once per period. Yields the check."""
-    flag = threading.Event()
+def signals_as_stop(flag: StopFlag) -> Iterator[None]:
+    """While the loop runs in the main thread, Ctrl-C (SIGINT), SIGTERM and SIGHUP request a
+    safe stop on ``flag`` instead of raising or killing wherever the code happens to be (mid log
+    write, mid serial frame); the loop checks the flag once per period."""
     if threading.current_thread() is not threading.main_thread():
-        yield flag.is_set
+        yield
         return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: flag.set())
+    def handler(signum: int, _frame: object) -> None:
+        flag.request(*SIGNAL_STOPS[signal.Signals(signum)])
+
+    previous: dict[signal.Signals, Any] = {signum: signal.signal(signum, handler)
+                                           for signum in SIGNAL_STOPS}
     try:
-        yield flag.is_set
+        yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 @contextlib.contextmanager
@@ -170,20 +202,26 @@ def collector_frozen(frozen: bool) -> Iterator[None]:
 
 
 def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observer: Observer,
-             trajectory: Trajectory, safety: Safety, log: RunLog, *, rate_hz: float,
+             trajectory: Trajectory, supervisor: Supervisor, log: RunLog, *, rate_hz: float,
              cycles: int, realtime: bool,
-             on_period: Callable[[Snapshot], None] | None = None) -> LoopResult:
+             on_period: Callable[[Snapshot], None] | None = None,
+             stop_flag: StopFlag | None = None) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
-    The backend is disabled on every exit. ``robot`` is the nominal model (the loop evaluates
-    its own clone). The first period starts from the state read right after enabling."""
+    Every exit ends with the safe stop (``stop_arm``: a damped hold, then disable) and every
+    stop but the user's own latches ``supervisor``; a latched supervisor refuses to start.
+    ``robot`` is the nominal model (the loop evaluates its own clone). The first period starts
+    from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
+    safety = supervisor.safety
     result = LoopResult()
+    flag = stop_flag if stop_flag is not None else StopFlag()
     tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
-    with interrupt_as_flag() as interrupted, collector_frozen(realtime):
+    with signals_as_stop(flag), collector_frozen(realtime):
         clock: PeriodClock | None = None
         try:
+            supervisor.start_run()
             # never enable an arm that is faulted or outside its limits
             safety.check_state(backend.read())
             backend.enable()
@@ -197,27 +235,31 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             interval = dt                  # the first period integrates one nominal period
             k = 0                          # this period's slot
             while k < cycles:
-                if interrupted():
-                    result.stop_reason, result.message = "interrupted", INTERRUPTED
+                requested = flag.pending()
+                if requested is not None:
+                    result.stop_reason, result.message = requested
                     break
                 if clock is not None:
+                    overruns = clock.overruns
                     k = clock.wait(k)
                     if k >= cycles:
                         break
+                    supervisor.period_timing(clock.overruns > overruns)
                 if result.cycles > 0:
                     state = backend.read()
                     interval = _interval(state.t - t_sample, dt, safety.max_stall_s)
-                safety.check_state(state)
+                supervisor.check_state(state, dt, interval)
                 if result.cycles > 0 and interval > 0.0:    # 0: no new sample (a missed reply)
                     t_sample = state.t
                     terms = model.terms(state.q, state.qd)
                     applied = tau_prev if state.tau_applied is None else state.tau_applied
                     d_hat = observer.update(terms, applied, interval)
+                safety.check_collision(d_hat)
                 t = t_sample - t_first
                 q_d, qd_d, qdd_d = trajectory(t)
                 tau_ctrl = controller.torque(terms, q_d, qd_d, qdd_d)
-                tau, saturated = safety.clamp(tau_ctrl - d_hat)
-                controller.commit(saturated, interval)
+                tau, limited = supervisor.command(tau_ctrl - d_hat, interval)
+                controller.commit(limited, interval)
                 safety.check_tracking(q_d, state.q)
                 backend.write(tau)
                 tau_prev = tau
@@ -240,13 +282,53 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                 result.overruns, result.skipped = clock.overruns, clock.skipped
                 result.longest_stall_s, result.lateness_us = (clock.longest_stall_s,
                                                               clock.lateness_us)
-            try:
-                if not backend.closed:
-                    backend.disable()
-            except BackendError:
-                pass        # the link is gone; the device's own watchdog takes over
             log.flush()
+            supervisor.latch(SafetyStop(result.stop_reason, result.message))
+            result.stop_action, result.stop_travel_rad = stop_arm(
+                backend, model, safety, result.stop_reason, rate_hz, realtime)
     return result
+
+
+def stop_arm(backend: Backend, model: RobotModel, safety: Safety, reason: str, rate_hz: float,
+             realtime: bool) -> tuple[str, np.ndarray | None]:
+    """The safe stop at the end of every run, for an arm that falls under gravity: unless the
+    arm can no longer be commanded or measured (``DISABLE_AT_ONCE``), hold it for
+    ``stop_hold_s`` with τ = g(q) − K q̇, K = 2π·stop_damping_hz·diag M(q) (gravity
+    compensated, damped, no position feedback and no disturbance estimate: the arm yields to
+    whatever it hit), within the torque limits; then disable. Returns the action taken ("hold",
+    "disable" or "none": the backend was closed) and how far each joint moved during the hold
+    [rad] (None without one). Never raises a BackendError (the device's watchdog takes over)."""
+    if backend.closed:
+        return "none", None
+    travel = None
+    # a BackendError here: the link is gone; the device's own watchdog takes over
+    with contextlib.suppress(BackendError):
+        if reason not in DISABLE_AT_ONCE and backend.enabled and safety.stop_hold_s > 0.0:
+            travel = _damped_hold(backend, model, safety, rate_hz, realtime)
+    with contextlib.suppress(BackendError):
+        backend.disable()
+    return ("hold" if travel is not None else "disable"), travel
+
+
+def _damped_hold(backend: Backend, model: RobotModel, safety: Safety, rate_hz: float,
+                 realtime: bool) -> np.ndarray | None:
+    """``stop_hold_s`` of τ = g − K q̇ at ``rate_hz``; how far each joint moved [rad], or None
+    when the measurement is unusable (not finite, or a device fault)."""
+    dt = 1.0 / rate_hz
+    kd = 2.0 * math.pi * safety.stop_damping_hz
+    clock = PeriodClock(dt, math.inf) if realtime else None
+    start = backend.read().q.copy()
+    for k in range(round(safety.stop_hold_s * rate_hz)):
+        if clock is not None:
+            clock.wait(k)
+        state = backend.read()
+        if state.status.faults or not (np.all(np.isfinite(state.q))
+                                       and np.all(np.isfinite(state.qd))):
+            return None
+        terms = model.terms(state.q, state.qd)
+        hold = terms.gravity - kd * terms.mass.diagonal() * state.qd
+        backend.write(np.minimum(np.maximum(hold, -safety.torque_limit), safety.torque_limit))
+    return backend.read().q - start
 
 
 def _interval(measured: float, dt: float, max_stall_s: float) -> float:

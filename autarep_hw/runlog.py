@@ -3,21 +3,28 @@
 Header: ``t`` [s], then per joint ``q_d_<joint>``, ``q_<joint>`` [rad], ``qd_<joint>`` [rad/s],
 ``tau_<joint>`` [N·m, the command written], ``d_hat_<joint>`` [N·m]; on the simulated arm also
 ``d_true_<joint>`` [N·m] (the lumped disturbance the plant applied). Rows are flushed to disk
-every ``flush_rows`` periods, so a run that stops early leaves a readable log: ``FLUSH_ROWS`` in
-simulated time; ``REALTIME_FLUSH_ROWS`` in real time, where formatting 500 rows at once took 4 ms
-here (a stall every half second) and 10 rows take 0.1 ms.
+every ``flush_rows`` periods, at least every ``FLUSH_S`` of run time, so a run that stops early
+— or is killed with SIGKILL — leaves a log whose every complete line is a valid row
+(``flush_rows_for`` in simulated time; ``REALTIME_FLUSH_ROWS`` in real time, where formatting
+500 rows at once took 4 ms here, a stall, and 10 rows take 0.1 ms). ``close`` fsyncs the file.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 
-FLUSH_ROWS = 500
+FLUSH_S = 0.1                   # the longest stretch of run time not yet on disk [s]
 REALTIME_FLUSH_ROWS = 10
 QUANTITIES = ("q_d", "q", "qd", "tau", "d_hat")
+
+
+def flush_rows_for(rate_hz: float) -> int:
+    """Periods per flush at ``rate_hz`` [Hz] so that at most FLUSH_S of a run is unwritten."""
+    return max(1, int(FLUSH_S * rate_hz))
 
 
 def header(joints: list[str], with_truth: bool) -> list[str]:
@@ -34,7 +41,7 @@ class RunLog:
     quantity (filled row by row: one contiguous copy per quantity and period)."""
 
     def __init__(self, joints: list[str], capacity: int, with_truth: bool,
-                 path: Path | None = None, flush_rows: int = FLUSH_ROWS) -> None:
+                 path: Path | None = None, flush_rows: int = 100) -> None:
         self.n = len(joints)
         self.flush_rows = flush_rows
         self.columns = header(joints, with_truth)
@@ -79,6 +86,7 @@ class RunLog:
     def close(self) -> None:
         self.flush()
         if self._file is not None:
+            os.fsync(self._file.fileno())
             self._file.close()
             self._file = None
 

@@ -1,22 +1,29 @@
-"""The safety layer between control law and backend (``[safety]``), and the named safe stop.
+"""The safety supervisor between control law and backend (``[safety]``; docs/safety.md).
 
-``max_stall_s`` bounds a real-time stall (the loop checks it; see autarep_hw/loop.py). Checks
-each period, in order: device faults, non-finite measurement, soft joint limits
-([lower + margin, upper − margin]), velocity limit, tracking-error limit; then the command is
-checked for non-finite values and clamped to ± torque_limit_frac × each joint's torque limit.
-Any failed check raises ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
+``Safety`` is the validated ``[safety]`` table and the pure checks; ``Supervisor`` is the state a
+run needs on top (the previous sample and torque, the overrun window) and the **latch**: every
+stop other than the user's own (Ctrl-C, SIGTERM) latches, and a latched supervisor refuses to
+start another run until ``reset()`` is called on purpose (API; ``autarep reset``; the
+dashboard's key). The loop asks, each period, in order: device faults, non-finite measurement,
+soft joint limits ([lower + margin, upper − margin], now and predicted one period ahead), the
+velocity limit (the estimate, and the raw step between two samples, which is where an encoder
+glitch shows), then the collision threshold on the observer's estimate, then the command:
+non-finite guard, clamp to ± torque_limit_frac × each joint's limit, torque-rate limit; then the
+tracking-error limit; and in real time at most ``max_consecutive_overruns`` overruns in a row
+and ``max_overrun_share`` of the last ``overrun_window`` periods. Any failed check raises
+``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
 
 The every-period question "is everything within its limits?" is one plain loop over the
-joints' floats (at n = 5 about 1 µs, less than two NumPy calls); only when the answer is no do
-the NumPy checks below work out which limit and which joint, in the order above.
+joints' floats (about 1.5 µs at n = 5); only when the answer is no do the NumPy checks below work
+out which limit and which joint.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from functools import cached_property
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,22 +31,40 @@ import numpy as np
 from autarep_hw import schema
 from autarep_hw.backend import JointState
 from autarep_hw.model import RobotModel
+from autarep_hw.stop_reasons import UNLATCHED
 
 KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
-        "tracking_error_limit_rad", "max_stall_s")
+        "torque_rate_limit_nm_s", "tracking_error_limit_rad", "collision_threshold_nm",
+        "max_stall_s", "max_consecutive_overruns", "max_overrun_share", "overrun_window",
+        "stop_hold_s", "stop_damping_hz")
 # a shared machine deschedules a process for 10–20 ms now and then; the loop rides that out
 # (skipping the periods, keeping time by the clock) and stops beyond this; the servo bridge's own
 # watchdog (30 ms by default: docs/protocol.md §6) acts first on the bench
 DEFAULT_MAX_STALL_S = 0.05
+# the full range ±τmax crossed in no less than 4 ms: above every example's command (at most
+# 384 τmax/s in the default scenario, 1589 τmax/s at the start of fig3's SMC step)
+DEFAULT_TORQUE_RATE_PER_S = 500.0
+
+class SafetyStop(Exception):
+    """A named safe stop: ``reason`` is one of summary.json's ``stop_reason`` values."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
-def state_within_limits(q: np.ndarray, qd: np.ndarray, lower: tuple[float, ...],
-                        upper: tuple[float, ...], velocity_limit: tuple[float, ...]) -> bool:
-    """True when every joint has lower ≤ q ≤ upper [rad] and |q̇| ≤ velocity_limit [rad/s];
-    False as soon as one has not, or is NaN. q, qd: shape (n,); the limits: n floats."""
-    for x, v, lo, up, v_max in zip(q.tolist(), qd.tolist(), lower, upper, velocity_limit,
-                                   strict=True):
-        if not (lo <= x <= up and abs(v) <= v_max):
+def state_within_limits(q: np.ndarray, qd: np.ndarray, q_prev: list[float], dt: float,
+                        interval: float, lower: tuple[float, ...], upper: tuple[float, ...],
+                        velocity_limit: tuple[float, ...]) -> bool:
+    """True when every joint has lower ≤ q ≤ upper and lower ≤ q + q̇·dt ≤ upper [rad] (now and
+    one period dt [s] ahead), |q̇| ≤ velocity_limit [rad/s] and |q − q_prev| ≤ velocity_limit ×
+    interval (the raw step since the previous sample, interval [s] before); False as soon as one
+    has not, or is NaN. q, qd: shape (n,); the rest: n floats."""
+    for x, v, p, lo, up, v_max in zip(q.tolist(), qd.tolist(), q_prev, lower, upper,
+                                      velocity_limit, strict=True):
+        ahead = x + v * dt
+        if not (lo <= x <= up and lo <= ahead <= up and abs(v) <= v_max
+                and abs(x - p) <= v_max * interval):
             return False
     return True
 
@@ -53,26 +78,26 @@ def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: tuple[float, ..
     return True
 
 
-class SafetyStop(Exception):
-    """A named safe stop: ``reason`` is one of summary.json's ``stop_reason`` values."""
-
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-
-
 @dataclass(frozen=True)
 class Safety:
-    """Limits (arrays of shape (n,)) and the checks that use them."""
+    """The ``[safety]`` table: limits (arrays of shape (n,)) and the pure checks that use them."""
 
     joint_names: list[str]
-    soft_lower: np.ndarray
-    soft_upper: np.ndarray
+    soft_lower: np.ndarray                       # [rad]
+    soft_upper: np.ndarray                       # [rad]
     margin_rad: float
-    velocity_limit: np.ndarray
-    torque_limit: np.ndarray
-    tracking_error_limit: np.ndarray
-    max_stall_s: float = DEFAULT_MAX_STALL_S    # longest tolerated real-time stall [s]
+    velocity_limit: np.ndarray                   # [rad/s]
+    torque_limit: np.ndarray                     # [N·m]
+    tracking_error_limit: np.ndarray             # [rad]
+    max_stall_s: float = DEFAULT_MAX_STALL_S     # longest tolerated real-time stall [s]
+    torque_rate_limit: np.ndarray | None = None  # [N·m/s]; None: DEFAULT_TORQUE_RATE_PER_S·τmax
+    collision_threshold: np.ndarray | None = None   # [N·m]; None: collision detection off
+    max_consecutive_overruns: int = 10
+    max_overrun_share: float = 0.05
+    overrun_window: int = 1000                   # [periods]
+    stop_hold_s: float = 0.2                     # damped hold before disabling [s]
+    stop_damping_hz: float = 5.0                 # the hold's damping bandwidth [Hz]
+    _fast: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -80,43 +105,71 @@ class Safety:
         table = schema.as_table(table, where)
         schema.check_keys(table, KEYS, where)
         n = robot.nq
-        margin = schema.number(table.get("soft_limit_margin_rad", 0.05), "soft_limit_margin_rad",
-                               where, minimum=0.0)
-        frac = schema.number(table.get("torque_limit_frac", 1.0), "torque_limit_frac", where,
-                             positive=True)
+
+        def per_joint(key: str, default: Any) -> np.ndarray:
+            return schema.per_joint(table.get(key, default), key, where, n, positive=True)
+
+        def number(key: str, default: float, **kw: Any) -> float:
+            return schema.number(table.get(key, default), key, where, **kw)
+
+        margin = number("soft_limit_margin_rad", 0.05, minimum=0.0)
+        frac = number("torque_limit_frac", 1.0, positive=True)
         if frac > 1.0:
             raise schema.ConfigError(f"{where}: key 'torque_limit_frac' must be ≤ 1, got {frac}")
+        share = number("max_overrun_share", 0.05, positive=True)
+        if share > 1.0:
+            raise schema.ConfigError(f"{where}: key 'max_overrun_share' must be ≤ 1, got {share}")
         return cls(
             joint_names=robot.joint_names,
             soft_lower=robot.lower + margin,
             soft_upper=robot.upper - margin,
             margin_rad=margin,
-            velocity_limit=schema.per_joint(table.get("velocity_limit_rad_s", 20.0),
-                                            "velocity_limit_rad_s", where, n, positive=True),
+            velocity_limit=per_joint("velocity_limit_rad_s", 20.0),
             torque_limit=frac * robot.torque_limit,
-            tracking_error_limit=schema.per_joint(table.get("tracking_error_limit_rad", 1.0),
-                                                  "tracking_error_limit_rad", where, n,
-                                                  positive=True),
-            max_stall_s=schema.number(table.get("max_stall_s", DEFAULT_MAX_STALL_S),
-                                      "max_stall_s", where, positive=True),
+            tracking_error_limit=per_joint("tracking_error_limit_rad", 1.0),
+            max_stall_s=number("max_stall_s", DEFAULT_MAX_STALL_S, positive=True),
+            torque_rate_limit=per_joint("torque_rate_limit_nm_s",
+                                        list(DEFAULT_TORQUE_RATE_PER_S * robot.torque_limit)),
+            collision_threshold=(per_joint("collision_threshold_nm", None)
+                                 if "collision_threshold_nm" in table else None),
+            max_consecutive_overruns=schema.integer(table.get("max_consecutive_overruns", 10),
+                                                    "max_consecutive_overruns", where, minimum=1),
+            max_overrun_share=share,
+            overrun_window=schema.integer(table.get("overrun_window", 1000), "overrun_window",
+                                          where, minimum=1),
+            stop_hold_s=number("stop_hold_s", 0.2, minimum=0.0),
+            stop_damping_hz=number("stop_damping_hz", 5.0, positive=True),
         )
 
-    @cached_property
-    def _state_limits(self) -> tuple[tuple[float, ...], ...]:
-        """(soft lower, soft upper, velocity limit) as float tuples, for the per-period check."""
-        return (tuple(self.soft_lower.tolist()), tuple(self.soft_upper.tolist()),
-                tuple(self.velocity_limit.tolist()))
+    @property
+    def rate_limit(self) -> np.ndarray:
+        """The torque-rate limit [N·m/s], shape (n,)."""
+        return (self.torque_rate_limit if self.torque_rate_limit is not None
+                else DEFAULT_TORQUE_RATE_PER_S * self.torque_limit)
 
-    @cached_property
-    def _tracking_limit(self) -> tuple[float, ...]:
-        return tuple(self.tracking_error_limit.tolist())
+    def fast_limits(self) -> tuple[tuple[float, ...], ...]:
+        """(soft lower, soft upper, velocity limit, tracking limit) as float tuples, for the
+        per-period checks (made once)."""
+        if not self._fast:
+            self._fast["limits"] = (tuple(self.soft_lower.tolist()),
+                                    tuple(self.soft_upper.tolist()),
+                                    tuple(self.velocity_limit.tolist()),
+                                    tuple(self.tracking_error_limit.tolist()))
+        limits: tuple[tuple[float, ...], ...] = self._fast["limits"]
+        return limits
 
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
 
-    def check_state(self, state: JointState) -> None:
+    def check_state(self, state: JointState, q_prev: np.ndarray | None = None, dt: float = 0.0,
+                    interval: float = 0.0) -> None:
+        """The measurement: faults, finite, soft limits now and dt [s] ahead, the velocity
+        estimate, and (with q_prev, the previous sample interval [s] before) the raw step."""
+        lower, upper, v_max, _ = self.fast_limits()
+        prev = state.q.tolist() if q_prev is None else q_prev.tolist()
+        step_time = interval if q_prev is not None else 0.0
         if not state.status.faults and state_within_limits(
-                state.q, state.qd, *self._state_limits):
+                state.q, state.qd, prev, dt, step_time, lower, upper, v_max):
             return                      # the common case: one pass, no search
         if state.status.faults:
             raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
@@ -125,20 +178,44 @@ class Safety:
             raise SafetyStop("nonfinite", "non-finite measurement")
         outside = (state.q < self.soft_lower) | (state.q > self.soft_upper)
         if outside.any():
-            j = self._first(outside)
-            raise SafetyStop("joint_limit", f"joint '{j}' left its soft limits")
+            raise SafetyStop("joint_limit", f"joint '{self._first(outside)}' left its soft "
+                             "limits")
+        ahead = state.q + state.qd * dt
+        leaving = (ahead < self.soft_lower) | (ahead > self.soft_upper)
+        if leaving.any():
+            j = int(np.flatnonzero(leaving)[0])
+            raise SafetyStop("joint_limit", f"joint '{self.joint_names[j]}' would leave its soft "
+                             f"limits within one period (q = {state.q[j]:.4f} rad, "
+                             f"q̇ = {state.qd[j]:.3f} rad/s)")
         fast = np.abs(state.qd) > self.velocity_limit
         if fast.any():
             raise SafetyStop("velocity_limit", f"joint '{self._first(fast)}' exceeds its "
                              "velocity limit")
+        step = np.abs(state.q - np.array(prev))
+        j = int(np.argmax(step - self.velocity_limit * step_time))
+        raise SafetyStop("velocity_limit", f"joint '{self.joint_names[j]}' moved "
+                         f"{step[j] * 1e3:.1f} mrad in {step_time * 1e3:.2f} ms, faster than its "
+                         "velocity limit (an encoder glitch, or a jump)")
 
     def check_tracking(self, q_d: np.ndarray, q: np.ndarray) -> None:
         """Reference q_d and measured q [rad], shape (n,)."""
-        if tracking_within_limit(q_d, q, self._tracking_limit):
+        if tracking_within_limit(q_d, q, self.fast_limits()[3]):
             return
         within = np.abs(q_d - q) <= self.tracking_error_limit
         raise SafetyStop("tracking_error", f"joint '{self._first(~within)}' tracking error "
                          "exceeds its limit")
+
+    def check_collision(self, d_hat: np.ndarray) -> None:
+        """The observer's disturbance estimate d̂ [N·m], shape (n,), against
+        ``collision_threshold_nm`` (off when None)."""
+        if self.collision_threshold is None:
+            return
+        over = np.abs(d_hat) > self.collision_threshold
+        if over.any():
+            j = int(np.flatnonzero(over)[0])
+            raise SafetyStop("collision", f"joint '{self.joint_names[j]}': disturbance estimate "
+                             f"{d_hat[j]:+.2f} N·m beyond collision_threshold_nm = "
+                             f"{self.collision_threshold[j]:g}")
 
     def clamp(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Command [N·m] clamped to the torque limits, and which joints the clamp changed (bool,
@@ -147,3 +224,79 @@ class Safety:
             raise SafetyStop("nonfinite", "non-finite torque command")
         clamped = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
         return clamped, clamped != tau
+
+
+class Supervisor:
+    """One arm's supervisor across runs: the latch, and each run's state (the previous sample,
+    the previous torque for the rate limit, the real-time overrun window)."""
+
+    def __init__(self, safety: Safety) -> None:
+        self.safety = safety
+        self.latched: SafetyStop | None = None
+        self._q_prev: np.ndarray | None = None
+        self._tau_prev = np.zeros(len(safety.joint_names))
+        self._consecutive = 0
+        self._window: collections.deque[bool] = collections.deque(maxlen=safety.overrun_window)
+        self._window_overruns = 0
+
+    # -- the latch ----------------------------------------------------------------------------
+    def latch(self, stop: SafetyStop) -> None:
+        """Latch a stop (the first one stays: it is the cause)."""
+        if self.latched is None and stop.reason not in UNLATCHED:
+            self.latched = stop
+
+    def reset(self) -> SafetyStop | None:
+        """Clear the latch on purpose; returns what was latched."""
+        latched, self.latched = self.latched, None
+        return latched
+
+    def start_run(self, tau_before: np.ndarray | None = None) -> None:
+        """Before enabling: refuse while latched; forget the previous run's samples. The rate
+        limit starts from tau_before [N·m] (default zero: enabling zeroes the set-points)."""
+        if self.latched is not None:
+            raise SafetyStop("latched", f"a stop is latched ({self.latched.reason}: "
+                             f"{self.latched}); reset it on purpose first")
+        n = len(self.safety.joint_names)
+        self._q_prev = None
+        self._tau_prev = np.zeros(n) if tau_before is None else tau_before.copy()
+        self._consecutive = 0
+        self._window.clear()
+        self._window_overruns = 0
+
+    # -- each period --------------------------------------------------------------------------
+    def check_state(self, state: JointState, dt: float, interval: float) -> None:
+        """The sample of this period (interval [s] after the previous one, dt [s] the period)."""
+        self.safety.check_state(state, self._q_prev, dt, interval)
+        self._q_prev = state.q
+
+    def command(self, tau: np.ndarray, interval: float) -> tuple[np.ndarray, np.ndarray]:
+        """The torque to write [N·m] from the requested one: non-finite guard, clamp, then at
+        most ``rate_limit × interval`` from the previous command; and which joints were limited
+        (bool, shape (n,), for anti-windup)."""
+        clamped, saturated = self.safety.clamp(tau)
+        step = self.safety.rate_limit * interval
+        lower, upper = self._tau_prev - step, self._tau_prev + step
+        if np.any(clamped < lower) or np.any(clamped > upper):
+            limited = np.minimum(np.maximum(clamped, lower), upper)
+            saturated = saturated | (limited != clamped)
+            clamped = limited
+        self._tau_prev = clamped
+        return clamped, saturated
+
+    def period_timing(self, overran: bool) -> None:
+        """Real time: whether this period started more than a period late. Too many in a row, or
+        too large a share of the last window, is the stop "overrun"."""
+        s = self.safety
+        self._consecutive = self._consecutive + 1 if overran else 0
+        if len(self._window) == self._window.maxlen and self._window[0]:
+            self._window_overruns -= 1
+        self._window.append(overran)
+        self._window_overruns += overran
+        if self._consecutive >= s.max_consecutive_overruns:
+            raise SafetyStop("overrun", f"{self._consecutive} periods in a row started late, "
+                             f"[safety] max_consecutive_overruns = {s.max_consecutive_overruns}")
+        if self._window_overruns > s.max_overrun_share * s.overrun_window:
+            raise SafetyStop("overrun", f"{self._window_overruns} of the last "
+                             f"{len(self._window)} periods started late, more than "
+                             f"[safety] max_overrun_share = {s.max_overrun_share:g} of "
+                             f"overrun_window = {s.overrun_window}")

@@ -9,6 +9,8 @@ Each entry has ``type`` and ``amplitude_nm`` (scalar or per joint) and is active
   ``end_frequency_hz`` over ``sweep_s`` seconds (then holding the end frequency)
 - ``noise``: zero-mean Gaussian, ``amplitude_nm`` = standard deviation, new sample each period
   (drawn from the plant's seeded generator)
+- ``impact``: a torque pulse on one ``joint`` (a name): ``amplitude_nm`` (scalar) for
+  ``duration_s`` from ``start_s``, as a collision with an obstacle would push that joint
 """
 
 from __future__ import annotations
@@ -22,13 +24,14 @@ import numpy as np
 
 from autarep_hw import schema
 
-KINDS = ("step", "sine", "chirp", "noise")
+KINDS = ("step", "sine", "chirp", "noise", "impact")
 _KEYS = {
     "step": {"type", "amplitude_nm", "start_s", "stop_s"},
     "sine": {"type", "amplitude_nm", "frequency_hz", "start_s", "stop_s"},
     "chirp": {"type", "amplitude_nm", "frequency_hz", "end_frequency_hz", "sweep_s", "start_s",
               "stop_s"},
     "noise": {"type", "amplitude_nm", "start_s", "stop_s"},
+    "impact": {"type", "joint", "amplitude_nm", "start_s", "duration_s"},
 }
 
 
@@ -45,14 +48,17 @@ class Disturbance:
     sweep_s: float = 1.0
 
     @classmethod
-    def from_dict(cls, entry: Mapping[str, Any], n: int, where: str) -> Disturbance:
+    def from_dict(cls, entry: Mapping[str, Any], joints: list[str], where: str) -> Disturbance:
+        """One entry for an arm with these joint names."""
         entry = schema.as_table(entry, where)
         kind = schema.choice(entry.get("type"), "type", where, KINDS)
         schema.check_keys(entry, _KEYS[kind], where)
         if "amplitude_nm" not in entry:
             raise schema.ConfigError(f"{where}: missing key 'amplitude_nm'")
-        amplitude = schema.per_joint(entry["amplitude_nm"], "amplitude_nm", where, n)
         start = schema.number(entry.get("start_s", 0.0), "start_s", where, minimum=0.0)
+        if kind == "impact":
+            return cls.impact(entry, joints, start, where)
+        amplitude = schema.per_joint(entry["amplitude_nm"], "amplitude_nm", where, len(joints))
         stop = schema.number(entry.get("stop_s", 1e300), "stop_s", where, minimum=0.0)
         if kind in ("sine", "chirp") and "frequency_hz" not in entry:
             raise schema.ConfigError(f"{where}: missing key 'frequency_hz'")
@@ -64,12 +70,24 @@ class Disturbance:
             raise schema.ConfigError(f"{where}: noise 'amplitude_nm' is a standard deviation, ≥ 0")
         return cls(kind, amplitude, start, stop, freq, end, sweep)
 
+    @classmethod
+    def impact(cls, entry: Mapping[str, Any], joints: list[str], start: float,
+               where: str) -> Disturbance:
+        joint = schema.choice(entry.get("joint"), "joint", where, joints)
+        if "duration_s" not in entry:
+            raise schema.ConfigError(f"{where}: missing key 'duration_s'")
+        duration = schema.number(entry["duration_s"], "duration_s", where, positive=True)
+        amplitude = np.zeros(len(joints))
+        amplitude[joints.index(joint)] = schema.number(entry["amplitude_nm"], "amplitude_nm",
+                                                       where)
+        return cls("impact", amplitude, start, start + duration)
+
     def value(self, t: float, rng: np.random.Generator) -> np.ndarray:
         """Torque [N·m], shape (n,), at time t [s]."""
         if not self.start_s <= t < self.stop_s:
             return np.zeros_like(self.amplitude_nm)
         tau = t - self.start_s
-        if self.kind == "step":
+        if self.kind in ("step", "impact"):
             return self.amplitude_nm.copy()
         if self.kind == "sine":
             return self.amplitude_nm * math.sin(2 * math.pi * self.frequency_hz * tau)

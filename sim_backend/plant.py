@@ -240,6 +240,6 @@ def build_plant(robot: RobotModel, plant: Mapping[str, Any] | None,
     params = PlantParams.from_dict(plant or {}, robot, f"{where}: [plant]")
     if not isinstance(disturbance or [], list):
         raise schema.ConfigError(f"{where}: [[disturbance]] must be a list of tables")
-    entries = [Disturbance.from_dict(d, robot.nq, f"{where}: [[disturbance]] #{i + 1}")
+    entries = [Disturbance.from_dict(d, robot.joint_names, f"{where}: [[disturbance]] #{i + 1}")
                for i, d in enumerate(disturbance or [])]
     return ArmPlant(robot, params, entries)

@@ -20,3 +20,11 @@ def rng() -> np.random.Generator:
 
 def random_pose(robot: RobotModel, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(robot.lower, robot.upper)
+
+
+@pytest.fixture(autouse=True)
+def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
+                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Latched stops of real backends (autarep_hw/latch.py) go to a fresh directory per test,
+    never to the user's ~/.local/state (the CLI subprocesses inherit the variable)."""
+    monkeypatch.setenv("AUTAREP_STATE_DIR", str(tmp_path_factory.mktemp("state")))

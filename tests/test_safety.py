@@ -86,14 +86,19 @@ vectors = st.lists(values, min_size=5, max_size=5).map(np.array)
 
 
 @settings(deadline=None, max_examples=300)
-@given(vectors, vectors)
-def test_fast_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray) -> None:
+@given(vectors, vectors, vectors, st.sampled_from([0.0, 1e-3, 0.05]))
+def test_fast_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray, q_prev: np.ndarray,
+                                      interval: float) -> None:
     lower, upper, v_max = SAFETY.soft_lower, SAFETY.soft_upper, SAFETY.velocity_limit
+    dt = 1e-3
     with np.errstate(invalid="ignore"):
-        expected_state = bool(np.all((lower <= q) & (q <= upper) & (np.abs(qd) <= v_max)))
+        ahead = q + qd * dt
+        expected_state = bool(np.all((lower <= q) & (q <= upper) & (lower <= ahead)
+                                     & (ahead <= upper) & (np.abs(qd) <= v_max)
+                                     & (np.abs(q - q_prev) <= v_max * interval)))
         expected_tracking = bool(np.all(np.abs(q - qd) <= SAFETY.tracking_error_limit))
     limits = (tuple(lower.tolist()), tuple(upper.tolist()), tuple(v_max.tolist()))
-    assert state_within_limits(q, qd, *limits) is expected_state
+    assert state_within_limits(q, qd, q_prev.tolist(), dt, interval, *limits) is expected_state
     assert tracking_within_limit(q, qd, tuple(SAFETY.tracking_error_limit.tolist())) \
         is expected_tracking
 

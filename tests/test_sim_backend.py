@@ -122,20 +122,30 @@ def test_same_seed_same_readings() -> None:
     assert not np.array_equal(readings(7), readings(8))
 
 
+JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
+
+
 def test_disturbance_shapes() -> None:
     from sim_backend.disturbance import Disturbance
     rng = np.random.default_rng(0)
     sine = Disturbance.from_dict({"type": "sine", "amplitude_nm": 2.0, "frequency_hz": 1.0,
-                                  "start_s": 1.0}, 5, "d")
+                                  "start_s": 1.0}, JOINTS, "d")
     assert sine.value(0.5, rng)[0] == 0.0
     assert sine.value(1.25, rng)[0] == pytest.approx(2.0)
     chirp = Disturbance.from_dict({"type": "chirp", "amplitude_nm": 1.0, "frequency_hz": 1.0,
-                                   "end_frequency_hz": 3.0, "sweep_s": 2.0}, 5, "d")
+                                   "end_frequency_hz": 3.0, "sweep_s": 2.0}, JOINTS, "d")
     # instantaneous frequency f0 + (f1 − f0) t / T: phase at t = 2 s is 2π(2 + 2) → sin = 0
     assert chirp.value(2.0, rng)[0] == pytest.approx(0.0, abs=1e-9)
-    noise = Disturbance.from_dict({"type": "noise", "amplitude_nm": 0.5}, 5, "d")
+    noise = Disturbance.from_dict({"type": "noise", "amplitude_nm": 0.5}, JOINTS, "d")
     samples = np.array([noise.value(0.0, rng) for _ in range(4000)])
     assert samples.std() == pytest.approx(0.5, rel=0.05)
+    impact = Disturbance.from_dict({"type": "impact", "joint": "elbow", "amplitude_nm": 6.0,
+                                    "start_s": 1.0, "duration_s": 0.05}, JOINTS, "d")
+    assert impact.value(1.02, rng).tolist() == [0.0, 0.0, 6.0, 0.0, 0.0]
+    assert not impact.value(0.99, rng).any() and not impact.value(1.05, rng).any()
+    with pytest.raises(ConfigError, match="key 'joint' must be one of waist"):
+        Disturbance.from_dict({"type": "impact", "joint": "knee", "amplitude_nm": 1.0,
+                               "duration_s": 0.1}, JOINTS, "d")
 
 
 @pytest.mark.parametrize(("options", "message"), [
