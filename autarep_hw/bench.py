@@ -261,6 +261,43 @@ def held_torque_travel(hold_ms: tuple[int, ...] = (10, 20, 30, 50, 100)) -> dict
     return {"joints": robot.joint_names, "mrad_after_ms": travel}
 
 
+STOP_CASES: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {
+    # name: ([safety] overrides, extra [[disturbance]] entries) on the default scenario
+    "completed": ({}, []),
+    "velocity_limit (mid-step)": ({"velocity_limit_rad_s": 3.0}, []),
+    "collision (elbow)": ({}, [{"type": "impact", "joint": "elbow", "amplitude_nm": 12.0,
+                                "start_s": 3.0, "duration_s": 0.1}]),
+}
+
+
+def stop_travel() -> dict[str, Any]:
+    """How far each joint of the simulated arm moves [mrad] in the ``stop_hold_s`` after a
+    stop: with the stop action (hold, or yield after a collision), and with the outputs off at
+    once on an arm without brakes (the plant run on with zero torque for as long)."""
+    from autarep_hw.backend import open_backend
+    from autarep_hw.config import from_dict
+    from sim_backend.backend import SimBackend
+
+    base = default_config().doc
+    out: dict[str, Any] = {}
+    for name, (safety, extra) in STOP_CASES.items():
+        doc = {**base, "safety": safety, "disturbance": base["disturbance"] + extra}
+        config = from_dict(doc)
+        summary = run_experiment(config).summary
+        at_once = from_dict({**doc, "safety": {**safety, "stop_hold_s": 0.0}})
+        with open_backend("sim", **at_once.sim_options()) as arm:
+            assert isinstance(arm, SimBackend)
+            run_experiment(at_once, arm)
+            plant, start = arm.plant, arm.plant.q.copy()
+            for _ in range(round(config.safety.stop_hold_s * config.rate_hz)):
+                plant.step(np.zeros(plant.n), 1.0 / config.rate_hz)
+            fall = plant.q - start
+        out[name] = {"stop_reason": summary["stop_reason"], "action": summary["stop_action"],
+                     "with_action_mrad": [round(v * 1e3, 1) for v in summary["stop_travel_rad"]],
+                     "outputs_off_unbraked_mrad": [round(float(v) * 1e3, 1) for v in fall]}
+    return out
+
+
 def loop_jitter(duration_s: float) -> dict[str, float]:
     summary = run_experiment(default_config().override(duration_s=duration_s, realtime=True,
                                                        controller="pbc")).summary
@@ -403,6 +440,7 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil"] = hil_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
     result["held_torque_travel"] = held_torque_travel()
+    result["stop_travel"] = stop_travel()
     result["machine"] = machine()
     result["quick"] = quick
     return result
@@ -435,6 +473,11 @@ def report(result: dict[str, Any]) -> str:
               "worst travel under a held full torque [mrad, max over joints]: " + ", ".join(
                   f"{ms} ms {max(v):.0f}"
                   for ms, v in result["held_torque_travel"]["mrad_after_ms"].items()),
+              "travel in the stop [mrad, max over joints], stop action vs outputs off "
+              "(unbraked): " + "; ".join(
+                  f"{name} {max(map(abs, r['with_action_mrad'])):.1f} vs "
+                  f"{max(map(abs, r['outputs_off_unbraked_mrad'])):.0f}"
+                  for name, r in result["stop_travel"].items()),
               "moving reference (examples/sine_realtime.toml), max error %, simulated → "
               "real-time HIL (target ≤ 2× + 0.1):"]
     lines += [f"  {name:<20} {r['simulated_pct']:.3f} → {r['hil_pct']:.3f}  "

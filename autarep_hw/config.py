@@ -133,7 +133,8 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
                                             f"{source}: [trajectory]"),
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
     )
-    if cfg.safety.collision_threshold is not None and cfg.observer_type == "none":
+    explicit = doc.get("safety", {}).get("collision_threshold_nm", False) is not False
+    if explicit and cfg.observer_type == "none":
         raise ConfigError(f"{source}: [safety] collision_threshold_nm needs a disturbance "
                           "observer (its estimate is the collision signal), but [observer] type "
                           "is none")

@@ -1,9 +1,9 @@
 """A hardware arm's latched stop across processes: ``autarep run`` on a real backend writes one
 when a run ends with a stop the host detected (a limit, a collision, an overrun; not Ctrl-C or
 SIGTERM, and not a device fault or a lost link, which the board latches itself until
-``--clear-faults``), refuses to start while it is there, and ``autarep reset --backend URL`` clears it —
-the command-line form of ``Supervisor.reset()``, so nobody restarts an arm that has just hit
-something without saying so.
+``--clear-faults``), refuses to start while it is there, and ``autarep reset --backend URL``
+clears it — the command-line form of ``Supervisor.reset()``, so nobody restarts an arm that has
+just hit something without saying so.
 
 One small JSON file per backend URL in ``$AUTAREP_STATE_DIR`` (default
 ``$XDG_STATE_HOME/autarep``, i.e. ``~/.local/state/autarep``). The simulated arm starts fresh in

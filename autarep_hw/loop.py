@@ -201,23 +201,56 @@ def collector_frozen(frozen: bool) -> Iterator[None]:
         gc.unfreeze()
 
 
+class _Law:
+    """One period of the control law, shared by the run and its controlled stop: the model at
+    the measured state, the observer (when there is a new sample), the controller on the
+    reference, the supervisor's command limits, anti-windup. Keeps the last terms and d̂."""
+
+    def __init__(self, model: RobotModel, controller: Controller, observer: Observer,
+                 supervisor: Supervisor, state: JointState) -> None:
+        self.model, self.controller, self.observer = model, controller, observer
+        self.supervisor = supervisor
+        controller.reset(state.q)
+        self.terms = model.terms(state.q, state.qd)
+        self.d_hat = observer.reset(self.terms)
+        self.tau_prev = np.zeros(len(state.q))        # enabling zeroes the set-points
+        self.t_sample = state.t                       # the last sample observed [s]
+
+    def observe(self, state: JointState, interval: float) -> None:
+        """A new sample, interval [s] after the previous one (0: the same sample again)."""
+        if interval > 0.0:
+            self.t_sample = state.t
+            self.terms = self.model.terms(state.q, state.qd)
+            applied = self.tau_prev if state.tau_applied is None else state.tau_applied
+            self.d_hat = self.observer.update(self.terms, applied, interval)
+
+    def command(self, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray,
+                interval: float) -> np.ndarray:
+        """The torque to write [N·m] for this reference, within the supervisor's limits."""
+        tau_ctrl = self.controller.torque(self.terms, q_d, qd_d, qdd_d)
+        tau, limited = self.supervisor.command(tau_ctrl - self.d_hat, interval)
+        self.controller.commit(limited, interval)
+        self.tau_prev = tau
+        return tau
+
+
 def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observer: Observer,
              trajectory: Trajectory, supervisor: Supervisor, log: RunLog, *, rate_hz: float,
              cycles: int, realtime: bool,
              on_period: Callable[[Snapshot], None] | None = None,
              stop_flag: StopFlag | None = None) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
-    Every exit ends with the safe stop (``stop_arm``: a damped hold, then disable) and every
-    stop but the user's own latches ``supervisor``; a latched supervisor refuses to start.
-    ``robot`` is the nominal model (the loop evaluates its own clone). The first period starts
-    from the state read right after enabling."""
+    Every exit ends with the safe stop (``stop_arm``) and every stop but the user's own latches
+    ``supervisor``; a latched supervisor refuses to start. ``robot`` is the nominal model (the
+    loop evaluates its own clone). The first period starts from the state read right after
+    enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
     safety = supervisor.safety
     result = LoopResult()
     flag = stop_flag if stop_flag is not None else StopFlag()
-    tau_prev = np.zeros(len(backend.joint_names))
     wall_start = time.perf_counter()
+    law: _Law | None = None
     with signals_as_stop(flag), collector_frozen(realtime):
         clock: PeriodClock | None = None
         try:
@@ -226,12 +259,10 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             safety.check_state(backend.read())
             backend.enable()
             state = backend.read()
-            controller.reset(state.q)
-            terms = model.terms(state.q, state.qd)
-            d_hat = observer.reset(terms)
+            law = _Law(model, controller, observer, supervisor, state)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
             clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
-            t_first = t_sample = state.t
+            t_first = state.t
             interval = dt                  # the first period integrates one nominal period
             k = 0                          # this period's slot
             while k < cycles:
@@ -247,26 +278,20 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     supervisor.period_timing(clock.overruns > overruns)
                 if result.cycles > 0:
                     state = backend.read()
-                    interval = _interval(state.t - t_sample, dt, safety.max_stall_s)
+                    interval = _interval(state.t - law.t_sample, dt, safety.max_stall_s)
                 supervisor.check_state(state, dt, interval)
-                if result.cycles > 0 and interval > 0.0:    # 0: no new sample (a missed reply)
-                    t_sample = state.t
-                    terms = model.terms(state.q, state.qd)
-                    applied = tau_prev if state.tau_applied is None else state.tau_applied
-                    d_hat = observer.update(terms, applied, interval)
-                safety.check_collision(d_hat)
-                t = t_sample - t_first
+                if result.cycles > 0:
+                    law.observe(state, interval)
+                safety.check_collision(law.d_hat)
+                t = law.t_sample - t_first
                 q_d, qd_d, qdd_d = trajectory(t)
-                tau_ctrl = controller.torque(terms, q_d, qd_d, qdd_d)
-                tau, limited = supervisor.command(tau_ctrl - d_hat, interval)
-                controller.commit(limited, interval)
+                tau = law.command(q_d, qd_d, qdd_d, interval)
                 safety.check_tracking(q_d, state.q)
                 backend.write(tau)
-                tau_prev = tau
-                log.append(t, q_d, state.q, state.qd, tau, d_hat, backend.true_disturbance())
+                log.append(t, q_d, state.q, state.qd, tau, law.d_hat, backend.true_disturbance())
                 result.cycles += 1
                 if on_period is not None:
-                    on_period(Snapshot(k, t, state, q_d, tau, d_hat))
+                    on_period(Snapshot(k, t, state, q_d, tau, law.d_hat))
                 k += 1
         except SafetyStop as stop:
             result.stop_reason, result.message = stop.reason, str(stop)
@@ -285,39 +310,66 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             log.flush()
             supervisor.latch(SafetyStop(result.stop_reason, result.message))
             result.stop_action, result.stop_travel_rad = stop_arm(
-                backend, model, safety, result.stop_reason, rate_hz, realtime)
+                backend, law, safety, result.stop_reason, rate_hz, realtime)
     return result
 
 
-def stop_arm(backend: Backend, model: RobotModel, safety: Safety, reason: str, rate_hz: float,
+def stop_action(reason: str) -> str:
+    """What the safe stop does after ``reason`` (docs/safety.md): "disable" at once when the arm
+    can no longer be commanded or measured, or the user asked for exactly that; "yield" after a
+    collision (the joints that hit something give way, the others hold) or a non-finite value
+    (every joint gives way: the law's state is not trusted); else "hold" (a controlled stop)."""
+    if reason in DISABLE_AT_ONCE:
+        return "disable"
+    return "yield" if reason in ("collision", "nonfinite") else "hold"
+
+
+def yielding_joints(reason: str, law: _Law, safety: Safety) -> np.ndarray:
+    """Which joints give way during the stop (bool, shape (n,)): after a collision those whose
+    disturbance estimate is beyond the threshold, after a non-finite value all, else none."""
+    n = len(law.d_hat)
+    if reason == "nonfinite":
+        return np.ones(n, dtype=bool)
+    if reason == "collision" and safety.collision_threshold is not None:
+        return np.abs(law.d_hat) > safety.collision_threshold
+    return np.zeros(n, dtype=bool)
+
+
+def stop_arm(backend: Backend, law: _Law | None, safety: Safety, reason: str, rate_hz: float,
              realtime: bool) -> tuple[str, np.ndarray | None]:
-    """The safe stop at the end of every run, for an arm that falls under gravity: unless the
-    arm can no longer be commanded or measured (``DISABLE_AT_ONCE``), hold it for
-    ``stop_hold_s`` with τ = g(q) − K q̇, K = 2π·stop_damping_hz·diag M(q) (gravity
-    compensated, damped, no position feedback and no disturbance estimate: the arm yields to
-    whatever it hit), within the torque limits; then disable. Returns the action taken ("hold",
-    "disable" or "none": the backend was closed) and how far each joint moved during the hold
-    [rad] (None without one). Never raises a BackendError (the device's watchdog takes over)."""
+    """The safe stop at the end of every run, for an arm that falls under gravity: for
+    ``stop_hold_s`` each joint either **holds** — the run's own controller and observer on a
+    reference frozen at the pose measured at the stop (the observer keeps cancelling the load)
+    — or **yields** (``yielding_joints``) — τ = g(q) − K q̇, K = 2π·stop_damping_hz·diag M(q), no
+    position feedback and no disturbance estimate; within the torque limits; then disable.
+    Returns the action ("hold", "yield", "disable"; "none": the backend was closed) and how far
+    each joint moved during it [rad] (None without one). Never raises a BackendError (on a lost
+    link the device's own watchdog takes over)."""
     if backend.closed:
         return "none", None
+    action = stop_action(reason)
     travel = None
-    # a BackendError here: the link is gone; the device's own watchdog takes over
+    if law is None or not backend.enabled or safety.stop_hold_s <= 0.0:
+        action = "disable"
     with contextlib.suppress(BackendError):
-        if reason not in DISABLE_AT_ONCE and backend.enabled and safety.stop_hold_s > 0.0:
-            travel = _damped_hold(backend, model, safety, rate_hz, realtime)
+        if law is not None and action != "disable":
+            travel = _stop_motion(backend, law, safety, yielding_joints(reason, law, safety),
+                                  rate_hz, realtime)
     with contextlib.suppress(BackendError):
         backend.disable()
-    return ("hold" if travel is not None else "disable"), travel
+    return (action if travel is not None else "disable"), travel
 
 
-def _damped_hold(backend: Backend, model: RobotModel, safety: Safety, rate_hz: float,
-                 realtime: bool) -> np.ndarray | None:
-    """``stop_hold_s`` of τ = g − K q̇ at ``rate_hz``; how far each joint moved [rad], or None
-    when the measurement is unusable (not finite, or a device fault)."""
+def _stop_motion(backend: Backend, law: _Law, safety: Safety, yielding: np.ndarray,
+                 rate_hz: float, realtime: bool) -> np.ndarray | None:
+    """``stop_hold_s`` of the stop at ``rate_hz``, the ``yielding`` joints giving way; how far
+    each joint moved [rad], or None when the measurement is unusable (not finite, or a device
+    fault)."""
     dt = 1.0 / rate_hz
     kd = 2.0 * math.pi * safety.stop_damping_hz
     clock = PeriodClock(dt, math.inf) if realtime else None
     start = backend.read().q.copy()
+    zero = np.zeros_like(start)
     for k in range(round(safety.stop_hold_s * rate_hz)):
         if clock is not None:
             clock.wait(k)
@@ -325,9 +377,18 @@ def _damped_hold(backend: Backend, model: RobotModel, safety: Safety, rate_hz: f
         if state.status.faults or not (np.all(np.isfinite(state.q))
                                        and np.all(np.isfinite(state.qd))):
             return None
-        terms = model.terms(state.q, state.qd)
-        hold = terms.gravity - kd * terms.mass.diagonal() * state.qd
-        backend.write(np.minimum(np.maximum(hold, -safety.torque_limit), safety.torque_limit))
+        if yielding.all():
+            terms = law.model.terms(state.q, state.qd)
+        else:
+            interval = max(state.t - law.t_sample, 0.0)
+            law.observe(state, interval)
+            terms = law.terms
+            tau = law.command(start, zero, zero, interval)
+        if yielding.any():
+            give_way = terms.gravity - kd * terms.mass.diagonal() * state.qd
+            give_way = np.minimum(np.maximum(give_way, -safety.torque_limit), safety.torque_limit)
+            tau = give_way if yielding.all() else np.where(yielding, give_way, tau)
+        backend.write(tau)
     return backend.read().q - start
 
 

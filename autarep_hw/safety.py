@@ -44,6 +44,10 @@ DEFAULT_MAX_STALL_S = 0.05
 # the full range ±τmax crossed in no less than 4 ms: above every example's command (at most
 # 384 τmax/s in the default scenario, 1589 τmax/s at the start of fig3's SMC step)
 DEFAULT_TORQUE_RATE_PER_S = 500.0
+# a disturbance estimate beyond 90 % of a joint's torque limit is a collision (or a frozen
+# encoder, or a jammed joint): the examples stay below 42 %, and a load that large would leave
+# the motor nothing to control with anyway (docs/safety.md)
+DEFAULT_COLLISION_FRAC = 0.9
 
 class SafetyStop(Exception):
     """A named safe stop: ``reason`` is one of summary.json's ``stop_reason`` values."""
@@ -76,6 +80,16 @@ def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: tuple[float, ..
         if not abs(a - b) <= lim:
             return False
     return True
+
+
+def collision_threshold(value: Any, robot: RobotModel, where: str) -> np.ndarray | None:
+    """``collision_threshold_nm``: absent → DEFAULT_COLLISION_FRAC × each joint's torque limit;
+    ``false`` → off (None); a positive scalar or one per joint [N·m]."""
+    if value is None:
+        return DEFAULT_COLLISION_FRAC * robot.torque_limit
+    if value is False:
+        return None
+    return schema.per_joint(value, "collision_threshold_nm", where, robot.nq, positive=True)
 
 
 @dataclass(frozen=True)
@@ -130,8 +144,8 @@ class Safety:
             max_stall_s=number("max_stall_s", DEFAULT_MAX_STALL_S, positive=True),
             torque_rate_limit=per_joint("torque_rate_limit_nm_s",
                                         list(DEFAULT_TORQUE_RATE_PER_S * robot.torque_limit)),
-            collision_threshold=(per_joint("collision_threshold_nm", None)
-                                 if "collision_threshold_nm" in table else None),
+            collision_threshold=collision_threshold(table.get("collision_threshold_nm"), robot,
+                                                    where),
             max_consecutive_overruns=schema.integer(table.get("max_consecutive_overruns", 10),
                                                     "max_consecutive_overruns", where, minimum=1),
             max_overrun_share=share,

@@ -42,6 +42,12 @@ class FaultInjection:
     stop_after_s: float | None = None    # then answer nothing (a hung board)
     fault_after_s: float | None = None   # then latch a driver fault
     fault_persists: bool = False         # … whose cause stays: ClearFault cannot clear it
+    glitch_at_s: float | None = None     # one State with glitch_joint's counts off by …
+    glitch_counts: int = 1000            # … this many counts (an encoder glitch)
+    glitch_joint: str = "waist"
+    freeze_at_s: float | None = None     # from then on the counts stop changing (frozen encoder)
+    spike_every_s: float | None = None   # one reply this often delayed by …
+    spike_ms: float = 0.0                # … this much more (a delay spike on the link)
     protocol_version: int = p.PROTOCOL_VERSION
 
 
@@ -74,6 +80,10 @@ class BridgeBoard:
         self.setpoint = np.zeros(self.n)
         self.clipped = False
         self._fault_fired = False
+        self._glitch_fired = False
+        self._glitch_index = robot.joint_names.index(self.faults.glitch_joint)
+        self._frozen_counts: np.ndarray | None = None
+        self._last_spike = self.start
 
     # -- the clock -------------------------------------------------------------------------
     def _advance(self, dt: float) -> None:
@@ -91,7 +101,8 @@ class BridgeBoard:
         ``watchdog`` is False) the watchdog."""
         elapsed = now - self.start
         f = self.faults
-        if f.fault_after_s is not None and elapsed >= f.fault_after_s and not self._fault_fired:
+        if (f.fault_after_s is not None and self.board_time(now) >= f.fault_after_s
+                and not self._fault_fired):
             self._fault_fired = True
             self._latch(p.DRIVER_FAULT)
         if (watchdog and not self.lockstep and self.enabled
@@ -109,9 +120,23 @@ class BridgeBoard:
         self.fault_bits |= bit | p.FAULT_LATCHED
         self.enabled = False
 
+    def reply_delay(self, now: float) -> float:
+        """How long the reply to a request received now waits [s]: ``delay_s``, plus
+        ``spike_ms`` once every ``spike_every_s``."""
+        f = self.faults
+        if f.spike_every_s is not None and now - self._last_spike >= f.spike_every_s:
+            self._last_spike = now
+            return f.delay_s + f.spike_ms / 1000.0
+        return f.delay_s
+
+    def board_time(self, now: float) -> float:
+        """The board's clock [s] since it started: the wall clock in real time, the periods
+        the host's Commands advanced in lockstep (so lockstep fault times are exact)."""
+        return self.plant.t if self.lockstep else now - self.start
+
     def silent(self, now: float) -> bool:
         stop = self.faults.stop_after_s
-        return stop is not None and now - self.start >= stop
+        return stop is not None and self.board_time(now) >= stop
 
     # -- messages ----------------------------------------------------------------------------
     def status(self) -> int:
@@ -125,6 +150,15 @@ class BridgeBoard:
     def _state(self, seq: int, now: float) -> p.State:
         angle = self.plant.encoder_angle()
         counts = np.round(angle / (2 * math.pi) * self.counts_per_rev).astype(np.int64)
+        f = self.faults
+        if f.freeze_at_s is not None and self.plant.t >= f.freeze_at_s:
+            if self._frozen_counts is None:
+                self._frozen_counts = counts
+            counts = self._frozen_counts
+        if f.glitch_at_s is not None and self.plant.t >= f.glitch_at_s and not self._glitch_fired:
+            self._glitch_fired = True
+            counts = counts.copy()
+            counts[self._glitch_index] += f.glitch_counts
         counts = (counts + 2**31) % 2**32 - 2**31          # i32 wrap, like a hardware counter
         time_us = round(self.plant.t * 1e6) % 2**32          # when the counts were sampled
         return p.State(seq, time_us, tuple(int(c) for c in counts), self.status(),
@@ -228,7 +262,7 @@ def serve_fd(board: BridgeBoard, fd: int, *, stop_on_eof: bool = True) -> None:
                 time.sleep(board.dt)
                 continue
             for frame in board.receive(data, now):
-                pending.append((now + board.faults.delay_s, frame))
+                pending.append((now + board.reply_delay(now), frame))
         else:
             board.tick(now)
         while pending and pending[0][0] <= time.monotonic():

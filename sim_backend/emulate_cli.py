@@ -37,6 +37,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--fault-after", type=float, metavar="S", help="latch a fault after S s")
     em.add_argument("--fault-persists", action="store_true",
                     help="with --fault-after: the fault's cause stays (ClearFault is refused)")
+    em.add_argument("--glitch-at", type=float, metavar="S",
+                    help="one State at S s with a joint's counts off by --glitch-counts")
+    em.add_argument("--glitch-counts", type=int, default=1000, metavar="N")
+    em.add_argument("--glitch-joint", default="waist", metavar="NAME")
+    em.add_argument("--freeze-encoder-at", type=float, metavar="S",
+                    help="from S s on the counts stop changing (a frozen encoder)")
+    em.add_argument("--delay-spike-ms", type=float, default=0.0, metavar="MS",
+                    help="every --delay-spike-every S, one reply MS later")
+    em.add_argument("--delay-spike-every", type=float, metavar="S")
     em.add_argument("--protocol-version", type=int, default=None, help=argparse.SUPPRESS)
 
 
@@ -49,14 +58,23 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
     if args.delay_ms < 0:
         raise ConfigError(f"--delay-ms must be ≥ 0, got {args.delay_ms}")
     extra = {} if args.protocol_version is None else {"protocol_version": args.protocol_version}
+    if args.delay_spike_ms < 0:
+        raise ConfigError(f"--delay-spike-ms must be ≥ 0, got {args.delay_spike_ms}")
     return FaultInjection(args.drop_rate, args.corrupt_rate, args.delay_ms / 1000.0,
-                          args.stop_after, args.fault_after, args.fault_persists, **extra)
+                          args.stop_after, args.fault_after, args.fault_persists,
+                          glitch_at_s=args.glitch_at, glitch_counts=args.glitch_counts,
+                          glitch_joint=args.glitch_joint, freeze_at_s=args.freeze_encoder_at,
+                          spike_every_s=args.delay_spike_every, spike_ms=args.delay_spike_ms,
+                          **extra)
 
 
 def run(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
     from sim_backend.bridge_emulator import BridgeBoard, serve_pty, serve_socket
     config = load_config(args.config) if args.config else default_config()
+    if args.glitch_joint not in config.robot.joint_names:
+        raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
+                          f"got {args.glitch_joint!r}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
         raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
     board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),

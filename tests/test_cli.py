@@ -209,3 +209,71 @@ def test_readme_python_api_example_runs(monkeypatch: pytest.MonkeyPatch) -> None
     block = readme.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(root)
     exec(compile(block, "README.md", "exec"), {})
+
+
+def start_realtime_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
+    """`autarep sim --realtime` writing to tmp_path; returns once its log has 300 rows."""
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "sim", "--realtime",
+                             "--duration", "20", "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "log.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if log.exists() and log.read_text().count("\n") > 300:
+            return proc, log
+        time.sleep(0.02)
+    proc.kill()
+    raise AssertionError("the run wrote no log")
+
+
+@pytest.mark.parametrize(("signum", "code"), [(15, 143), (1, 143)])    # SIGTERM, SIGHUP
+def test_sigterm_and_sighup_are_a_safe_stop_with_a_summary(tmp_path: Path, signum: int,
+                                                          code: int) -> None:
+    proc, log = start_realtime_run(tmp_path)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_reason"] == "terminated" and summary["stop_action"] == "hold"
+    rows = list(csv.reader(log.open()))
+    assert summary["cycles"] == len(rows) - 1                   # every period is on disk
+
+
+def test_kill_9_leaves_every_complete_log_line_valid(tmp_path: Path) -> None:
+    proc, log = start_realtime_run(tmp_path)
+    proc.kill()
+    proc.wait(timeout=30)
+    text = log.read_text()
+    lines = text.split("\n")
+    header, complete = lines[0].split(","), lines[1:-1]      # the last piece may be cut
+    assert len(complete) > 300 and header[0] == "t"
+    for line in complete:
+        fields = line.split(",")
+        assert len(fields) == len(header)
+        [float(f) for f in fields]
+    assert not (tmp_path / "summary.json").exists()           # never a partial one
+
+
+def test_summary_is_never_seen_half_written(tmp_path: Path) -> None:
+    """write_atomically renames a complete file over the old one: a reader polling all the
+    while sees the old or the new document, never a part."""
+    import threading
+
+    from autarep_hw.experiment import write_atomically
+    path = tmp_path / "summary.json"
+    documents = [json.dumps({"n": i, "pad": "x" * 200_000}) for i in range(30)]
+    write_atomically(path, documents[0])
+    done = threading.Event()
+    seen: list[int] = []
+
+    def read() -> None:
+        while not done.is_set():
+            seen.append(json.loads(path.read_text())["n"])
+    reader = threading.Thread(target=read)
+    reader.start()
+    for text in documents[1:]:
+        write_atomically(path, text)
+    done.set()
+    reader.join()
+    assert len(seen) > 0 and not list(tmp_path.glob(".*partial"))

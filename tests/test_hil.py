@@ -14,7 +14,7 @@ import pytest
 import serial
 
 from autarep_hw import load_robot, open_backend, run_experiment
-from autarep_hw.config import default_config, load_config
+from autarep_hw.config import default_config, from_dict, load_config
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
@@ -367,3 +367,132 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     for t_stall in stalls:
         after = (log["t"] >= t_stall + 0.3) & (log["t"] < t_stall + 0.8)
         assert err[after].max() <= bound, (t_stall, err[after].max(), pure)
+
+
+def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None) -> dict:
+    with emulator(*extra, config=emulator_config) as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
+        return run_experiment(config, arm).summary
+
+
+@pytest.mark.parametrize(("safety", "impact", "reason"), [
+    ({"velocity_limit_rad_s": 3.0}, None, "velocity_limit"),
+    ({}, {"joint": "elbow", "amplitude_nm": 12.0, "duration_s": 0.1}, "collision"),
+    ({"tracking_error_limit_rad": 0.6, "collision_threshold_nm": False},
+     {"joint": "shoulder", "amplitude_nm": -60.0, "duration_s": 0.5}, "tracking_error"),
+    ({"collision_threshold_nm": False, "tracking_error_limit_rad": 3.0,
+      "velocity_limit_rad_s": 100.0},
+     {"joint": "waist", "amplitude_nm": 20.0, "duration_s": 0.5}, "joint_limit"),
+])
+def test_each_limit_trips_over_the_bridge(tmp_path: Path, safety, impact, reason) -> None:
+    """The same limits as on the simulated arm (tests/test_supervisor.py), the disturbance in
+    the emulated board's arm, the supervisor in the host; the stop action runs over the link."""
+    import tomllib
+    doc = tomllib.loads(Path(default_config().source).read_text())
+    doc["loop"]["duration_s"] = 2.0
+    if impact is not None:
+        doc["disturbance"].append({"type": "impact", "start_s": 1.5, **impact})
+    path = tmp_path / "exp.toml"
+    path.write_text(toml_text(doc, safety))
+    summary = run_over_the_bridge(load_config(path), "--lockstep", emulator_config=path)
+    assert summary["stop_reason"] == reason, summary["message"]
+    assert summary["stop_action"] in ("hold", "yield") and summary["stop_travel_rad"]
+
+
+def toml_text(doc: dict, safety: dict) -> str:
+    """The experiment document as TOML (the few shapes these tests use)."""
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+    lines = []
+    for table, body in {**doc, "safety": safety}.items():
+        if table == "disturbance":
+            continue
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {value(v)}" for k, v in body.items()]
+    for entry in doc.get("disturbance", []):
+        lines.append("[[disturbance]]")
+        lines += [f"{k} = {value(v)}" for k, v in entry.items()]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(("extra", "reason", "stopped_by_s"), [
+    (["--glitch-at", "1.0", "--glitch-joint", "wrist_roll"], "velocity_limit", 1.0),
+    (["--glitch-at", "1.0", "--glitch-joint", "shoulder"], "collision", 1.0),
+    (["--freeze-encoder-at", "1.0"], "collision", 1.5),
+    (["--fault-after", "1.0"], "device_fault", 1.1),
+])
+def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, reason,
+                                                                      stopped_by_s) -> None:
+    """An encoder glitch of 1000 counts for one State (51 mrad on the wrist roll: the velocity
+    limit; 10 mrad on the shoulder: the observer's estimate jumps past the collision
+    threshold), a frozen encoder (the torque the arm gets no longer moves it as measured: the
+    estimate grows until it is a collision, measured 0.31 s), a board fault mid-run: each stops
+    the run, and no torque computed from a glitched sample is ever written."""
+    config = default_config().override(duration_s=3.0)
+    with emulator("--lockstep", *extra) as (_, port), open_backend(f"serial:{port}") as arm:
+        result = run_experiment(config, arm)
+    summary, t = result.summary, result.log.column("t")
+    assert summary["stop_reason"] == reason, summary["message"]
+    assert t[-1] < stopped_by_s
+    if "--glitch-at" in extra:
+        assert t[-1] < 1.0                  # the last period written is the one before
+        tau = np.abs(result.log.column("tau"))
+        assert tau[-1].max() <= tau[-200:-1].max(axis=0).max()
+    if reason == "device_fault":
+        assert summary["stop_action"] == "disable"
+
+
+def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
+    """15 ms late replies on the real-time board: now and then the run rides them out (each is
+    one timeout and one overrun, counted); every 20 ms they are more than max_overrun_share of
+    the periods, the stop "overrun"."""
+    config = default_config().override(duration_s=2.0)
+    rare = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.4")
+    assert rare["stop_reason"] == "completed", rare["message"]
+    assert rare["overruns"] >= 3 and rare["counters"]["timeouts"] >= 3
+    # (collision detection off: so degraded a link misleads the observer — the torque a sample
+    # reports as applied is not all that acted over a 15 ms gap — and it stops first,
+    # measured: "collision" on the waist at -10.8 N·m; docs/safety.md)
+    often = run_over_the_bridge(
+        from_dict({**config.doc, "safety": {"collision_threshold_nm": False}}),
+        "--delay-spike-ms", "15", "--delay-spike-every", "0.02")
+    assert often["stop_reason"] == "overrun" and "of the last" in often["message"], \
+        often["message"]
+
+
+def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None:
+    """On a real backend the CLI keeps the latch on disk: after a collision the next run is
+    refused without touching the arm, `autarep reset` clears it, and the run after that plans
+    its reference from the pose the stop left (not from zero, not from a stale set-point)."""
+    import tomllib
+    doc = tomllib.loads(Path(default_config().source).read_text())
+    doc["disturbance"].append({"type": "impact", "joint": "elbow", "amplitude_nm": 12.0,
+                               "start_s": 1.5, "duration_s": 0.1})
+    path = tmp_path / "exp.toml"
+    path.write_text(toml_text(doc, {}))
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "autarep_hw.cli", *args],
+                              capture_output=True, text=True, timeout=60)
+    with emulator("--lockstep", config=path) as (_, port):
+        url = f"serial:{port}"
+        first = cli("run", "--backend", url, "--config", str(path), "--duration", "2")
+        assert first.returncode == 3 and "latched:" in first.stdout, first.stdout
+        refused = cli("run", "--backend", url, "--config", str(path), "--duration", "1")
+        assert refused.returncode == 3 and "a stop is latched" in refused.stderr
+        assert "(collision:" in refused.stderr and "autarep reset --backend" in refused.stderr
+        reset = cli("reset", "--backend", url)
+        assert reset.returncode == 0 and "cleared" in reset.stdout
+        assert "nothing latched" in cli("reset", "--backend", url).stdout
+        again = cli("run", "--backend", url, "--config", str(path), "--duration", "1",
+                    "--out", str(tmp_path / "again"))
+        assert again.returncode == 0, again.stdout + again.stderr
+    log = np.genfromtxt(tmp_path / "again" / "log.csv", delimiter=",", names=True)
+    assert abs(log["q_elbow"][0]) > 0.1                        # where the stop left it
+    assert log["q_d_elbow"][0] == pytest.approx(log["q_elbow"][0] + 0.5, abs=2e-3)
