@@ -4,7 +4,10 @@ A bench has a delay between sampling the encoders and the torque taking effect (
 the computation): a fraction of a period up to about one. On the simulated arm ``[plant]
 delay_s`` is that delay; the control laws and observers do not know it. This reruns the Table 1
 runs (SMC and PBC without and with each DO) at each delay of ``DELAY_PERIODS``, quarter-period
-steps. The zero-delay end must equal Table 1 (the reproduce test checks it).
+steps. The zero-delay end must equal Table 1 (the reproduce test checks it). Collision detection
+is off in these runs: they measure the laws, not the supervisor (with it on, measured, SMC and
+PBC with the NDOB at 1.75 periods and more, and SMC with the momentum DO at 2 periods, stop as
+"collision": the delayed observers' estimates pass 0.9 × τmax).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ def jobs(table_jobs: list[Job]) -> list[Job]:
         for periods in DELAY_PERIODS:
             doc = copy.deepcopy(job.doc)
             doc.setdefault("plant", {})["delay_s"] = periods * period
+            doc["safety"] = {**doc.get("safety", {}), "collision_threshold_nm": False}
             out.append(Job(doc, f"{job.source}, delay {periods} periods", (),
                            {**job.tag, "delay_periods": periods}))
     return out

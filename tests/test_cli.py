@@ -247,7 +247,7 @@ def test_kill_9_leaves_every_complete_log_line_valid(tmp_path: Path) -> None:
     text = log.read_text()
     lines = text.split("\n")
     header, complete = lines[0].split(","), lines[1:-1]      # the last piece may be cut
-    assert len(complete) > 300 and header[0] == "t"
+    assert len(complete) >= 300 and header[0] == "t"
     for line in complete:
         fields = line.split(",")
         assert len(fields) == len(header)

@@ -176,6 +176,8 @@ def test_anti_windup_follows_the_applied_torque_not_the_control_law() -> None:
     doc = copy.deepcopy(base.doc)
     doc["plant"]["coulomb_nm"] = 1.0
     doc["loop"]["duration_s"] = 4.0
+    # friction as large as a torque limit is a load past the default collision threshold
+    doc["safety"] = {"collision_threshold_nm": False}
     with_do = run_experiment(from_dict(doc, "friction")).summary
     doc["observer"] = {"type": "none"}
     without = run_experiment(from_dict(doc, "friction")).summary

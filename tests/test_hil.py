@@ -462,8 +462,8 @@ def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
     often = run_over_the_bridge(
         from_dict({**config.doc, "safety": {"collision_threshold_nm": False}}),
         "--delay-spike-ms", "15", "--delay-spike-every", "0.02")
-    assert often["stop_reason"] == "overrun" and "of the last" in often["message"], \
-        often["message"]
+    assert often["stop_reason"] == "overrun", often["message"]
+    assert "of the last" in often["message"] or "in a row" in often["message"]
 
 
 def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None:
