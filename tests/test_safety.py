@@ -10,7 +10,13 @@ from hypothesis import strategies as st
 
 from autarep_hw.backend import JointState, Status
 from autarep_hw.model import load_robot
-from autarep_hw.safety import Safety, SafetyStop, state_within_limits, tracking_within_limit
+from autarep_hw.safety import (
+    Safety,
+    SafetyStop,
+    Supervisor,
+    state_within_limits,
+    tracking_within_limit,
+)
 
 ROBOT = load_robot("autarep")
 SAFETY = Safety.from_dict({"velocity_limit_rad_s": 2.0, "tracking_error_limit_rad": 0.5}, ROBOT)
@@ -57,10 +63,14 @@ def test_tracking_error_names_the_joint_also_for_nan() -> None:
 
 def test_clamp_reports_the_joints_it_changed() -> None:
     limit = SAFETY.torque_limit
-    tau, saturated = SAFETY.clamp(np.array([limit[0] * 2, -limit[1] * 2, 0.5, 0.0, 0.1]))
+    supervisor = Supervisor(Safety.from_dict({"torque_rate_limit_nm_s": 1e9}, ROBOT))
+    supervisor.start_run()
+    tau, saturated = supervisor.command(np.array([limit[0] * 2, -limit[1] * 2, 0.5, 0.0, 0.1]),
+                                        1e-3)
     np.testing.assert_array_equal(tau[:2], [limit[0], -limit[1]])
     np.testing.assert_array_equal(saturated, [True, True, False, False, False])
-    assert stop_of(lambda: SAFETY.clamp(np.array([0, 0, math.nan, 0, 0])))[0] == "nonfinite"
+    assert stop_of(lambda: supervisor.command(np.array([0, 0, math.nan, 0, 0]), 1e-3))[0] \
+        == "nonfinite"
 
 
 def test_torque_limit_frac_scales_the_clamp_in_a_run() -> None:
@@ -70,7 +80,9 @@ def test_torque_limit_frac_scales_the_clamp_in_a_run() -> None:
     from autarep_hw.experiment import run_experiment
     half = Safety.from_dict({"torque_limit_frac": 0.4}, ROBOT)
     np.testing.assert_allclose(half.torque_limit, 0.4 * ROBOT.torque_limit)
-    tau, saturated = half.clamp(ROBOT.torque_limit.copy())
+    supervisor = Supervisor(half)
+    supervisor.start_run(tau_before=0.4 * ROBOT.torque_limit)
+    tau, saturated = supervisor.command(ROBOT.torque_limit.copy(), 1e-3)
     np.testing.assert_allclose(tau, 0.4 * ROBOT.torque_limit)
     assert saturated.all()
     config = default_config()

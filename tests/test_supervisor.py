@@ -187,3 +187,22 @@ def test_the_stop_action_keeps_the_arm_where_outputs_off_would_let_it_fall() -> 
         assert travel[name]["action"] == "hold" and held < 10.0 and fallen > 300.0, travel[name]
     collision = travel["collision (elbow)"]
     assert collision["action"] == "yield" and collision["with_action_mrad"][2] > 100.0
+
+
+def test_an_estop_request_disables_at_once_and_latches() -> None:
+    """What the dashboard's E-stop key will do: a StopFlag request "estop" from outside the
+    loop (here from the period callback) ends the run in that period with the outputs off at
+    once (no hold) and a latch that the next run respects."""
+    from autarep_hw.loop import StopFlag
+    config = default_config().override(duration_s=1.0)
+    supervisor, flag = Supervisor(config.safety), StopFlag()
+
+    def press(snapshot) -> None:
+        if snapshot.k == 300:
+            flag.request("estop", "E-stop pressed")
+    result = run_experiment(config, on_period=press, supervisor=supervisor, stop_flag=flag)
+    s = result.summary
+    assert s["stop_reason"] == "estop" and s["stop_action"] == "disable"
+    assert s["cycles"] == 301 and s["stop_travel_rad"] is None and result.exit_code == 3
+    assert supervisor.latched is not None and supervisor.latched.reason == "estop"
+    assert run_experiment(config, supervisor=supervisor).summary["stop_reason"] == "latched"
