@@ -103,7 +103,7 @@ def test_fast_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray, q_prev: np.
                                       interval: float) -> None:
     lower, upper, v_max = SAFETY.soft_lower, SAFETY.soft_upper, SAFETY.velocity_limit
     dt = 1e-3
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         ahead = q + qd * dt
         expected_state = bool(np.all((lower <= q) & (q <= upper) & (lower <= ahead)
                                      & (ahead <= upper) & (np.abs(qd) <= v_max)
