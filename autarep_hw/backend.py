@@ -22,7 +22,8 @@ import numpy as np
 from autarep_hw.errors import BackendError, BackendStateError, ConfigError, LimitError
 
 if TYPE_CHECKING:
-    from calibration.calibration_file import Calibration
+    from autarep_hw.calibration_file import Calibration
+    from autarep_hw.model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -182,10 +183,24 @@ BACKENDS: dict[str, tuple[str, str]] = {
 }
 
 
+# the simulated arm's own tables of an experiment file ([plant], [[disturbance]]): validated by
+# the simulated arm, found like a backend, so the core imports nothing from sim_backend
+SIM_TABLES = ("sim_backend.plant", "plant_tables")
+
+
+def check_sim_tables(robot: RobotModel, plant: Any, disturbance: Any, where: str) -> None:
+    """Validate ``[plant]`` and ``[[disturbance]]`` as the simulated arm will read them
+    (ConfigError naming ``where``, the table and the key)."""
+    module_name, function_name = SIM_TABLES
+    getattr(importlib.import_module(module_name), function_name)(robot, plant, disturbance,
+                                                                  where)
+
+
 def open_backend(url: str, *, calibration: Calibration | None = None,
                  **options: Any) -> Backend:
     """Open a backend by URL: ``sim`` or ``serial:<pyserial URL or device>``; ``calibration``
-    (``calibration.load_calibration``) maps raw encoder angles to joint angles."""
+    (``autarep_hw.calibration_file.load_calibration``) maps raw encoder angles to joint
+    angles."""
     scheme, _, address = url.partition(":")
     if scheme not in BACKENDS:
         raise ConfigError(f"backend URL '{url}': unknown scheme '{scheme}' "

@@ -110,8 +110,8 @@ def _print_run(result: ExperimentResult) -> None:
 
 def cmd_run(args: argparse.Namespace, url: str) -> int:
     from autarep_hw.backend import open_backend
+    from autarep_hw.calibration_file import load_calibration
     from autarep_hw.experiment import run_experiment
-    from calibration.calibration_file import load_calibration
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from autarep_hw import schema
+from autarep_hw.backend import check_sim_tables
 from autarep_hw.controllers import KINDS as CONTROLLER_KINDS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.errors import ConfigError
@@ -22,8 +23,6 @@ from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer, observer_class
 from autarep_hw.safety import Safety
 from autarep_hw.trajectory import TrajectorySpec
-from sim_backend.disturbance import Disturbance
-from sim_backend.plant import PlantParams
 
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
@@ -119,12 +118,7 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
                                   f"{source}: [{table}]", options)
              for table, options in (("controller", CONTROLLER_KINDS),
                                     ("observer", OBSERVER_KINDS))}
-    disturbances = doc.get("disturbance", [])
-    if not isinstance(disturbances, list):
-        raise ConfigError(f"{source}: [[disturbance]] must be an array of tables")
-    for i, entry in enumerate(disturbances):
-        Disturbance.from_dict(entry, robot.joint_names, f"{source}: [[disturbance]] #{i + 1}")
-    PlantParams.from_dict(doc.get("plant", {}), robot, f"{source}: [plant]")
+    check_sim_tables(robot, doc.get("plant", {}), doc.get("disturbance", []), source)
     cfg = ExperimentConfig(
         doc=doc, source=source, robot=robot,
         controller_type=kinds["controller"], observer_type=kinds["observer"],

@@ -233,13 +233,20 @@ class ArmPlant:
         return self.true.kinetic_energy(self.q, self.v) + self.true.potential_energy(self.q)
 
 
+def plant_tables(robot: RobotModel, plant: Mapping[str, Any] | None, disturbance: Any,
+                 where: str) -> tuple[PlantParams, list[Disturbance]]:
+    """A ``[plant]`` table and a ``[[disturbance]]`` list, validated (errors name ``where``);
+    what an experiment file's loader calls (``autarep_hw.backend.check_sim_tables``)."""
+    params = PlantParams.from_dict(plant or {}, robot, f"{where}: [plant]")
+    if not isinstance(disturbance or [], list):
+        raise schema.ConfigError(f"{where}: [[disturbance]] must be an array of tables")
+    entries = [Disturbance.from_dict(d, robot.joint_names, f"{where}: [[disturbance]] #{i + 1}")
+               for i, d in enumerate(disturbance or [])]
+    return params, entries
+
+
 def build_plant(robot: RobotModel, plant: Mapping[str, Any] | None,
                 disturbance: Any, where: str) -> ArmPlant:
     """The true arm from a ``[plant]`` table and a ``[[disturbance]]`` list (validated here;
     errors name ``where``)."""
-    params = PlantParams.from_dict(plant or {}, robot, f"{where}: [plant]")
-    if not isinstance(disturbance or [], list):
-        raise schema.ConfigError(f"{where}: [[disturbance]] must be a list of tables")
-    entries = [Disturbance.from_dict(d, robot.joint_names, f"{where}: [[disturbance]] #{i + 1}")
-               for i, d in enumerate(disturbance or [])]
-    return ArmPlant(robot, params, entries)
+    return ArmPlant(robot, *plant_tables(robot, plant, disturbance, where))

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from autarep_hw import open_backend, run_experiment
+from autarep_hw.calibration_file import load_calibration
 from autarep_hw.config import default_config
 from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import worst_error_pct
-from calibration.calibration_file import load_calibration
 from tests.hil import emulator
 
 JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]

@@ -165,7 +165,7 @@ def test_gain_tables_of_other_types_are_checked_at_load(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("module", ["sim_backend.plant", "sim_backend.bridge_emulator",
-                                    "drivers.serial_bridge", "calibration.calibration_file",
+                                    "drivers.serial_bridge", "autarep_hw.calibration_file",
                                     "autarep_hw.loop"])
 def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -> None:
     out = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
@@ -277,3 +277,16 @@ def test_summary_is_never_seen_half_written(tmp_path: Path) -> None:
     done.set()
     reader.join()
     assert len(seen) > 0 and not list(tmp_path.glob(".*partial"))
+
+
+def test_the_core_imports_no_backend_emulator_or_calibration_routine() -> None:
+    """DESIGN.md, "Which way imports point": loading the core (config, experiment, loop, safety,
+    the calibration file format) imports nothing from sim_backend/, drivers/ or calibration/;
+    the simulated arm's tables are validated by the simulated arm, found like a backend."""
+    code = ("import sys; import autarep_hw.config, autarep_hw.experiment, autarep_hw.loop, "
+            "autarep_hw.safety, autarep_hw.calibration_file; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'sim_backend', 'drivers', 'calibration'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
