@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from autarep_hw import metrics
+from autarep_hw.atomic_file import write_atomically
 from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
 from autarep_hw.loop import LoopResult, Snapshot, StopFlag, run_loop
@@ -82,17 +82,6 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
         "counters": backend.counters(),
         "config": config.source,
     }
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that no reader ever sees a partial file: a temporary file
-    beside it, flushed to disk, then renamed over it (atomic on POSIX)."""
-    temporary = path.with_name(f".{path.name}.partial")
-    with temporary.open("w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(temporary, path)
 
 
 def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,

@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from autarep_hw.atomic_file import write_atomically
+
 
 def state_dir() -> Path:
     explicit = os.environ.get("AUTAREP_STATE_DIR")
@@ -49,9 +51,7 @@ def write_latch(url: str, reason: str, message: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"url": url, "reason": reason, "message": message,
               "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    temporary = path.with_name(f".{path.name}.partial")
-    temporary.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(temporary, path)
+    write_atomically(path, json.dumps(record, indent=2) + "\n")
     return path
 
 

@@ -20,8 +20,13 @@ the last ``SPIN_S``. A period that is more than a whole period late is an overru
 whose slots have passed are skipped (never replayed in a burst; counted in ``skipped``) and the
 loop carries on at the slot it is in. A stall longer than ``[safety] max_stall_s`` — measured on
 the host's clock, or as the time between two samples on the device's — is the named stop
-``overrun``. Any fault ends the run with a named safe stop: the backend is disabled, and the log
-kept so far stays readable.
+``overrun``, and so are too many late periods in a row or in a window (the supervisor's bounds).
+
+Every run ends with a safe stop (``stop_arm``; docs/safety.md), also a completed one: a
+controlled hold of the pose, or a yield after a collision, for ``[safety] stop_hold_s``, then
+the outputs off — at once when the arm can no longer be commanded. The supervisor latches every
+stop but the user's own; the log kept so far stays readable. Ctrl-C, SIGTERM and SIGHUP, and a
+``StopFlag`` request from another thread, end the run between two periods.
 """
 
 from __future__ import annotations
@@ -116,8 +121,8 @@ class LoopResult:
     longest_stall_s: float = 0.0
     lateness_us: list[float] = field(default_factory=list)
     wall_s: float = 0.0
-    stop_action: str = "none"                       # "hold", "disable" or "none"
-    stop_travel_rad: np.ndarray | None = None       # each joint's motion during the hold
+    stop_action: str = "none"              # "hold", "yield", "disable" or "none" (stop_arm)
+    stop_travel_rad: np.ndarray | None = None       # each joint's motion during the stop [rad]
 
     def jitter_us(self, percentile: float) -> float:
         """Percentile of the periods' start lateness [µs]; 0 without measurements."""
@@ -179,8 +184,8 @@ def signals_as_stop(flag: StopFlag) -> Iterator[None]:
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 @contextlib.contextmanager

@@ -260,7 +260,7 @@ def test_summary_is_never_seen_half_written(tmp_path: Path) -> None:
     while sees the old or the new document, never a part."""
     import threading
 
-    from autarep_hw.experiment import write_atomically
+    from autarep_hw.atomic_file import write_atomically
     path = tmp_path / "summary.json"
     documents = [json.dumps({"n": i, "pad": "x" * 200_000}) for i in range(30)]
     write_atomically(path, documents[0])
