@@ -38,10 +38,10 @@ def test_tracking_over_the_pty_matches_the_simulation() -> None:
 
 
 def test_real_time_board_over_the_pty() -> None:
-    config = default_config().override(duration_s=1.5, controller="pbc")
-    # a tracking test, not a watchdog test (those are below): a 100 ms watchdog, so a stall of
-    # this shared machine past the default 30 ms ends the run only past [safety] max_stall_s
-    with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=100) as arm:
+    config = tolerant(default_config().override(duration_s=1.5, controller="pbc"))
+    # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
+    # so that a stall of this shared machine does not end it
+    with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
         assert not arm.lockstep
         summary = run_experiment(config, arm).summary
     assert summary["stop_reason"] == "completed"
@@ -87,9 +87,17 @@ def test_garbage_on_the_line_then_a_normal_run() -> None:
         assert summary["counters"]["device_rx_errors"] > 0       # the board saw the junk
 
 
+def tolerant(config):
+    """The same experiment riding out stalls up to 0.5 s: for tests of something else than
+    stalls, so that a rare long stall of this shared machine (69 ms was seen once) does not end
+    them as "overrun" (the stall bound has its own tests)."""
+    return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}),
+                                               "max_stall_s": 0.5}}, config.source)
+
+
 def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> None:
-    config = default_config().override(duration_s=10.0)
-    with emulator() as (child, port), open_backend(f"serial:{port}") as arm:
+    config = tolerant(default_config().override(duration_s=10.0))
+    with emulator() as (child, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
         killed = {}
 
         def kill_later() -> None:
@@ -317,11 +325,11 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
     reference never lags the arm. Target 2x the simulation + 0.1 % (met in `autarep bench`,
     BENCHMARKS.md); asserted with room for a loaded CI machine (the bug this guards against
     gave 3–8 %)."""
-    config = load_config(SINE).override(controller=controller, rate_hz=rate_hz,
-                                        duration_s=3.0)
+    config = tolerant(load_config(SINE).override(controller=controller, rate_hz=rate_hz,
+                                                 duration_s=3.0))
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator(config=SINE) as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=100) as arm:  # as above
+            open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=500) as arm:  # as above
         assert not arm.lockstep
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed", hil["message"]
