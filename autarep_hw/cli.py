@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="sim, or serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …)")
     run.add_argument("--emulate", action="store_true",
                      help="with --backend serial: start the bridge emulator on a pty and use it")
+    run.add_argument("--watchdog-ms", type=int, metavar="MS",
+                     help="with --backend serial: the board's watchdog (10 … 1000; default 30, "
+                     "docs/protocol.md §6)")
     run.add_argument("--clear-faults", action="store_true",
                      help="with --backend serial: clear a fault the board has latched before "
                      "enabling (check the arm and the cause first)")
@@ -124,10 +127,14 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         print(f"bridge emulator on {port} (pid {emulator.pid})")
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
-    if getattr(args, "clear_faults", False):
+    serial_only = {"clear_faults": getattr(args, "clear_faults", False) or None,
+                   "watchdog_ms": getattr(args, "watchdog_ms", None)}
+    for key, value in serial_only.items():
+        if value is None:
+            continue
         if url.partition(":")[0] != "serial":
-            raise ConfigError(f"--clear-faults needs --backend serial, got '{url}'")
-        options["clear_faults"] = True
+            raise ConfigError(f"--{key.replace('_', '-')} needs --backend serial, got '{url}'")
+        options[key] = value
     # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated board
     # started for this run, and the simulated arm, start fresh
     persistent = url != "sim" and emulator is None

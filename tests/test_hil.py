@@ -38,7 +38,7 @@ def test_tracking_over_the_pty_matches_the_simulation() -> None:
 
 
 def test_real_time_board_over_the_pty() -> None:
-    config = tolerant(default_config().override(duration_s=1.5, controller="pbc"))
+    config = tolerant(default_config()).override(duration_s=1.5, controller="pbc")
     # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
     # so that a stall of this shared machine does not end it
     with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
@@ -88,15 +88,19 @@ def test_garbage_on_the_line_then_a_normal_run() -> None:
 
 
 def tolerant(config):
-    """The same experiment riding out stalls up to 0.5 s: for tests of something else than
-    stalls, so that a rare long stall of this shared machine (69 ms was seen once) does not end
-    them as "overrun" (the stall bound has its own tests)."""
+    """The same experiment file riding out stalls up to 0.5 s and any number of late periods:
+    for tests of something else than real-time bounds, so that this shared machine (a 69 ms stall
+    was seen once; with a core busy, runs of late periods) does not end them as "overrun" (the
+    bounds have their own tests). Rebuilt from the file's document, so apply command-line
+    overrides (controller, observer) after it."""
     return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}),
-                                               "max_stall_s": 0.5}}, config.source)
+                                               "max_stall_s": 0.5,
+                                               "max_consecutive_overruns": 1_000_000,
+                                               "max_overrun_share": 1.0}}, config.source)
 
 
 def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> None:
-    config = tolerant(default_config().override(duration_s=10.0))
+    config = tolerant(default_config()).override(duration_s=10.0)
     with emulator() as (child, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
         killed = {}
 
@@ -325,8 +329,8 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
     reference never lags the arm. Target 2x the simulation + 0.1 % (met in `autarep bench`,
     BENCHMARKS.md); asserted with room for a loaded CI machine (the bug this guards against
     gave 3–8 %)."""
-    config = tolerant(load_config(SINE).override(controller=controller, rate_hz=rate_hz,
-                                                 duration_s=3.0))
+    config = tolerant(load_config(SINE)).override(controller=controller, rate_hz=rate_hz,
+                                                  duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator(config=SINE) as (_, port), \
             open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=500) as arm:  # as above
@@ -344,9 +348,11 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     config = load_config(SINE)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator(config=SINE) as (_, port):
+        # a 200 ms watchdog: the 12 ms stops plus this shared machine's own stalls must not
+        # reach the board's watchdog (30 ms by default), which would end the run as a fault
         host = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
                                  f"serial:{port}", "--config", str(SINE), "--out",
-                                 str(tmp_path)], stdout=subprocess.PIPE,
+                                 str(tmp_path), "--watchdog-ms", "200"], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         log_path = tmp_path / "log.csv"
 
@@ -359,8 +365,8 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
             host.send_signal(signal.SIGSTOP)
             time.sleep(0.012)
             host.send_signal(signal.SIGCONT)
-        _, err = host.communicate(timeout=60)
-    assert host.returncode == 0, err
+        out, err = host.communicate(timeout=60)
+    assert host.returncode == 0, out + err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["stop_reason"] == "completed"
     assert summary["overruns"] >= 2 and summary["skipped_periods"] >= 2 * 10
