@@ -465,17 +465,17 @@ def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, rea
 def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
     """15 ms late replies on the real-time board: now and then the run rides them out (each is
     one timeout and one overrun, counted); every 20 ms they are more than max_overrun_share of
-    the periods, the stop "overrun"."""
-    config = default_config().override(duration_s=2.0)
-    rare = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.4")
+    the periods, the stop "overrun". Collision detection is off in both: a link this degraded
+    misleads the observers (measured: every 20 ms, "collision" on the waist at −10.8 N·m; with a
+    loaded machine's own stalls on top, now and then also at one spike in 0.4 s), and it would
+    stop the run first (docs/safety.md)."""
+    config = from_dict({**default_config().override(duration_s=2.0).doc,
+                        "safety": {"collision_threshold_nm": False}})
+    rare = run_over_the_bridge(tolerant(config), "--delay-spike-ms", "15",
+                               "--delay-spike-every", "0.4")
     assert rare["stop_reason"] == "completed", rare["message"]
     assert rare["overruns"] >= 3 and rare["counters"]["timeouts"] >= 3
-    # (collision detection off: so degraded a link misleads the observer — the torque a sample
-    # reports as applied is not all that acted over a 15 ms gap — and it stops first,
-    # measured: "collision" on the waist at -10.8 N·m; docs/safety.md)
-    often = run_over_the_bridge(
-        from_dict({**config.doc, "safety": {"collision_threshold_nm": False}}),
-        "--delay-spike-ms", "15", "--delay-spike-every", "0.02")
+    often = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.02")
     assert often["stop_reason"] == "overrun", often["message"]
     assert "of the last" in often["message"] or "in a row" in often["message"]
 
