@@ -383,9 +383,10 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
         assert err[after].max() <= bound, (t_stall, err[after].max(), pure)
 
 
-def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None) -> dict:
+def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None,
+                        watchdog_ms: int = 30) -> dict:
     with emulator(*extra, config=emulator_config) as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
+            open_backend(f"serial:{port}", rate_hz=config.rate_hz, watchdog_ms=watchdog_ms) as arm:
         return run_experiment(config, arm).summary
 
 
@@ -471,11 +472,14 @@ def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
     stop the run first (docs/safety.md)."""
     config = from_dict({**default_config().override(duration_s=2.0).doc,
                         "safety": {"collision_threshold_nm": False}})
+    # a 500 ms watchdog: a spike, a timeout and a loaded machine's stall must not add up to the
+    # default 30 ms (the watchdog has its own tests)
     rare = run_over_the_bridge(tolerant(config), "--delay-spike-ms", "15",
-                               "--delay-spike-every", "0.4")
+                               "--delay-spike-every", "0.4", watchdog_ms=500)
     assert rare["stop_reason"] == "completed", rare["message"]
     assert rare["overruns"] >= 3 and rare["counters"]["timeouts"] >= 3
-    often = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.02")
+    often = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.02",
+                                watchdog_ms=500)
     assert often["stop_reason"] == "overrun", often["message"]
     assert "of the last" in often["message"] or "in a row" in often["message"]
 
