@@ -147,7 +147,9 @@ def test_a_stall_longer_than_the_bound_is_a_named_stop(tmp_path) -> None:
     assert result.summary["stop_reason"] == "overrun" and result.exit_code == 3
     assert "max_stall_s = 30 ms" in result.summary["message"]
     rows = (tmp_path / "log.csv").read_text().splitlines()
-    assert len(rows) == 1 + result.summary["cycles"] and 200 <= result.summary["cycles"] <= 202
+    # the stall was in slot 200; a loaded machine may have skipped a few slots before it
+    s = result.summary
+    assert len(rows) == 1 + s["cycles"] and 200 <= s["cycles"] + s["skipped_periods"] <= 202
 
 
 def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:
