@@ -41,6 +41,10 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
 # (skipping the periods, keeping time by the clock) and stops beyond this; the servo bridge's own
 # watchdog (30 ms by default: docs/protocol.md §6) acts first on the bench
 DEFAULT_MAX_STALL_S = 0.05
+# a loop that cannot keep its rate shows a third to a half of its periods late (the HIL bench at
+# 2–3 kHz over a pty: 34–49 %); a loaded but working machine 3–5 % (two test suites at once on
+# two cores: 5.1 %, with tracking as good as ever)
+DEFAULT_MAX_OVERRUN_SHARE = 0.2
 # the full range ±τmax crossed in no less than 4 ms: above every example's command (at most
 # 384 τmax/s in the default scenario, 1589 τmax/s at the start of fig3's SMC step)
 DEFAULT_TORQUE_RATE_PER_S = 500.0
@@ -107,7 +111,7 @@ class Safety:
     torque_rate_limit: np.ndarray | None = None  # [N·m/s]; None: DEFAULT_TORQUE_RATE_PER_S·τmax
     collision_threshold: np.ndarray | None = None   # [N·m]; None: collision detection off
     max_consecutive_overruns: int = 10
-    max_overrun_share: float = 0.05
+    max_overrun_share: float = DEFAULT_MAX_OVERRUN_SHARE
     overrun_window: int = 1000                   # [periods]
     stop_hold_s: float = 0.2                     # damped hold before disabling [s]
     stop_damping_hz: float = 5.0                 # the hold's damping bandwidth [Hz]
@@ -130,7 +134,7 @@ class Safety:
         frac = number("torque_limit_frac", 1.0, positive=True)
         if frac > 1.0:
             raise schema.ConfigError(f"{where}: key 'torque_limit_frac' must be ≤ 1, got {frac}")
-        share = number("max_overrun_share", 0.05, positive=True)
+        share = number("max_overrun_share", DEFAULT_MAX_OVERRUN_SHARE, positive=True)
         if share > 1.0:
             raise schema.ConfigError(f"{where}: key 'max_overrun_share' must be ≤ 1, got {share}")
         return cls(

@@ -466,12 +466,13 @@ def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, rea
 def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
     """15 ms late replies on the real-time board: now and then the run rides them out (each is
     one timeout and one overrun, counted); every 20 ms they are more than max_overrun_share of
-    the periods, the stop "overrun". Collision detection is off in both: a link this degraded
+    the periods (here 0.05: one period in nine is late), the stop "overrun". Collision detection
+    is off in both: a link this degraded
     misleads the observers (measured: every 20 ms, "collision" on the waist at −10.8 N·m; with a
     loaded machine's own stalls on top, now and then also at one spike in 0.4 s), and it would
     stop the run first (docs/safety.md)."""
     config = from_dict({**default_config().override(duration_s=2.0).doc,
-                        "safety": {"collision_threshold_nm": False}})
+                        "safety": {"collision_threshold_nm": False, "max_overrun_share": 0.05}})
     # a 500 ms watchdog: a spike, a timeout and a loaded machine's stall must not add up to the
     # default 30 ms (the watchdog has its own tests)
     rare = run_over_the_bridge(tolerant(config), "--delay-spike-ms", "15",
