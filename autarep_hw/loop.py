@@ -218,7 +218,6 @@ class _Law:
         controller.reset(state.q)
         self.terms = model.terms(state.q, state.qd)
         self.d_hat = observer.reset(self.terms)
-        self.tau_prev = np.zeros(len(state.q))        # enabling zeroes the set-points
         self.t_sample = state.t                       # the last sample observed [s]
 
     def observe(self, state: JointState, interval: float) -> None:
@@ -226,7 +225,8 @@ class _Law:
         if interval > 0.0:
             self.t_sample = state.t
             self.terms = self.model.terms(state.q, state.qd)
-            applied = self.tau_prev if state.tau_applied is None else state.tau_applied
+            applied = (self.supervisor.last_command if state.tau_applied is None
+                       else state.tau_applied)
             self.d_hat = self.observer.update(self.terms, applied, interval)
 
     def command(self, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray,
@@ -235,7 +235,6 @@ class _Law:
         tau_ctrl = self.controller.torque(self.terms, q_d, qd_d, qdd_d)
         tau, limited = self.supervisor.command(tau_ctrl - self.d_hat, interval)
         self.controller.commit(limited, interval)
-        self.tau_prev = tau
         return tau
 
 

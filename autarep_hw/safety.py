@@ -23,7 +23,8 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -115,7 +116,6 @@ class Safety:
     overrun_window: int = 1000                   # [periods]
     stop_hold_s: float = 0.2                     # damped hold before disabling [s]
     stop_damping_hz: float = 5.0                 # the hold's damping bandwidth [Hz]
-    _fast: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -165,18 +165,16 @@ class Safety:
         return (self.torque_rate_limit if self.torque_rate_limit is not None
                 else DEFAULT_TORQUE_RATE_PER_S * self.torque_limit)
 
+    @cached_property
     def fast_limits(self) -> tuple[tuple[float, ...], ...]:
         """(soft lower, soft upper, velocity limit, tracking limit, torque limit, torque-rate
         limit, collision threshold or +inf) as float tuples, for the per-period checks, which
         loop over the joints' floats: at n = 5 that is 3–4× cheaper than NumPy (made once)."""
-        if not self._fast:
-            threshold = (self.collision_threshold if self.collision_threshold is not None
-                         else np.full(len(self.joint_names), math.inf))
-            self._fast["limits"] = tuple(tuple(v.tolist()) for v in (
-                self.soft_lower, self.soft_upper, self.velocity_limit,
-                self.tracking_error_limit, self.torque_limit, self.rate_limit, threshold))
-        limits: tuple[tuple[float, ...], ...] = self._fast["limits"]
-        return limits
+        threshold = (self.collision_threshold if self.collision_threshold is not None
+                     else np.full(len(self.joint_names), math.inf))
+        return tuple(tuple(v.tolist()) for v in (
+            self.soft_lower, self.soft_upper, self.velocity_limit, self.tracking_error_limit,
+            self.torque_limit, self.rate_limit, threshold))
 
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
@@ -185,7 +183,7 @@ class Safety:
                     interval: float = 0.0) -> None:
         """The measurement: faults, finite, soft limits now and dt [s] ahead, the velocity
         estimate, and (with q_prev, the previous sample interval [s] before) the raw step."""
-        lower, upper, v_max = self.fast_limits()[:3]
+        lower, upper, v_max = self.fast_limits[:3]
         prev = state.q.tolist() if q_prev is None else q_prev.tolist()
         step_time = interval if q_prev is not None else 0.0
         if not state.status.faults and state_within_limits(
@@ -219,7 +217,7 @@ class Safety:
 
     def check_tracking(self, q_d: np.ndarray, q: np.ndarray) -> None:
         """Reference q_d and measured q [rad], shape (n,)."""
-        if tracking_within_limit(q_d, q, self.fast_limits()[3]):
+        if tracking_within_limit(q_d, q, self.fast_limits[3]):
             return
         within = np.abs(q_d - q) <= self.tracking_error_limit
         raise SafetyStop("tracking_error", f"joint '{self._first(~within)}' tracking error "
@@ -230,7 +228,7 @@ class Safety:
         ``collision_threshold_nm`` (off when None)."""
         if self.collision_threshold is None:
             return
-        for d, threshold in zip(d_hat.tolist(), self.fast_limits()[6], strict=True):
+        for d, threshold in zip(d_hat.tolist(), self.fast_limits[6], strict=True):
             if abs(d) > threshold:
                 break
         else:
@@ -252,6 +250,7 @@ class Supervisor:
         self.latched: SafetyStop | None = None
         self._q_prev: np.ndarray | None = None
         self._tau_prev = [0.0] * len(safety.joint_names)
+        self.last_command = np.zeros(len(safety.joint_names))   # [N·m], as last written
         self._none_limited = np.zeros(len(safety.joint_names), dtype=bool)
         self._none_limited.flags.writeable = False
         self._consecutive = 0
@@ -269,15 +268,16 @@ class Supervisor:
         latched, self.latched = self.latched, None
         return latched
 
-    def start_run(self, tau_before: np.ndarray | None = None) -> None:
+    def start_run(self) -> None:
         """Before enabling: refuse while latched; forget the previous run's samples. The rate
-        limit starts from tau_before [N·m] (default zero: enabling zeroes the set-points)."""
+        limit starts from zero torque (enabling zeroes the set-points)."""
         if self.latched is not None:
             raise SafetyStop("latched", f"a stop is latched ({self.latched.reason}: "
                              f"{self.latched}); reset it on purpose first")
         n = len(self.safety.joint_names)
         self._q_prev = None
-        self._tau_prev = [0.0] * n if tau_before is None else tau_before.tolist()
+        self._tau_prev = [0.0] * n
+        self.last_command = np.zeros(n)
         self._consecutive = 0
         self._window.clear()
         self._window_overruns = 0
@@ -292,7 +292,7 @@ class Supervisor:
         """The torque to write [N·m] from the requested one, shape (n,): non-finite guard,
         clamp to ± the torque limit, and at most ``rate_limit × interval`` from the previous
         command; and which joints were limited (bool, shape (n,), for anti-windup)."""
-        limits, rates = self.safety.fast_limits()[4:6]
+        limits, rates = self.safety.fast_limits[4:6]
         out = []
         any_limited = False
         for x, previous, limit, rate in zip(tau.tolist(), self._tau_prev, limits, rates,
@@ -305,7 +305,7 @@ class Supervisor:
             out.append(y)
             any_limited = any_limited or y != x
         self._tau_prev = out
-        command = np.array(out)
+        command = self.last_command = np.array(out)
         return command, (command != tau) if any_limited else self._none_limited
 
     def period_timing(self, overran: bool) -> None:

@@ -80,8 +80,9 @@ def test_torque_limit_frac_scales_the_clamp_in_a_run() -> None:
     from autarep_hw.experiment import run_experiment
     half = Safety.from_dict({"torque_limit_frac": 0.4}, ROBOT)
     np.testing.assert_allclose(half.torque_limit, 0.4 * ROBOT.torque_limit)
-    supervisor = Supervisor(half)
-    supervisor.start_run(tau_before=0.4 * ROBOT.torque_limit)
+    supervisor = Supervisor(Safety.from_dict({"torque_limit_frac": 0.4,
+                                              "torque_rate_limit_nm_s": 1e9}, ROBOT))
+    supervisor.start_run()
     tau, saturated = supervisor.command(ROBOT.torque_limit.copy(), 1e-3)
     np.testing.assert_allclose(tau, 0.4 * ROBOT.torque_limit)
     assert saturated.all()
