@@ -27,7 +27,7 @@ bench: $(STAMP)
 
 profile: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
-	$(BIN)/python -m pyinstrument -m autarep_hw.cli sim --duration 6
+	$(BIN)/python -m pyinstrument -m autarep_hw.faces.cli sim --duration 6
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 def start_on_pty(config_path: Path | None = None,
                  extra: list[str] | None = None) -> tuple[subprocess.Popen[str], str]:
     """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path."""
-    cmd = [sys.executable, "-m", "autarep_hw.cli", "emulate", "serial", "--pty",
+    cmd = [sys.executable, "-m", "autarep_hw.faces.cli", "emulate", "serial", "--pty",
            *(["--config", str(config_path)] if config_path else []), *(extra or [])]
     # its own session: a Ctrl-C in the terminal stops the host's loop (which then kills the
     # emulator), not the emulator first — the run ends "interrupted", not "link_lost"

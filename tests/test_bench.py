@@ -4,8 +4,8 @@ thresholds here: speed is judged by the benchmark itself, on a quiet machine).""
 import json
 from pathlib import Path
 
-from autarep_hw.bench import ratios
-from autarep_hw.cli import main
+from autarep_hw.faces.bench import ratios
+from autarep_hw.faces.cli import main
 
 
 def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:

@@ -72,7 +72,7 @@ def test_serial_backend_applies_it_over_the_pty(tmp_path: Path) -> None:
 
 def test_cli_run_with_calibration(tmp_path: Path) -> None:
     cal = write_calibration(tmp_path / "cal.toml", [0.0] * 5, [1] * 5)
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "sim",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend", "sim",
                           "--duration", "1.2", "--calibration", str(cal), "--out",
                           str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -91,6 +91,6 @@ def test_bad_calibration_file_names_file_and_key(tmp_path: Path, edit, message) 
     with pytest.raises(ConfigError) as info:
         load_calibration(path, JOINTS)
     assert message in str(info.value) and str(path) in str(info.value)
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "sim",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend", "sim",
                           "--calibration", str(path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1

@@ -19,8 +19,8 @@ JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 
 
 def autarep(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "autarep_hw.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=120)
+    return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
 def test_version_and_help() -> None:
@@ -124,7 +124,7 @@ def test_examples_all_load() -> None:
 def test_ctrl_c_is_a_safe_stop_with_summary(tmp_path: Path) -> None:
     import signal
     import time
-    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "sim", "--realtime",
+    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "sim", "--realtime",
                               "--duration", "20", "--out", str(tmp_path)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "log.csv"
@@ -176,7 +176,7 @@ def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -
 def test_help_and_version_import_no_dynamics() -> None:
     """The start-up budget of `--help`/`--version` (BENCHMARKS.md) rests on importing neither
     Pinocchio nor the loop; a module-level import that pulls them in fails here."""
-    code = ("import sys; from autarep_hw.cli import build_parser; build_parser(); "
+    code = ("import sys; from autarep_hw.faces.cli import build_parser; build_parser(); "
             "print(sorted(m for m in ('pinocchio', 'autarep_hw.loop', 'serial', 'matplotlib') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -214,7 +214,7 @@ def test_readme_python_api_example_runs(monkeypatch: pytest.MonkeyPatch) -> None
 def start_realtime_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
     """`autarep sim --realtime` writing to tmp_path; returns once its log has 300 rows."""
     import time
-    proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "sim", "--realtime",
+    proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "sim", "--realtime",
                              "--duration", "20", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "log.csv"

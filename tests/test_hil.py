@@ -67,7 +67,7 @@ def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None
     """The two-terminal workflow: the board runs on its own, the host comes later."""
     with emulator() as (_, port):
         time.sleep(2.0)
-        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1.2", "--out", str(tmp_path)],
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -125,7 +125,7 @@ def test_cli_run_exits_3_when_the_board_dies(tmp_path: Path) -> None:
     # lockstep: the arm does not fall onto its stops while the CLI process starts (which takes
     # ~1 s); the board goes silent 3 s after its start, well inside the 60 s run
     with emulator("--lockstep", "--stop-after", "3.0") as (_, port):
-        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "60", "--out", str(tmp_path)],
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 3, out.stderr
@@ -171,7 +171,7 @@ def test_latched_fault_refuses_enable_through_the_driver() -> None:
 
 def test_clear_faults_from_the_cli_and_a_fault_that_persists() -> None:
     def run(port: str, *extra: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+        return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                                f"serial:{port}", "--duration", "0.3", *extra],
                               capture_output=True, text=True, timeout=60)
 
@@ -182,7 +182,7 @@ def test_clear_faults_from_the_cli_and_a_fault_that_persists() -> None:
     with emulator("--lockstep", "--fault-after", "0.0", "--fault-persists") as (_, port), \
             pytest.raises(DeviceFaultError, match=r"persists after ClearFault \(driver_fault"):
         open_backend(f"serial:{port}", clear_faults=True)
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "sim",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend", "sim",
                           "--clear-faults"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "--clear-faults needs --backend serial" in out.stderr
 
@@ -211,7 +211,7 @@ def test_version_mismatch_is_a_clear_error() -> None:
     with emulator("--protocol-version", "1") as (_, port):
         with pytest.raises(ConfigError, match="protocol v1, this host speaks v2"):
             open_backend(f"serial:{port}")
-        out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1"], capture_output=True,
                              text=True, timeout=60)
     assert out.returncode == 2 and "protocol v1" in out.stderr
@@ -233,7 +233,7 @@ def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> 
 
 
 def test_missing_port_is_exit_2() -> None:
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                           "serial:/dev/ttyDOESNOTEXIST", "--duration", "1"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
@@ -241,7 +241,8 @@ def test_missing_port_is_exit_2() -> None:
 
 
 def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend", "serial",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
+                          "serial",
                           "--emulate", "--duration", "1.5", "--controller", "pbc", "--out",
                           str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -251,7 +252,7 @@ def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
 
 
 def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
-    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "emulate", "serial",
+    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "emulate", "serial",
                               "--url", "socket://127.0.0.1:0", "--lockstep"],
                              stdout=subprocess.PIPE, text=True)
     try:
@@ -306,7 +307,7 @@ def test_the_link_is_lost_on_exactly_the_third_missing_reply() -> None:
 
 def test_a_port_without_a_board_is_exit_2() -> None:
     # pyserial's loop:// echoes our own frames: a port that exists, with no board behind it
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                           "serial:loop://", "--duration", "1"], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 2 and "no servo bridge answers" in out.stderr
@@ -350,7 +351,7 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     with emulator(config=SINE) as (_, port):
         # a 200 ms watchdog: the 12 ms stops plus this shared machine's own stalls must not
         # reach the board's watchdog (30 ms by default), which would end the run as a fault
-        host = subprocess.Popen([sys.executable, "-m", "autarep_hw.cli", "run", "--backend",
+        host = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                                  f"serial:{port}", "--config", str(SINE), "--out",
                                  str(tmp_path), "--watchdog-ms", "200"], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
@@ -497,7 +498,7 @@ def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None
     path.write_text(toml_text(doc, {}))
 
     def cli(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "autarep_hw.cli", *args],
+        return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
                               capture_output=True, text=True, timeout=60)
     with emulator("--lockstep", config=path) as (_, port):
         url = f"serial:{port}"

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from autarep_hw.cli import main
 from autarep_hw.config import default_config
-from autarep_hw.sweep import Variation, sweep
+from autarep_hw.faces.cli import main
+from autarep_hw.faces.sweep import Variation, sweep
 
 
 def test_reproduce_beats_the_paper(tmp_path: Path, capsys) -> None:

@@ -56,7 +56,7 @@ def test_each_bad_input_is_one_line_and_its_exit_code(command: str, prints: str,
                                                       code: int) -> None:
     args = shlex.split(command)
     assert args[0] == "autarep"
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.cli", *args[1:]], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args[1:]], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == code, out.stderr
     assert "Traceback" not in out.stderr

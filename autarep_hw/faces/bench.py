@@ -205,7 +205,7 @@ def plant_period(repeats: int) -> dict[str, float]:
 def autarep_command() -> list[str]:
     """The ``autarep`` console script a user runs (beside this interpreter), else ``python -m``."""
     script = Path(sys.executable).with_name("autarep")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "autarep_hw.cli"]
+    return [str(script)] if script.exists() else [sys.executable, "-m", "autarep_hw.faces.cli"]
 
 
 REAL_TIME_FACTOR = re.compile(r"real-time factor ([0-9.]+)")
@@ -371,7 +371,7 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
     from autarep_hw.config import load_config
     from autarep_hw.experiment import worst_error_pct
 
-    path = Path(__file__).parent / "examples" / "sine_realtime.toml"
+    path = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
     out = {}
     for controller in ("smc", "pbc"):
         for rate in (1000.0, 500.0):

@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw import delay_margin, metrics
+from autarep_hw import metrics
 from autarep_hw.config import ExperimentConfig, default_config
-from autarep_hw.jobs import Job, JobResult, run_jobs
+from autarep_hw.faces import delay_margin
+from autarep_hw.faces.jobs import Job, JobResult, run_jobs
 
-EXAMPLES = Path(__file__).parent / "examples"
+EXAMPLES = Path(__file__).parents[1] / "examples"
 OBSERVERS = ("none", "paper", "ndob", "momentum")
 WITH_DO = "momentum"          # the observer of the "with DO" column (the default observer)
 PAPER = {"smc": {"without_do": 1.8, "with_do": 0.0}, "pbc": {"without_do": 8.4, "with_do": 0.8}}
@@ -135,7 +136,7 @@ def markdown(t: dict[str, Any]) -> str:
 
 def reproduce(out_dir: Path) -> dict[str, Any]:
     """Run everything, write table1.md, table1.json and the figures; returns the table."""
-    from autarep_hw import figures  # matplotlib only when figures are drawn
+    from autarep_hw.faces import figures  # matplotlib only when figures are drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tjobs, fjobs = table_jobs(), figure_jobs()

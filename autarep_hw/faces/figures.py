@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
-from autarep_hw.jobs import JobResult
+from autarep_hw.faces.jobs import JobResult
 
 JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 plt.rcParams.update({"font.size": 10, "axes.grid": True, "grid.alpha": 0.3,

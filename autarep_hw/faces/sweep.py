@@ -24,7 +24,7 @@ import numpy as np
 from autarep_hw import metrics
 from autarep_hw.config import ExperimentConfig, from_dict
 from autarep_hw.errors import ConfigError
-from autarep_hw.jobs import Job, JobResult, run_jobs
+from autarep_hw.faces.jobs import Job, JobResult, run_jobs
 
 
 def _value(token: str) -> int | float:

@@ -194,7 +194,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from autarep_hw.reproduce import markdown, reproduce
+    from autarep_hw.faces.reproduce import markdown, reproduce
     table = reproduce(args.out)
     print(markdown(table))
     print(f"wrote {args.out}/table1.md, table1.json and fig*.png")
@@ -203,7 +203,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
-    from autarep_hw.sweep import Variation, dask_executor, sweep
+    from autarep_hw.faces.sweep import Variation, dask_executor, sweep
     config = load_config(args.config) if args.config else default_config()
     variations = [Variation.parse(v) for v in args.vary]
     executor = dask_executor(args.dask) if args.dask else None
@@ -260,7 +260,7 @@ def _run_command(args: argparse.Namespace) -> int:
         if args.command == "emulate":
             return emulate_cli.run(args)
         if args.command == "bench":
-            from autarep_hw import bench as bench_module
+            from autarep_hw.faces import bench as bench_module
             return bench_module.main(args.quick, args.json)
         return cmd_model(args)
     except ConfigError as exc:

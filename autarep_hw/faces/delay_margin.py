@@ -17,7 +17,7 @@ from typing import Any
 
 from autarep_hw import metrics
 from autarep_hw.config import default_config
-from autarep_hw.jobs import Job, JobResult
+from autarep_hw.faces.jobs import Job, JobResult
 
 DELAY_PERIODS = tuple(i / 4 for i in range(9))          # 0, 0.25, … 2 periods
 
