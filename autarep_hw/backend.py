@@ -141,6 +141,11 @@ class Backend(ABC):
         """Lumped disturbance [N·m] the plant really applied this period; None on hardware."""
         return None
 
+    def set_disturbance_injection(self, on: bool) -> bool:
+        """Switch the injected disturbance torques on or off; False: this backend injects none
+        (hardware: the disturbances are real)."""
+        return False
+
     def counters(self) -> dict[str, int]:
         """Link statistics for the summary (frames, CRC errors, timeouts …)."""
         return {}

@@ -31,6 +31,7 @@ stop but the user's own; the log kept so far stays readable. Ctrl-C, SIGTERM and
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import gc
 import math
@@ -51,13 +52,16 @@ from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop, Supervisor
 from autarep_hw.stop_reasons import DISABLE_AT_ONCE
-from autarep_hw.trajectory import Trajectory
+from autarep_hw.trajectory import Reference, Trajectory
 
 # time.sleep on the shared VM this was tuned on wakes late by 160 µs (median), 270 µs (p99) and
 # up to ~2 ms; spinning the last 0.9 ms keeps all but the worst wake-ups out of the period
 # (1 kHz period jitter p99 over 8 runs of 3 s: 0.1–109 µs, against 5–525 µs with 0.4 ms).
 # The cost: at 1 kHz the loop keeps one core busy.
 SPIN_S = 0.0009
+# the time constant [s] with which a switch's torque offset decays (ControlLaw.switch): short
+# against the motion, long against a period
+BUMPLESS_S = 0.1
 # a measured interval this close to the nominal period is the nominal period: below any device
 # clock's resolution (the servo bridge counts µs), it is the rounding of summed doubles
 SAME_PERIOD_S = 1e-7
@@ -71,17 +75,18 @@ class PeriodClock:
     when k's slot (and maybe more) has already passed by more than a whole period, the period
     whose slot it is now — the passed ones are skipped and counted, one overrun per event.
     A stall longer than ``max_stall_s`` raises ``SafetyStop("overrun")``. ``lateness_us`` keeps
-    how late each period started after its slot [µs], for the jitter figures.
+    how late each period started after its slot [µs], for the jitter figures (the last
+    ``keep`` periods; all without).
     """
 
-    def __init__(self, dt: float, max_stall_s: float) -> None:
+    def __init__(self, dt: float, max_stall_s: float, keep: int | None = None) -> None:
         self.dt = dt
         self.max_stall_s = max_stall_s
         self.start = time.perf_counter()
         self.overruns = 0
         self.skipped = 0
         self.longest_stall_s = 0.0
-        self.lateness_us: list[float] = []
+        self.lateness_us: collections.deque[float] = collections.deque(maxlen=keep)
 
     def wait(self, k: int) -> int:
         due = self.start + k * self.dt
@@ -206,19 +211,40 @@ def collector_frozen(frozen: bool) -> Iterator[None]:
         gc.unfreeze()
 
 
-class _Law:
-    """One period of the control law, shared by the run and its controlled stop: the model at
-    the measured state, the observer (when there is a new sample), the controller on the
-    reference, the supervisor's command limits, anti-windup. Keeps the last terms and d̂."""
+class ControlLaw:
+    """One period of the control law, shared by a run, its controlled stop and the live loop
+    (``autarep_hw.session``): the model at the measured state, the observer (when there is a
+    new sample), the controller on the reference, the supervisor's command limits, anti-windup.
+    Keeps the last terms and d̂.
+
+    Bumpless switching (``switch``): a new controller, observer or reference takes over between
+    two periods from the measured state, and the difference between the torque it asks for and
+    the torque last written is carried as an offset that decays with ``BUMPLESS_S``, so the
+    torque does not jump."""
 
     def __init__(self, model: RobotModel, controller: Controller, observer: Observer,
-                 supervisor: Supervisor, state: JointState) -> None:
+                 supervisor: Supervisor, state: JointState, dt: float) -> None:
         self.model, self.controller, self.observer = model, controller, observer
-        self.supervisor = supervisor
+        self.supervisor, self.dt = supervisor, dt
         controller.reset(state.q)
         self.terms = model.terms(state.q, state.qd)
         self.d_hat = observer.reset(self.terms)
         self.t_sample = state.t                       # the last sample observed [s]
+        self.offset: np.ndarray | None = None         # the bumpless offset [N·m], shape (n,)
+        self._take_over = False
+
+    def switch(self, controller: Controller | None = None,
+               observer: Observer | None = None) -> None:
+        """From the next period on, use this controller and/or observer (started at the last
+        sample) — or, with neither, the same law on a new reference — taking over bumplessly
+        from the torque last written."""
+        if controller is not None:
+            controller.reset(self.terms.q)
+            self.controller = controller
+        if observer is not None:
+            self.d_hat = observer.reset(self.terms)
+            self.observer = observer
+        self._take_over = True
 
     def observe(self, state: JointState, interval: float) -> None:
         """A new sample, interval [s] after the previous one (0: the same sample again)."""
@@ -232,10 +258,30 @@ class _Law:
     def command(self, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray,
                 interval: float) -> np.ndarray:
         """The torque to write [N·m] for this reference, within the supervisor's limits."""
-        tau_ctrl = self.controller.torque(self.terms, q_d, qd_d, qdd_d)
-        tau, limited = self.supervisor.command(tau_ctrl - self.d_hat, interval)
+        tau_req = self.controller.torque(self.terms, q_d, qd_d, qdd_d) - self.d_hat
+        if self._take_over:
+            self.offset, self._take_over = self.supervisor.last_command - tau_req, False
+        if self.offset is not None:
+            tau_req = tau_req + self.offset
+            self.offset = self.offset * math.exp(-interval / BUMPLESS_S)
+        tau, limited = self.supervisor.command(tau_req, interval)
         self.controller.commit(limited, interval)
         return tau
+
+    def period(self, state: JointState, interval: float, reference: Reference,
+               new_sample: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The checks and the law for one period on ``state`` (``new_sample``: observe it
+        first), interval [s] after the previous sample: returns (q_d, τ) [rad, N·m], τ for
+        the caller to write. Raises SafetyStop."""
+        self.supervisor.check_state(state, self.dt, interval)
+        if new_sample:
+            self.observe(state, interval)
+        safety = self.supervisor.safety
+        safety.check_collision(self.d_hat)
+        q_d, qd_d, qdd_d = reference(state.t)
+        tau = self.command(q_d, qd_d, qdd_d, interval)
+        safety.check_tracking(q_d, state.q)
+        return q_d, tau
 
 
 def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observer: Observer,
@@ -254,7 +300,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
     result = LoopResult()
     flag = stop_flag if stop_flag is not None else StopFlag()
     wall_start = time.perf_counter()
-    law: _Law | None = None
+    law: ControlLaw | None = None
     with signals_as_stop(flag), collector_frozen(realtime):
         clock: PeriodClock | None = None
         try:
@@ -263,10 +309,11 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             safety.check_state(backend.read())
             backend.enable()
             state = backend.read()
-            law = _Law(model, controller, observer, supervisor, state)
+            law = ControlLaw(model, controller, observer, supervisor, state, dt)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
             clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
             t_first = state.t
+            reference = Reference(trajectory, t_first)
             interval = dt                  # the first period integrates one nominal period
             k = 0                          # this period's slot
             while k < cycles:
@@ -282,15 +329,10 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     supervisor.period_timing(clock.overruns > overruns)
                 if result.cycles > 0:
                     state = backend.read()
-                    interval = _interval(state.t - law.t_sample, dt, safety.max_stall_s)
-                supervisor.check_state(state, dt, interval)
-                if result.cycles > 0:
-                    law.observe(state, interval)
-                safety.check_collision(law.d_hat)
+                    interval = sample_interval(state.t - law.t_sample, dt,
+                                               safety.max_stall_s)
+                q_d, tau = law.period(state, interval, reference, result.cycles > 0)
                 t = law.t_sample - t_first
-                q_d, qd_d, qdd_d = trajectory(t)
-                tau = law.command(q_d, qd_d, qdd_d, interval)
-                safety.check_tracking(q_d, state.q)
                 backend.write(tau)
                 log.append(t, q_d, state.q, state.qd, tau, law.d_hat, backend.true_disturbance())
                 result.cycles += 1
@@ -309,8 +351,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             result.wall_s = time.perf_counter() - wall_start
             if clock is not None:
                 result.overruns, result.skipped = clock.overruns, clock.skipped
-                result.longest_stall_s, result.lateness_us = (clock.longest_stall_s,
-                                                              clock.lateness_us)
+                result.longest_stall_s = clock.longest_stall_s
+                result.lateness_us = list(clock.lateness_us)
             log.flush()
             supervisor.latch(SafetyStop(result.stop_reason, result.message))
             result.stop_action, result.stop_travel_rad = stop_arm(
@@ -328,7 +370,7 @@ def stop_action(reason: str) -> str:
     return "yield" if reason in ("collision", "nonfinite") else "hold"
 
 
-def yielding_joints(reason: str, law: _Law, safety: Safety) -> np.ndarray:
+def yielding_joints(reason: str, law: ControlLaw, safety: Safety) -> np.ndarray:
     """Which joints give way during the stop (bool, shape (n,)): after a collision those whose
     disturbance estimate is beyond the threshold, after a non-finite value all, else none."""
     n = len(law.d_hat)
@@ -339,7 +381,7 @@ def yielding_joints(reason: str, law: _Law, safety: Safety) -> np.ndarray:
     return np.zeros(n, dtype=bool)
 
 
-def stop_arm(backend: Backend, law: _Law | None, safety: Safety, reason: str, rate_hz: float,
+def stop_arm(backend: Backend, law: ControlLaw | None, safety: Safety, reason: str, rate_hz: float,
              realtime: bool) -> tuple[str, np.ndarray | None]:
     """The safe stop at the end of every run, for an arm that falls under gravity: for
     ``stop_hold_s`` each joint either **holds** — the run's own controller and observer on a
@@ -364,7 +406,7 @@ def stop_arm(backend: Backend, law: _Law | None, safety: Safety, reason: str, ra
     return (action if travel is not None else "disable"), travel
 
 
-def _stop_motion(backend: Backend, law: _Law, safety: Safety, yielding: np.ndarray,
+def _stop_motion(backend: Backend, law: ControlLaw, safety: Safety, yielding: np.ndarray,
                  rate_hz: float, realtime: bool) -> np.ndarray | None:
     """``stop_hold_s`` of the stop at ``rate_hz``, the ``yielding`` joints giving way; how far
     each joint moved [rad], or None when the measurement is unusable (not finite, or a device
@@ -396,7 +438,7 @@ def _stop_motion(backend: Backend, law: _Law, safety: Safety, yielding: np.ndarr
     return backend.read().q - start
 
 
-def _interval(measured: float, dt: float, max_stall_s: float) -> float:
+def sample_interval(measured: float, dt: float, max_stall_s: float) -> float:
     """The time [s] between two samples as the laws integrate it: the nominal period when the
     measurement is that within ``SAME_PERIOD_S``; 0 for the same sample again. Longer than
     ``max_stall_s`` (the arm ran that long on one held command): SafetyStop("overrun")."""

@@ -23,6 +23,8 @@ STOP_REASONS: dict[str, tuple[str, int]] = {
                      "command", 3),
     "link_lost": ("replies missing (max_missed in a row) or the port gone", 3),
     "estop": ("the dashboard's emergency stop", 3),
+    "ui_lost": ("the dashboard went away while the arm was enabled: its process died (the "
+                "pipe closed) or it stopped answering (no heartbeat)", 3),
     "latched": ("a previous stop is latched and was not reset", 3),
 }
 

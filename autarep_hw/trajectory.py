@@ -126,6 +126,24 @@ class Trajectory:
         return self.q_start + a * shape, a * rate, a * accel
 
 
+class Reference:
+    """A trajectory started at ``t0`` [s] on the sample clock: ``reference(t)`` is
+    ``trajectory(t − t0)``, frozen at its pose of ``hold_after_s`` (zero velocity and
+    acceleration) from then on. ``name`` says what it is ("step", "jog" …)."""
+
+    def __init__(self, trajectory: Trajectory, t0: float, name: str = "",
+                 hold_after_s: float = math.inf) -> None:
+        self.trajectory, self.t0, self.name = trajectory, t0, name
+        self.hold_after_s = hold_after_s
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        elapsed = t - self.t0
+        if elapsed <= self.hold_after_s:
+            return self.trajectory(elapsed)
+        q_d = self.trajectory(self.hold_after_s)[0]
+        return q_d, np.zeros_like(q_d), np.zeros_like(q_d)
+
+
 def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: RobotModel,
                              margin_rad: float, duration_s: float,
                              where: str = "[trajectory]") -> None:

@@ -73,6 +73,10 @@ class SimBackend(Backend):
     def _close(self) -> None:
         pass
 
+    def set_disturbance_injection(self, on: bool) -> bool:
+        self.plant.inject = on
+        return True
+
     def true_state(self) -> JointState:
         """The plant's true state (no encoder, no estimator): q [rad], qd [rad/s], t [s]."""
         return JointState(self.plant.t, self.plant.q.copy(), self.plant.v.copy(),

@@ -144,6 +144,7 @@ class ArmPlant:
         self.true = robot.with_mass_scale(params.mass_scale)
         self.params = params
         self.disturbances = disturbances
+        self.inject = True              # False: the [[disturbance]] entries are switched off
         self.rng = np.random.default_rng(params.seed)
         self.n = n = robot.nq
         self.q = params.q0.astype(float).copy()     # [rad]
@@ -199,7 +200,7 @@ class ArmPlant:
         """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint
         step."""
         tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
-            if self.disturbances else tau_sat
+            if self.disturbances and self.inject else tau_sat
         q, v = self.q, self.v
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat

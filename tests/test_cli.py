@@ -279,14 +279,29 @@ def test_summary_is_never_seen_half_written(tmp_path: Path) -> None:
     assert len(seen) > 0 and not list(tmp_path.glob(".*partial"))
 
 
-def test_the_core_imports_no_backend_emulator_or_calibration_routine() -> None:
-    """DESIGN.md, "Which way imports point": loading the core (config, experiment, loop, safety,
-    the calibration file format) imports nothing from sim_backend/, drivers/ or calibration/;
-    the simulated arm's tables are validated by the simulated arm, found like a backend."""
+def test_the_core_imports_no_backend_emulator_routine_or_face() -> None:
+    """DESIGN.md, "Which way imports point": no module of the core (autarep_hw outside faces/)
+    imports anything from sim_backend/, drivers/, calibration/ or the faces — not even for type
+    hints (read from the source, so a TYPE_CHECKING import counts); loading the core loads none
+    of them either (the simulated arm's tables are validated by the simulated arm, found like a
+    backend)."""
+    import ast
+    core = Path(__file__).resolve().parents[1] / "autarep_hw"
+    forbidden = ("sim_backend", "drivers", "calibration", "autarep_hw.faces")
+    wrong = []
+    for path in core.rglob("*.py"):
+        if "faces" in path.relative_to(core).parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            wrong += [f"{path.name}: {name}" for name in names
+                      if any(name == f or name.startswith(f + ".") for f in forbidden)]
+    assert wrong == []
     code = ("import sys; import autarep_hw.config, autarep_hw.experiment, autarep_hw.loop, "
-            "autarep_hw.safety, autarep_hw.calibration_file; "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'sim_backend', 'drivers', 'calibration'}))")
+            "autarep_hw.session, autarep_hw.safety, autarep_hw.calibration_file; "
+            "print(sorted({m for m in sys.modules if m.split('.')[0] in "
+            "{'sim_backend', 'drivers', 'calibration'} or m.startswith('autarep_hw.faces')}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -189,15 +189,15 @@ def test_anti_windup_follows_the_applied_torque_not_the_control_law() -> None:
 
 
 def test_sample_intervals_are_snapped_zeroed_or_refused() -> None:
-    from autarep_hw.loop import _interval
-    assert _interval(0.001 + 3e-16, 0.001, 0.05) == 0.001       # rounding of summed doubles
-    assert _interval(0.0013, 0.001, 0.05) == 0.0013             # measured, as it was
-    assert _interval(0.0, 0.001, 0.05) == 0.0                   # the same sample again
+    from autarep_hw.loop import sample_interval
+    assert sample_interval(0.001 + 3e-16, 0.001, 0.05) == 0.001       # rounding of summed doubles
+    assert sample_interval(0.0013, 0.001, 0.05) == 0.0013             # measured, as it was
+    assert sample_interval(0.0, 0.001, 0.05) == 0.0                   # the same sample again
     with pytest.raises(SafetyStop, match=r"80\.0 ms between two samples") as stop:
-        _interval(0.08, 0.001, 0.05)
+        sample_interval(0.08, 0.001, 0.05)
     assert stop.value.reason == "overrun"
     with pytest.raises(SafetyStop) as stop:
-        _interval(-0.002, 0.001, 0.05)
+        sample_interval(-0.002, 0.001, 0.05)
     assert stop.value.reason == "nonfinite"
 
 
