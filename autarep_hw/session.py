@@ -114,6 +114,7 @@ class LiveLoop:
                 "lower_rad": (self.robot.lower + s.margin_rad).tolist(),
                 "upper_rad": (self.robot.upper - s.margin_rad).tolist(),
                 "torque_limit_nm": s.torque_limit.tolist(), "rate_hz": self.config.rate_hz,
+                "decimate": self.decimate,
                 "has_truth": self.backend.true_disturbance() is not None,
                 "controllers": list(CONTROLLER_KINDS), "observers": list(OBSERVER_KINDS),
                 "references": list(REFERENCE_KINDS)}

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
@@ -66,6 +67,16 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
+    dash = sub.add_parser("dashboard", help="watch and drive the arm live (terminal UI)")
+    dash.add_argument("--backend", default="sim", metavar="URL",
+                      help="sim (default: the simulated arm, running at once) or serial:PORT")
+    dash.add_argument("--emulate", action="store_true",
+                      help="with --backend serial: start the bridge emulator on a pty and use it")
+    dash.add_argument("--config", type=Path, help="experiment file (TOML); default: built-in")
+    dash.add_argument("--controller", choices=CONTROLLERS, help="the controller to start with")
+    dash.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
+    dash.add_argument("--calibration", type=Path, metavar="FILE",
+                      help="calibration file: raw encoder angles → joint angles")
     emulate_cli.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
     reset.add_argument("--backend", required=True, metavar="URL",
@@ -157,6 +168,37 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         path = latch.write_latch(url, reason, result.summary["message"])
         print(f"latched: {path} (autarep reset --backend {url} clears it)")
     return result.exit_code
+
+
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    """The dashboard on a backend; the loop runs in its own process. The simulated arm and an
+    emulated board start running at once; a real arm waits for `s`."""
+    from autarep_hw.faces.dashboard.app import Dashboard
+    from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, load_spec_config
+    url = args.backend
+    spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
+                    observer=args.observer, calibration=args.calibration)
+    load_spec_config(spec)                     # bad input: one line and exit 2, before any UI
+    emulator = None
+    if args.emulate:
+        if url.partition(":")[0] != "serial":
+            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
+        emulator, port = emulate_cli.start_on_pty(args.config)
+        url = f"serial:{port}"
+    spec = replace(spec, backend_url=url, autostart=url == "sim" or emulator is not None,
+                   persistent_latch=url != "sim" and emulator is None)
+    try:
+        link = LoopProcess(spec)
+        try:
+            hello = link.wait_hello()
+            code = Dashboard(link, hello, autostart=spec.autostart).run()
+        finally:
+            link.close()
+    finally:
+        if emulator is not None:
+            emulator.kill()
+            emulator.wait()
+    return code if code is not None else 0
 
 
 def cmd_reset(args: argparse.Namespace) -> int:
@@ -253,6 +295,8 @@ def _run_command(args: argparse.Namespace) -> int:
             return cmd_demo(args)
         if args.command == "reproduce":
             return cmd_reproduce(args)
+        if args.command == "dashboard":
+            return cmd_dashboard(args)
         if args.command == "reset":
             return cmd_reset(args)
         if args.command == "sweep":

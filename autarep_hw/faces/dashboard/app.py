@@ -1,0 +1,234 @@
+"""The terminal dashboard (Textual): watch and drive the arm live on any backend.
+
+The UI never runs the loop: it talks to the loop process (``loop_process``) through a
+``link`` — ``LoopProcess`` in use, any object with ``send``, ``receive`` and ``dead`` in tests
+— reading what the loop published at ``POLL_HZ`` and sending the keys' commands and a
+heartbeat. What it shows is what the loop process reported, never a guess of its own.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from typing import Any, ClassVar, Protocol
+
+from rich.text import Text
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal
+from textual.coordinate import Coordinate
+from textual.widgets import DataTable, Footer, Log, Static
+from textual_plotext import PlotextPlot
+
+POLL_HZ = 10.0
+HISTORY_S = 5.0               # the plots' time window [s]
+QUIT_TIMEOUT_S = 5.0          # how long `q` waits for the loop's safe stop
+STATE_STYLES = {"RUNNING": "bold green", "HOLD": "bold yellow", "DISABLED": "bold",
+                "E-STOP": "bold white on red", "FAULT": "bold white on red"}
+BAR_WIDTH = 11
+
+
+class Link(Protocol):
+    dead: str | None
+
+    def send(self, *command: Any) -> None: ...
+
+    def receive(self) -> list[tuple[Any, ...]]: ...
+
+
+def position_bar(q: float, low: float, high: float, width: int = BAR_WIDTH) -> str:
+    """q [rad] within [low, high] as a bar: ``├───●──────┤``; ``◀``/``▶`` beyond a limit."""
+    if q < low:
+        return "◀" + "─" * (width + 1)
+    if q > high:
+        return "─" * (width + 1) + "▶"
+    at = round((q - low) / (high - low) * (width - 1)) if high > low else 0
+    return "├" + "─" * at + "●" + "─" * (width - 1 - at) + "┤"
+
+
+class Dashboard(App[int]):
+    """The main screen: header, joint table, two plots of the selected joint, events, keys."""
+
+    TITLE = "autarep dashboard"
+    CSS = """
+    #header { height: 3; padding: 0 1; background: $panel; }
+    #joints { height: 8; }
+    #plots { height: 1fr; min-height: 6; }
+    PlotextPlot { width: 1fr; }
+    #events { height: 5; border-top: solid $primary; }
+    """
+    BINDINGS: ClassVar[list[Binding]] = [
+        Binding("s", "start_stop", "Start/stop"),
+        Binding("e", "estop", "E-STOP"),
+        Binding("r", "reset", "Reset"),
+        Binding("c", "send('controller')", "Ctrl"),
+        Binding("o", "send('observer')", "Obs"),
+        Binding("t", "send('reference')", "Ref"),
+        Binding("j", "joint(1)", "Joint", show=False),
+        Binding("k", "joint(-1)", "Joint", show=False),
+        Binding("plus,equals_sign", "jog(1)", "Jog+"),
+        Binding("minus", "jog(-1)", "Jog−"),
+        Binding("h", "send('home')", "Home"),
+        Binding("g", "send('gripper')", "Grip"),
+        Binding("d", "send('disturbance')", "Dist"),
+        Binding("q", "quit_safely", "Quit"),
+    ]
+
+    def __init__(self, link: Link, hello: dict[str, Any], *, autostart: bool = True,
+                 poll_hz: float = POLL_HZ) -> None:
+        super().__init__()
+        self.link, self.hello, self.autostart, self.poll_hz = link, hello, autostart, poll_hz
+        self.joints: list[str] = hello["joints"]
+        self.selected = 0
+        self.status: dict[str, Any] = {}
+        n = len(self.joints)
+        self.history: deque[list[float]] = deque(
+            maxlen=max(2, round(HISTORY_S * hello["rate_hz"] / hello["decimate"])))
+        self.n = n
+        self.quitting_since: float | None = None
+        self.loop_ended = False
+
+    # -- layout ---------------------------------------------------------------------------------
+    def compose(self) -> ComposeResult:
+        yield Static(id="header")
+        yield DataTable(id="joints", cursor_type="row", zebra_stripes=True)
+        with Horizontal(id="plots"):
+            yield PlotextPlot(id="position")
+            yield PlotextPlot(id="torque")
+        yield Log(id="events", max_lines=500)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        table = self.query_one("#joints", DataTable)
+        table.add_columns("joint", "q_d rad", "q rad", "e mrad", "τ N·m", "d̂ N·m",
+                          "position", "")
+        for name in self.joints:
+            table.add_row(name, "", "", "", "", "", "", "", key=name)
+        self.set_interval(1.0 / self.poll_hz, self.poll_loop)
+        if self.autostart:
+            self.link.send("start_stop")
+        self.poll_loop()
+
+    # -- the loop's reports ---------------------------------------------------------------------
+    def poll_loop(self) -> None:
+        """Read what the loop published, send the heartbeat, redraw."""
+        for message in self.link.receive():
+            if message[0] == "telemetry":
+                _, self.status, rows, events = message
+                self.history.extend(rows)
+                log = self.query_one("#events", Log)
+                for event in events:
+                    log.write_line(event)
+            elif message[0] == "bye":
+                self.status, self.loop_ended = message[1], True
+        if self.quitting_since is not None and (
+                self.loop_ended or self.link.dead is not None
+                or time.monotonic() - self.quitting_since > QUIT_TIMEOUT_S):
+            self.exit(0 if self.loop_ended else 1)
+            return
+        if self.link.dead is not None and not self.loop_ended:
+            self.status = {**self.status, "state": "FAULT", "reason": "loop_died",
+                           "message": self.link.dead}
+        else:
+            self.link.send("heartbeat")
+        self.redraw()
+
+    def redraw(self) -> None:
+        self.query_one("#header", Static).update(self.header_text())
+        if "q" in self.status:
+            self._update_table()
+        self._update_plots()
+
+    def header_text(self) -> Text:
+        s, h = self.status, self.hello
+        state = s.get("state", "…")
+        text = Text()
+        text.append(f"{h['backend']}", "bold")
+        text.append(f"  {s.get('controller', '?').upper()} + {s.get('observer', '?')} DO"
+                    f"  reference {s.get('reference', '?')}  ")
+        text.append(f" {state} ", STATE_STYLES.get(state, "bold"))
+        if s.get("reason"):
+            text.append(f" {s['reason']}: {s.get('message', '')}", "red")
+        text.append(f"\nloop {s.get('rate_hz', 0):.0f} Hz of {h['rate_hz']:g}  jitter p99 "
+                    f"{s.get('jitter_p99_us', 0):.0f} µs  overruns {s.get('overruns', 0)} "
+                    f"(skipped {s.get('skipped', 0)})")
+        counters = s.get("counters") or {}
+        if counters:
+            text.append("  link " + " ".join(f"{k} {v}" for k, v in counters.items()))
+        text.append(f"\nt {s.get('t', 0.0):.2f} s  gripper "
+                    f"{'open' if s.get('gripper_open') else 'closed'}  disturbance "
+                    f"{'on' if s.get('disturbance_on', True) else 'off'}  selected "
+                    f"{self.joints[self.selected]}")
+        return text
+
+    def _update_table(self) -> None:
+        s, h = self.status, self.hello
+        table = self.query_one("#joints", DataTable)
+        for j in range(self.n):
+            q, q_d = s["q"][j], s["q_d"][j]
+            values = (f"{q_d:+.4f}", f"{q:+.4f}", f"{(q_d - q) * 1e3:+.2f}",
+                      f"{s['tau'][j]:+.3f}", f"{s['d_hat'][j]:+.3f}",
+                      position_bar(q, h["lower_rad"][j], h["upper_rad"][j]),
+                      Text("SAT", "bold red") if s["saturated"][j] else "")
+            for column, value in enumerate(values, start=1):
+                table.update_cell_at(Coordinate(j, column), value)
+
+    def _update_plots(self) -> None:
+        rows = list(self.history)
+        j, n = self.selected, self.n
+        t = [r[0] for r in rows]
+        name = self.joints[j]
+        position = self.query_one("#position", PlotextPlot)
+        plt = position.plt
+        plt.clear_data()
+        plt.clear_figure()
+        plt.title(f"{name}: q, q_d [rad]")
+        if t:
+            plt.plot(t, [r[1 + j] for r in rows], label="q_d")
+            plt.plot(t, [r[1 + n + j] for r in rows], label="q")
+        position.refresh()
+        torque = self.query_one("#torque", PlotextPlot)
+        plt = torque.plt
+        plt.clear_data()
+        plt.clear_figure()
+        plt.title(f"{name}: τ, d̂, d [N·m]")
+        if t:
+            plt.plot(t, [r[1 + 2 * n + j] for r in rows], label="τ")
+            plt.plot(t, [r[1 + 3 * n + j] for r in rows], label="d̂")
+            truth = [r[1 + 4 * n + j] for r in rows]
+            if not any(math.isnan(v) for v in truth):
+                plt.plot(t, truth, label="d true")
+        torque.refresh()
+
+    # -- keys -----------------------------------------------------------------------------------
+    def action_send(self, command: str) -> None:
+        self.link.send(command)
+
+    def action_start_stop(self) -> None:
+        self.link.send("start_stop")
+
+    def action_estop(self) -> None:
+        self.link.send("estop")
+
+    def action_reset(self) -> None:
+        self.link.send("reset")
+
+    def action_joint(self, step: int) -> None:
+        self.selected = (self.selected + step) % self.n
+        self.query_one("#joints", DataTable).move_cursor(row=self.selected)
+        self.redraw()
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        self.selected = event.cursor_row
+        self.redraw()
+
+    def action_jog(self, sign: int) -> None:
+        self.link.send("jog", self.selected, sign)
+
+    def action_quit_safely(self) -> None:
+        """Quit after the loop's safe stop (exit 0); after QUIT_TIMEOUT_S without it, exit 1."""
+        if self.quitting_since is None:
+            self.quitting_since = time.monotonic()
+            self.link.send("quit")
+            self.query_one("#events", Log).write_line("quitting: safe stop …")
