@@ -13,8 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# on a terminal the dashboard (the simulated arm, moving); without one (a pipe, CI) the demo table
 run: $(STAMP)
-	$(BIN)/autarep demo --out out/demo
+	if [ -t 0 ] && [ -t 1 ]; then $(BIN)/autarep dashboard; else $(BIN)/autarep demo --out out/demo; fi
 
 test: $(STAMP)
 	$(BIN)/ruff check .

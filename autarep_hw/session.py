@@ -24,7 +24,7 @@ import dataclasses
 import math
 import time
 from collections import deque
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -60,16 +60,38 @@ JOG_RAD = 0.05            # one jog of the selected joint's target [rad]
 JOG_S = 0.5               # the move of one jog [s]
 HOME_SPEED_RAD_S = 0.5    # the peak speed of the move home [rad/s]
 IDLE_HZ = 50.0            # reading rate while disabled (no spinning)
-JITTER_WINDOW = 1000      # periods the jitter figure is taken over
+JITTER_WINDOW = 1000      # periods the live jitter figure is taken over
+HISTOGRAM_US = 20_000     # the session's lateness histogram: 1 µs bins up to this [µs]
+
+
+class LatenessHistogram:
+    """How late the periods of a whole session started [µs], in 1 µs bins (the last bin holds
+    everything from HISTOGRAM_US up): a percentile of hours of periods in 160 kB."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(HISTOGRAM_US + 1, dtype=np.int64)
+
+    def add(self, lateness_us: float) -> None:
+        self.counts[min(max(int(lateness_us), 0), HISTOGRAM_US)] += 1
+
+    def percentile(self, p: float) -> float:
+        """The p-th percentile [µs] (upper edge of its bin); 0 without periods."""
+        total = int(self.counts.sum())
+        if total == 0:
+            return 0.0
+        return float(np.searchsorted(np.cumsum(self.counts), math.ceil(total * p / 100)) + 1)
 
 
 class LiveLoop:
     """The dashboard's loop on ``backend`` with the experiment ``config`` (its controller,
     observer and reference to start with; its [safety]). ``realtime``: pace on the wall clock
-    (always for hardware). ``decimate``: keep every decimate-th period's telemetry row."""
+    (always for hardware). ``decimate``: keep every decimate-th period's telemetry row.
+    ``journal``: a text file every event is also written to, as it happens (wall-clock time
+    [s since the epoch], then the event), so that nothing is lost with the UI."""
 
     def __init__(self, backend: Backend, config: ExperimentConfig, *, realtime: bool = True,
-                 supervisor: Supervisor | None = None, decimate: int = 10) -> None:
+                 supervisor: Supervisor | None = None, decimate: int = 10,
+                 journal: TextIO | None = None) -> None:
         self.backend, self.config = backend, config
         self.realtime = realtime or not backend.lockstep
         self.dt = 1.0 / config.rate_hz
@@ -95,10 +117,12 @@ class LiveLoop:
         self.periods = 0                      # control periods run (enabled)
         self.overruns = self.skipped = 0
         self.events: deque[str] = deque(maxlen=200)
+        self.journal = journal
         self.rows: list[list[float]] = []
         self._slot = 0                        # the clock's period slot
         self._new_sample = False
         self._lateness: deque[float] = deque(maxlen=JITTER_WINDOW)
+        self.histogram = LatenessHistogram()
         self._rate_mark = (time.perf_counter(), 0)
         self.rate_hz = 0.0
 
@@ -120,11 +144,13 @@ class LiveLoop:
                 "references": list(REFERENCE_KINDS)}
 
     def status(self) -> dict[str, Any]:
-        """The state for a display: arm state and reason, the law, the loop's timing over the
-        last ``JITTER_WINDOW`` periods, link counters, gripper and disturbance switches."""
+        """The state for a display: arm state and reason, the law, the loop's timing (the rate
+        measured over the last 0.5 s, None in lock-step; jitter p99 over the last
+        ``JITTER_WINDOW`` periods and over the session), link counters, gripper and
+        disturbance switches, and the last period's values."""
         now = time.perf_counter()
         mark_t, mark_periods = self._rate_mark
-        if now - mark_t >= 0.5:
+        if now - mark_t >= 0.5 and self.realtime:
             self.rate_hz = (self.periods - mark_periods) / (now - mark_t)
             self._rate_mark = (now, self.periods)
         jitter = float(np.percentile(np.array(self._lateness), 99)) if self._lateness else 0.0
@@ -132,7 +158,9 @@ class LiveLoop:
                 "controller": self.controller_type, "observer": self.observer_type,
                 "reference": self.reference_kind if self.reference is None
                 else self.reference.name, "selected_reference": self.reference_kind,
-                "rate_hz": round(self.rate_hz, 1), "jitter_p99_us": round(jitter, 1),
+                "rate_hz": round(self.rate_hz, 1) if self.realtime else None,
+                "jitter_p99_us": round(jitter, 1),
+                "session_jitter_p99_us": self.histogram.percentile(99),
                 "periods": self.periods, "overruns": self.overruns, "skipped": self.skipped,
                 "counters": self.backend.counters(), "gripper_open": self.gripper_open,
                 "disturbance_on": self.disturbance_on, "t": self.sample.t,
@@ -149,7 +177,11 @@ class LiveLoop:
         return rows, events
 
     def _event(self, text: str) -> None:
-        self.events.append(f"{self.sample.t:8.3f} s  {text}")
+        line = f"{self.sample.t:8.3f} s  {text}"
+        self.events.append(line)
+        if self.journal is not None:
+            self.journal.write(f"{time.time():.6f} {line}\n")
+            self.journal.flush()
 
     # -- one period -----------------------------------------------------------------------------
     def step(self) -> None:
@@ -176,6 +208,7 @@ class LiveLoop:
             overruns = self.clock.overruns
             self._slot = self.clock.wait(self._slot)
             self._lateness.append(self.clock.lateness_us[-1])
+            self.histogram.add(self.clock.lateness_us[-1])
             self.overruns, self.skipped = self.clock.overruns, self.clock.skipped
             supervisor.period_timing(self.clock.overruns > overruns)
         interval = self.dt

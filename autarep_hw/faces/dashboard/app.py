@@ -15,7 +15,7 @@ from typing import Any, ClassVar, Protocol
 
 from rich.text import Text
 from textual.app import App, ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
 from textual.coordinate import Coordinate
 from textual.widgets import DataTable, Footer, Log, Static
@@ -58,7 +58,7 @@ class Dashboard(App[int]):
     PlotextPlot { width: 1fr; }
     #events { height: 5; border-top: solid $primary; }
     """
-    BINDINGS: ClassVar[list[Binding]] = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("s", "start_stop", "Start/stop"),
         Binding("e", "estop", "E-STOP"),
         Binding("r", "reset", "Reset"),
@@ -150,7 +150,9 @@ class Dashboard(App[int]):
         text.append(f" {state} ", STATE_STYLES.get(state, "bold"))
         if s.get("reason"):
             text.append(f" {s['reason']}: {s.get('message', '')}", "red")
-        text.append(f"\nloop {s.get('rate_hz', 0):.0f} Hz of {h['rate_hz']:g}  jitter p99 "
+        rate = s.get("rate_hz")
+        text.append(f"\nloop {'lock-step' if rate is None else f'{rate:.0f} Hz'} of "
+                    f"{h['rate_hz']:g} Hz  jitter p99 "
                     f"{s.get('jitter_p99_us', 0):.0f} µs  overruns {s.get('overruns', 0)} "
                     f"(skipped {s.get('skipped', 0)})")
         counters = s.get("counters") or {}

@@ -37,8 +37,9 @@ UI_TIMEOUT_S = 0.5
 class LoopSpec:
     """What the loop process opens: the experiment file (None: the built-in default) with the
     command line's overrides, the backend URL and its options, a calibration file, whether the
-    UI starts the arm at once (the simulated arm and an emulated board) and whether its
-    latched stops outlive the process (a real arm: autarep_hw/latch.py)."""
+    UI starts the arm at once (the simulated arm and an emulated board), whether its
+    latched stops outlive the process (a real arm: autarep_hw/latch.py), and the file the
+    events are journalled to (appended)."""
 
     backend_url: str = "sim"
     config_path: Path | None = None
@@ -50,6 +51,7 @@ class LoopSpec:
     persistent_latch: bool = False
     ui_timeout_s: float = UI_TIMEOUT_S
     realtime: bool = True
+    journal: Path | None = None
 
 
 def load_spec_config(spec: LoopSpec) -> Any:
@@ -78,8 +80,10 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
     except AutarepError as exc:
         conn.send(("error", str(exc), 2 if isinstance(exc, ConfigError) else 3))
         return
-    with backend:
-        live = LiveLoop(backend, config, realtime=spec.realtime)
+    with backend, contextlib.ExitStack() as stack:
+        journal = (stack.enter_context(spec.journal.open("a", encoding="utf-8"))
+                   if spec.journal else None)
+        live = LiveLoop(backend, config, realtime=spec.realtime, journal=journal)
         latched = latch.read_latch(spec.backend_url) if spec.persistent_latch else None
         if latched is not None:
             live.supervisor.latch(SafetyStop(latched["reason"], latched["message"]))
