@@ -59,6 +59,7 @@ RAMP_S = 4.0              # a ramp runs this long [s], then holds where it got t
 JOG_RAD = 0.05            # one jog of the selected joint's target [rad]
 JOG_S = 0.5               # the move of one jog [s]
 HOME_SPEED_RAD_S = 0.5    # the peak speed of the move home [rad/s]
+APPROACH_RAD = 0.01       # jog and home targets stay this far inside the soft limits [rad]
 IDLE_HZ = 50.0            # reading rate while disabled (no spinning)
 JITTER_WINDOW = 1000      # periods the live jitter figure is taken over
 HISTOGRAM_US = 20_000     # the session's lateness histogram: 1 µs bins up to this [µs]
@@ -154,7 +155,8 @@ class LiveLoop:
             self.rate_hz = (self.periods - mark_periods) / (now - mark_t)
             self._rate_mark = (now, self.periods)
         jitter = float(np.percentile(np.array(self._lateness), 99)) if self._lateness else 0.0
-        return {"state": self.state, "reason": self.reason, "message": self.message,
+        return {"state": self.state, "enabled": self.backend.enabled, "reason": self.reason,
+                "message": self.message,
                 "controller": self.controller_type, "observer": self.observer_type,
                 "reference": self.reference_kind if self.reference is None
                 else self.reference.name, "selected_reference": self.reference_kind,
@@ -372,7 +374,9 @@ class LiveLoop:
 
     # -- references -----------------------------------------------------------------------------
     def _soft_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        margin = self.config.safety.margin_rad
+        """Where jog and home targets may lie [rad]: APPROACH_RAD inside the soft limits, so
+        that the overshoot of a move never trips the joint-limit stop."""
+        margin = self.config.safety.margin_rad + APPROACH_RAD
         return self.robot.lower + margin, self.robot.upper - margin
 
     def _spec(self, kind: str) -> TrajectorySpec:

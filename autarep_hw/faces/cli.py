@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
     dash.add_argument("--calibration", type=Path, metavar="FILE",
                       help="calibration file: raw encoder angles → joint angles")
+    dash.add_argument("--journal", type=Path, metavar="FILE",
+                      help="append every event (starts, stops and their reasons, switches) to "
+                      "FILE as it happens")
     emulate_cli.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
     reset.add_argument("--backend", required=True, metavar="URL",
@@ -177,7 +180,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, load_spec_config
     url = args.backend
     spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
-                    observer=args.observer, calibration=args.calibration)
+                    observer=args.observer, calibration=args.calibration,
+                    journal=args.journal)
     load_spec_config(spec)                     # bad input: one line and exit 2, before any UI
     emulator = None
     if args.emulate:
