@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import heapq
 import math
 import time
 from collections import deque
@@ -33,7 +34,7 @@ from autarep_hw.config import ExperimentConfig
 from autarep_hw.controllers import KINDS as CONTROLLER_KINDS
 from autarep_hw.controllers import Controller
 from autarep_hw.errors import AutarepError, BackendError, BackendTimeoutError, LinkLostError
-from autarep_hw.loop import ControlLaw, PeriodClock, sample_interval, stop_arm
+from autarep_hw.loop import ControlLaw, PeriodClock, sample_interval, stop_action, stop_arm
 from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer
 from autarep_hw.safety import SafetyStop, Supervisor
@@ -154,7 +155,10 @@ class LiveLoop:
         if now - mark_t >= 0.5 and self.realtime:
             self.rate_hz = (self.periods - mark_periods) / (now - mark_t)
             self._rate_mark = (now, self.periods)
-        jitter = float(np.percentile(np.array(self._lateness), 99)) if self._lateness else 0.0
+        # the 1 % latest of the window, without NumPy's percentile (its first call alone takes
+        # 7 ms, seven periods; this takes ~30 µs between two periods)
+        late = heapq.nlargest(len(self._lateness) // 100 + 1, self._lateness)
+        jitter = late[-1] if late else 0.0
         return {"state": self.state, "enabled": self.backend.enabled, "reason": self.reason,
                 "message": self.message,
                 "controller": self.controller_type, "observer": self.observer_type,
@@ -162,13 +166,20 @@ class LiveLoop:
                 else self.reference.name, "selected_reference": self.reference_kind,
                 "rate_hz": round(self.rate_hz, 1) if self.realtime else None,
                 "jitter_p99_us": round(jitter, 1),
-                "session_jitter_p99_us": self.histogram.percentile(99),
                 "periods": self.periods, "overruns": self.overruns, "skipped": self.skipped,
                 "counters": self.backend.counters(), "gripper_open": self.gripper_open,
                 "disturbance_on": self.disturbance_on, "t": self.sample.t,
                 "q_d": self.q_d.tolist(), "q": self.sample.q.tolist(),
                 "tau": self.tau.tolist(), "d_hat": self.d_hat.tolist(),
                 "saturated": self.saturated.tolist()}
+
+    def timing(self) -> dict[str, float]:
+        """The whole session's real-time figures: periods run, overruns, skipped periods and
+        the start lateness p50/p99/max [µs] (from the histogram)."""
+        h = self.histogram
+        return {"periods": self.periods, "overruns": self.overruns, "skipped": self.skipped,
+                "jitter_p50_us": h.percentile(50), "jitter_p99_us": h.percentile(99),
+                "jitter_max_us": h.percentile(100)}
 
     def drain(self) -> tuple[list[list[float]], list[str]]:
         """The telemetry rows and events kept since the last drain. A row is
@@ -237,12 +248,15 @@ class LiveLoop:
         """A named stop: latch it, the safe stop of ``stop_arm`` (hold or yield, then disable;
         disable at once where that is the rule), then FAULT — or E-STOP for "estop"."""
         self.supervisor.latch(SafetyStop(reason, message))
-        action, _ = stop_arm(self.backend, self.law, self.supervisor.safety, reason,
-                             self.config.rate_hz, self.realtime)
+        self._event(f"stop: {reason} ({stop_action(reason)}): {message}")
+        action, travel = stop_arm(self.backend, self.law, self.supervisor.safety, reason,
+                                  self.config.rate_hz, self.realtime)
         self.law = self.reference = self.clock = None
         self.state = "E-STOP" if reason == "estop" else "FAULT"
         self.reason, self.message = reason, message
-        self._event(f"stop: {reason} ({action}): {message}")
+        moved = "" if travel is None else \
+            f", the joints moved at most {np.max(np.abs(travel)) * 1e3:.1f} mrad"
+        self._event(f"arm disabled after the {action}{moved}")
 
     def estop(self) -> None:
         """Outputs off now, latched until ``reset``."""

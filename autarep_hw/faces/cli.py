@@ -195,7 +195,9 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         link = LoopProcess(spec)
         try:
             hello = link.wait_hello()
-            code = Dashboard(link, hello, autostart=spec.autostart).run()
+            app = Dashboard(link, hello, autostart=spec.autostart)
+            app.run()
+            code = app.return_code
         finally:
             link.close()
     finally:

@@ -125,7 +125,8 @@ class Dashboard(App[int]):
         if self.quitting_since is not None and (
                 self.loop_ended or self.link.dead is not None
                 or time.monotonic() - self.quitting_since > QUIT_TIMEOUT_S):
-            self.exit(0 if self.loop_ended else 1)
+            code = 0 if self.loop_ended else 1
+            self.exit(code, return_code=code)
             return
         if self.link.dead is not None and not self.loop_ended:
             self.status = {**self.status, "state": "FAULT", "reason": "loop_died",

@@ -5,7 +5,8 @@ times a second went from jitter p99 22 µs to 7.3 ms.
 The loop process (``serve``) opens the backend, runs ``LiveLoop`` and talks to the UI over one
 ``multiprocessing`` pipe: the UI sends commands (tuples) and a heartbeat; the loop sends
 ``("hello", describe)`` once, then ``("telemetry", status, rows, events)`` at ``PUBLISH_HZ``,
-and ``("bye", status)`` when it ends, or ``("error", message, exit code)`` when it cannot start.
+and ``("bye", status, timing)`` when it ends, or ``("error", message, exit code)`` when it
+cannot start.
 It polls the pipe once per period, so a command takes effect at the next period boundary.
 
 If the UI dies, its end of the pipe closes and the loop sees it at once; if it stops answering
@@ -98,7 +99,7 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
             elif live.supervisor.latched is None:
                 latch.clear_latch(spec.backend_url)
     with contextlib.suppress(OSError):
-        conn.send(("bye", live.status()))
+        conn.send(("bye", live.status(), live.timing()))
 
 
 def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:

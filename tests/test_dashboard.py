@@ -1,0 +1,306 @@
+"""The dashboard driven as a user would (Textual's ``App.run_test`` and ``Pilot``) against the
+real loop process on the simulated arm and over the serial emulator; the loop process's own
+stops when the UI dies or hangs; an SVG snapshot of the main screen."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from textual.pilot import Pilot
+
+from autarep_hw.backend import open_backend
+from autarep_hw.config import default_config
+from autarep_hw.faces.dashboard.app import Dashboard, position_bar
+from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
+from autarep_hw.session import LiveLoop
+from sim_backend import emulate_cli
+
+TIMEOUT_S = 20.0      # generous: the loop process is spawned and the machine may be loaded
+
+
+async def until(pilot: Pilot[Any], condition: Callable[[], bool], what: str) -> None:
+    deadline = time.monotonic() + TIMEOUT_S
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await pilot.pause(0.05)
+
+
+def state(app: Dashboard) -> str:
+    return str(app.status.get("state"))
+
+
+def test_every_key_drives_the_loop_process() -> None:
+    """Each key's effect is asserted on what the loop process reports (its state, law,
+    reference, gripper, disturbance), not on the screen."""
+    link = LoopProcess(LoopSpec())
+    hello = link.wait_hello()
+    app = Dashboard(link, hello)
+
+    async def drive() -> None:
+        async with app.run_test(size=(140, 45)) as pilot:
+            await until(pilot, lambda: state(app) == "RUNNING" and app.status["periods"] > 300,
+                        "RUNNING")
+            for key, field, expected in [("c", "controller", "pbc"),
+                                         ("o", "observer", "none"),
+                                         ("t", "selected_reference", "sine"),
+                                         ("g", "gripper_open", True),
+                                         ("d", "disturbance_on", False)]:
+                await pilot.press(key)
+                await until(pilot, lambda f=field, e=expected: app.status[f] == e,
+                            f"{key} → {field} {expected}")
+            assert app.status["reference"] == "sine"          # re-planned while running
+            await pilot.press("j", "j")
+            assert app.selected == 2
+            await pilot.press("k")
+            assert app.selected == 1
+            await pilot.press("down")                          # the table's own cursor
+            assert app.selected == 2
+            await pilot.press("plus")
+            await until(pilot, lambda: app.status["reference"] == "jog", "jog")
+            await pilot.press("minus")
+            await pilot.press("h")
+            await until(pilot, lambda: app.status["reference"] == "home", "home")
+            await pilot.press("s")
+            await until(pilot, lambda: state(app) == "HOLD", "HOLD")
+            await pilot.press("s")
+            await until(pilot, lambda: state(app) == "RUNNING", "RUNNING again")
+            await pilot.press("e")
+            await until(pilot, lambda: state(app) == "E-STOP", "E-STOP")
+            assert not app.status["enabled"] and app.status["reason"] == "estop"
+            assert "E-STOP" in str(app.header_text())
+            await pilot.press("s")                             # latched: refused
+            await pilot.pause(0.3)
+            assert state(app) == "E-STOP"
+            await pilot.press("r")
+            await until(pilot, lambda: state(app) == "DISABLED", "reset")
+            await pilot.press("s")
+            await until(pilot, lambda: state(app) == "RUNNING", "restart")
+            await pilot.press("q")
+            await until(pilot, lambda: app.loop_ended, "the loop's safe stop")
+        assert app.return_code == 0
+        assert app.status["state"] == "DISABLED" and not app.status["enabled"]
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+    assert link.process.exitcode == 0
+
+
+def test_a_dead_loop_process_shows_fault_and_the_screen_keeps_working() -> None:
+    link = LoopProcess(LoopSpec())
+    app = Dashboard(link, link.wait_hello())
+
+    async def drive() -> None:
+        async with app.run_test(size=(80, 24)) as pilot:
+            await until(pilot, lambda: state(app) == "RUNNING", "RUNNING")
+            os.kill(link.process.pid, signal.SIGKILL)
+            await until(pilot, lambda: state(app) == "FAULT", "FAULT")
+            assert app.status["reason"] == "loop_died"
+            assert "died" in str(app.header_text())
+            await pilot.press("j")                             # still answers
+            assert app.selected == 1
+            await pilot.press("q")
+            await pilot.pause(0.2)
+        assert app.return_code == 1              # the safe stop could not be confirmed
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+
+
+def journal_stop(path: Path) -> tuple[float, str]:
+    """The wall time [s] and text of the journal's stop event."""
+    for line in path.read_text().splitlines():
+        stamp, _, text = line.partition(" ")
+        if "stop:" in text:
+            return float(stamp), text
+    raise AssertionError(f"no stop in {path}: {path.read_text()!r}")
+
+
+def test_the_loop_stops_the_arm_when_the_ui_is_killed(tmp_path: Path) -> None:
+    """A UI process killed with SIGKILL: its pipe closes, the loop process makes the safe stop
+    ui_lost (a hold, then disable) and ends. The time from the kill to the stop's start is
+    measured and printed; asserted only loosely (a loaded machine)."""
+    journal = tmp_path / "events.log"
+    ui = textwrap.dedent(f"""
+        import sys, time
+        from pathlib import Path
+        from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
+        link = LoopProcess(LoopSpec(journal=Path({str(journal)!r})))
+        link.wait_hello()
+        link.send("start_stop")
+        while True:
+            for m in link.receive():
+                if m[0] == "telemetry" and m[1]["state"] == "RUNNING" and m[1]["periods"] > 200:
+                    print(link.process.pid, flush=True)
+            link.send("heartbeat")
+            time.sleep(0.05)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", ui], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        loop_pid = int(proc.stdout.readline())
+        killed_at = time.time()
+        proc.kill()
+        proc.wait(10)
+        deadline = time.monotonic() + TIMEOUT_S
+        while _alive(loop_pid) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not _alive(loop_pid), "the loop process outlived its UI"
+    finally:
+        proc.kill()
+    stopped_at, text = journal_stop(journal)
+    print(f"UI killed → safe stop started after {(stopped_at - killed_at) * 1e3:.1f} ms")
+    assert "ui_lost (hold)" in text and "pipe closed" in text
+    assert stopped_at - killed_at < 1.0
+    assert "quit: arm disabled" in journal.read_text()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by its dead parent's reaper) counts as gone
+    status = Path(f"/proc/{pid}/stat")
+    return status.exists() and status.read_text().split()[2] != "Z"
+
+
+def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Path) -> None:
+    journal = tmp_path / "events.log"
+    link = LoopProcess(LoopSpec(journal=journal, ui_timeout_s=0.3))
+    try:
+        link.wait_hello()
+        link.send("start_stop")
+        running = False
+        deadline = time.monotonic() + TIMEOUT_S
+        while not running and time.monotonic() < deadline:
+            running = any(m[0] == "telemetry" and m[1]["state"] == "RUNNING"
+                          for m in link.receive())
+            link.send("heartbeat")
+            silent_from = time.time()                  # the last word to the loop
+            time.sleep(0.05)
+        assert running
+        link.process.join(TIMEOUT_S)                 # no more heartbeats
+        assert link.process.exitcode == 0
+    finally:
+        link.close()
+    stopped_at, text = journal_stop(journal)
+    print(f"UI silent → safe stop after {(stopped_at - silent_from) * 1e3:.0f} ms "
+          "(ui_timeout_s 0.3)")
+    assert "ui_lost (hold): no word from the dashboard" in text
+    assert 0.3 <= stopped_at - silent_from < 3.0
+
+
+# riding out this shared machine's stalls (the real-time bounds have their own tests in
+# test_hil.py): long stalls allowed, no overrun bounds, collision detection off (a stall's
+# d̂ spike is not a collision), a 500 ms board watchdog and reply timeout
+TOLERANT = """
+[safety]
+max_stall_s = 0.5
+max_consecutive_overruns = 1000000
+max_overrun_share = 1.0
+collision_threshold_nm = false
+"""
+
+
+def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
+    """The real-time emulated board on a pty: the dashboard runs, shows the link counters,
+    refuses the disturbance switch (a board injects none) and quits with a safe stop."""
+    config = tmp_path / "tolerant.toml"
+    config.write_text(TOLERANT)
+    emulator, port = emulate_cli.start_on_pty(config)
+    try:
+        link = LoopProcess(LoopSpec(backend_url=f"serial:{port}", config_path=config,
+                                    backend_options=(("watchdog_ms", 500),
+                                                     ("reply_timeout_s", 0.2))))
+        app = Dashboard(link, link.wait_hello())
+
+        async def drive() -> None:
+            async with app.run_test(size=(140, 45)) as pilot:
+                await until(pilot, lambda: state(app) == "RUNNING"
+                            and app.status["periods"] > 500, "RUNNING over the pty")
+                assert app.hello["backend"] == f"serial:{port}"
+                assert app.status["counters"]["frames_sent"] > 500
+                assert "frames_sent" in str(app.header_text())
+                await pilot.press("d")                 # a board injects no disturbance
+                await until(pilot, lambda: any("injects none" in line
+                                               for line in app.query_one("#events").lines),
+                            "the refusal")
+                assert app.status["disturbance_on"] and state(app) == "RUNNING"
+                await pilot.press("q")
+                await until(pilot, lambda: app.loop_ended, "the safe stop")
+            assert app.return_code == 0 and not app.status["enabled"]
+
+        try:
+            asyncio.run(drive())
+        finally:
+            link.close()
+    finally:
+        emulator.kill()
+        emulator.wait()
+
+
+def test_position_bar() -> None:
+    assert position_bar(0.0, -1.0, 1.0, 5) == "├──●──┤"
+    assert position_bar(-1.0, -1.0, 1.0, 5) == "├●────┤"
+    assert position_bar(2.0, -1.0, 1.0, 5).endswith("▶")
+
+
+class RecordedLink:
+    """The messages of a deterministic lock-step run of the live loop, replayed once: the
+    screen of a known state, for the snapshot."""
+
+    def __init__(self, messages: list[tuple[Any, ...]]) -> None:
+        self.messages, self.dead = messages, None
+
+    def send(self, *command: Any) -> None:
+        pass
+
+    def receive(self) -> list[tuple[Any, ...]]:
+        messages, self.messages = self.messages, []
+        return messages
+
+
+def recorded_run() -> tuple[dict[str, Any], RecordedLink]:
+    config = default_config()
+    live = LiveLoop(open_backend("sim", **config.sim_options()), config, realtime=False)
+    live.apply("start_stop")
+    messages: list[tuple[Any, ...]] = []
+    for k in range(3000):
+        live.step()
+        if k == 1500:
+            live.apply("controller", "pbc")
+        if k % 50 == 49:
+            rows, events = live.drain()
+            messages.append(("telemetry", live.status(), rows, events))
+    return live.describe(), RecordedLink(messages)
+
+
+def test_main_screen_snapshot(snap_compare: Any) -> None:
+    hello, link = recorded_run()
+    app = Dashboard(link, hello, autostart=False)
+    assert snap_compare(app, terminal_size=(140, 45))
+
+
+@pytest.mark.parametrize("args", [["--config", "missing.toml"],
+                                  ["--emulate"],
+                                  ["--backend", "serial:/dev/nonexistent-autarep"]])
+def test_bad_input_is_one_line_and_exit_2(args: list[str]) -> None:
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", *args],
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.startswith("autarep: error: ") and out.stderr.count("\n") == 1, out.stderr
