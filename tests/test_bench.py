@@ -14,7 +14,8 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     result = json.loads(out.read_text())
     for key in ("control_step_us", "pinocchio_floor_us", "peer_step_us", "cli",
                 "plant_period_us",
-                "loop_jitter_p99_us", "hil_round_trip_p99_us", "hil_max_rate_hz", "machine"):
+                "loop_jitter_p99_us", "hil_round_trip_p99_us", "hil_max_rate_hz", "machine",
+                "headless_loop_jitter_p99_us", "dashboard_loop_jitter_p99_us"):
         assert key in result
     assert len(result["control_step_us"]) == 16 and "smc+momentum" in result["control_step_us"]
     assert all(v > 0 for v in result["control_step_us"].values())
@@ -23,6 +24,8 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 60
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
+    for run in ("headless", "dashboard"):          # both ran the arm for their 3 s
+        assert result["dashboard_loop"][run]["periods"] > 1000
 
 
 def test_ratios_from_known_timings() -> None:

@@ -306,6 +306,60 @@ def loop_jitter(duration_s: float) -> dict[str, float]:
             "cycles": summary["cycles"]}
 
 
+def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
+    """The dashboard's live loop at 1 kHz in its own process on the simulated arm, running
+    the default experiment for ``duration_s`` of wall time, read at 10 Hz either by a bare
+    client (receive, heartbeat, sleep: headless) or by the dashboard itself drawing every
+    poll (``App.run_test`` at 140×45: Textual's headless driver lays out and renders each
+    frame, it only writes no bytes to a terminal). The loop process's own figures over the
+    whole session."""
+    import asyncio
+
+    from autarep_hw.faces.dashboard.app import Dashboard
+    from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
+    link = LoopProcess(LoopSpec())
+    try:
+        hello = link.wait_hello()
+        if with_dashboard:
+            app = Dashboard(link, hello)
+
+            async def draw() -> None:
+                async with app.run_test(size=(140, 45)) as pilot:
+                    await pilot.pause(duration_s)
+            asyncio.run(draw())
+        else:
+            link.send("start_stop")
+            end = time.monotonic() + duration_s
+            while time.monotonic() < end:
+                link.receive()
+                link.send("heartbeat")
+                time.sleep(0.1)
+        link.send("quit")
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            for message in link.receive():
+                if message[0] == "bye":
+                    timing: dict[str, Any] = message[2]
+                    periods = max(timing["periods"], 1)
+                    timing["overruns_per_1000"] = round(1000 * timing["overruns"] / periods, 3)
+                    return timing
+            time.sleep(0.02)
+        raise RuntimeError("the loop process did not report its timing")
+    finally:
+        link.close()
+
+
+def dashboard_loop_timing(duration_s: float) -> dict[str, Any]:
+    """Headless against dashboard drawing, one after the other in the same bench run; the
+    target: p99 within 1.5× + 50 µs of headless, overruns at most headless + 1 per 1000
+    periods."""
+    headless = live_loop_timing(duration_s, with_dashboard=False)
+    dashboard = live_loop_timing(duration_s, with_dashboard=True)
+    met = (dashboard["jitter_p99_us"] <= 1.5 * headless["jitter_p99_us"] + 50
+           and dashboard["overruns_per_1000"] <= headless["overruns_per_1000"] + 1)
+    return {"headless": headless, "dashboard": dashboard, "met": met}
+
+
 def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
     """Round trip Command → State over a pty to the real-time emulator, and the highest loop
     rate with < 1 % overruns (a fresh emulator per rate, each from the same start)."""
@@ -439,6 +493,10 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
+    live = dashboard_loop_timing(3.0 if quick else 10.0)
+    result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
+    result["dashboard_loop_jitter_p99_us"] = live["dashboard"]["jitter_p99_us"]
+    result["dashboard_loop"] = live
     result["held_torque_travel"] = held_torque_travel()
     result["stop_travel"] = stop_travel()
     result["machine"] = machine()
@@ -483,6 +541,13 @@ def report(result: dict[str, Any]) -> str:
     lines += [f"  {name:<20} {r['simulated_pct']:.3f} → {r['hil_pct']:.3f}  "
               f"({'met' if r['met'] else 'NOT met'}; {r['skipped_periods']} periods skipped)"
               for name, r in result["realtime_tracking"].items()]
+    live = result["dashboard_loop"]
+    lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods "
+              "(target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
+    lines += [f"  {name:<9} {live[name]['jitter_p99_us']:.0f} µs / "
+              f"{live[name]['overruns_per_1000']:.2f} in {live[name]['periods']} periods"
+              for name in ("headless", "dashboard")]
+    lines += [f"  {'met' if live['met'] else 'NOT met'}"]
     return "\n".join(lines)
 
 
