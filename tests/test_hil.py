@@ -241,11 +241,14 @@ def test_missing_port_is_exit_2() -> None:
 
 
 def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
+    """The one-command demo; a 200 ms watchdog, because under the full suite this machine once
+    stalled the host past the default 30 ms and the board rightly tripped (the watchdog has
+    its own tests)."""
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                          "serial",
-                          "--emulate", "--duration", "1.5", "--controller", "pbc", "--out",
-                          str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
+                          "serial", "--emulate", "--watchdog-ms", "200", "--duration", "1.5",
+                          "--controller", "pbc", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["backend"].startswith("serial:/dev/pts/")
     assert summary["stop_reason"] == "completed"

@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from autarep_hw import metrics, reproduce
+from autarep_hw import metrics
 from autarep_hw.config import default_config
+from autarep_hw.faces import reproduce
 from autarep_hw.faces.jobs import Job, JobResult
 from sim_backend.disturbance import Disturbance
 
