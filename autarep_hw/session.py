@@ -189,7 +189,8 @@ class LiveLoop:
         self.events.clear()
         return rows, events
 
-    def _event(self, text: str) -> None:
+    def event(self, text: str) -> None:
+        """Record an event (and journal it) for the next drain."""
         line = f"{self.sample.t:8.3f} s  {text}"
         self.events.append(line)
         if self.journal is not None:
@@ -248,7 +249,7 @@ class LiveLoop:
         """A named stop: latch it, the safe stop of ``stop_arm`` (hold or yield, then disable;
         disable at once where that is the rule), then FAULT — or E-STOP for "estop"."""
         self.supervisor.latch(SafetyStop(reason, message))
-        self._event(f"stop: {reason} ({stop_action(reason)}): {message}")
+        self.event(f"stop: {reason} ({stop_action(reason)}): {message}")
         action, travel = stop_arm(self.backend, self.law, self.supervisor.safety, reason,
                                   self.config.rate_hz, self.realtime)
         self.law = self.reference = self.clock = None
@@ -256,7 +257,7 @@ class LiveLoop:
         self.reason, self.message = reason, message
         moved = "" if travel is None else \
             f", the joints moved at most {np.max(np.abs(travel)) * 1e3:.1f} mrad"
-        self._event(f"arm disabled after the {action}{moved}")
+        self.event(f"arm disabled after the {action}{moved}")
 
     def estop(self) -> None:
         """Outputs off now, latched until ``reset``."""
@@ -273,7 +274,7 @@ class LiveLoop:
         self.law = self.reference = self.clock = None
         if self.state in ("RUNNING", "HOLD"):
             self.state = "DISABLED"
-        self._event("quit: arm disabled")
+        self.event("quit: arm disabled")
         self.finished = True
 
     # -- commands -------------------------------------------------------------------------------
@@ -285,21 +286,21 @@ class LiveLoop:
         try:
             getattr(self, f"_cmd_{command}")(*args)
         except SafetyStop as stop:
-            self._event(f"refused: {stop}")
+            self.event(f"refused: {stop}")
         except AutarepError as exc:
-            self._event(f"refused: {exc}")
+            self.event(f"refused: {exc}")
 
     def _cmd_start_stop(self) -> None:
         if self.state in ("E-STOP", "FAULT"):
-            self._event(f"{self.state}: reset first (r)")
+            self.event(f"{self.state}: reset first (r)")
         elif self.state == "RUNNING":
             self._replan("hold", "hold")
             self.state = "HOLD"
-            self._event("hold the measured pose")
+            self.event("hold the measured pose")
         elif self.state == "HOLD":
             self._replan(self.reference_kind, self.reference_kind)
             self.state = "RUNNING"
-            self._event(f"run {self.reference_kind}")
+            self.event(f"run {self.reference_kind}")
         else:
             self._enable()
 
@@ -318,7 +319,7 @@ class LiveLoop:
         self._slot, self._new_sample = 0, False
         self.state = "RUNNING"
         self.reason = self.message = ""
-        self._event(f"start: {self.controller_type} + {self.observer_type}, "
+        self.event(f"start: {self.controller_type} + {self.observer_type}, "
                     f"{self.reference_kind}")
 
     def _cmd_estop(self) -> None:
@@ -329,59 +330,59 @@ class LiveLoop:
         if self.state in ("E-STOP", "FAULT"):
             self.state = "DISABLED"
         self.reason = self.message = ""
-        self._event("reset: " + (f"cleared {latched.reason}" if latched else "nothing latched"))
+        self.event("reset: " + (f"cleared {latched.reason}" if latched else "nothing latched"))
 
     def _cmd_controller(self, kind: str | None = None) -> None:
         self.controller_type = kind or _next(CONTROLLER_KINDS, self.controller_type)
         if self.law is not None:
             self.law.switch(controller=self._controller())
-        self._event(f"controller → {self.controller_type}")
+        self.event(f"controller → {self.controller_type}")
 
     def _cmd_observer(self, kind: str | None = None) -> None:
         self.observer_type = kind or _next(OBSERVER_KINDS, self.observer_type)
         if self.law is not None:
             self.law.switch(observer=self._observer())
-        self._event(f"observer → {self.observer_type}")
+        self.event(f"observer → {self.observer_type}")
 
     def _cmd_reference(self, kind: str | None = None) -> None:
         kind = kind or _next(REFERENCE_KINDS, self.reference_kind)
         if self.state == "RUNNING":
             self._replan(kind, kind)
         self.reference_kind = kind
-        self._event(f"reference → {kind}")
+        self.event(f"reference → {kind}")
 
     def _cmd_jog(self, joint: int, sign: int) -> None:
         if self.law is None or self.reference is None:
-            self._event("jog: start the arm first (s)")
+            self.event("jog: start the arm first (s)")
             return
         target = self.reference(self.sample.t)[0].copy()
         low, high = self._soft_limits()
         target[joint] = min(max(target[joint] + math.copysign(JOG_RAD, sign), low[joint]),
                             high[joint])
         self._move_to(target, JOG_S, "jog")
-        self._event(f"jog {self.backend.joint_names[joint]} → {target[joint]:+.3f} rad")
+        self.event(f"jog {self.backend.joint_names[joint]} → {target[joint]:+.3f} rad")
 
     def _cmd_home(self) -> None:
         if self.law is None:
-            self._event("home: start the arm first (s)")
+            self.event("home: start the arm first (s)")
             return
         low, high = self._soft_limits()
         home = np.minimum(np.maximum(np.zeros_like(low), low), high)
         distance = float(np.max(np.abs(home - self.sample.q)))
         self._move_to(home, max(1.0, 1.875 * distance / HOME_SPEED_RAD_S), "home")
-        self._event("home")
+        self.event("home")
 
     def _cmd_gripper(self) -> None:
         self.backend.set_gripper(0.0 if self.gripper_open else 1.0)
         self.gripper_open = not self.gripper_open
-        self._event("gripper " + ("open" if self.gripper_open else "closed"))
+        self.event("gripper " + ("open" if self.gripper_open else "closed"))
 
     def _cmd_disturbance(self) -> None:
         if not self.backend.set_disturbance_injection(not self.disturbance_on):
-            self._event("disturbance: this backend injects none (a real arm's are real)")
+            self.event("disturbance: this backend injects none (a real arm's are real)")
             return
         self.disturbance_on = not self.disturbance_on
-        self._event("injected disturbance " + ("on" if self.disturbance_on else "off"))
+        self.event("injected disturbance " + ("on" if self.disturbance_on else "off"))
 
     def _cmd_quit(self) -> None:
         self.quit()

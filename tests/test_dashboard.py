@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 from textual.pilot import Pilot
+from textual.widgets import Log
 
 from autarep_hw.backend import open_backend
 from autarep_hw.config import default_config
@@ -78,6 +79,11 @@ def test_every_key_drives_the_loop_process() -> None:
             await pilot.press("e")
             await until(pilot, lambda: state(app) == "E-STOP", "E-STOP")
             assert not app.status["enabled"] and app.status["reason"] == "estop"
+            await until(pilot, lambda: any("before the next period" in line
+                                           for line in app.query_one("#events", Log).lines),
+                        "the E-stop's timing")
+            print(next(line for line in app.query_one("#events", Log).lines
+                       if "E-stop: outputs off" in line))
             assert "E-STOP" in str(app.header_text())
             await pilot.press("s")                             # latched: refused
             await pilot.pause(0.3)
@@ -238,7 +244,8 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
                 assert "frames_sent" in str(app.header_text())
                 await pilot.press("d")                 # a board injects no disturbance
                 await until(pilot, lambda: any("injects none" in line
-                                               for line in app.query_one("#events").lines),
+                                               for line in app.query_one("#events",
+                                                                         Log).lines),
                             "the refusal")
                 assert app.status["disturbance_on"] and state(app) == "RUNNING"
                 await pilot.press("q")

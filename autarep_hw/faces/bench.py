@@ -311,13 +311,17 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
     the default experiment for ``duration_s`` of wall time, read at 10 Hz either by a bare
     client (receive, heartbeat, sleep: headless) or by the dashboard itself drawing every
     poll (``App.run_test`` at 140×45: Textual's headless driver lays out and renders each
-    frame, it only writes no bytes to a terminal). The loop process's own figures over the
-    whole session."""
+    frame, it only writes no bytes to a terminal). The loop on a core of its own and this
+    process on the others, as ``autarep dashboard`` runs them. The loop process's own figures
+    over the whole session."""
     import asyncio
 
     from autarep_hw.faces.dashboard.app import Dashboard
-    from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
-    link = LoopProcess(LoopSpec())
+    from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, dedicated_cpus
+    cpus, own = dedicated_cpus(), os.sched_getaffinity(0)
+    if cpus is not None:                 # as `autarep dashboard` does
+        os.sched_setaffinity(0, cpus[1])
+    link = LoopProcess(LoopSpec(), cpu=cpus[0] if cpus is not None else None)
     try:
         hello = link.wait_hello()
         if with_dashboard:
@@ -347,6 +351,7 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
         raise RuntimeError("the loop process did not report its timing")
     finally:
         link.close()
+        os.sched_setaffinity(0, own)
 
 
 def dashboard_loop_timing(duration_s: float) -> dict[str, Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from dataclasses import replace
@@ -177,7 +178,12 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     """The dashboard on a backend; the loop runs in its own process. The simulated arm and an
     emulated board start running at once; a real arm waits for `s`."""
     from autarep_hw.faces.dashboard.app import Dashboard
-    from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, load_spec_config
+    from autarep_hw.faces.dashboard.loop_process import (
+        LoopProcess,
+        LoopSpec,
+        dedicated_cpus,
+        load_spec_config,
+    )
     url = args.backend
     spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
                     observer=args.observer, calibration=args.calibration,
@@ -191,8 +197,11 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         url = f"serial:{port}"
     spec = replace(spec, backend_url=url, autostart=url == "sim" or emulator is not None,
                    persistent_latch=url != "sim" and emulator is None)
+    cpus = dedicated_cpus()
+    if cpus is not None:          # the loop gets a core of its own; this process, the others
+        os.sched_setaffinity(0, cpus[1])
     try:
-        link = LoopProcess(spec)
+        link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
         try:
             hello = link.wait_hello()
             app = Dashboard(link, hello, autostart=spec.autostart)

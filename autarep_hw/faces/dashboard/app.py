@@ -2,8 +2,9 @@
 
 The UI never runs the loop: it talks to the loop process (``loop_process``) through a
 ``link`` — ``LoopProcess`` in use, any object with ``send``, ``receive`` and ``dead`` in tests
-— reading what the loop published at ``POLL_HZ`` and sending the keys' commands and a
-heartbeat. What it shows is what the loop process reported, never a guess of its own.
+— reading what the loop published at ``POLL_HZ`` (header, table, events; the plots at
+``PLOT_HZ``) and sending the keys' commands and a heartbeat. What it shows is what the loop
+process reported, never a guess of its own.
 """
 
 from __future__ import annotations
@@ -22,7 +23,10 @@ from textual.widgets import DataTable, Footer, Log, Static
 from textual_plotext import PlotextPlot
 
 POLL_HZ = 10.0
+PLOT_HZ = 4.0                 # the plots redraw less often: one costs ~35 ms at 140×45
 HISTORY_S = 5.0               # the plots' time window [s]
+PLOT_EVERY = 4                # plot every 4th telemetry row (25 Hz): plotext's cost grows
+                              # with the points, and a plot is ~60 characters wide
 QUIT_TIMEOUT_S = 5.0          # how long `q` waits for the loop's safe stop
 STATE_STYLES = {"RUNNING": "bold green", "HOLD": "bold yellow", "DISABLED": "bold",
                 "E-STOP": "bold white on red", "FAULT": "bold white on red"}
@@ -106,6 +110,7 @@ class Dashboard(App[int]):
         for name in self.joints:
             table.add_row(name, "", "", "", "", "", "", "", key=name)
         self.set_interval(1.0 / self.poll_hz, self.poll_loop)
+        self.set_interval(1.0 / PLOT_HZ, self._update_plots)
         if self.autostart:
             self.link.send("start_stop")
         self.poll_loop()
@@ -136,10 +141,10 @@ class Dashboard(App[int]):
         self.redraw()
 
     def redraw(self) -> None:
+        """Header and table (the plots have their own, slower timer)."""
         self.query_one("#header", Static).update(self.header_text())
         if "q" in self.status:
             self._update_table()
-        self._update_plots()
 
     def header_text(self) -> Text:
         s, h = self.status, self.hello
@@ -178,7 +183,7 @@ class Dashboard(App[int]):
                 table.update_cell_at(Coordinate(j, column), value)
 
     def _update_plots(self) -> None:
-        rows = list(self.history)
+        rows = list(self.history)[::PLOT_EVERY]
         j, n = self.selected, self.n
         t = [r[0] for r in rows]
         name = self.joints[j]
@@ -221,10 +226,12 @@ class Dashboard(App[int]):
         self.selected = (self.selected + step) % self.n
         self.query_one("#joints", DataTable).move_cursor(row=self.selected)
         self.redraw()
+        self._update_plots()
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         self.selected = event.cursor_row
         self.redraw()
+        self._update_plots()
 
     def action_jog(self, sign: int) -> None:
         self.link.send("jog", self.selected, sign)

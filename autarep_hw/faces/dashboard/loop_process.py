@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -114,7 +115,9 @@ def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
                 while conn.poll():
                     message = conn.recv()
                     heard = now
-                    if message[0] != "heartbeat":
+                    if message[0] == "estop":
+                        _estop(live)
+                    elif message[0] != "heartbeat":
                         live.apply(*message)
                 if live.enabled and now - heard > spec.ui_timeout_s:
                     _lose_ui(live, f"no word from the dashboard for {now - heard:.2f} s "
@@ -129,22 +132,47 @@ def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
                 return
 
 
+def _estop(live: Any) -> None:
+    """The E-stop, timed from the command's arrival to the outputs off, as an event."""
+    arrived = time.perf_counter()
+    periods = live.periods
+    live.apply("estop")
+    off_us = (time.perf_counter() - arrived) * 1e6
+    if not live.enabled and live.periods == periods:
+        live.event(f"E-stop: outputs off {off_us:.0f} µs after the command arrived, before "
+                   "the next period")
+
+
 def _lose_ui(live: Any, message: str) -> None:
     if live.enabled:
         live.fail("ui_lost", message)
     live.quit()
 
 
-class LoopProcess:
-    """The UI's side: starts ``serve`` in a spawned process, sends commands, receives
-    messages, and tells when the loop process has died."""
+def dedicated_cpus() -> tuple[int, set[int]] | None:
+    """With two CPUs or more: the one the loop process gets to itself (the last) and the
+    others, for the UI; None on one CPU. Measured here (2 cores), the UI drawing beside the
+    1 kHz loop without this raised the loop's jitter p99 from 1 µs to 45–64 µs in some runs:
+    the scheduler put the UI, or what it displaced, on the loop's core."""
+    cpus = os.sched_getaffinity(0)
+    if len(cpus) < 2:
+        return None
+    loop_cpu = max(cpus)
+    return loop_cpu, cpus - {loop_cpu}
 
-    def __init__(self, spec: LoopSpec) -> None:
+
+class LoopProcess:
+    """The UI's side: starts ``serve`` in a spawned process (pinned to ``cpu`` when given),
+    sends commands, receives messages, and tells when the loop process has died."""
+
+    def __init__(self, spec: LoopSpec, cpu: int | None = None) -> None:
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
         self.process = context.Process(target=serve, args=(child_conn, spec), daemon=True,
                                        name="autarep-loop")
         self.process.start()
+        if cpu is not None and self.process.pid is not None:
+            os.sched_setaffinity(self.process.pid, {cpu})
         child_conn.close()           # so that the loop's death is an EOF here
         self.dead: str | None = None
 
