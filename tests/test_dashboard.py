@@ -5,10 +5,15 @@ stops when the UI dies or hangs; an SVG snapshot of the main screen."""
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import os
+import re
+import select
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import textwrap
 import time
 from collections.abc import Callable
@@ -311,3 +316,69 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str]) -> None:
                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     assert out.returncode == 2, out.stderr
     assert out.stderr.startswith("autarep: error: ") and out.stderr.count("\n") == 1, out.stderr
+
+
+ANSI = re.compile(r"\x1b(\[[0-9;?<>=]*[ -/]*[@-~]|\][^\x07\x1b]*(\x07|\x1b\\)|[()][0-9A-B]|[=>78])")
+
+
+class Terminal:
+    """A pseudo-terminal of ``columns``×``rows`` with a process on it; ``text`` is everything
+    it printed with the escape sequences taken out."""
+
+    def __init__(self, args: list[str], columns: int, rows: int) -> None:
+        self.master, slave = os.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
+        self.process = subprocess.Popen(args, stdin=slave, stdout=slave, stderr=slave,
+                                        env={**os.environ, "TERM": "xterm-256color"},
+                                        start_new_session=True)
+        os.close(slave)
+        self.raw = b""
+
+    @property
+    def text(self) -> str:
+        return ANSI.sub("", self.raw.decode("utf-8", "replace"))
+
+    def read_until(self, condition: Callable[[str], bool], what: str) -> float:
+        """Read until ``condition(text)``; returns the seconds it took."""
+        start = time.monotonic()
+        while not condition(self.text):
+            if time.monotonic() - start > TIMEOUT_S:
+                raise AssertionError(f"timed out waiting for {what}; the screen said "
+                                     f"{self.text[-600:]!r}")
+            ready, _, _ = select.select([self.master], [], [], 0.1)
+            if ready:
+                try:
+                    self.raw += os.read(self.master, 65536)
+                except OSError:             # the process ended and closed the terminal
+                    break
+        return time.monotonic() - start
+
+    def type(self, keys: bytes) -> None:
+        os.write(self.master, keys)
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+        self.process.wait(10)
+        os.close(self.master)
+
+
+def test_autarep_dashboard_on_a_real_terminal() -> None:
+    """What a newcomer meets: `autarep dashboard` on a 140×45 terminal shows the joints and the
+    controller, its numbers change, `e` shows E-STOP, and `q` exits 0 (times printed)."""
+    terminal = Terminal([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard"], 140, 45)
+    try:
+        shown = terminal.read_until(lambda s: "wrist_roll" in s and "SMC" in s
+                                    and "RUNNING" in s, "the joints, SMC and RUNNING")
+        times = re.compile(r"t (\d+\.\d\d) s")
+        changing = terminal.read_until(lambda s: len(set(times.findall(s))) >= 3,
+                                       "the run's time changing")
+        terminal.type(b"e")
+        estop = terminal.read_until(lambda s: "E-STOP" in s and "estop:" in s, "E-STOP")
+        terminal.type(b"q")
+        terminal.read_until(lambda s: terminal.process.poll() is not None, "the exit")
+        assert terminal.process.wait(10) == 0
+        print(f"on screen after {shown:.1f} s, numbers changing {changing:.1f} s later, "
+              f"E-STOP {estop:.2f} s after the key")
+    finally:
+        terminal.close()

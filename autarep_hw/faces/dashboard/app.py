@@ -30,7 +30,10 @@ PLOT_EVERY = 4                # plot every 4th telemetry row (25 Hz): plotext's 
 QUIT_TIMEOUT_S = 5.0          # how long `q` waits for the loop's safe stop
 STATE_STYLES = {"RUNNING": "bold green", "HOLD": "bold yellow", "DISABLED": "bold",
                 "E-STOP": "bold white on red", "FAULT": "bold white on red"}
-BAR_WIDTH = 11
+BAR_WIDTH = 9
+# the table's columns: label and width [characters], 80 columns wide in all
+COLUMNS = (("joint", 11), ("q_d rad", 7), ("q rad", 7), ("e mrad", 7), ("τ N·m", 7),
+           ("d̂ N·m", 7), ("position", BAR_WIDTH + 2), ("", 3))
 
 
 class Link(Protocol):
@@ -55,24 +58,25 @@ class Dashboard(App[int]):
     """The main screen: header, joint table, two plots of the selected joint, events, keys."""
 
     TITLE = "autarep dashboard"
+    ENABLE_COMMAND_PALETTE = False      # every action has its key; the footer needs the room
     CSS = """
     #header { height: 3; padding: 0 1; background: $panel; }
-    #joints { height: 8; }
+    #joints { height: auto; max-height: 8; }
     #plots { height: 1fr; min-height: 6; }
     PlotextPlot { width: 1fr; }
-    #events { height: 5; border-top: solid $primary; }
+    #events { height: 4; border-top: solid $primary; }
     """
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("s", "start_stop", "Start/stop"),
+        Binding("s", "start_stop", "Run"),
         Binding("e", "estop", "E-STOP"),
         Binding("r", "reset", "Reset"),
-        Binding("c", "send('controller')", "Ctrl"),
+        Binding("c", "send('controller')", "Law"),
         Binding("o", "send('observer')", "Obs"),
         Binding("t", "send('reference')", "Ref"),
         Binding("j", "joint(1)", "Joint", show=False),
         Binding("k", "joint(-1)", "Joint", show=False),
-        Binding("plus,equals_sign", "jog(1)", "Jog+"),
-        Binding("minus", "jog(-1)", "Jog−"),
+        Binding("plus,equals_sign", "jog(1)", "Jog", key_display="+"),
+        Binding("minus", "jog(-1)", "Jog", key_display="-"),
         Binding("h", "send('home')", "Home"),
         Binding("g", "send('gripper')", "Grip"),
         Binding("d", "send('disturbance')", "Dist"),
@@ -101,12 +105,12 @@ class Dashboard(App[int]):
             yield PlotextPlot(id="position")
             yield PlotextPlot(id="torque")
         yield Log(id="events", max_lines=500)
-        yield Footer()
+        yield Footer(compact=True)
 
     def on_mount(self) -> None:
         table = self.query_one("#joints", DataTable)
-        table.add_columns("joint", "q_d rad", "q rad", "e mrad", "τ N·m", "d̂ N·m",
-                          "position", "")
+        for label, width in COLUMNS:
+            table.add_column(label, width=width)
         for name in self.joints:
             table.add_row(name, "", "", "", "", "", "", "", key=name)
         self.set_interval(1.0 / self.poll_hz, self.poll_loop)
