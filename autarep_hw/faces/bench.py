@@ -440,7 +440,9 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
             s = run_on_emulator(config, path)
             hil_pct = worst_error_pct(s)
             out[f"{controller}+momentum@{int(rate)}"] = {
-                "simulated_pct": round(simulated, 3), "hil_pct": round(hil_pct, 3),
+                "simulated_pct": round(simulated, 3),
+                # a run that stopped early has no error over the window (NaN: not JSON)
+                "hil_pct": round(hil_pct, 3) if math.isfinite(hil_pct) else None,
                 "bound_pct": round(2 * simulated + 0.1, 3),
                 "met": s["stop_reason"] == "completed" and hil_pct <= 2 * simulated + 0.1,
                 "stop_reason": s["stop_reason"], "skipped_periods": s["skipped_periods"],
@@ -543,8 +545,10 @@ def report(result: dict[str, Any]) -> str:
                   for name, r in result["stop_travel"].items()),
               "moving reference (examples/sine_realtime.toml), max error %, simulated → "
               "real-time HIL (target ≤ 2× + 0.1):"]
-    lines += [f"  {name:<20} {r['simulated_pct']:.3f} → {r['hil_pct']:.3f}  "
-              f"({'met' if r['met'] else 'NOT met'}; {r['skipped_periods']} periods skipped)"
+    lines += [f"  {name:<20} {r['simulated_pct']:.3f} → "
+              f"{'-' if r['hil_pct'] is None else format(r['hil_pct'], '.3f')}  "
+              f"({'met' if r['met'] else 'NOT met'}; {r['skipped_periods']} periods skipped, "
+              f"{r['stop_reason']})"
               for name, r in result["realtime_tracking"].items()]
     live = result["dashboard_loop"]
     lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods "
