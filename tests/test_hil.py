@@ -91,9 +91,12 @@ def tolerant(config):
     """The same experiment file riding out stalls up to 0.5 s and any number of late periods:
     for tests of something else than real-time bounds, so that this shared machine (a 69 ms stall
     was seen once; with a core busy, runs of late periods) does not end them as "overrun" (the
-    bounds have their own tests). Rebuilt from the file's document, so apply command-line
-    overrides (controller, observer) after it."""
+    bounds have their own tests), and without collision detection (a stall's d̂ spike is no
+    collision: with a core busy a real-time sine run stopped on −21.5 N·m on the elbow; the
+    collision stop has its own tests). Rebuilt from the file's document, so apply
+    command-line overrides (controller, observer) after it."""
     return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}),
+                                               "collision_threshold_nm": False,
                                                "max_stall_s": 0.5,
                                                "max_consecutive_overruns": 1_000_000,
                                                "max_overrun_share": 1.0}}, config.source)
