@@ -24,8 +24,10 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 60
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
-    for run in ("headless", "dashboard"):          # both ran the arm for their 3 s
-        assert result["dashboard_loop"][run]["periods"] > 1000
+    for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
+        live = result["dashboard_loop"][run]
+        assert live["periods"] > 0 and live["stop_reason"] == "completed", live
+        assert len(live["runs"]) == 1
 
 
 def test_ratios_from_known_timings() -> None:

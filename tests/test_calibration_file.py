@@ -80,7 +80,9 @@ def test_cli_run_with_calibration(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace("version = 1", "version = 2"), "key 'version' must be 1"),
+    (lambda t: t.replace("version = 1", "version = 3"), "key 'version' must be one of [1, 2]"),
+    (lambda t: t.replace("direction = -1", "direction = -1\ncoulomb_nm = 0.4", 1),
+     "unknown key 'coulomb_nm'"),             # friction is a version-2 key
     (lambda t: t.replace("direction = -1", "direction = 2", 1), "'direction' must be 1 or -1"),
     (lambda t: t.replace("[joint.elbow]", "[joint.elbw]"), "unknown key 'elbw'"),
     (lambda t: t.replace("encoder_offset_rad = 0.25\n", ""), "[joint.elbow]: missing key"),

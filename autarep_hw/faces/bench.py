@@ -315,13 +315,25 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
     process on the others, as ``autarep dashboard`` runs them. The loop process's own figures
     over the whole session."""
     import asyncio
+    import tempfile
+
+    import tomli_w
 
     from autarep_hw.faces.dashboard.app import Dashboard
     from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, dedicated_cpus
     cpus, own = dedicated_cpus(), os.sched_getaffinity(0)
     if cpus is not None:                 # as `autarep dashboard` does
         os.sched_setaffinity(0, cpus[1])
-    link = LoopProcess(LoopSpec(), cpu=cpus[0] if cpus is not None else None)
+    # the default experiment riding out this machine's stalls, so that a stall is measured
+    # rather than ending the run (a fresh clone's first run stopped after 143 periods)
+    doc = default_config().doc
+    doc = {**doc, "safety": {**doc.get("safety", {}), "max_stall_s": 0.5,
+                             "max_consecutive_overruns": 1_000_000, "max_overrun_share": 1.0,
+                             "collision_threshold_nm": False}}
+    directory = tempfile.TemporaryDirectory()
+    config = Path(directory.name) / "tolerant.toml"
+    config.write_text(tomli_w.dumps(doc))
+    link = LoopProcess(LoopSpec(config_path=config), cpu=cpus[0] if cpus is not None else None)
     try:
         hello = link.wait_hello()
         if with_dashboard:
@@ -346,23 +358,40 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
                     timing: dict[str, Any] = message[2]
                     periods = max(timing["periods"], 1)
                     timing["overruns_per_1000"] = round(1000 * timing["overruns"] / periods, 3)
+                    timing["stop_reason"] = message[1]["reason"] or "completed"
                     return timing
             time.sleep(0.02)
         raise RuntimeError("the loop process did not report its timing")
     finally:
         link.close()
         os.sched_setaffinity(0, own)
+        directory.cleanup()
 
 
-def dashboard_loop_timing(duration_s: float) -> dict[str, Any]:
-    """Headless against dashboard drawing, one after the other in the same bench run; the
-    target: p99 within 1.5× + 50 µs of headless, overruns at most headless + 1 per 1000
-    periods."""
-    headless = live_loop_timing(duration_s, with_dashboard=False)
-    dashboard = live_loop_timing(duration_s, with_dashboard=True)
-    met = (dashboard["jitter_p99_us"] <= 1.5 * headless["jitter_p99_us"] + 50
-           and dashboard["overruns_per_1000"] <= headless["overruns_per_1000"] + 1)
-    return {"headless": headless, "dashboard": dashboard, "met": met}
+def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
+    """Headless against dashboard drawing, ``pairs`` times interleaved (headless, dashboard,
+    headless, …) in the same bench run, so that a noisy phase of the machine falls on both;
+    the medians of each figure, and every run. The target: the dashboard's p99 within 1.5× +
+    50 µs of headless, its overruns at most headless + 1 per 1000 periods (medians)."""
+    runs: dict[str, list[dict[str, Any]]] = {"headless": [], "dashboard": []}
+    for _ in range(pairs):
+        runs["headless"].append(live_loop_timing(duration_s, with_dashboard=False))
+        runs["dashboard"].append(live_loop_timing(duration_s, with_dashboard=True))
+    out: dict[str, Any] = {}
+    for name, measured in runs.items():
+        out[name] = {key: statistics.median(r[key] for r in measured)
+                     for key in ("periods", "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
+                                 "overruns_per_1000")}
+        out[name]["stop_reason"] = ("completed" if all(r["stop_reason"] == "completed"
+                                                       for r in measured)
+                                    else next(r["stop_reason"] for r in measured
+                                              if r["stop_reason"] != "completed"))
+        out[name]["runs"] = measured
+    head, dash = out["headless"], out["dashboard"]
+    out["met"] = (head["stop_reason"] == dash["stop_reason"] == "completed"
+                  and dash["jitter_p99_us"] <= 1.5 * head["jitter_p99_us"] + 50
+                  and dash["overruns_per_1000"] <= head["overruns_per_1000"] + 1)
+    return out
 
 
 def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
@@ -500,7 +529,7 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
-    live = dashboard_loop_timing(3.0 if quick else 10.0)
+    live = dashboard_loop_timing(3.0 if quick else 5.0, 1 if quick else 3)
     result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
     result["dashboard_loop_jitter_p99_us"] = live["dashboard"]["jitter_p99_us"]
     result["dashboard_loop"] = live
@@ -551,10 +580,12 @@ def report(result: dict[str, Any]) -> str:
               f"{r['stop_reason']})"
               for name, r in result["realtime_tracking"].items()]
     live = result["dashboard_loop"]
-    lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods "
-              "(target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
+    lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods, "
+              "runs interleaved (target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
     lines += [f"  {name:<9} {live[name]['jitter_p99_us']:.0f} µs / "
-              f"{live[name]['overruns_per_1000']:.2f} in {live[name]['periods']} periods"
+              f"{live[name]['overruns_per_1000']:.2f} (median of {len(live[name]['runs'])}: "
+              + ", ".join(f"{r['jitter_p99_us']:.0f} µs / {r['overruns_per_1000']:.2f}"
+                          for r in live[name]["runs"]) + ")"
               for name in ("headless", "dashboard")]
     lines += [f"  {'met' if live['met'] else 'NOT met'}"]
     return "\n".join(lines)

@@ -1,0 +1,101 @@
+"""``calibrate(backend, robot, steps=…)``: the steps in order on one arm, with the outputs off
+at the end and on any abort; the result the CLI prints and writes."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autarep_hw.backend import Backend
+from autarep_hw.calibration_file import Calibration
+from autarep_hw.errors import ConfigError
+from autarep_hw.loop import StopFlag
+from autarep_hw.model import RobotModel
+from calibration.direction import DirectionResult, find_directions
+from calibration.driver import Driver
+from calibration.friction import FrictionResult, measure_friction
+from calibration.homing import HomingResult, home_joints
+
+STEPS = ("direction", "homing", "friction")
+DEFAULT_STEPS = ("direction", "homing", "friction")
+
+# (step, fraction of it done) → None
+Progress = Callable[[str, float], None]
+
+
+@dataclass
+class CalibrationResult:
+    """What the steps found, per joint index; the time each step took, simulated (on the
+    samples' clock) and wall [s]."""
+
+    robot: RobotModel
+    backend_url: str
+    joints: list[int]
+    steps: tuple[str, ...]
+    direction: dict[int, DirectionResult] = field(default_factory=dict)
+    homing: dict[int, HomingResult] = field(default_factory=dict)
+    friction: dict[int, FrictionResult] = field(default_factory=dict)
+    timing: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def calibration(self) -> Calibration:
+        """The calibration file's content: offsets and directions where homing ran (else 0 and
+        the direction found, else +1), friction where measured (else None)."""
+        n = self.robot.nq
+        offset, direction = np.zeros(n), np.ones(n)
+        for j, d in self.direction.items():
+            direction[j] = d.direction
+        for j, h in self.homing.items():
+            offset[j], direction[j] = h.encoder_offset_rad, h.direction
+        coulomb = viscous = residual = None
+        samples = None
+        if self.friction:
+            coulomb, viscous = np.full(n, np.nan), np.full(n, np.nan)
+            residual, samples = np.full(n, np.nan), np.zeros(n, dtype=int)
+            for j, f in self.friction.items():
+                coulomb[j], viscous[j] = f.coulomb_nm, f.viscous_nm_s
+                residual[j], samples[j] = f.residual_nm, f.samples
+        return Calibration(offset, direction, coulomb, viscous, residual, samples)
+
+
+def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEFAULT_STEPS,
+              joints: Sequence[str] | None = None, rate_hz: float | None = None,
+              progress: Progress | None = None,
+              stop: StopFlag | None = None) -> CalibrationResult:
+    """Run ``steps`` (of STEPS, in that order) on ``joints`` (names; default all) of the arm
+    behind ``backend`` (opened without a calibration: raw angles), which starts at rest near
+    the model's home pose q = 0. Raises CalibrationAbort (the outputs off) on a fault, a limit
+    or a stop request; ConfigError for unknown steps or joints."""
+    unknown = [s for s in steps if s not in STEPS]
+    if unknown:
+        raise ConfigError(f"--steps: unknown step(s) {', '.join(unknown)} (available: "
+                          f"{', '.join(STEPS)})")
+    names = list(joints) if joints else list(robot.joint_names)
+    missing = [name for name in names if name not in robot.joint_names]
+    if missing:
+        raise ConfigError(f"--joints: unknown joint(s) {', '.join(missing)} (the robot has "
+                          f"{', '.join(robot.joint_names)})")
+    ordered = tuple(s for s in STEPS if s in steps)
+    if ("homing" in ordered or "friction" in ordered) and "direction" not in ordered:
+        raise ConfigError("--steps: homing and friction need the direction step first")
+    if "friction" in ordered and "homing" not in ordered:
+        raise ConfigError("--steps: friction needs homing first (it runs over known angles)")
+    indices = [robot.joint_names.index(name) for name in names]
+    result = CalibrationResult(robot, backend.url, indices, ordered)
+    driver = Driver(backend, robot, rate_hz or backend.rate_hz, stop or StopFlag())
+    routines = {"direction": (find_directions, "direction"), "homing": (home_joints, "homing"),
+                "friction": (measure_friction, "friction")}
+    try:
+        driver.start()
+        for step in ordered:
+            routine, attribute = routines[step]
+            t_sim, t_wall = driver.t, time.perf_counter()
+            report = (None if progress is None
+                      else (lambda fraction, s=step: progress(s, fraction)))
+            setattr(result, attribute, routine(driver, indices, report))
+            result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
+    finally:
+        driver.finish()
+    return result
