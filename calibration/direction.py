@@ -30,7 +30,7 @@ class DirectionResult:
 
 
 def find_directions(driver: Driver, joints: list[int],
-                    progress: Callable[[float], None] | None = None
+                    progress: Callable[[str, float], None] | None = None
                     ) -> dict[int, DirectionResult]:
     """Find the encoder direction of each joint in ``joints`` (indices); the others keep the
     driver's present estimate."""
@@ -56,5 +56,5 @@ def find_directions(driver: Driver, joints: list[int],
         driver.run(0.1)
         results[j] = DirectionResult(direction, moved)
         if progress is not None:
-            progress((done + 1) / len(order))
+            progress(driver.robot.joint_names[j], (done + 1) / len(order))
     return results

@@ -94,12 +94,12 @@ class Driver:
 
     # -- the loop -------------------------------------------------------------------------------
     def start(self) -> None:
-        """Enable, holding every joint where it is."""
+        """Enable, every joint floating on the gravity model (a hold needs the encoder's
+        direction: with the wrong one it pushes away)."""
         self._check_status(self.backend.read())
         self.backend.enable()
         self.state = self.backend.read()
-        q = self.q()
-        self.modes = [JointMode("hold", target=float(v)) for v in q]
+        self.modes = [JointMode() for _ in self.modes]
         self._clock = None if self.backend.lockstep else PeriodClock(self.dt, 0.5, keep=1)
 
     def finish(self) -> None:

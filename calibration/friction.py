@@ -20,9 +20,9 @@ import numpy as np
 
 from calibration.driver import Driver
 
-SPEEDS_RAD_S = (0.25, 0.5, 1.0)
-WINDOW_RAD = 0.6
-RUN_UP_RAD = 0.3          # beyond each end of the window: the speed settles there
+SPEEDS_RAD_S = (0.3, 0.6, 1.0)
+WINDOW_RAD = 0.5
+RUN_UP_RAD = 0.15         # beyond each end of the window: the speed settles there
 FRICTION_SHARE = 0.6      # the velocity loop's torque limit, share of the joint's limit
 
 
@@ -40,13 +40,13 @@ class FrictionResult:
 
 
 def measure_friction(driver: Driver, joints: list[int],
-                     progress: Callable[[float], None] | None = None
+                     progress: Callable[[str, float], None] | None = None
                      ) -> dict[int, FrictionResult]:
     results = {}
     for done, j in enumerate(joints):
         results[j] = friction_of(driver, j)
         if progress is not None:
-            progress((done + 1) / len(joints))
+            progress(driver.robot.joint_names[j], (done + 1) / len(joints))
     return results
 
 
@@ -56,13 +56,13 @@ def friction_of(driver: Driver, j: int) -> FrictionResult:
     low, high = centre - WINDOW_RAD / 2, centre + WINDOW_RAD / 2
     limit = FRICTION_SHARE * float(robot.torque_limit[j])
     halves, samples = [], 0
-    driver.move_to(j, low - RUN_UP_RAD, 0.8)
+    driver.move_to(j, low - RUN_UP_RAD, 1.0)
     for speed in SPEEDS_RAD_S:
         up, n_up = _pass(driver, j, speed, low, high, limit)
         down, n_down = _pass(driver, j, -speed, low, high, limit)
         halves.append(0.5 * (up - down))
         samples += n_up + n_down
-    driver.move_to(j, 0.0, 0.8)
+    driver.move_to(j, 0.0, 1.0)
     speeds = np.array(SPEEDS_RAD_S)
     design = np.column_stack([np.ones_like(speeds), speeds])
     (coulomb, viscous), *_ = np.linalg.lstsq(design, np.array(halves), rcond=None)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from calibration.driver import CalibrationAbort, Driver
 
-FAST_RAD_S = 0.8
+FAST_RAD_S = 1.2
 SLOW_RAD_S = 0.15
 APPROACH_RAD = 0.25
 STALL_RAD_S = 0.02
@@ -46,12 +46,12 @@ class HomingResult:
 
 
 def home_joints(driver: Driver, joints: list[int],
-                progress: Callable[[float], None] | None = None) -> dict[int, HomingResult]:
+                progress: Callable[[str, float], None] | None = None) -> dict[int, HomingResult]:
     results = {}
     for done, j in enumerate(joints):
         results[j] = home_joint(driver, j)
         if progress is not None:
-            progress((done + 1) / len(joints))
+            progress(driver.robot.joint_names[j], (done + 1) / len(joints))
     return results
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autarep_hw.backend import Backend
-from autarep_hw.calibration_file import Calibration
+from autarep_hw.calibration_file import FRICTION_KEYS, Calibration
 from autarep_hw.errors import ConfigError
 from autarep_hw.loop import StopFlag
 from autarep_hw.model import RobotModel
@@ -22,8 +22,8 @@ from calibration.homing import HomingResult, home_joints
 STEPS = ("direction", "homing", "friction")
 DEFAULT_STEPS = ("direction", "homing", "friction")
 
-# (step, fraction of it done) → None
-Progress = Callable[[str, float], None]
+# (step, the joint just done, fraction of the step done) → None
+Progress = Callable[[str, str, float], None]
 
 
 @dataclass
@@ -39,25 +39,37 @@ class CalibrationResult:
     homing: dict[int, HomingResult] = field(default_factory=dict)
     friction: dict[int, FrictionResult] = field(default_factory=dict)
     timing: dict[str, tuple[float, float]] = field(default_factory=dict)
+    start_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # raw angles at start
 
-    def calibration(self) -> Calibration:
-        """The calibration file's content: offsets and directions where homing ran (else 0 and
-        the direction found, else +1), friction where measured (else None)."""
+    def calibration(self, base: Calibration | None = None) -> Calibration:
+        """The calibration file's content. Joints homed now: the offset and direction found;
+        friction where measured now. The other joints keep ``base`` (an earlier file's);
+        without one, the direction found and the offset of the start pose (the arm was
+        assumed to start at q = 0 — ``not_homed`` lists them), and no friction."""
         n = self.robot.nq
-        offset, direction = np.zeros(n), np.ones(n)
-        for j, d in self.direction.items():
-            direction[j] = d.direction
+        offset = self.start_raw.copy() if base is None else base.encoder_offset_rad.copy()
+        direction = np.ones(n) if base is None else base.direction.copy()
+        if base is None:
+            for j, d in self.direction.items():
+                direction[j] = d.direction
         for j, h in self.homing.items():
             offset[j], direction[j] = h.encoder_offset_rad, h.direction
-        coulomb = viscous = residual = None
-        samples = None
-        if self.friction:
-            coulomb, viscous = np.full(n, np.nan), np.full(n, np.nan)
-            residual, samples = np.full(n, np.nan), np.zeros(n, dtype=int)
-            for j, f in self.friction.items():
-                coulomb[j], viscous[j] = f.coulomb_nm, f.viscous_nm_s
-                residual[j], samples[j] = f.residual_nm, f.samples
-        return Calibration(offset, direction, coulomb, viscous, residual, samples)
+        columns = {}
+        for key in FRICTION_KEYS:
+            earlier = getattr(base, key) if base is not None else None
+            columns[key] = np.full(n, np.nan) if earlier is None else earlier.astype(float)
+        for j, f in self.friction.items():
+            for key, value in zip(FRICTION_KEYS, (f.coulomb_nm, f.viscous_nm_s, f.residual_nm,
+                                                  f.samples), strict=True):
+                columns[key][j] = value
+        friction = {key: v for key, v in columns.items() if not np.all(np.isnan(v))}
+        return Calibration(offset, direction, **friction)
+
+    def not_homed(self, base: Calibration | None) -> list[str]:
+        """Joints whose offset in ``calibration(base)`` is only the start-pose assumption."""
+        if base is not None:
+            return []
+        return [self.robot.joint_names[j] for j in range(self.robot.nq) if j not in self.homing]
 
 
 def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEFAULT_STEPS,
@@ -66,8 +78,10 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
               stop: StopFlag | None = None) -> CalibrationResult:
     """Run ``steps`` (of STEPS, in that order) on ``joints`` (names; default all) of the arm
     behind ``backend`` (opened without a calibration: raw angles), which starts at rest near
-    the model's home pose q = 0. Raises CalibrationAbort (the outputs off) on a fault, a limit
-    or a stop request; ConfigError for unknown steps or joints."""
+    the model's home pose q = 0. The direction step runs on every joint (0.3 s of pulses):
+    the joints not calibrated are held where they are, and a hold needs the direction.
+    Raises CalibrationAbort (the outputs off) on a fault, a limit or a stop request;
+    ConfigError for unknown steps or joints."""
     unknown = [s for s in steps if s not in STEPS]
     if unknown:
         raise ConfigError(f"--steps: unknown step(s) {', '.join(unknown)} (available: "
@@ -83,7 +97,8 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
     if "friction" in ordered and "homing" not in ordered:
         raise ConfigError("--steps: friction needs homing first (it runs over known angles)")
     indices = [robot.joint_names.index(name) for name in names]
-    result = CalibrationResult(robot, backend.url, indices, ordered)
+    result = CalibrationResult(robot, backend.url, indices, ordered,
+                               start_raw=backend.read().q.copy())
     driver = Driver(backend, robot, rate_hz or backend.rate_hz, stop or StopFlag())
     routines = {"direction": (find_directions, "direction"), "homing": (home_joints, "homing"),
                 "friction": (measure_friction, "friction")}
@@ -93,8 +108,10 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
             routine, attribute = routines[step]
             t_sim, t_wall = driver.t, time.perf_counter()
             report = (None if progress is None
-                      else (lambda fraction, s=step: progress(s, fraction)))
-            setattr(result, attribute, routine(driver, indices, report))
+                      else (lambda joint, fraction, s=step: progress(s, joint, fraction)))
+            # every joint's direction: holding the joints not calibrated needs it too
+            on = list(range(robot.nq)) if step == "direction" else indices
+            setattr(result, attribute, routine(driver, on, report))
             result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
     finally:
         driver.finish()

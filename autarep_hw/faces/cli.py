@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, TextIO
 from autarep_hw import __version__, latch
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.errors import AutarepError, ConfigError
+from autarep_hw.faces import calibrate as calibrate_face
 from autarep_hw.observers import KINDS as OBSERVERS
 from autarep_hw.stop_reasons import DEVICE_LATCHED, UNLATCHED
 from sim_backend import emulate_cli
@@ -82,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="append every event (starts, stops and their reasons, switches) to "
                       "FILE as it happens")
     emulate_cli.add_parser(sub)
+    calibrate_face.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
     reset.add_argument("--backend", required=True, metavar="URL",
                        help="the backend of the stopped run, e.g. serial:/dev/ttyACM0")
@@ -318,6 +320,8 @@ def _run_command(args: argparse.Namespace) -> int:
             return cmd_sweep(args)
         if args.command == "emulate":
             return emulate_cli.run(args)
+        if args.command == "calibrate":
+            return calibrate_face.run(args)
         if args.command == "bench":
             from autarep_hw.faces import bench as bench_module
             return bench_module.main(args.quick, args.json)

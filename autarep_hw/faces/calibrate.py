@@ -1,0 +1,109 @@
+"""``autarep calibrate``: run the calibration routines on a backend, with a progress bar per
+step (rich), a one-screen report, and the calibration file written only when every step
+finished. Exit codes as for a run: 0 done, 2 bad input, 3 stopped (outputs off, no file),
+130 Ctrl-C (no file)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from autarep_hw.errors import ConfigError
+from autarep_hw.stop_reasons import STOP_REASONS
+
+if TYPE_CHECKING:
+    from calibration.routine import CalibrationResult
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    cal = sub.add_parser("calibrate", help="find encoder offsets, directions and friction")
+    cal.add_argument("--backend", required=True, metavar="URL", help="sim or serial:PORT")
+    cal.add_argument("--emulate", action="store_true",
+                     help="with --backend serial: start the bridge emulator on a pty and use it")
+    cal.add_argument("--config", type=Path, help="experiment file: the robot, the rate and "
+                     "(simulated arm, emulator) the true arm in [plant]")
+    cal.add_argument("--out", type=Path, required=True, metavar="FILE",
+                     help="the calibration file to write (TOML, version 2); with --joints an "
+                     "existing FILE is updated on those joints only")
+    cal.add_argument("--joints", metavar="NAME,…", help="only these joints (default: all)")
+    cal.add_argument("--steps", default="direction,homing,friction", metavar="STEP,…",
+                     help="of direction, homing, friction (default: all three)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from autarep_hw.backend import open_backend
+    from autarep_hw.calibration_file import load_calibration, write_calibration
+    from autarep_hw.config import default_config, load_config
+    from autarep_hw.loop import StopFlag, signals_as_stop
+    from calibration.driver import CalibrationAbort
+    from calibration.routine import calibrate
+    from sim_backend import emulate_cli
+    config = load_config(args.config) if args.config else default_config()
+    steps = [s.strip() for s in args.steps.split(",") if s.strip()]
+    joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
+    url, emulator = args.backend, None
+    if args.emulate:
+        if url.partition(":")[0] != "serial":
+            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
+        emulator, port = emulate_cli.start_on_pty(args.config)
+        url = f"serial:{port}"
+    options = (config.sim_options() if url == "sim"
+               else {"rate_hz": config.rate_hz, "robot": config.robot})
+    flag = StopFlag()
+    try:
+        with open_backend(url, **options) as backend, signals_as_stop(flag), \
+                Progress(TextColumn("{task.description:<28}"), BarColumn(),
+                         TextColumn("{task.fields[joint]:<12}"), TimeElapsedColumn()) as bars:
+            tasks = {step: bars.add_task(step, total=1.0, joint="") for step in steps}
+
+            def advance(step: str, joint: str, fraction: float) -> None:
+                bars.update(tasks[step], completed=fraction, joint=joint)
+            try:
+                result = calibrate(backend, config.robot, steps=steps, joints=joints,
+                                   rate_hz=config.rate_hz, progress=advance, stop=flag)
+            except CalibrationAbort as abort:
+                bars.stop()
+                print(f"autarep: stopped: {abort.reason}: {abort}; the outputs are off, "
+                      f"{args.out} not written", file=sys.stderr)
+                return STOP_REASONS.get(abort.reason, ("", 3))[1]
+    finally:
+        if emulator is not None:
+            emulator.kill()
+            emulator.wait()
+    print(report(result))
+    base = (load_calibration(args.out, config.robot.joint_names)
+            if args.out.exists() and joints else None)
+    write_calibration(args.out, result.calibration(base), config.robot.joint_names,
+                      Path(config.robot.source).stem, url)
+    not_homed = result.not_homed(base)
+    print(f"wrote {args.out}" + (f" (updated: {', '.join(joints or [])})" if base else "")
+          + (f"; not homed, offset from the start pose q = 0: {', '.join(not_homed)}"
+             if not_homed else ""))
+    return 0
+
+
+def report(result: CalibrationResult) -> str:
+    """One screen: per joint what each step found, with its residual; the time per step."""
+    names = result.robot.joint_names
+    lines = [f"{'joint':<12} {'dir':>4} {'offset rad':>11} {'span err %':>10} "
+             f"{'Coulomb N·m':>12} {'viscous N·m·s':>14} {'fit RMS N·m':>12}"]
+    for j in result.joints:
+        d, h, f = result.direction.get(j), result.homing.get(j), result.friction.get(j)
+        direction = h.direction if h else (d.direction if d else None)
+        lines.append(
+            f"{names[j]:<12} {'' if direction is None else f'{direction:+d}':>4} "
+            f"{'' if h is None else f'{h.encoder_offset_rad:+.5f}':>11} "
+            f"{'' if h is None else f'{h.span_error * 100:+.3f}':>10} "
+            f"{'' if f is None else f'{f.coulomb_nm:.4f}':>12} "
+            f"{'' if f is None else f'{f.viscous_nm_s:.4f}':>14} "
+            f"{'' if f is None else f'{f.residual_nm:.1e}':>12}")
+    suspects = [names[j] for j, h in result.homing.items() if h.scale_suspect]
+    if suspects:
+        lines.append(f"span off by more than 1 % (counts per radian?): {', '.join(suspects)}")
+    lines.append("time per step, on the arm's clock / wall: " + "; ".join(
+        f"{step} {sim:.1f} s / {wall:.1f} s" for step, (sim, wall) in result.timing.items()))
+    return "\n".join(lines)
