@@ -14,6 +14,7 @@ from autarep_hw.errors import ConfigError
 from autarep_hw.stop_reasons import STOP_REASONS
 
 if TYPE_CHECKING:
+    from autarep_hw.config import ExperimentConfig
     from calibration.routine import CalibrationResult
 
 
@@ -33,47 +34,62 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import tempfile
+
+    import tomli_w
+
+    from autarep_hw.config import default_config, load_config
+    from sim_backend import emulate_cli
+    config = load_config(args.config) if args.config else default_config()
+    url, emulator = args.backend, None
+    # the arm is [robot] and [plant]; the experiment's [[disturbance]] entries are test signals
+    # (the default's are 20 % of each joint's torque limit), not part of the arm
+    arm_doc = {key: value for key, value in config.doc.items() if key != "disturbance"}
+    workdir = tempfile.TemporaryDirectory()
+    try:
+        if args.emulate:
+            if url.partition(":")[0] != "serial":
+                raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
+            arm_file = Path(workdir.name) / "arm.toml"
+            arm_file.write_text(tomli_w.dumps(arm_doc))
+            emulator, port = emulate_cli.start_on_pty(arm_file)
+            url = f"serial:{port}"
+        return _calibrate(args, config, url)
+    finally:
+        workdir.cleanup()
+        if emulator is not None:
+            emulator.kill()
+            emulator.wait()
+
+
+def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration, write_calibration
-    from autarep_hw.config import default_config, load_config
     from autarep_hw.loop import StopFlag, signals_as_stop
     from calibration.driver import CalibrationAbort
     from calibration.routine import calibrate
-    from sim_backend import emulate_cli
-    config = load_config(args.config) if args.config else default_config()
     steps = [s.strip() for s in args.steps.split(",") if s.strip()]
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
-    url, emulator = args.backend, None
-    if args.emulate:
-        if url.partition(":")[0] != "serial":
-            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
-        emulator, port = emulate_cli.start_on_pty(args.config)
-        url = f"serial:{port}"
-    options = (config.sim_options() if url == "sim"
+    options = ({**config.sim_options(), "disturbance": []} if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
     flag = StopFlag()
-    try:
-        with open_backend(url, **options) as backend, signals_as_stop(flag), \
-                Progress(TextColumn("{task.description:<28}"), BarColumn(),
-                         TextColumn("{task.fields[joint]:<12}"), TimeElapsedColumn()) as bars:
-            tasks = {step: bars.add_task(step, total=1.0, joint="") for step in steps}
+    with open_backend(url, **options) as backend, signals_as_stop(flag), \
+            Progress(TextColumn("{task.description:<28}"), BarColumn(),
+                     TextColumn("{task.fields[joint]:<12}"), TimeElapsedColumn()) as bars:
+        tasks = {step: bars.add_task(step, total=1.0, joint="") for step in steps}
 
-            def advance(step: str, joint: str, fraction: float) -> None:
-                bars.update(tasks[step], completed=fraction, joint=joint)
-            try:
-                result = calibrate(backend, config.robot, steps=steps, joints=joints,
-                                   rate_hz=config.rate_hz, progress=advance, stop=flag)
-            except CalibrationAbort as abort:
-                bars.stop()
-                print(f"autarep: stopped: {abort.reason}: {abort}; the outputs are off, "
-                      f"{args.out} not written", file=sys.stderr)
-                return STOP_REASONS.get(abort.reason, ("", 3))[1]
-    finally:
-        if emulator is not None:
-            emulator.kill()
-            emulator.wait()
+        def advance(step: str, joint: str, fraction: float) -> None:
+            bars.update(tasks[step], completed=fraction, joint=joint)
+        try:
+            result = calibrate(backend, config.robot, steps=steps, joints=joints,
+                               rate_hz=config.rate_hz, progress=advance, stop=flag)
+        except CalibrationAbort as abort:
+            bars.stop()
+            print(f"autarep: stopped: {abort.reason}: {abort}; the outputs are off, "
+                  f"{args.out} not written", file=sys.stderr)
+            return STOP_REASONS.get(abort.reason, ("", 3))[1]
     print(report(result))
     base = (load_calibration(args.out, config.robot.joint_names)
             if args.out.exists() and joints else None)
