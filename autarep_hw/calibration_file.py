@@ -13,6 +13,8 @@ friction (TOML, versioned). ``autarep calibrate`` writes version 2; version 1 st
     friction_residual_nm = 0.003      #   the fit's residual RMS [N·m]
     friction_samples = 5400           #   samples the fit used
     # … one table per joint, all joints of the robot
+    identified_robot = "cal.robot.toml"   # optional (version 2, at the top): the identified
+                                      # robot file of step "dynamics", relative to this file
 
 joint angle q = direction · (raw − encoder_offset_rad), joint velocity = direction · raw velocity
 (the inverse of the simulated plant's raw = direction · q + encoder_offset_rad).
@@ -48,6 +50,7 @@ class Calibration:
     viscous_nm_s: np.ndarray | None = None
     friction_residual_nm: np.ndarray | None = None
     friction_samples: np.ndarray | None = None
+    identified_robot: Path | None = None     # the identified robot file (absolute)
 
     def joint_angle(self, raw: np.ndarray) -> np.ndarray:
         return self.direction * (raw - self.encoder_offset_rad)
@@ -61,7 +64,8 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
     (in order)."""
     path = Path(path)
     doc = schema.read_toml(path, "calibration file")
-    schema.check_keys(doc, ("version", "robot", "backend", "date", "joint"), str(path))
+    schema.check_keys(doc, ("version", "robot", "backend", "date", "joint", "identified_robot")
+                      if doc.get("version") == 2 else ("version", "robot", "joint"), str(path))
     version = doc.get("version")
     if version not in VERSIONS:
         raise ConfigError(f"{path}: key 'version' must be one of {list(VERSIONS)} (this "
@@ -91,12 +95,17 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
                                 if key in table else np.nan)
     friction = {key: np.array(columns[key]) for key in keys[2:]
                 if not np.all(np.isnan(columns[key]))}
+    identified = doc.get("identified_robot")
+    if identified is not None and not isinstance(identified, str):
+        raise ConfigError(f"{path}: key 'identified_robot' must be a file name, "
+                          f"got {identified!r}")
     return Calibration(np.array(columns["encoder_offset_rad"]), np.array(columns["direction"]),
-                       **friction)
+                       **friction,
+                       identified_robot=None if identified is None else path.parent / identified)
 
 
 def write_calibration(path: str | Path, calibration: Calibration, joint_names: list[str],
-                      robot: str, backend: str) -> None:
+                      robot: str, backend: str, identified_robot: str | None = None) -> None:
     """Write a version-2 file atomically (a temporary file, fsynced, renamed): a reader sees
     the old file or the new one, never half of one."""
     import tomli_w
@@ -112,6 +121,9 @@ def write_calibration(path: str | Path, calibration: Calibration, joint_names: l
                               else round(float(values[j]), 6))
         joints[name] = table
     now = datetime.datetime.now(datetime.UTC).replace(microsecond=0)
-    doc = {"version": VERSION, "robot": robot, "backend": backend,
-           "date": now.isoformat().replace("+00:00", "Z"), "joint": joints}
+    doc: dict[str, object] = {"version": VERSION, "robot": robot, "backend": backend,
+                              "date": now.isoformat().replace("+00:00", "Z")}
+    if identified_robot is not None:
+        doc["identified_robot"] = identified_robot
+    doc["joint"] = joints
     write_atomically(Path(path), tomli_w.dumps(doc))

@@ -28,6 +28,8 @@ TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant
           "safety")
 LOOP_KEYS = ("rate_hz", "duration_s", "realtime")
 DEFAULT_TYPES = {"controller": "smc", "observer": "momentum"}
+# [controller] keys beside the type and the gains
+CONTROLLER_OPTIONS = ("model", "friction_feedforward")
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,10 @@ class ExperimentConfig:
     realtime: bool
     trajectory: TrajectorySpec = field(repr=False)
     safety: Safety = field(repr=False)
+    # the model the controller and observer use: [controller] model, default [robot] model (the
+    # simulated arm is always built from [robot] and [plant])
+    control_robot: RobotModel = field(repr=False)
+    friction_feedforward: bool          # [controller] friction_feedforward
 
     def where(self, table: str) -> str:
         return f"{self.source}: [{table}]"
@@ -51,6 +57,8 @@ class ExperimentConfig:
     def _gains(self, table: str, kind: str) -> dict[str, Any]:
         section = dict(self.doc.get(table, {}))
         file_kind = section.pop("type", None)
+        for key in CONTROLLER_OPTIONS if table == "controller" else ():
+            section.pop(key, None)
         own = section.pop(kind, {})
         for other in (CONTROLLER_KINDS if table == "controller" else OBSERVER_KINDS):
             section.pop(other, None)
@@ -59,12 +67,14 @@ class ExperimentConfig:
 
     def make_controller(self) -> Controller:
         cls = controller_class(self.controller_type)
-        return cls(self.robot, 1.0 / self.rate_hz, self._gains("controller", self.controller_type),
+        return cls(self.control_robot, 1.0 / self.rate_hz,
+                   self._gains("controller", self.controller_type),
                    self.where("controller"))
 
     def make_observer(self) -> Observer:
         cls = observer_class(self.observer_type)
-        return cls(self.robot, 1.0 / self.rate_hz, self._gains("observer", self.observer_type),
+        return cls(self.control_robot, 1.0 / self.rate_hz,
+                   self._gains("observer", self.observer_type),
                    self.where("observer"))
 
     def sim_options(self) -> dict[str, Any]:
@@ -119,7 +129,23 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
              for table, options in (("controller", CONTROLLER_KINDS),
                                     ("observer", OBSERVER_KINDS))}
     check_sim_tables(robot, doc.get("plant", {}), doc.get("disturbance", []), source)
+    controller_table = doc.get("controller", {})
+    where = f"{source}: [controller]"
+    control_robot = robot
+    if "model" in controller_table:
+        name = controller_table["model"]
+        if not isinstance(name, str):
+            raise ConfigError(f"{where}: key 'model' must be a robot name or file, "
+                              f"got {name!r}")
+        control_robot = load_robot(name)
+        if control_robot.joint_names != robot.joint_names:
+            raise ConfigError(f"{where}: key 'model': {name} has joints "
+                              f"{control_robot.joint_names}, the arm ([robot]) has "
+                              f"{robot.joint_names}")
+    feedforward = schema.boolean(controller_table.get("friction_feedforward", False),
+                                 "friction_feedforward", where)
     cfg = ExperimentConfig(
+        control_robot=control_robot, friction_feedforward=feedforward,
         doc=doc, source=source, robot=robot,
         controller_type=kinds["controller"], observer_type=kinds["observer"],
         rate_hz=rate, duration_s=duration, realtime=realtime,
@@ -146,11 +172,15 @@ def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment file; errors name the file and the key (ConfigError)."""
     path = Path(path)
     doc = schema.read_toml(path, "config file")
-    robot_model = doc.get("robot", {}).get("model") if isinstance(doc.get("robot"), dict) else None
-    if isinstance(robot_model, str) and robot_model.endswith((".toml", ".urdf")):
-        model_path = Path(robot_model)
-        if not model_path.is_absolute():
-            doc["robot"]["model"] = str(path.parent / model_path)
+    for table in ("robot", "controller"):     # robot files relative to the experiment file
+        section = doc.get(table)
+        if not isinstance(section, dict):
+            continue
+        model = section.get("model")
+        if isinstance(model, str) and model.endswith((".toml", ".urdf")):
+            model_path = Path(model)
+            if not model_path.is_absolute():
+                section["model"] = str(path.parent / model_path)
     return from_dict(doc, str(path))
 
 

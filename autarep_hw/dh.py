@@ -82,6 +82,15 @@ def _inertia_matrix(i: np.ndarray) -> np.ndarray:
     return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
 
 
+def link_frame(convention: str, a: float, alpha: float, d: float) -> pin.SE3:
+    """Link frame i in joint i's frame (after the joint's rotation): Tz(d)·Tx(a)·Rx(α) in the
+    standard convention, the identity in the modified one (link i's frame is joint i's). A
+    link's COM and inertia in the file are in this frame."""
+    if convention == "standard":
+        return _translation(0, 0, d) * _translation(a, 0, 0) * _rx(alpha)
+    return pin.SE3.Identity()
+
+
 def _rx(alpha: float) -> pin.SE3:
     return pin.SE3(pin.utils.rotate("x", alpha), np.zeros(3))
 
@@ -147,19 +156,18 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         if coulomb[-1] < 0 or viscous[-1] < 0:
             raise RobotFileError(f"{path}: {where}: friction must be ≥ 0")
 
+        frame = link_frame(convention, a, alpha, d)
         if convention == "standard":
             joint_placement = after_parent * _rz(offset)
-            link_frame = _translation(0, 0, d) * _translation(a, 0, 0) * _rx(alpha)
         else:
             joint_placement = (after_parent * _rx(alpha) * _translation(a, 0, 0)
                                * _translation(0, 0, d) * _rz(offset))
-            link_frame = pin.SE3.Identity()
         joint_id = model.addJoint(parent, pin.JointModelRZ(), joint_placement, str(name),
                                   np.array([torque_limit]), np.array([100.0]),
                                   np.array([lower]), np.array([upper]))
         body = pin.Inertia(mass, com, inertia)
-        model.appendBodyToJoint(joint_id, link_frame.act(body), pin.SE3.Identity())
+        model.appendBodyToJoint(joint_id, frame.act(body), pin.SE3.Identity())
         model.armature[joint_id - 1] = armature
-        parent, after_parent = joint_id, link_frame
+        parent, after_parent = joint_id, frame
     drive = DriveParams(np.array(coulomb), np.array(viscous), np.array(counts, dtype=np.int64))
     return model, drive

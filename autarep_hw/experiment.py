@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from autarep_hw import metrics
 from autarep_hw.atomic_file import write_atomically
 from autarep_hw.backend import Backend, open_backend
@@ -117,11 +119,12 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                      flush_rows=(REALTIME_FLUSH_ROWS if realtime
                                  else flush_rows_for(config.rate_hz)))
         try:
-            loop = run_loop(arm, config.robot, controller, observer,
+            loop = run_loop(arm, config.control_robot, controller, observer,
                             Trajectory(config.trajectory, first.q),
                             supervisor if supervisor is not None else Supervisor(config.safety),
                             log, rate_hz=config.rate_hz, cycles=cycles, realtime=realtime,
-                            on_period=on_period, stop_flag=stop_flag)
+                            on_period=on_period, stop_flag=stop_flag,
+                            friction=feedforward_friction(config, arm))
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)
@@ -131,6 +134,21 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
     finally:
         if own_backend:
             arm.close()
+
+
+def feedforward_friction(config: ExperimentConfig,
+                         backend: Backend) -> tuple[np.ndarray, np.ndarray] | None:
+    """With [controller] friction_feedforward: the friction to feed forward (Coulomb [N·m],
+    viscous [N·m·s/rad], shape (n,)) — measured, from the backend's calibration file where it
+    has one, else the control model's nominal friction; None without the option."""
+    if not config.friction_feedforward:
+        return None
+    cal = backend.calibration
+    if cal is not None and cal.coulomb_nm is not None and cal.viscous_nm_s is not None:
+        drive = config.control_robot.drive
+        return (np.where(np.isnan(cal.coulomb_nm), drive.coulomb_nm, cal.coulomb_nm),
+                np.where(np.isnan(cal.viscous_nm_s), drive.viscous_nm_s, cal.viscous_nm_s))
+    return config.control_robot.drive.coulomb_nm, config.control_robot.drive.viscous_nm_s
 
 
 def worst_error_pct(summary: dict[str, Any]) -> float:

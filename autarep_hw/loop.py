@@ -62,6 +62,9 @@ SPIN_S = 0.0009
 # the time constant [s] with which a switch's torque offset decays (ControlLaw.switch): short
 # against the motion, long against a period
 BUMPLESS_S = 0.1
+# the friction feed-forward's sign(q̇_d), smoothed over this speed [rad/s]: a reference that
+# comes to rest does not flip a Coulomb torque on and off
+FEEDFORWARD_SMOOTHING_RAD_S = 0.01
 # a measured interval this close to the nominal period is the nominal period: below any device
 # clock's resolution (the servo bridge counts µs), it is the rounding of summed doubles
 SAME_PERIOD_S = 1e-7
@@ -217,15 +220,21 @@ class ControlLaw:
     new sample), the controller on the reference, the supervisor's command limits, anti-windup.
     Keeps the last terms and d̂.
 
+    ``friction`` ([controller] friction_feedforward): the friction of the reference's velocity
+    q̇_d, F_c·tanh(q̇_d / FEEDFORWARD_SMOOTHING_RAD_S) + F_v·q̇_d, is added to the command (the
+    observer then has less to estimate).
+
     Bumpless switching (``switch``): a new controller, observer or reference takes over between
     two periods from the measured state, and the difference between the torque it asks for and
     the torque last written is carried as an offset that decays with ``BUMPLESS_S``, so the
     torque does not jump."""
 
     def __init__(self, model: RobotModel, controller: Controller, observer: Observer,
-                 supervisor: Supervisor, state: JointState, dt: float) -> None:
+                 supervisor: Supervisor, state: JointState, dt: float,
+                 friction: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.model, self.controller, self.observer = model, controller, observer
         self.supervisor, self.dt = supervisor, dt
+        self.friction = friction                      # (Coulomb [N·m], viscous [N·m·s/rad])
         controller.reset(state.q)
         self.terms = model.terms(state.q, state.qd)
         self.d_hat = observer.reset(self.terms)
@@ -259,6 +268,10 @@ class ControlLaw:
                 interval: float) -> np.ndarray:
         """The torque to write [N·m] for this reference, within the supervisor's limits."""
         tau_req = self.controller.torque(self.terms, q_d, qd_d, qdd_d) - self.d_hat
+        if self.friction is not None:
+            coulomb, viscous = self.friction
+            tau_req = tau_req + coulomb * np.tanh(qd_d / FEEDFORWARD_SMOOTHING_RAD_S) \
+                + viscous * qd_d
         if self._take_over:
             self.offset, self._take_over = self.supervisor.last_command - tau_req, False
         if self.offset is not None:
@@ -288,12 +301,13 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
              trajectory: Trajectory, supervisor: Supervisor, log: RunLog, *, rate_hz: float,
              cycles: int, realtime: bool,
              on_period: Callable[[Snapshot], None] | None = None,
-             stop_flag: StopFlag | None = None) -> LoopResult:
+             stop_flag: StopFlag | None = None,
+             friction: tuple[np.ndarray, np.ndarray] | None = None) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
     Every exit ends with the safe stop (``stop_arm``) and every stop but the user's own latches
-    ``supervisor``; a latched supervisor refuses to start. ``robot`` is the nominal model (the
-    loop evaluates its own clone). The first period starts from the state read right after
-    enabling."""
+    ``supervisor``; a latched supervisor refuses to start. ``robot`` is the model the laws use
+    (the loop evaluates its own clone); ``friction``: a friction feed-forward (ControlLaw).
+    The first period starts from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
     safety = supervisor.safety
@@ -309,7 +323,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             safety.check_state(backend.read())
             backend.enable()
             state = backend.read()
-            law = ControlLaw(model, controller, observer, supervisor, state, dt)
+            law = ControlLaw(model, controller, observer, supervisor, state, dt, friction)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
             clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
             t_first = state.t

@@ -6,7 +6,8 @@ q = direction · (raw − offset)) — at the start the arm is assumed to rest n
 pose q = 0 (the pose the simulated arm starts in; on a bench: put the arm there by hand), so
 the offset starts as the first raw reading — and improves it as the steps find out more.
 
-Every period the torque is the model's gravity at the estimated pose plus, per joint, one of:
+Every period the torque is the model's gravity at the estimated pose, a ``feedforward`` (zero
+unless a step sets it), plus, per joint, one of:
 a **hold** (PD with an integral, gains in acceleration units × the joint's inertia), a
 **velocity** loop (PI, its output clamped at the step's torque limit), a **pulse** (a given
 torque) or nothing. The whole command is clamped to the robot's torque limits. The loop aborts
@@ -77,6 +78,7 @@ class Driver:
         self.inertia = np.diag(robot.mass_matrix(np.zeros(n))).copy()
         self.integral = np.zeros(n)
         self.tau = np.zeros(n)           # the command of the last period [N·m]
+        self.feedforward = np.zeros(n)   # added to every period's torque [N·m]
         self.t = 0.0                     # time since the driver started [s], on the samples
         self._t0 = self.state.t
         self._clock: PeriodClock | None = None
@@ -148,7 +150,7 @@ class Driver:
 
     def _torque(self) -> np.ndarray:
         q, qd, dt = self.q(), self.qd(), self.dt
-        tau = self.robot.gravity(q)
+        tau = self.robot.gravity(q) + self.feedforward
         for j, mode in enumerate(self.modes):
             m = self.inertia[j]
             if mode.kind == "hold":

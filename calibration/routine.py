@@ -16,11 +16,12 @@ from autarep_hw.loop import StopFlag
 from autarep_hw.model import RobotModel
 from calibration.direction import DirectionResult, find_directions
 from calibration.driver import Driver
+from calibration.dynamics import DynamicsResult, identify
 from calibration.friction import FrictionResult, measure_friction
 from calibration.homing import HomingResult, home_joints
 
-STEPS = ("direction", "homing", "friction")
-DEFAULT_STEPS = ("direction", "homing", "friction")
+STEPS = ("direction", "homing", "friction", "dynamics")
+DEFAULT_STEPS = ("direction", "homing", "friction", "dynamics")
 
 # (step, the joint just done, fraction of the step done) → None
 Progress = Callable[[str, str, float], None]
@@ -38,6 +39,7 @@ class CalibrationResult:
     direction: dict[int, DirectionResult] = field(default_factory=dict)
     homing: dict[int, HomingResult] = field(default_factory=dict)
     friction: dict[int, FrictionResult] = field(default_factory=dict)
+    dynamics: DynamicsResult | None = None
     timing: dict[str, tuple[float, float]] = field(default_factory=dict)
     start_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # raw angles at start
 
@@ -62,8 +64,9 @@ class CalibrationResult:
             for key, value in zip(FRICTION_KEYS, (f.coulomb_nm, f.viscous_nm_s, f.residual_nm,
                                                   f.samples), strict=True):
                 columns[key][j] = value
-        friction = {key: v for key, v in columns.items() if not np.all(np.isnan(v))}
-        return Calibration(offset, direction, **friction)
+        kept = {key: None if np.all(np.isnan(v)) else v for key, v in columns.items()}
+        return Calibration(offset, direction, kept["coulomb_nm"], kept["viscous_nm_s"],
+                           kept["friction_residual_nm"], kept["friction_samples"])
 
     def not_homed(self, base: Calibration | None) -> list[str]:
         """Joints whose offset in ``calibration(base)`` is only the start-pose assumption."""
@@ -94,24 +97,34 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
     ordered = tuple(s for s in STEPS if s in steps)
     if ("homing" in ordered or "friction" in ordered) and "direction" not in ordered:
         raise ConfigError("--steps: homing and friction need the direction step first")
-    if "friction" in ordered and "homing" not in ordered:
-        raise ConfigError("--steps: friction needs homing first (it runs over known angles)")
+    for later in ("friction", "dynamics"):
+        if later in ordered and "homing" not in ordered:
+            raise ConfigError(f"--steps: {later} needs homing first (it runs over known "
+                              "angles)")
+    if "dynamics" in ordered and joints and set(joints) != set(robot.joint_names):
+        raise ConfigError("--steps dynamics identifies the whole arm: leave out --joints")
     indices = [robot.joint_names.index(name) for name in names]
     result = CalibrationResult(robot, backend.url, indices, ordered,
                                start_raw=backend.read().q.copy())
     driver = Driver(backend, robot, rate_hz or backend.rate_hz, stop or StopFlag())
-    routines = {"direction": (find_directions, "direction"), "homing": (home_joints, "homing"),
-                "friction": (measure_friction, "friction")}
+    routines = {"direction": find_directions, "homing": home_joints,
+                "friction": measure_friction}
     try:
         driver.start()
         for step in ordered:
-            routine, attribute = routines[step]
             t_sim, t_wall = driver.t, time.perf_counter()
             report = (None if progress is None
                       else (lambda joint, fraction, s=step: progress(s, joint, fraction)))
-            # every joint's direction: holding the joints not calibrated needs it too
-            on = list(range(robot.nq)) if step == "direction" else indices
-            setattr(result, attribute, routine(driver, on, report))
+            if step == "dynamics":
+                measured = result.calibration()     # friction measured, else the nominal
+                result.dynamics = identify(
+                    driver, measured.coulomb_nm, measured.viscous_nm_s,
+                    None if progress is None
+                    else (lambda fraction: progress("dynamics", "all joints", fraction)))
+            else:
+                # every joint's direction: holding the joints not calibrated needs it too
+                on = list(range(robot.nq)) if step == "direction" else indices
+                setattr(result, step, routines[step](driver, on, report))
             result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
     finally:
         driver.finish()

@@ -159,3 +159,84 @@ def test_bad_calibrate_arguments_are_one_line_and_exit_2(tmp_path: Path, args, m
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and message in done.stderr, done.stderr
     assert done.stderr.count("\n") == 1 and not (tmp_path / "c.toml").exists()
+
+
+ARM_115 = {"mass_scale": 1.15, "encoder_offset_rad": [0.3, -0.2, 0.1, 0.5, -1.0],
+           "direction": [1, -1, 1, -1, 1]}
+SINE_NO_DO = """
+[controller]
+type = "smc"
+{extra}
+[observer]
+type = "none"
+[trajectory]
+type = "sine"
+amplitude_rad = 0.3
+frequency_hz = 0.5
+[plant]
+mass_scale = 1.15
+encoder_offset_rad = [0.3, -0.2, 0.1, 0.5, -1.0]
+direction = [1, -1, 1, -1, 1]
+"""
+
+
+def test_identification_on_a_heavier_arm(tmp_path: Path) -> None:
+    """Link masses ×1.15: the identified model predicts the held-out motion's torques at
+    least 3× better than the nominal (measured: ~114×), its file loads with the dynamics of
+    the estimate, and SMC without a DO on it with the friction feed-forward tracks at least
+    2× better than on the nominal model without (measured: 0.020 % against 0.560 %)."""
+    config = from_dict({"plant": ARM_115}, "<heavier>")
+    with open_backend("sim", **config.sim_options()) as backend:
+        result = calibrate(backend, config.robot,
+                           steps=("direction", "homing", "friction", "dynamics"))
+    dyn = result.dynamics
+    assert dyn is not None and dyn.rank < dyn.columns
+    assert np.sqrt(np.mean(dyn.validation_rms_nm ** 2)) \
+        <= np.sqrt(np.mean(dyn.nominal_rms_nm ** 2)) / 3, dyn
+    from autarep_hw.model import load_robot
+    from calibration.dynamics import PER_LINK, _regressor, write_robot_file
+    robot_file = tmp_path / "cal.robot.toml"
+    write_robot_file(robot_file, dyn, config.robot, "identified in a test")
+    identified = load_robot(robot_file)
+    data = config.robot.pin_model.createData()
+    rng = np.random.default_rng(0)
+    n = config.robot.nq
+    for _ in range(5):
+        q, qd, qdd = rng.normal(size=(3, n))
+        estimate = _regressor(config.robot, data, q, qd, qdd)[:, :PER_LINK * n + n] \
+            @ dyn.theta[:PER_LINK * n + n]
+        np.testing.assert_allclose(identified.inverse_dynamics(q, qd, qdd), estimate,
+                                   atol=1e-6)
+    np.testing.assert_allclose(identified.drive.coulomb_nm, dyn.theta[-2 * n:-n], atol=1e-6)
+    cal_file = tmp_path / "cal.toml"
+    from autarep_hw.calibration_file import write_calibration
+    write_calibration(cal_file, result.calibration(), JOINTS, "autarep", "sim", robot_file.name)
+    assert load_calibration(cal_file, JOINTS).identified_robot == robot_file
+    errors = {}
+    for name, extra in [("nominal", ""),
+                        ("identified+ff", f'model = "{robot_file}"\nfriction_feedforward = true')]:
+        experiment = tmp_path / f"{name}.toml"
+        experiment.write_text(SINE_NO_DO.format(extra=extra))
+        done = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
+                               "sim", "--config", str(experiment), "--calibration",
+                               str(cal_file), "--out", str(tmp_path / name)],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        import json
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        errors[name] = max(summary["max_error_pct"])
+    print(errors)
+    assert errors["identified+ff"] * 2 <= errors["nominal"], errors
+
+
+@pytest.mark.filterwarnings("ignore::autarep_hw.errors.RobotFileWarning")   # Puma's links
+@pytest.mark.parametrize(("controller", "message"), [
+    ({"model": "tests/data/puma560.toml"}, "key 'model'"),      # six joints, the arm has five
+    ({"friction_feedforward": "yes"}, "friction_feedforward"),
+])
+def test_controller_model_and_feedforward_are_checked(controller, message) -> None:
+    from autarep_hw.errors import ConfigError
+    root = Path(__file__).parents[1]
+    table = {k: (str(root / v) if k == "model" else v) for k, v in controller.items()}
+    with pytest.raises(ConfigError, match=message):
+        from_dict({"controller": table}, "<t>")

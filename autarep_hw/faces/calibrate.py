@@ -30,7 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      "existing FILE is updated on those joints only")
     cal.add_argument("--joints", metavar="NAME,…", help="only these joints (default: all)")
     cal.add_argument("--steps", default="direction,homing,friction", metavar="STEP,…",
-                     help="of direction, homing, friction (default: all three)")
+                     help="of direction, homing, friction, dynamics (default: the first "
+                     "three; dynamics also writes FILE's stem + .robot.toml)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,6 +70,7 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     from autarep_hw.calibration_file import load_calibration, write_calibration
     from autarep_hw.loop import StopFlag, signals_as_stop
     from calibration.driver import CalibrationAbort
+    from calibration.dynamics import write_robot_file
     from calibration.routine import calibrate
     steps = [s.strip() for s in args.steps.split(",") if s.strip()]
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
@@ -93,8 +95,15 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     print(report(result))
     base = (load_calibration(args.out, config.robot.joint_names)
             if args.out.exists() and joints else None)
+    identified = None
+    if result.dynamics is not None:
+        robot_file = args.out.with_name(args.out.stem + ".robot.toml")
+        write_robot_file(robot_file, result.dynamics, config.robot,
+                         f"identified by autarep calibrate on {url} from {config.robot.source}")
+        identified = robot_file.name
+        print(f"wrote {robot_file} (try it: [controller] model = \"{robot_file}\")")
     write_calibration(args.out, result.calibration(base), config.robot.joint_names,
-                      Path(config.robot.source).stem, url)
+                      Path(config.robot.source).stem, url, identified)
     not_homed = result.not_homed(base)
     print(f"wrote {args.out}" + (f" (updated: {', '.join(joints or [])})" if base else "")
           + (f"; not homed, offset from the start pose q = 0: {', '.join(not_homed)}"
@@ -120,6 +129,14 @@ def report(result: CalibrationResult) -> str:
     suspects = [names[j] for j, h in result.homing.items() if h.scale_suspect]
     if suspects:
         lines.append(f"span off by more than 1 % (counts per radian?): {', '.join(suspects)}")
+    dyn = result.dynamics
+    if dyn is not None:
+        lines.append(f"dynamics: {dyn.rank} base parameters of {dyn.columns} columns; "
+                     f"projected to a rigid body: {', '.join(dyn.projected) or 'none'}")
+        lines.append("  torque prediction RMS on the held-out motion [N·m], identified / "
+                     "nominal: " + ", ".join(
+                         f"{names[j]} {dyn.validation_rms_nm[j]:.4f} / {dyn.nominal_rms_nm[j]:.4f}"
+                         for j in range(len(names))) + f"  ({dyn.improvement:.1f}× better)")
     lines.append("time per step, on the arm's clock / wall: " + "; ".join(
         f"{step} {sim:.1f} s / {wall:.1f} s" for step, (sim, wall) in result.timing.items()))
     return "\n".join(lines)
