@@ -221,8 +221,10 @@ class ControlLaw:
     Keeps the last terms and d̂.
 
     ``friction`` ([controller] friction_feedforward): the friction of the reference's velocity
-    q̇_d, F_c·tanh(q̇_d / FEEDFORWARD_SMOOTHING_RAD_S) + F_v·q̇_d, is added to the command (the
-    observer then has less to estimate).
+    q̇_d, F_c·tanh(q̇_d / FEEDFORWARD_SMOOTHING_RAD_S) + F_v·q̇_d, is added to the command, and
+    taken out of the torque the observer is given: the friction model is part of the plant
+    model then, and the observer estimates only what it leaves (else the two would cancel the
+    friction twice).
 
     Bumpless switching (``switch``): a new controller, observer or reference takes over between
     two periods from the measured state, and the difference between the torque it asks for and
@@ -235,6 +237,7 @@ class ControlLaw:
         self.model, self.controller, self.observer = model, controller, observer
         self.supervisor, self.dt = supervisor, dt
         self.friction = friction                      # (Coulomb [N·m], viscous [N·m·s/rad])
+        self.feedforward: np.ndarray | None = None    # the last friction feed-forward [N·m]
         controller.reset(state.q)
         self.terms = model.terms(state.q, state.qd)
         self.d_hat = observer.reset(self.terms)
@@ -262,6 +265,8 @@ class ControlLaw:
             self.terms = self.model.terms(state.q, state.qd)
             applied = (self.supervisor.last_command if state.tau_applied is None
                        else state.tau_applied)
+            if self.feedforward is not None:     # the observer sees the law's own torque
+                applied = applied - self.feedforward
             self.d_hat = self.observer.update(self.terms, applied, interval)
 
     def command(self, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray,
@@ -270,8 +275,9 @@ class ControlLaw:
         tau_req = self.controller.torque(self.terms, q_d, qd_d, qdd_d) - self.d_hat
         if self.friction is not None:
             coulomb, viscous = self.friction
-            tau_req = tau_req + coulomb * np.tanh(qd_d / FEEDFORWARD_SMOOTHING_RAD_S) \
+            self.feedforward = coulomb * np.tanh(qd_d / FEEDFORWARD_SMOOTHING_RAD_S) \
                 + viscous * qd_d
+            tau_req = tau_req + self.feedforward
         if self._take_over:
             self.offset, self._take_over = self.supervisor.last_command - tau_req, False
         if self.offset is not None:

@@ -240,3 +240,24 @@ def test_controller_model_and_feedforward_are_checked(controller, message) -> No
     table = {k: (str(root / v) if k == "model" else v) for k, v in controller.items()}
     with pytest.raises(ConfigError, match=message):
         from_dict({"controller": table}, "<t>")
+
+
+def test_friction_feedforward_leaves_the_observer_less_and_never_doubles() -> None:
+    """The moving-reference example (momentum DO): the feed-forward takes friction off what
+    the observer must estimate (its d̂ RMS drops on every joint) and the tracking is no
+    worse — the observer is given the law's torque without the feed-forward, so the two do
+    not cancel the friction twice (before that fix the error grew 0.094 → 0.817 %)."""
+    from autarep_hw.config import load_config
+    from autarep_hw.experiment import run_experiment, worst_error_pct
+    config = load_config(Path(__file__).parents[1] / "autarep_hw" / "examples"
+                         / "sine_realtime.toml")
+    out = {}
+    for ff in (False, True):
+        doc = {**config.doc, "controller": {**config.doc.get("controller", {}),
+                                            "friction_feedforward": ff}}
+        result = run_experiment(from_dict(doc, config.source))
+        t, d_hat = result.log.column("t"), result.log.column("d_hat")
+        out[ff] = (worst_error_pct(result.summary),
+                   np.sqrt(np.mean(d_hat[t >= 1.0] ** 2, axis=0)))
+    assert out[True][0] <= out[False][0], out
+    assert np.all(out[True][1] < out[False][1]), out
