@@ -21,7 +21,7 @@ from calibration.friction import FrictionResult, measure_friction
 from calibration.homing import HomingResult, home_joints
 
 STEPS = ("direction", "homing", "friction", "dynamics")
-DEFAULT_STEPS = ("direction", "homing", "friction", "dynamics")
+DEFAULT_STEPS = ("direction", "homing", "friction")
 
 # (step, the joint just done, fraction of the step done) → None
 Progress = Callable[[str, str, float], None]
