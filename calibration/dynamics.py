@@ -164,7 +164,7 @@ def record(driver: Driver, motion: Motion, seconds: float,
         ts.append(driver.t)
         qs.append(driver.q(state))
         taus.append(driver.tau if state.tau_applied is None else state.tau_applied)
-        if progress is not None and k % 500 == 0:
+        if progress is not None and k % 2000 == 0:
             progress(k / steps)
     driver.feedforward = np.zeros(n)
     driver.run(0.3)
@@ -223,32 +223,42 @@ class DynamicsResult:
                      / np.sqrt(np.mean(self.validation_rms_nm ** 2)))
 
 
-def identify(driver: Driver, coulomb: np.ndarray | None, viscous: np.ndarray | None,
-             progress: Callable[[float], None] | None = None, seed: int = 0
-             ) -> DynamicsResult:
-    """Record the exciting motion and a held-out one, estimate, project, validate."""
-    robot = driver.robot
-    motion = exciting_motion(robot, seed)
-    held_out = exciting_motion(robot, seed + 1)
-    training = record(driver, motion, IDENTIFY_S,
+def exciting_motions(robot: RobotModel, seed: int = 0) -> tuple[Motion, Motion]:
+    """The identification motion and the held-out one (computed before the arm is enabled:
+    a real-time board's watchdog does not wait for the search)."""
+    return exciting_motion(robot, seed), exciting_motion(robot, seed + 1)
+
+
+def record_motions(driver: Driver, motions: tuple[Motion, Motion],
+                   progress: Callable[[float], None] | None = None
+                   ) -> tuple[Recording, Recording]:
+    """Run both motions on the arm and record them."""
+    training = record(driver, motions[0], IDENTIFY_S,
                       None if progress is None else (lambda f: progress(0.65 * f)))
-    validation = record(driver, held_out, VALIDATE_S,
-                        None if progress is None else (lambda f: progress(0.65 + 0.3 * f)))
+    validation = record(driver, motions[1], VALIDATE_S,
+                        None if progress is None else (lambda f: progress(0.65 + 0.35 * f)))
+    return training, validation
+
+
+def identify(robot: RobotModel, recordings: tuple[Recording, Recording],
+             coulomb: np.ndarray | None, viscous: np.ndarray | None) -> DynamicsResult:
+    """Estimate, project and validate from the recordings (after the arm is disabled: this
+    takes seconds of computation)."""
+    training, validation = recordings
     theta_nominal = nominal_parameters(robot, coulomb, viscous)
     y, tau = stack(robot, *derivatives(training))
     theta, rank = _estimate(y, tau, theta_nominal, robot)
     theta, projected = _consistent(theta, theta_nominal, robot)
-    yv, tauv = stack(robot, *derivatives(validation))
-    joint_of_row = _joint_of_rows(robot, *derivatives(validation))
-    rms = np.array([np.sqrt(np.mean((yv[joint_of_row == j] @ theta
-                                     - tauv[joint_of_row == j]) ** 2))
-                    for j in range(robot.nq)])
-    nominal = np.array([np.sqrt(np.mean((yv[joint_of_row == j] @ theta_nominal
-                                         - tauv[joint_of_row == j]) ** 2))
-                        for j in range(robot.nq)])
-    if progress is not None:
-        progress(1.0)
-    return DynamicsResult(theta, theta_nominal, rank, y.shape[1], projected, rms, nominal)
+    held_out = derivatives(validation)
+    yv, tauv = stack(robot, *held_out)
+    joint_of_row = _joint_of_rows(robot, *held_out)
+
+    def rms(parameters: np.ndarray) -> np.ndarray:
+        return np.array([np.sqrt(np.mean((yv[joint_of_row == j] @ parameters
+                                          - tauv[joint_of_row == j]) ** 2))
+                         for j in range(robot.nq)])
+    return DynamicsResult(theta, theta_nominal, rank, y.shape[1], projected, rms(theta),
+                          rms(theta_nominal))
 
 
 def _joint_of_rows(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,

@@ -12,11 +12,11 @@ import numpy as np
 from autarep_hw.backend import Backend
 from autarep_hw.calibration_file import FRICTION_KEYS, Calibration
 from autarep_hw.errors import ConfigError
-from autarep_hw.loop import StopFlag
+from autarep_hw.loop import StopFlag, collector_frozen
 from autarep_hw.model import RobotModel
 from calibration.direction import DirectionResult, find_directions
 from calibration.driver import Driver
-from calibration.dynamics import DynamicsResult, identify
+from calibration.dynamics import DynamicsResult, exciting_motions, identify, record_motions
 from calibration.friction import FrictionResult, measure_friction
 from calibration.homing import HomingResult, home_joints
 
@@ -109,23 +109,29 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
     driver = Driver(backend, robot, rate_hz or backend.rate_hz, stop or StopFlag())
     routines = {"direction": find_directions, "homing": home_joints,
                 "friction": measure_friction}
+    motions = exciting_motions(robot) if "dynamics" in ordered else None
+    recordings = None
+    realtime = not backend.lockstep
     try:
-        driver.start()
-        for step in ordered:
-            t_sim, t_wall = driver.t, time.perf_counter()
-            report = (None if progress is None
-                      else (lambda joint, fraction, s=step: progress(s, joint, fraction)))
-            if step == "dynamics":
-                measured = result.calibration()     # friction measured, else the nominal
-                result.dynamics = identify(
-                    driver, measured.coulomb_nm, measured.viscous_nm_s,
-                    None if progress is None
-                    else (lambda fraction: progress("dynamics", "all joints", fraction)))
-            else:
-                # every joint's direction: holding the joints not calibrated needs it too
-                on = list(range(robot.nq)) if step == "direction" else indices
-                setattr(result, step, routines[step](driver, on, report))
-            result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
+        with collector_frozen(realtime):    # no 24 ms collection pass mid-motion
+            driver.start()
+            for step in ordered:
+                t_sim, t_wall = driver.t, time.perf_counter()
+                report = (None if progress is None
+                          else (lambda joint, fraction, s=step: progress(s, joint, fraction)))
+                if step == "dynamics" and motions is not None:
+                    recordings = record_motions(
+                        driver, motions, None if progress is None
+                        else (lambda fraction: progress("dynamics", "all joints", fraction)))
+                else:
+                    # every joint's direction: holding the joints not calibrated needs it too
+                    on = list(range(robot.nq)) if step == "direction" else indices
+                    setattr(result, step, routines[step](driver, on, report))
+                result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
     finally:
         driver.finish()
+    if recordings is not None:                 # the arm is off: take the time it takes
+        measured = result.calibration()         # friction measured, else the nominal
+        result.dynamics = identify(robot, recordings, measured.coulomb_nm,
+                                   measured.viscous_nm_s)
     return result

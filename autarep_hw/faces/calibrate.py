@@ -79,11 +79,16 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     flag = StopFlag()
     with open_backend(url, **options) as backend, signals_as_stop(flag), \
             Progress(TextColumn("{task.description:<28}"), BarColumn(),
-                     TextColumn("{task.fields[joint]:<12}"), TimeElapsedColumn()) as bars:
-        tasks = {step: bars.add_task(step, total=1.0, joint="") for step in steps}
+                     TextColumn("{task.fields[joint]:<12}"), TimeElapsedColumn(),
+                     auto_refresh=False) as bars:
+        # redrawn when a joint is done, never from rich's own thread: that thread holds the
+        # interpreter while it draws, and the loop beside it must not wait in real time
+        tasks = {step: bars.add_task(step, total=1.0, joint="", start=False)
+                 for step in steps}
 
         def advance(step: str, joint: str, fraction: float) -> None:
-            bars.update(tasks[step], completed=fraction, joint=joint)
+            bars.start_task(tasks[step])
+            bars.update(tasks[step], completed=fraction, joint=joint, refresh=True)
         try:
             result = calibrate(backend, config.robot, steps=steps, joints=joints,
                                rate_hz=config.rate_hz, progress=advance, stop=flag)
