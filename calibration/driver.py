@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autarep_hw.backend import Backend, JointState
-from autarep_hw.errors import BackendError, BackendTimeoutError, LinkLostError
+from autarep_hw.errors import BackendError, BackendTimeoutError, ConfigError, LinkLostError
 from autarep_hw.loop import PeriodClock, StopFlag
 from autarep_hw.model import RobotModel
 from autarep_hw.safety import SafetyStop
@@ -66,7 +66,8 @@ class Driver:
     def __init__(self, backend: Backend, robot: RobotModel, rate_hz: float, stop: StopFlag,
                  max_speed_rad_s: float = 2.0) -> None:
         if backend.calibration is not None:
-            raise ValueError("calibrate a backend opened without a calibration (raw angles)")
+            raise ConfigError(f"{backend.url}: calibrate a backend opened without a calibration "
+                              "(it must see raw angles)")
         self.backend, self.robot, self.stop = backend, robot, stop
         self.dt = 1.0 / rate_hz
         self.max_speed_rad_s = max_speed_rad_s
