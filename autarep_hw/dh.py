@@ -5,7 +5,9 @@ Schema (DESIGN.md): top-level ``convention`` ("standard" | "modified"), optional
 with ``name, a [m], alpha [rad], d [m], theta_offset [rad], mass [kg], com [m, 3],
 inertia [kg·m², Ixx Iyy Izz Ixy Iyz Ixz about the COM], armature [kg·m²], lower, upper [rad],
 torque_limit [N·m]``; optional per link ``coulomb_nm``, ``viscous_nm_s`` (nominal friction),
-``encoder_counts_per_rev`` and an ``assumption`` note. COM and inertia are expressed in link
+``encoder_counts_per_rev``, the DC-servo drive's ``gear_ratio``, ``motor_no_load_speed_rad_s``
+(at the motor; the joint's is it / the ratio) and ``gear_efficiency``, and an ``assumption``
+note. COM and inertia are expressed in link
 frame i of the chosen convention, as in Corke's Robotics Toolbox.
 
 Standard DH (Corke ``DHRobot``): ⁱ⁻¹Tᵢ = Rz(θᵢ) Tz(dᵢ) Tx(aᵢ) Rx(αᵢ); joint i turns about z_{i−1}.
@@ -30,7 +32,9 @@ from autarep_hw.schema import read_toml
 _REQUIRED_LINK_KEYS = ("name", "a", "alpha", "d", "mass", "com", "inertia", "lower", "upper",
                        "torque_limit")
 _OPTIONAL_LINK_KEYS = {"theta_offset": 0.0, "armature": 0.0, "coulomb_nm": 0.0,
-                       "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0, "assumption": ""}
+                       "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0, "assumption": "",
+                       "gear_ratio": 0.0, "motor_no_load_speed_rad_s": 0.0,
+                       "gear_efficiency": 1.0}
 _TOP_KEYS = {"convention", "gravity", "link", "name", "assumption"}
 
 
@@ -41,6 +45,11 @@ class DriveParams:
     coulomb_nm: np.ndarray
     viscous_nm_s: np.ndarray
     encoder_counts_per_rev: np.ndarray
+    # the DC-servo drive (optional per link): gear ratio N (0: not given), the joint's no-load
+    # speed = the motor's / N [rad/s] (inf: not given), the gear's efficiency η ∈ (0, 1]
+    gear_ratio: np.ndarray | None = None
+    no_load_speed_rad_s: np.ndarray | None = None
+    gear_efficiency: np.ndarray | None = None
 
 
 def _number(path: Path, where: str, key: str, value: Any) -> float:
@@ -122,6 +131,7 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
     model.gravity = pin.Motion(np.concatenate([gravity, np.zeros(3)]))
     parent, after_parent = 0, pin.SE3.Identity()   # placement of link frame i−1 in parent joint
     coulomb, viscous, counts = [], [], []
+    ratios, no_load, efficiency = [], [], []
     for index, link in enumerate(links):
         name = link.get("name", f"#{index + 1}") if isinstance(link, dict) else f"#{index + 1}"
         where = f"link '{name}'"
@@ -150,6 +160,19 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         if isinstance(cpr, bool) or not isinstance(cpr, int) or cpr < 0:
             raise RobotFileError(f"{path}: {where}: key 'encoder_counts_per_rev' must be an "
                                  "integer ≥ 0")
+        ratio = _number(path, where, "gear_ratio", values["gear_ratio"])
+        motor_speed = _number(path, where, "motor_no_load_speed_rad_s",
+                              values["motor_no_load_speed_rad_s"])
+        eta = _number(path, where, "gear_efficiency", values["gear_efficiency"])
+        if ratio < 0 or motor_speed < 0 or not 0 < eta <= 1:
+            raise RobotFileError(f"{path}: {where}: needs gear_ratio ≥ 0, "
+                                 "motor_no_load_speed_rad_s ≥ 0 and 0 < gear_efficiency ≤ 1")
+        if (motor_speed > 0) != (ratio > 0):
+            raise RobotFileError(f"{path}: {where}: motor_no_load_speed_rad_s and gear_ratio "
+                                 "come together (the joint's no-load speed is their quotient)")
+        ratios.append(ratio)
+        no_load.append(motor_speed / ratio if ratio > 0 else math.inf)
+        efficiency.append(eta)
         coulomb.append(_number(path, where, "coulomb_nm", values["coulomb_nm"]))
         viscous.append(_number(path, where, "viscous_nm_s", values["viscous_nm_s"]))
         counts.append(cpr)
@@ -169,5 +192,6 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         model.appendBodyToJoint(joint_id, frame.act(body), pin.SE3.Identity())
         model.armature[joint_id - 1] = armature
         parent, after_parent = joint_id, frame
-    drive = DriveParams(np.array(coulomb), np.array(viscous), np.array(counts, dtype=np.int64))
+    drive = DriveParams(np.array(coulomb), np.array(viscous), np.array(counts, dtype=np.int64),
+                        np.array(ratios), np.array(no_load), np.array(efficiency))
     return model, drive

@@ -59,8 +59,12 @@ class SimBackend(Backend):
         pass
 
     def _read(self) -> JointState:
+        # a DC-servo drive's amplifier measures its current: the torque it really gave (within
+        # the speed envelope) comes back as tau_applied, as the serial bridge's does
+        applied = self.plant.tau_applied.copy() if self.plant.params.drive == "dc_servo" \
+            and self.steps > 0 else None
         return JointState(self.steps * self.dt, self._q_meas.copy(), self._qd_meas.copy(),
-                          STATUS[self._enabled])
+                          STATUS[self._enabled], applied)
 
     def _write(self, tau: np.ndarray) -> None:
         self.plant.step(tau, self.dt)

@@ -67,7 +67,9 @@ def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
 
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
-              "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s")
+              "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s",
+              "drive", "no_load_speed_rad_s", "gear_efficiency")
+DRIVES = ("ideal", "dc_servo")
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,12 @@ class PlantParams:
     seed: int
     noise_rad: np.ndarray
     delay_s: float = 0.0          # a command takes effect this long after it is written [s]
+    # "ideal": a torque source clamped at the torque limit; "dc_servo": the limit is the
+    # current limit, the torque available in the direction of motion falls linearly to zero at
+    # the no-load speed, and the gear loses (1 − η) of the transmitted torque as friction
+    drive: str = "ideal"
+    no_load_speed_rad_s: np.ndarray | None = None     # at the joint [rad/s]
+    gear_efficiency: np.ndarray | None = None
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -127,7 +135,33 @@ class PlantParams:
             seed=schema.integer(table.get("seed", 0), "seed", where, minimum=0),
             noise_rad=get("noise_rad", 0.0, minimum=0.0),
             delay_s=schema.number(table.get("delay_s", 0.0), "delay_s", where, minimum=0.0),
+            **_drive(table, robot, where),
         )
+
+
+def _drive(table: Mapping[str, Any], robot: RobotModel, where: str) -> dict[str, Any]:
+    """[plant] drive, no_load_speed_rad_s and gear_efficiency (defaults: the robot file's)."""
+    drive = schema.choice(table.get("drive", "ideal"), "drive", where, DRIVES)
+    d = robot.drive
+    speed = table.get("no_load_speed_rad_s",
+                      None if d.no_load_speed_rad_s is None else list(d.no_load_speed_rad_s))
+    efficiency = table.get("gear_efficiency",
+                           None if d.gear_efficiency is None else list(d.gear_efficiency))
+    if drive == "ideal":
+        return {"drive": drive}
+    if speed is None or np.any(np.isinf(np.asarray(speed, dtype=float))):
+        raise schema.ConfigError(f"{where}: drive = \"dc_servo\" needs each joint's no-load "
+                                 "speed: key 'no_load_speed_rad_s', or gear_ratio and "
+                                 "motor_no_load_speed_rad_s in the robot file")
+    n = robot.nq
+    eta = schema.per_joint(1.0 if efficiency is None else efficiency, "gear_efficiency", where,
+                           n, positive=True)
+    if np.any(eta > 1.0):
+        raise schema.ConfigError(f"{where}: key 'gear_efficiency' must be in (0, 1]")
+    return {"drive": drive,
+            "no_load_speed_rad_s": schema.per_joint(speed, "no_load_speed_rad_s", where, n,
+                                                    positive=True),
+            "gear_efficiency": eta}
 
 
 class ArmPlant:
@@ -155,6 +189,7 @@ class ArmPlant:
         self.d_true = np.zeros(n)
         self.tau_applied = np.zeros(n)
         self.delay_s = params.delay_s
+        self._dc_servo = params.drive == "dc_servo"
         # commands written but not yet in effect: (time they take effect [s], torque [N·m])
         self._pending: collections.deque[tuple[float, np.ndarray]] = collections.deque()
         m_diag = np.diag(self.true.mass_matrix(params.q0))
@@ -180,7 +215,11 @@ class ArmPlant:
         acts over the whole step; with ``delay_s`` it takes effect delay_s after now, and until
         then the torque written before it acts (the step is split where a command takes
         effect), as a sample-to-torque delay on the bench would."""
-        tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
+        if self._dc_servo:
+            low, high = self._envelope()
+            tau_sat = np.minimum(np.maximum(tau, low), high)
+        else:
+            tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
         if self.delay_s == 0.0:
             self._hold_for(tau_sat, dt)
             return
@@ -196,11 +235,31 @@ class ArmPlant:
                 self.t = end
                 return
 
+    def _envelope(self) -> tuple[np.ndarray, np.ndarray]:
+        """The DC-servo drive's torque range at the present speed [N·m], each shape (n,): the
+        full current limit against the motion (braking), in its direction falling linearly
+        to zero at the no-load speed (back-EMF), and zero beyond it."""
+        p = self.params
+        assert p.no_load_speed_rad_s is not None
+        share = np.maximum(1.0 - np.abs(self.v) / p.no_load_speed_rad_s, 0.0)
+        high = np.where(self.v > 0, self.torque_limit * share, self.torque_limit)
+        low = np.where(self.v < 0, -self.torque_limit * share, -self.torque_limit)
+        return low, high
+
+    def gear_loss(self, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The gear's loss [N·m] when it transmits tau [N·m] at v [rad/s]: (1 − η)·|τ|,
+        against the motion (smoothed like the Coulomb friction); zero for the ideal drive."""
+        eta = self.params.gear_efficiency
+        if self.params.drive != "dc_servo" or eta is None:
+            return np.zeros_like(tau)
+        return (1.0 - eta) * np.abs(tau) * np.tanh(v / FRICTION_SMOOTHING_RAD_S)
+
     def _hold_for(self, tau_sat: np.ndarray, dt: float) -> None:
         """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint
         step."""
-        tau_in = tau_sat + total(self.disturbances, self.t, self.rng, self.n) \
-            if self.disturbances and self.inject else tau_sat
+        motor = tau_sat - self.gear_loss(tau_sat, self.v) if self._dc_servo else tau_sat
+        tau_in = motor + total(self.disturbances, self.t, self.rng, self.n) \
+            if self.disturbances and self.inject else motor
         q, v = self.q, self.v
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat

@@ -1,0 +1,114 @@
+"""The simulated arm's DC-servo drive ([plant] drive = "dc_servo"): the speed envelope, the
+stall torque, the gear's load-dependent loss, and the ideal drive it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autarep_hw.config import from_dict
+from autarep_hw.errors import ConfigError
+from autarep_hw.model import load_robot
+from sim_backend.plant import build_plant
+
+ROLL = 4          # the wrist roll: no gravity on it at q = 0
+LOSSLESS = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0}
+
+
+def plant(**overrides):
+    return build_plant(load_robot("autarep"), {"drive": "dc_servo", **overrides}, [], "<test>")
+
+
+def full_torque_on(arm, j: int, seconds: float, dt: float = 1e-3) -> list[float]:
+    """Command +limit on joint j, gravity compensated on the others; speeds of j [rad/s]."""
+    speeds = []
+    for _ in range(round(seconds / dt)):
+        tau = arm.nominal.gravity(arm.q)
+        tau[j] = arm.torque_limit[j]
+        arm.step(tau, dt)
+        speeds.append(float(arm.v[j]))
+    return speeds
+
+
+def test_the_robot_file_gives_each_joint_its_no_load_speed() -> None:
+    drive = load_robot("autarep").drive
+    np.testing.assert_allclose(drive.no_load_speed_rad_s, 471.0 / np.array([150, 300, 200,
+                                                                            100, 60]))
+    np.testing.assert_allclose(drive.gear_efficiency, 0.7)
+
+
+def test_no_load_speed_is_reached_and_not_exceeded_under_full_torque() -> None:
+    start = [0.0, 0.0, 0.0, 0.0, -2.5]              # room to run: the roll's range is ±2.9
+    arm = plant(**LOSSLESS, gear_efficiency=1.0, q0=start)
+    v_nl = float(arm.params.no_load_speed_rad_s[ROLL])
+    speeds = full_torque_on(arm, ROLL, 0.3)      # time constant M·v_nl/τ_max ≈ 0.04 s
+    assert max(speeds) <= v_nl * (1 + 1e-3)
+    assert speeds[-1] > 0.99 * v_nl
+    ideal = build_plant(load_robot("autarep"), {**LOSSLESS, "q0": start}, [], "<ideal>")
+    assert max(full_torque_on(ideal, ROLL, 0.3)) > 2 * v_nl     # a torque source does not
+
+
+def test_stall_torque_is_the_limit_and_half_speed_gives_half() -> None:
+    arm = plant(**LOSSLESS, gear_efficiency=1.0)
+    limit, v_nl = arm.torque_limit[ROLL], arm.params.no_load_speed_rad_s[ROLL]
+    low, high = arm._envelope()
+    assert high[ROLL] == limit and low[ROLL] == -limit                     # at rest
+    arm.v[ROLL] = 0.5 * v_nl
+    low, high = arm._envelope()
+    assert high[ROLL] == pytest.approx(0.5 * limit)                       # motoring
+    assert low[ROLL] == -limit                                            # braking: all of it
+    tau = np.zeros(5)
+    tau[ROLL] = 10 * limit
+    arm.step(tau, 1e-4)                       # the envelope at the step's start speed
+    assert arm.tau_applied[ROLL] == pytest.approx(0.5 * limit)
+
+
+def test_the_gear_loss_is_friction_that_grows_with_the_load() -> None:
+    """With η = 0.7 the true disturbance the model sees (d_true: the drive loss is in it, as
+    friction is) is −0.3·|τ| against the motion, at half and at full load alike."""
+    losses = []
+    for load in (0.25, 0.5):
+        arm = plant(**LOSSLESS)
+        arm.v[ROLL] = 0.1                     # moving, far below the no-load speed
+        tau = arm.nominal.gravity(arm.q)
+        tau[ROLL] = load * arm.torque_limit[ROLL]
+        arm.step(tau, 1e-4)
+        losses.append(-arm.d_true[ROLL])
+    np.testing.assert_allclose(losses, 0.3 * np.array([0.25, 0.5]) * 1.0, rtol=0.02)
+
+
+def test_energy_is_conserved_with_all_losses_off() -> None:
+    """Unpowered, frictionless, η = 1: falling under gravity the arm keeps its energy until
+    it meets a stop (as the ideal drive's test in test_sim_backend.py)."""
+    arm = plant(**LOSSLESS, gear_efficiency=1.0, q0=[0.0, 0.05, 0.0, 0.0, 0.0])
+    start, energies = arm.energy(), []
+    while np.all(arm.q > arm.true.lower) and np.all(arm.q < arm.true.upper) \
+            and len(energies) < 5000:
+        energies.append(arm.energy())
+        arm.step(np.zeros(5), 1e-3)
+    assert len(energies) > 200 and np.abs(arm.v).max() > 3.0
+    assert abs(energies[-1] - start) / abs(start) < 1e-3
+
+
+def test_the_ideal_switch_and_bad_values() -> None:
+    ideal = build_plant(load_robot("autarep"), {"drive": "ideal"}, [], "<t>")
+    assert ideal.params.drive == "ideal" and ideal.params.no_load_speed_rad_s is None
+    with pytest.raises(ConfigError, match="drive"):
+        from_dict({"plant": {"drive": "hydraulic"}}, "<t>")
+    with pytest.raises(ConfigError, match="gear_efficiency"):
+        from_dict({"plant": {"drive": "dc_servo", "gear_efficiency": 1.2}}, "<t>")
+
+
+def test_the_default_scenario_still_runs_on_the_dc_servo_arm() -> None:
+    """The drive's amplifier reports the torque it gave (JointState.tau_applied), so the DO
+    does not mistake the speed envelope for a disturbance (without that the 0.5 rad step
+    ended in a false collision stop): SMC + momentum DO, max error 0.048 %."""
+    from autarep_hw.config import default_config
+    from autarep_hw.experiment import run_experiment, worst_error_pct
+    doc = default_config().doc
+    config = from_dict({**doc, "plant": {**doc["plant"], "drive": "dc_servo"}}, "<dc>")
+    result = run_experiment(config)
+    assert result.summary["stop_reason"] == "completed"
+    assert worst_error_pct(result.summary) < 0.1
+    speeds = np.abs(result.log.column("qd")).max(axis=0)
+    assert speeds[0] < 1.3 * 471.0 / 150                       # the waist: near its 3.14
