@@ -23,6 +23,7 @@ from autarep_hw.trajectory import (
     Trajectory,
     check_step_within_tracking_limit,
     check_within_soft_limits,
+    check_within_speed_limit,
 )
 
 EXIT_CODES = {reason: code for reason, (_, code) in STOP_REASONS.items()}
@@ -94,7 +95,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
     """Run the experiment on ``backend`` (default: the simulated arm of the config's [plant] and
     [[disturbance]]). With ``out_dir``, streams ``log.csv`` as it runs (flushed at least every
     100 ms of run time) and writes ``summary.json`` atomically at the end — also after a safe
-    stop. Raises ConfigError before the arm moves if the reference leaves the soft limits. A
+    stop. Raises ConfigError before the arm moves if the reference leaves the soft limits or
+    is faster than the drives can follow. A
     backend passed in is left open; one opened here is closed. A backend on its own clock
     (``lockstep`` False: hardware) always runs in real time. ``supervisor``: the arm's safety
     supervisor, kept across runs (default: a new one from [safety]); a latched one refuses to
@@ -110,6 +112,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                                  config.where("trajectory"))
         check_step_within_tracking_limit(config.trajectory, config.safety.tracking_error_limit,
                                          config.robot.joint_names, config.where("trajectory"))
+        check_within_speed_limit(config.trajectory, config.robot, config.duration_s,
+                                 config.where("trajectory"))
         cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)

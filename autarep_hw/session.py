@@ -45,6 +45,7 @@ from autarep_hw.trajectory import (
     TrajectorySpec,
     check_step_within_tracking_limit,
     check_within_soft_limits,
+    check_within_speed_limit,
 )
 
 STATES = ("DISABLED", "HOLD", "RUNNING", "E-STOP", "FAULT")
@@ -419,6 +420,8 @@ class LiveLoop:
                                  RAMP_S if kind == "ramp" else self.config.duration_s, where)
         check_step_within_tracking_limit(spec, self.config.safety.tracking_error_limit,
                                          self.backend.joint_names, where)
+        check_within_speed_limit(spec, self.robot, RAMP_S if kind == "ramp"
+                                 else self.config.duration_s, where)
         return Reference(Trajectory(spec, state.q), state.t, name, hold_after)
 
     def _replan(self, kind: str, name: str) -> None:
@@ -433,6 +436,7 @@ class LiveLoop:
                                    amplitude_rad=target - self.sample.q, move_s=move_s)
         check_within_soft_limits(spec, self.sample.q, self.robot, self.config.safety.margin_rad,
                                  move_s, f"reference '{name}'")
+        check_within_speed_limit(spec, self.robot, move_s, f"reference '{name}'")
         self.reference = Reference(Trajectory(spec, self.sample.q), self.sample.t, name)
         assert self.law is not None
         self.law.switch()

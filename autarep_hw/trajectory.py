@@ -162,6 +162,40 @@ def check_within_soft_limits(spec: TrajectorySpec, q_start: np.ndarray, robot: R
                               f"limits [{lo:.3f}, {hi:.3f}] rad")
 
 
+# a reference may ask a joint for at most this share of its drive's no-load speed: there the
+# motor has a quarter of its torque left for accelerating, holding and friction
+SPEED_SHARE = 0.75
+
+
+def peak_speed(spec: TrajectorySpec, duration_s: float) -> np.ndarray:
+    """The reference's highest speed per joint [rad/s], shape (n,); a step's is 0 (its speed
+    is the controller's: the tracking-limit check bounds it)."""
+    if spec.kind == "sine":
+        return np.abs(spec.amplitude_rad) * 2 * math.pi * spec.frequency_hz
+    if spec.kind == "ramp":
+        return np.abs(spec.rate_rad_s) if duration_s > spec.start_s else np.zeros_like(
+            spec.rate_rad_s)
+    if spec.kind == "quintic":
+        return 1.875 * np.abs(spec.amplitude_rad) / spec.move_s
+    return np.zeros_like(spec.amplitude_rad)
+
+
+def check_within_speed_limit(spec: TrajectorySpec, robot: RobotModel, duration_s: float,
+                             where: str = "[trajectory]") -> None:
+    """Reject a reference faster than SPEED_SHARE of a joint's no-load speed (the robot file's
+    drive data; no check where it has none), before the arm moves."""
+    no_load = robot.drive.no_load_speed_rad_s
+    if no_load is None:
+        return
+    speed = peak_speed(spec, duration_s)
+    for j, name in enumerate(robot.joint_names):
+        if speed[j] > SPEED_SHARE * no_load[j]:
+            raise ConfigError(f"{where}: joint '{name}' would move at up to {speed[j]:.2f} "
+                              f"rad/s, more than {SPEED_SHARE:g} of its drive's no-load speed "
+                              f"{no_load[j]:.2f} rad/s (the robot file): the drive cannot "
+                              "follow it; slow the reference")
+
+
 def check_step_within_tracking_limit(spec: TrajectorySpec, limit_rad: np.ndarray,
                                      joint_names: list[str], where: str) -> None:
     """A step starts as a tracking error of its own size: reject one the safety layer would stop

@@ -112,3 +112,13 @@ def test_the_default_scenario_still_runs_on_the_dc_servo_arm() -> None:
     assert worst_error_pct(result.summary) < 0.1
     speeds = np.abs(result.log.column("qd")).max(axis=0)
     assert speeds[0] < 1.3 * 471.0 / 150                       # the waist: near its 3.14
+
+
+def test_references_the_drives_cannot_follow_are_refused_before_the_arm_moves() -> None:
+    """A 0.5 rad sine at 0.6 Hz asks the shoulder for 1.88 rad/s; its drive's no-load speed
+    is 471/300 = 1.57 rad/s (the robot file): refused with the joint and both speeds."""
+    from autarep_hw.experiment import run_experiment
+    config = from_dict({"trajectory": {"type": "sine", "amplitude_rad": 0.5,
+                                       "frequency_hz": 0.6}}, "<fast>")
+    with pytest.raises(ConfigError, match=r"joint 'shoulder' would move at up to 1\.88 rad/s"):
+        run_experiment(config)
