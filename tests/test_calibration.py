@@ -87,9 +87,10 @@ def test_one_joint_over_the_serial_emulator(tmp_path: Path) -> None:
     config = from_dict({"plant": ARMS["held-out"]}, str(arm))
     emulator, port = emulate_cli.start_on_pty(arm)
     try:
-        # a 200 ms watchdog: a host stall on this shared machine must not trip the board
+        # a 200 ms watchdog and reply timeout: a stall of this shared machine (host or board)
+        # must not end the test (the link's bounds have their own tests in test_hil.py)
         with open_backend(f"serial:{port}", rate_hz=config.rate_hz, robot=config.robot,
-                          watchdog_ms=200) as backend:
+                          watchdog_ms=200, reply_timeout_s=0.2) as backend:
             result = calibrate(backend, config.robot, joints=["wrist_roll"])
             assert not backend.enabled
     finally:

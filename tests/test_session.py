@@ -111,9 +111,9 @@ def test_a_safety_stop_is_a_latched_fault_with_its_reason() -> None:
 
 
 def test_references_beyond_the_soft_limits_are_refused_and_the_arm_keeps_running() -> None:
-    live = live_loop({"trajectory": {"type": "quintic", "amplitude_rad": 1.0, "move_s": 1.0}})
+    live = live_loop({"trajectory": {"type": "quintic", "amplitude_rad": 1.0, "move_s": 2.0}})
     live.apply("start_stop")
-    run(live, 1500)                                     # at 1.0 rad on every joint
+    run(live, 2500)                                     # at 1.0 rad on every joint
     live.apply("reference", "quintic")                  # another 1.0: the shoulder's upper
     live.drain()                                        # limit is 1.45
     live.apply("reference", "quintic")

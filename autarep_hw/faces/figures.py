@@ -112,6 +112,40 @@ def fig10(out: Path, margin: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def fig11(out: Path, ideal: JobResult, servo: JobResult, robot: Any) -> None:
+    """A 0.9 rad waist step (SMC, momentum DO) on the ideal drive and on the DC-servo drive:
+    angle, speed against the no-load speed, torque inside the speed envelope."""
+    j = 0
+    limit = float(robot.torque_limit[j])
+    no_load = float(robot.drive.no_load_speed_rad_s[j])
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    for r, name, style in ((ideal, "ideal torque source", "C7"),
+                           (servo, "DC servo", "C0")):
+        c = r.columns
+        axes[0].plot(c["t"], c["q"][:, j], style, lw=1.4, label=name)
+        axes[1].plot(c["t"], c["qd"][:, j], style, lw=1.2, label=name)
+        axes[2].plot(c["t"], c["tau"][:, j], style, lw=0.9, label=f"{name}: command")
+    c = servo.columns
+    axes[0].plot(c["t"], c["q_d"][:, j], "k--", lw=1.0, label="reference")
+    for sign in (1, -1):
+        axes[1].axhline(sign * no_load, color="C3", ls=":", lw=1)
+    speed = c["qd"][:, j]
+    envelope = limit * np.clip(1 - np.abs(speed) / no_load, 0, 1) * np.sign(speed)
+    envelope[np.abs(speed) < 0.05] = np.nan       # at rest the whole limit, either way
+    axes[2].plot(c["t"], envelope, "C3:", lw=1.2,
+                 label="DC servo: torque available in the direction of motion")
+    axes[0].set(title="Fig. 11 — waist step of 0.9 rad on two drives (SMC + momentum DO)",
+                ylabel="waist angle [rad]")
+    axes[1].set(ylabel="speed [rad/s]")
+    axes[1].text(0.6, no_load * 1.05, f"no-load speed {no_load:.2f} rad/s", color="C3",
+                 fontsize=8, va="bottom", transform=axes[1].get_yaxis_transform())
+    axes[2].set(xlabel="time [s]", ylabel="torque [N·m]", xlim=(0, 1.5))
+    for ax in axes:
+        ax.legend(fontsize=8, loc="best")
+    fig.savefig(out / "fig11_drive_step.png")
+    plt.close(fig)
+
+
 def draw_all(out: Path, figs: dict[str, JobResult], runs: dict[tuple[str, str], JobResult],
              amplitude: np.ndarray) -> None:
     """All figures; ``amplitude`` [rad], shape (n,), is the table scenario's step per joint."""

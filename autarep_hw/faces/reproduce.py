@@ -1,5 +1,6 @@
 """``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario,
-and the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json).
+the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json), and Fig. 11: a step on
+the ideal and on the DC-servo drive.
 
 The scenario is ``examples/default.toml`` (also recorded in table1.json); the figure runs are the
 ``examples/fig*.toml`` files. All runs are independent and go to one process per core.
@@ -53,6 +54,12 @@ def figure_jobs() -> list[Job]:
     boundary = _example("fig3_smc_step_waist.toml")
     boundary["controller"]["switching"] = "sat"
     jobs.append(Job(boundary, "fig3 boundary layer", COLUMNS, {"figure": "fig3_sat"}))
+    for drive in ("ideal", "dc_servo"):           # Fig. 11: the step on each drive
+        doc = copy.deepcopy(boundary)
+        doc["observer"] = {"type": "momentum"}
+        doc["trajectory"]["amplitude_rad"] = 0.9
+        doc["plant"]["drive"] = drive
+        jobs.append(Job(doc, f"fig11 {drive}", (*COLUMNS, "qd"), {"figure": f"fig11_{drive}"}))
     return jobs
 
 
@@ -155,4 +162,5 @@ def reproduce(out_dir: Path) -> dict[str, Any]:
     config = default_config()
     figures.draw_all(out_dir, by_figure, by_run,
                      config.trajectory.reference_amplitude(config.duration_s))
+    figures.fig11(out_dir, by_figure["fig11_ideal"], by_figure["fig11_dc_servo"], config.robot)
     return t
