@@ -354,11 +354,16 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     as well as before within 0.3 s."""
     config = load_config(SINE)
     pure = worst_error_pct(run_experiment(config).summary)
+    # the file riding out stalls (tolerant): under the full suite a 12 ms SIGSTOP once became
+    # an 86.6 ms stall of this loaded machine, past the default max_stall_s of 50 ms
+    import tomli_w
+    riding = tmp_path / "sine_tolerant.toml"
+    riding.write_text(tomli_w.dumps(tolerant(config).doc))
     with emulator(config=SINE) as (_, port):
         # a 200 ms watchdog: the 12 ms stops plus this shared machine's own stalls must not
         # reach the board's watchdog (30 ms by default), which would end the run as a fault
         host = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                                 f"serial:{port}", "--config", str(SINE), "--out",
+                                 f"serial:{port}", "--config", str(riding), "--out",
                                  str(tmp_path), "--watchdog-ms", "200"], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         log_path = tmp_path / "log.csv"
