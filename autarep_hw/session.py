@@ -151,8 +151,9 @@ class LiveLoop:
     def status(self) -> dict[str, Any]:
         """The state for a display: arm state and reason, the law, the loop's timing (the rate
         measured over the last 0.5 s, None in lock-step; jitter p99 over the last
-        ``JITTER_WINDOW`` periods and over the session), link counters, gripper and
-        disturbance switches, and the last period's values."""
+        ``JITTER_WINDOW`` periods; overruns and skipped periods since the arm was last
+        started), link counters, gripper and disturbance switches, and the last period's
+        values."""
         now = time.perf_counter()
         mark_t, mark_periods = self._rate_mark
         if now - mark_t >= 0.5 and self.realtime:
