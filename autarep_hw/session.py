@@ -178,8 +178,9 @@ class LiveLoop:
                 "saturated": self.saturated.tolist()}
 
     def timing(self) -> dict[str, float]:
-        """The whole session's real-time figures: periods run, overruns, skipped periods and
-        the start lateness p50/p99/max [µs] (from the histogram)."""
+        """The real-time figures: the session's periods run and their start lateness
+        p50/p99/max [µs] (from the histogram); overruns and skipped periods since the arm was
+        last started."""
         h = self.histogram
         return {"periods": self.periods, "overruns": self.overruns, "skipped": self.skipped,
                 "jitter_p50_us": h.percentile(50), "jitter_p99_us": h.percentile(99),
