@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import signal
 import time
+import warnings
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -66,6 +67,9 @@ def load_spec_config(spec: LoopSpec) -> Any:
 def serve(conn: Connection, spec: LoopSpec) -> None:
     """The loop process: open, run the live loop until quit or the UI goes away, close."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C belongs to the UI
+    # the UI's process loaded the same files first and showed their warnings, one line each;
+    # printed again from here they would land on the dashboard's screen
+    warnings.simplefilter("ignore")
     from autarep_hw import latch
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration
