@@ -396,9 +396,10 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
 
 
 def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None,
-                        watchdog_ms: int = 30) -> dict:
+                        watchdog_ms: int = 30, reply_timeout_s: float = 0.01) -> dict:
     with emulator(*extra, config=emulator_config) as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=config.rate_hz, watchdog_ms=watchdog_ms) as arm:
+            open_backend(f"serial:{port}", rate_hz=config.rate_hz, watchdog_ms=watchdog_ms,
+                         reply_timeout_s=reply_timeout_s) as arm:
         return run_experiment(config, arm).summary
 
 
@@ -491,8 +492,11 @@ def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
                                "--delay-spike-every", "0.4", watchdog_ms=500)
     assert rare["stop_reason"] == "completed", rare["message"]
     assert rare["overruns"] >= 3 and rare["counters"]["timeouts"] >= 3
+    # a 100 ms reply timeout: every spike is a late period, not a miss — under the full suite
+    # three misses in a row (a spike, a timeout, a stall of the loaded machine) once ended the
+    # run as link_lost before the overrun share did (the link's bound has its own tests)
     often = run_over_the_bridge(config, "--delay-spike-ms", "15", "--delay-spike-every", "0.02",
-                                watchdog_ms=500)
+                                watchdog_ms=500, reply_timeout_s=0.1)
     assert often["stop_reason"] == "overrun", often["message"]
     assert "of the last" in often["message"] or "in a row" in often["message"]
 
