@@ -417,13 +417,13 @@ class LiveLoop:
         and the tracking limit (ConfigError)."""
         spec = self._spec(kind)
         hold_after = RAMP_S if kind == "ramp" else math.inf
+        horizon = RAMP_S if kind == "ramp" else self.config.duration_s   # what the checks see
         where = f"reference '{name}'"
         check_within_soft_limits(spec, state.q, self.robot, self.config.safety.margin_rad,
-                                 RAMP_S if kind == "ramp" else self.config.duration_s, where)
+                                 horizon, where)
         check_step_within_tracking_limit(spec, self.config.safety.tracking_error_limit,
                                          self.backend.joint_names, where)
-        check_within_speed_limit(spec, self.robot, RAMP_S if kind == "ramp"
-                                 else self.config.duration_s, where)
+        check_within_speed_limit(spec, self.robot, horizon, where)
         return Reference(Trajectory(spec, state.q), state.t, name, hold_after)
 
     def _replan(self, kind: str, name: str) -> None:

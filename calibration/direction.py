@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.driver import Driver
+from calibration.driver import Driver, each_joint
 
 PULSE_SHARE = 0.15
 PULSE_S = 0.04
@@ -39,22 +39,22 @@ def find_directions(driver: Driver, joints: list[int],
     order = sorted(joints, key=lambda j: -gravity[j])
     for j in order:
         driver.modes[j].kind = "free"
-    results = {}
-    for done, j in enumerate(order):
-        amplitude = PULSE_SHARE * float(robot.torque_limit[j])
-        start = float(driver.state.q[j])
-        driver.pulse(j, amplitude)
-        driver.run(PULSE_S)
-        moved = float(driver.state.q[j]) - start
-        driver.pulse(j, -amplitude)
-        driver.run(2 * PULSE_S)
-        driver.pulse(j, amplitude)
-        driver.run(PULSE_S)
-        direction = 1 if moved > 0 else -1
-        driver.direction[j] = direction
-        driver.hold(j)
-        driver.run(0.1)
-        results[j] = DirectionResult(direction, moved)
-        if progress is not None:
-            progress(driver.robot.joint_names[j], (done + 1) / len(order))
-    return results
+    return each_joint(driver, order, direction_of, progress)
+
+
+def direction_of(driver: Driver, j: int) -> DirectionResult:
+    """The pulse pattern on joint j (the others as they are), then hold it."""
+    amplitude = PULSE_SHARE * float(driver.robot.torque_limit[j])
+    start = float(driver.state.q[j])
+    driver.pulse(j, amplitude)
+    driver.run(PULSE_S)
+    moved = float(driver.state.q[j]) - start
+    driver.pulse(j, -amplitude)
+    driver.run(2 * PULSE_S)
+    driver.pulse(j, amplitude)
+    driver.run(PULSE_S)
+    direction = 1 if moved > 0 else -1
+    driver.direction[j] = direction
+    driver.hold(j)
+    driver.run(0.1)
+    return DirectionResult(direction, moved)

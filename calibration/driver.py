@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -35,6 +37,21 @@ HOLD_DAMPING = 1.0
 HOLD_INTEGRAL_HZ = 0.5   # the hold's integral corner [Hz]: takes out the gravity model's error
 VELOCITY_HZ = 8.0        # bandwidth of the velocity loop [Hz]
 VELOCITY_INTEGRAL_HZ = 2.0
+
+
+Result = TypeVar("Result")
+
+
+def each_joint(driver: Driver, joints: list[int], routine: Callable[[Driver, int], Result],
+               progress: Callable[[str, float], None] | None = None) -> dict[int, Result]:
+    """``routine(driver, j)`` for each joint in order, reporting (joint name, fraction done)
+    after each; the results by joint index."""
+    results = {}
+    for done, j in enumerate(joints):
+        results[j] = routine(driver, j)
+        if progress is not None:
+            progress(driver.robot.joint_names[j], (done + 1) / len(joints))
+    return results
 
 
 class CalibrationAbort(Exception):

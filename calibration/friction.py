@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.driver import Driver
+from calibration.driver import Driver, each_joint
 
 SPEEDS_RAD_S = (0.3, 0.6, 1.0)
 WINDOW_RAD = 0.5
@@ -42,12 +42,7 @@ class FrictionResult:
 def measure_friction(driver: Driver, joints: list[int],
                      progress: Callable[[str, float], None] | None = None
                      ) -> dict[int, FrictionResult]:
-    results = {}
-    for done, j in enumerate(joints):
-        results[j] = friction_of(driver, j)
-        if progress is not None:
-            progress(driver.robot.joint_names[j], (done + 1) / len(joints))
-    return results
+    return each_joint(driver, joints, friction_of, progress)
 
 
 def friction_of(driver: Driver, j: int) -> FrictionResult:

@@ -17,7 +17,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from calibration.driver import CalibrationAbort, Driver
+from calibration.driver import CalibrationAbort, Driver, each_joint
 
 FAST_RAD_S = 1.2
 SLOW_RAD_S = 0.15
@@ -47,12 +47,7 @@ class HomingResult:
 
 def home_joints(driver: Driver, joints: list[int],
                 progress: Callable[[str, float], None] | None = None) -> dict[int, HomingResult]:
-    results = {}
-    for done, j in enumerate(joints):
-        results[j] = home_joint(driver, j)
-        if progress is not None:
-            progress(driver.robot.joint_names[j], (done + 1) / len(joints))
-    return results
+    return each_joint(driver, joints, home_joint, progress)
 
 
 def home_joint(driver: Driver, j: int) -> HomingResult:

@@ -187,31 +187,31 @@ class Dashboard(App[int]):
                 table.update_cell_at(Coordinate(j, column), value)
 
     def _update_plots(self) -> None:
+        """The selected joint's q, q_d and τ, d̂ (and the true disturbance where there is
+        one) over the history."""
         rows = list(self.history)[::PLOT_EVERY]
         j, n = self.selected, self.n
-        t = [r[0] for r in rows]
         name = self.joints[j]
-        position = self.query_one("#position", PlotextPlot)
-        plt = position.plt
+        truth = [r[1 + 4 * n + j] for r in rows]
+        self._plot("#position", f"{name}: q, q_d [rad]", rows,
+                   {"q_d": 1 + j, "q": 1 + n + j})
+        self._plot("#torque", f"{name}: τ, d̂, d [N·m]", rows,
+                   {"τ": 1 + 2 * n + j, "d̂": 1 + 3 * n + j,
+                    **({} if any(math.isnan(v) for v in truth) else {"d true": 1 + 4 * n + j})})
+
+    def _plot(self, widget: str, title: str, rows: list[list[float]],
+              columns: dict[str, int]) -> None:
+        """Redraw one plot: each label's column of ``rows`` against their time."""
+        plot = self.query_one(widget, PlotextPlot)
+        plt = plot.plt
         plt.clear_data()
         plt.clear_figure()
-        plt.title(f"{name}: q, q_d [rad]")
-        if t:
-            plt.plot(t, [r[1 + j] for r in rows], label="q_d")
-            plt.plot(t, [r[1 + n + j] for r in rows], label="q")
-        position.refresh()
-        torque = self.query_one("#torque", PlotextPlot)
-        plt = torque.plt
-        plt.clear_data()
-        plt.clear_figure()
-        plt.title(f"{name}: τ, d̂, d [N·m]")
-        if t:
-            plt.plot(t, [r[1 + 2 * n + j] for r in rows], label="τ")
-            plt.plot(t, [r[1 + 3 * n + j] for r in rows], label="d̂")
-            truth = [r[1 + 4 * n + j] for r in rows]
-            if not any(math.isnan(v) for v in truth):
-                plt.plot(t, truth, label="d true")
-        torque.refresh()
+        plt.title(title)
+        if rows:
+            t = [r[0] for r in rows]
+            for label, column in columns.items():
+                plt.plot(t, [r[column] for r in rows], label=label)
+        plot.refresh()
 
     # -- keys -----------------------------------------------------------------------------------
     def action_send(self, command: str) -> None:
