@@ -19,18 +19,20 @@ from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
 from tests.backend_contract import check_lifecycle
-from tests.hil import emulator
+from tests.hil import LOCKSTEP_REPLY_TIMEOUT_S, emulator
 
 
 def test_serial_backend_passes_the_contract() -> None:
     with emulator("--lockstep") as (_, port):
-        check_lifecycle(lambda: open_backend(f"serial:{port}"))
+        check_lifecycle(lambda: open_backend(f"serial:{port}",
+                                             reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S))
 
 
 def test_tracking_over_the_pty_matches_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
-    with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
+    with emulator("--lockstep") as (_, port), \
+            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
     assert worst_error_pct(hil) <= 2 * pure
@@ -223,14 +225,14 @@ def test_version_mismatch_is_a_clear_error() -> None:
 
 def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> None:
     with emulator("--lockstep", "--corrupt-rate", "0.01") as (_, port), \
-            open_backend(f"serial:{port}") as arm:
+            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
         summary = run_experiment(default_config().override(duration_s=3.0), arm).summary
     counters = summary["counters"]
     assert summary["stop_reason"] == "completed"
     corrupted = counters["crc_errors"] + counters["framing_errors"]
     assert 5 <= corrupted <= 100
     # every missed reply is explained: a corrupted frame, or (a loaded machine) a reply later
-    # than the 10 ms timeout, which then arrives as a stale one (seen: 31 = 14 + 15 + 2 late)
+    # than the timeout, which then arrives as a stale one (seen with 10 ms: 31 = 14 + 15 + 2)
     assert corrupted <= counters["timeouts"] <= corrupted + counters["stale_replies"] + 1
     assert worst_error_pct(summary) < 0.5
 
@@ -266,7 +268,7 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
         line = child.stdout.readline().strip()
         assert line.startswith("LISTEN socket://127.0.0.1:")
         url = line.split()[1]
-        with open_backend(f"serial:{url}") as arm:
+        with open_backend(f"serial:{url}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
             summary = run_experiment(default_config().override(duration_s=1.2), arm).summary
         assert summary["stop_reason"] == "completed" and summary["backend"] == f"serial:{url}"
     finally:
@@ -276,7 +278,7 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
 
 def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
     with emulator("--lockstep", "--drop-rate", "0.02") as (_, port), \
-            open_backend(f"serial:{port}") as arm:
+            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
         summary = run_experiment(default_config().override(duration_s=2.0), arm).summary
     assert summary["stop_reason"] == "completed"
     assert 10 <= summary["counters"]["timeouts"] <= 120       # ≈ 2 % of 2000 Commands
@@ -422,7 +424,8 @@ def test_each_limit_trips_over_the_bridge(tmp_path: Path, safety, impact, reason
         doc["disturbance"].append({"type": "impact", "start_s": 1.5, **impact})
     path = tmp_path / "exp.toml"
     path.write_text(toml_text(doc, safety))
-    summary = run_over_the_bridge(load_config(path), "--lockstep", emulator_config=path)
+    summary = run_over_the_bridge(load_config(path), "--lockstep", emulator_config=path,
+                                  reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S)
     assert summary["stop_reason"] == reason, summary["message"]
     assert summary["stop_action"] in ("hold", "yield") and summary["stop_travel_rad"]
 
@@ -463,7 +466,8 @@ def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, rea
     estimate grows until it is a collision, measured 0.31 s), a board fault mid-run: each stops
     the run, and no torque computed from a glitched sample is ever written."""
     config = default_config().override(duration_s=3.0)
-    with emulator("--lockstep", *extra) as (_, port), open_backend(f"serial:{port}") as arm:
+    with emulator("--lockstep", *extra) as (_, port), \
+            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
         result = run_experiment(config, arm)
     summary, t = result.summary, result.log.column("t")
     assert summary["stop_reason"] == reason, summary["message"]
