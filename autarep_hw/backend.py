@@ -185,6 +185,7 @@ class Backend(ABC):
 BACKENDS: dict[str, tuple[str, str]] = {
     "sim": ("sim_backend.backend", "SimBackend"),
     "serial": ("drivers.serial_bridge", "SerialBridgeBackend"),
+    "can": ("drivers.can_backend", "CanDrivesBackend"),
 }
 
 
@@ -203,7 +204,8 @@ def check_sim_tables(robot: RobotModel, plant: Any, disturbance: Any, where: str
 
 def open_backend(url: str, *, calibration: Calibration | None = None,
                  **options: Any) -> Backend:
-    """Open a backend by URL: ``sim`` or ``serial:<pyserial URL or device>``; ``calibration``
+    """Open a backend by URL: ``sim``, ``serial:<pyserial URL or device>`` or
+    ``can:<python-can interface>:<channel>``; ``calibration``
     (``autarep_hw.calibration_file.load_calibration``) maps raw encoder angles to joint
     angles."""
     scheme, _, address = url.partition(":")

@@ -1,0 +1,435 @@
+"""``open_backend("can:<interface>:<channel>")``: one CiA 402 servo drive per joint over
+CANopen (docs/can.md), with the ``canopen`` library on python-can.
+
+On open: every node to NMT pre-operational; over SDO the checks (a CiA 402 drive that supports
+cyclic synchronous torque; its encoder increments per joint revolution and its torque clip
+against the robot file), mode of operation 10, the PDO mapping (RPDO1: controlword + target
+torque, with the drive's deadline for it; TPDO1: position + velocity actual; TPDO2:
+statusword + torque actual; all synchronous), the heartbeat producer time; then NMT
+operational and one SYNC for the first state. Every ``write`` sends one RPDO per drive and a
+SYNC, and waits for the TPDOs it answers with; a period without all of them is counted and the
+previous state kept; ``max_missed`` in a row, or a drive whose heartbeat is older than
+``heartbeat_timeout``, raise LinkLostError. An EMCY makes the state carry a fault naming the
+node, the error code and its meaning (the loop stops: device_fault).
+
+``enable``/``disable`` walk the 402 state machine over SDO (shutdown → switch on → enable
+operation; fault reset first with ``clear_faults``); a drive that does not follow names its
+node and its statusword. Units: 0x6071/0x6077 are per mille of the rated torque 0x6076;
+position and velocity are in encoder increments, 0x608F × 0x6091 per joint revolution (raw
+encoder angle; a calibration maps it to joint angles, as for every backend).
+
+Time: in real time ``JointState.t`` is the host's clock when the SYNC went out (the drives
+sample on it); against emulated lock-step drives (their 0x2000 says so) it is the SYNCs sent
+times the period. The TPDOs carry no SYNC count, so a TPDO later than a whole period is taken
+for the next period's: CANopen's limit, counted nowhere; the reply timeout bounds it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from functools import partial
+from typing import Any, cast
+
+import can
+import canopen
+import numpy as np
+from canopen.pdo import PdoBase, PdoMap, PdoMaps
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+from autarep_hw import schema
+from autarep_hw.backend import Backend, JointState, Status
+from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
+from autarep_hw.model import RobotModel, load_robot
+from drivers import cia402 as d
+
+DEFAULT_NODE_IDS = (1, 2, 3, 4, 5)
+DEFAULT_BITRATE = 1_000_000
+FAULT_HINT = ("a drive is in fault; clear it with autarep run --clear-faults (clear_faults=True) "
+              "after checking the arm")
+STATE_WAIT_S = 0.2           # how long a drive may take for one step of the state machine
+
+
+class CanDrivesBackend(Backend):
+    """Options: ``rate_hz`` (1000), ``node_ids`` (1–5, in joint order), ``bitrate`` (for the
+    interface and the bus-load check; default 1 Mbit/s, none on ``virtual``), ``reply_timeout_s``
+    (0.01), ``max_missed`` (3), ``heartbeat_ms`` (50; lost after 3×), ``watchdog_ms`` (30: the
+    drives' deadline for the next RPDO), ``clear_faults`` (False), ``robot`` ("autarep"),
+    ``eds`` (the drives' EDS; default ``drivers/cia402_servo.eds``), ``trace`` (a file: every
+    frame, python-can's writer chosen by its extension, .asc .blf .log …)."""
+
+    def __init__(self, address: str, *, rate_hz: float = 1000.0,
+                 node_ids: list[int] | tuple[int, ...] | None = None, bitrate: int | None = None,
+                 reply_timeout_s: float = 0.01, max_missed: int = 3, heartbeat_ms: int = 50,
+                 watchdog_ms: int = 30, clear_faults: bool = False,
+                 robot: RobotModel | str = "autarep", eds: str | None = None,
+                 trace: str | None = None) -> None:
+        where = f"backend 'can:{address}'"
+        model = robot if isinstance(robot, RobotModel) else load_robot(robot)
+        super().__init__(f"can:{address}", model.joint_names, model.torque_limit,
+                         schema.number(rate_hz, "rate_hz", where, positive=True))
+        interface, _, channel = address.partition(":")
+        if not interface or not channel:
+            raise ConfigError(f"{where}: give an interface and a channel, e.g. "
+                              "can:socketcan:can0 or can:virtual:arm")
+        if interface not in can.VALID_INTERFACES:
+            raise ConfigError(f"{where}: unknown python-can interface '{interface}' (available: "
+                              f"{', '.join(sorted(can.VALID_INTERFACES))})")
+        self.node_ids = _node_ids(node_ids, model, where)
+        if bitrate is not None:
+            bitrate = schema.integer(bitrate, "bitrate", where, minimum=10_000)
+        if interface != "virtual" or bitrate is not None:
+            _check_bus_load(self.rate_hz, len(self.node_ids), bitrate or DEFAULT_BITRATE, where)
+        self.reply_timeout_s = schema.number(reply_timeout_s, "reply_timeout_s", where,
+                                             positive=True)
+        self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
+        heartbeat_ms = schema.integer(heartbeat_ms, "heartbeat_ms", where, minimum=1)
+        self.heartbeat_timeout_s = 3 * heartbeat_ms / 1000.0
+        self.clear_faults = clear_faults
+        self.missed = 0
+        self.syncs = 0
+        self.counters_ = {"frames_sent": 0, "tpdos_received": 0, "timeouts": 0, "emcys": 0}
+        self._gripper = 0.0
+        self._lock = threading.Lock()
+        self._arrived: set[tuple[int, int]] = set()
+        self._all_arrived = threading.Event()
+        self._emcy: list[list[canopen.emcy.EmcyError]] = [[] for _ in self.node_ids]
+        # (joint index, "rpdo" | TPDO number) → the frame's struct and its object indices
+        self._layouts: dict[tuple[int, int | str], tuple[Any, tuple[int, ...]]] = {}
+        self._pdos: list[tuple[PdoMap, PdoMap, PdoMap]] = []    # per joint: RPDO1, TPDO1, 2
+        self._t0 = time.monotonic()
+        self.network = canopen.Network()
+        if trace is not None:
+            try:
+                self.network.listeners.append(cast(Any, can.Logger(trace)))
+            except (ValueError, OSError) as exc:
+                raise ConfigError(f"{where}: trace file '{trace}': {exc}") from None
+        bus_options: dict[str, Any] = {"interface": interface, "channel": channel,
+                                       "receive_own_messages": trace is not None}
+        if bitrate is not None:
+            bus_options["bitrate"] = bitrate
+        try:
+            self.network.connect(**bus_options)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise ConfigError(f"{where}: cannot open the bus: {exc}") from None
+        try:
+            self._open(where, model, eds or d.EDS_FILE, heartbeat_ms,
+                       schema.integer(watchdog_ms, "watchdog_ms", where, minimum=1))
+        except BaseException:
+            self.network.disconnect()
+            raise
+
+    # -- open -------------------------------------------------------------------------------
+    def _open(self, where: str, model: RobotModel, eds: str, heartbeat_ms: int,
+              watchdog_ms: int) -> None:
+        try:
+            self.nodes = [self.network.add_node(nid, eds) for nid in self.node_ids]
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError(f"{where}: EDS '{eds}': {exc}") from None
+        for node in self.nodes:
+            node.nmt.state = "PRE-OPERATIONAL"
+        counts, rated, clip, lockstep = [], [], [], []
+        for k, node in enumerate(self.nodes):
+            name = self._name(k)
+            try:
+                facts = _drive_facts(node)
+                node.sdo[d.MODES_OF_OPERATION].raw = d.CYCLIC_SYNCHRONOUS_TORQUE
+                mode = node.sdo[d.MODES_OF_OPERATION_DISPLAY].raw
+                self._map_pdos(k, node, watchdog_ms)
+                node.sdo[d.PRODUCER_HEARTBEAT_MS].raw = heartbeat_ms
+            except SdoCommunicationError:
+                raise ConfigError(f"{where}: {name} does not answer (SDO timeout): check its "
+                                  "power, its node ID and the bitrate") from None
+            except SdoAbortedError as exc:
+                raise ConfigError(f"{where}: {name} refused the configuration: {exc}") from None
+            _check_drive(where, name, facts, mode, model, k)
+            counts.append(facts["counts_per_rev"])
+            rated.append(facts["rated_nm"])
+            clip.append(facts["clip_nm"])
+            lockstep.append(facts["lockstep"])
+        self.counts_per_rev = np.array(counts, dtype=float)
+        self._rad_per_count = 2 * math.pi / self.counts_per_rev
+        self.rated_nm = np.array(rated)
+        self._max_permille = np.round(np.array(clip) / self.rated_nm * 1000.0)
+        self.lockstep = all(lockstep)
+        for node in self.nodes:
+            node.nmt.state = "OPERATIONAL"
+        for k, node in enumerate(self.nodes):
+            try:
+                node.nmt.wait_for_heartbeat(timeout=max(1.0, 3 * heartbeat_ms / 1000.0))
+            except canopen.nmt.NmtError:
+                raise ConfigError(f"{where}: {self._name(k)} sends no heartbeat "
+                                  f"(producer time set to {heartbeat_ms} ms)") from None
+        self._state = JointState(0.0, np.zeros(len(self.nodes)), np.zeros(len(self.nodes)))
+        if not self._exchange(None):
+            raise ConfigError(f"{where}: no TPDOs answer the first SYNC from "
+                              f"{self._missing_names()}")
+
+    def _map_pdos(self, k: int, node: canopen.RemoteNode, watchdog_ms: int) -> None:
+        """The PDO layout of docs/can.md on node ``k`` (every other PDO of the drive off)."""
+        node.rpdo.read()
+        node.tpdo.read()
+        wanted = {("rpdo", 1): d.RPDO1, ("tpdo", 1): d.TPDO1, ("tpdo", 2): d.TPDO2}
+        rpdos, tpdos = maps_of(node.rpdo), maps_of(node.tpdo)
+        missing = [f"{kind.upper()}{number}" for kind, number in wanted
+                   if number not in (rpdos if kind == "rpdo" else tpdos)]
+        if missing:
+            raise ConfigError(f"{self.url}: {self._name(k)} has no {', '.join(missing)}")
+        for kind, maps in (("rpdo", rpdos), ("tpdo", tpdos)):
+            for number, pdo_map in maps.items():
+                objects = wanted.get((kind, number))
+                pdo_map.clear()
+                pdo_map.enabled = objects is not None
+                if objects is not None:
+                    for index in objects:
+                        pdo_map.add_variable(index)
+                    pdo_map.trans_type = 1                 # synchronous, every SYNC
+                    if kind == "rpdo" and 5 in pdo_map.com_record.od:
+                        pdo_map.event_timer = watchdog_ms  # the drive's deadline for it
+                    if kind == "tpdo":
+                        pdo_map.add_callback(self._tpdo_callback(k, number))
+                pdo_map.save()
+        self._pdos.append((rpdos[1], tpdos[1], tpdos[2]))
+        self._layouts[(k, "rpdo")] = d.pdo_layout(rpdos[1])
+        self._layouts[(k, 1)] = d.pdo_layout(tpdos[1])
+        self._layouts[(k, 2)] = d.pdo_layout(tpdos[2])
+        node.emcy.add_callback(partial(self._on_emcy, k))
+
+    # -- the bus's threads ------------------------------------------------------------------
+    def _tpdo_callback(self, k: int, number: int) -> Any:
+        def arrived(_map: PdoMap) -> None:
+            with self._lock:
+                self._arrived.add((k, number))
+                self.counters_["tpdos_received"] += 1
+                if len(self._arrived) == 2 * len(self.nodes):
+                    self._all_arrived.set()
+        return arrived
+
+    def _on_emcy(self, k: int, entry: canopen.emcy.EmcyError) -> None:
+        with self._lock:
+            self.counters_["emcys"] += 1
+            if entry.code & 0xFF00 == 0:            # error reset
+                self._emcy[k] = []
+            else:
+                self._emcy[k].append(entry)
+
+    # -- one period -------------------------------------------------------------------------
+    def _exchange(self, tau: np.ndarray | None) -> bool:
+        """Send the RPDOs (unless ``tau`` is None), then a SYNC; wait for every TPDO. True: the
+        state is this period's."""
+        if tau is not None:
+            permille = np.clip(np.round(tau / self.rated_nm * 1000.0), -self._max_permille,
+                               self._max_permille)
+            for k, (rpdo, _, _) in enumerate(self._pdos):
+                layout, _ = self._layouts[(k, "rpdo")]
+                assert rpdo.cob_id is not None
+                self._send(rpdo.cob_id, layout.pack(d.ENABLE_OPERATION, int(permille[k])))
+        with self._lock:
+            self._arrived.clear()
+            self._all_arrived.clear()
+        sent = time.monotonic()
+        self._send(0x80, b"")
+        self.syncs += 1
+        if not self._all_arrived.wait(self.reply_timeout_s):
+            return False
+        self._decode(self.syncs / self.rate_hz if self.lockstep else sent - self._t0)
+        return True
+
+    def _send(self, cob_id: int, data: bytes) -> None:
+        try:
+            self.network.send_message(cob_id, data)
+        except can.CanError as exc:
+            raise LinkLostError(f"{self.url}: send failed: {exc}") from exc
+        self.counters_["frames_sent"] += 1
+
+    def _decode(self, t: float) -> None:
+        n = len(self.nodes)
+        counts, velocity, torque = np.zeros(n), np.zeros(n), np.zeros(n)
+        faults: list[str] = []
+        enabled = True
+        for k, (_, tpdo1, tpdo2) in enumerate(self._pdos):
+            layout, indices = self._layouts[(k, 1)]
+            values = dict(zip(indices, layout.unpack(tpdo1.data), strict=True))
+            layout, indices = self._layouts[(k, 2)]
+            values.update(zip(indices, layout.unpack(tpdo2.data), strict=True))
+            counts[k], velocity[k] = values[d.POSITION_ACTUAL], values[d.VELOCITY_ACTUAL]
+            torque[k] = values[d.TORQUE_ACTUAL]
+            status = values[d.STATUSWORD]
+            state = d.state_name(status)
+            enabled = enabled and state == "operation enabled"
+            with self._lock:
+                emcys = list(self._emcy[k])
+            for entry in emcys:
+                faults.append(f"{self._name(k)}: EMCY 0x{entry.code:04X} "
+                              f"({d.error_meaning(entry.code)})")
+            if state in ("fault", "fault reaction active") and not emcys:
+                faults.append(f"{self._name(k)}: {state} (statusword 0x{status:04X})")
+        self._state = JointState(
+            t, counts * self._rad_per_count, velocity * self._rad_per_count,
+            Status(enabled=enabled, faults=tuple(faults), message=FAULT_HINT if faults else ""),
+            torque * self.rated_nm / 1000.0)
+
+    def _check_link(self, complete: bool) -> None:
+        if complete:
+            self.missed = 0
+        else:
+            self.counters_["timeouts"] += 1
+            self.missed += 1
+            if self.missed >= self.max_missed:
+                raise LinkLostError(f"{self.url}: no TPDO from {self._missing_names()} for "
+                                    f"{self.missed} SYNCs in a row")
+        now = time.time()
+        for k, node in enumerate(self.nodes):
+            age = now - (node.nmt.timestamp or 0.0)
+            if age > self.heartbeat_timeout_s:
+                raise LinkLostError(f"{self.url}: {self._name(k)}: no heartbeat for "
+                                    f"{age:.2f} s (the limit is {self.heartbeat_timeout_s:g} s)")
+
+    def _missing_names(self) -> str:
+        with self._lock:
+            missing = {k for k in range(len(self.nodes))
+                       if (k, 1) not in self._arrived or (k, 2) not in self._arrived}
+        return ", ".join(self._name(k) for k in sorted(missing)) or "no node"
+
+    def _name(self, k: int) -> str:
+        return f"node {self.node_ids[k]} ({self.joint_names[k]})"
+
+    # -- the state machine ------------------------------------------------------------------
+    def _controlword(self, k: int, word: int) -> int:
+        """Write the controlword over SDO and return the statusword once it settles."""
+        node = self.nodes[k]
+        try:
+            node.sdo[d.CONTROLWORD].raw = word
+            return int(node.sdo[d.STATUSWORD].raw)
+        except SdoCommunicationError as exc:
+            raise LinkLostError(f"{self.url}: {self._name(k)} does not answer: {exc}") from exc
+        except SdoAbortedError as exc:
+            raise DeviceFaultError(f"{self.url}: {self._name(k)} refused controlword "
+                                   f"0x{word:04X}: {exc}") from exc
+
+    def _walk(self, k: int, word: int, wanted: str, what: str) -> None:
+        deadline = time.monotonic() + STATE_WAIT_S
+        status = self._controlword(k, word)
+        while d.state_name(status) != wanted and time.monotonic() < deadline:
+            time.sleep(0.002)
+            status = int(self.nodes[k].sdo[d.STATUSWORD].raw)
+        if d.state_name(status) != wanted:
+            raise DeviceFaultError(f"{self.url}: {self._name(k)} refused {what}: statusword "
+                                   f"0x{status:04X} ({d.state_name(status)}), expected "
+                                   f"{wanted}")
+
+    def _enable(self) -> None:
+        for k, node in enumerate(self.nodes):
+            status = int(node.sdo[d.STATUSWORD].raw)
+            if d.state_name(status) in ("fault", "fault reaction active"):
+                if not self.clear_faults:
+                    with self._lock:
+                        codes = ", ".join(f"EMCY 0x{e.code:04X} ({d.error_meaning(e.code)})"
+                                          for e in self._emcy[k])
+                    raise DeviceFaultError(f"{self.url}: {self._name(k)} is in fault "
+                                           f"(statusword 0x{status:04X}{'; ' if codes else ''}"
+                                           f"{codes}): {FAULT_HINT}")
+                self._controlword(k, d.DISABLE_VOLTAGE)
+                self._walk(k, d.FAULT_RESET, "switch on disabled", "fault reset (the fault "
+                           "persists: its cause is still there; check the arm)")
+                with self._lock:
+                    self._emcy[k] = []
+            self._walk(k, d.SHUTDOWN, "ready to switch on", "shutdown (ready to switch on)")
+            self._walk(k, d.SWITCH_ON, "switched on", "switch on")
+            self._walk(k, d.ENABLE_OPERATION, "operation enabled", "enable operation")
+        # in real time the arm moved while the drives were enabled: the next read is a sample
+        # taken after it (with zero torque since, the drives' set-points are reset on enable)
+        if not self.lockstep:
+            self._check_link(self._exchange(None))
+
+    def _disable(self) -> None:
+        silent = []
+        for k in range(len(self.nodes)):
+            try:
+                self._controlword(k, d.SHUTDOWN)
+            except LinkLostError:
+                silent.append(self._name(k))
+        if silent:
+            raise LinkLostError(f"{self.url}: cannot disable {', '.join(silent)}: no answer")
+
+    def _read(self) -> JointState:
+        return self._state
+
+    def _write(self, tau: np.ndarray) -> None:
+        self._check_link(self._exchange(tau))
+
+    def _set_gripper(self, opening: float) -> None:
+        self._gripper = opening        # no gripper drive on the bus yet (docs/can.md)
+
+    def _close(self) -> None:
+        self.network.disconnect()
+
+    def counters(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counters_)
+
+    def __repr__(self) -> str:
+        return f"CanDrivesBackend({self.url!r})"
+
+
+def maps_of(pdo: PdoBase) -> PdoMaps:
+    """A node's RPDO or TPDO maps (canopen types them optional; a node always has them)."""
+    assert pdo.map is not None
+    return pdo.map
+
+
+def _node_ids(node_ids: Any, model: RobotModel, where: str) -> tuple[int, ...]:
+    ids = tuple(DEFAULT_NODE_IDS if node_ids is None else node_ids)
+    if (len(ids) != model.nq or len(set(ids)) != len(ids)
+            or not all(isinstance(i, int) and 1 <= i <= 127 for i in ids)):
+        raise ConfigError(f"{where}: node_ids must be {model.nq} distinct integers in 1 … 127 "
+                          f"(one per joint, in joint order), got {list(ids)}")
+    return ids
+
+
+def _check_bus_load(rate_hz: float, drives: int, bitrate: int, where: str) -> None:
+    limit = d.max_rate_hz(drives, bitrate)
+    if rate_hz > limit:
+        raise ConfigError(
+            f"{where}: rate_hz {rate_hz:g} does not fit the bus: one period of {drives} drives "
+            f"is {d.period_bits(drives, worst_case=True)} bits at worst, so {bitrate} bit/s "
+            f"carries at most {math.floor(limit)} Hz (docs/can.md)")
+
+
+def _drive_facts(node: canopen.RemoteNode) -> dict[str, Any]:
+    """What the backend reads from a drive before using it (SDO)."""
+    sdo = node.sdo
+    increments, motor_revs = sdo[d.ENCODER_RESOLUTION][1].raw, sdo[d.ENCODER_RESOLUTION][2].raw
+    gear_motor, gear_shaft = sdo[d.GEAR_RATIO][1].raw, sdo[d.GEAR_RATIO][2].raw
+    rated_mnm = sdo[d.RATED_TORQUE].raw
+    lockstep = (d.LOCKSTEP_EMULATION in node.object_dictionary
+                and bool(sdo[d.LOCKSTEP_EMULATION].raw))
+    counts = (increments * gear_motor / (motor_revs * gear_shaft)
+              if motor_revs and gear_shaft else 0.0)
+    return {"device_type": sdo[d.DEVICE_TYPE].raw, "modes": sdo[d.SUPPORTED_DRIVE_MODES].raw,
+            "counts_per_rev": counts, "rated_nm": rated_mnm / 1000.0,
+            "clip_nm": rated_mnm * sdo[d.MAX_TORQUE].raw / 1e6, "lockstep": lockstep}
+
+
+def _check_drive(where: str, name: str, facts: dict[str, Any], mode: int, model: RobotModel,
+                 k: int) -> None:
+    """Refuse a drive that is not what the robot file describes (ConfigError naming it)."""
+    if facts["device_type"] & 0xFFFF != d.PROFILE_402:
+        raise ConfigError(f"{where}: {name} is not a CiA 402 drive (device type "
+                          f"0x{facts['device_type']:08X})")
+    if not facts["modes"] & d.CST_SUPPORTED or mode != d.CYCLIC_SYNCHRONOUS_TORQUE:
+        raise ConfigError(f"{where}: {name} does not run cyclic synchronous torque (mode 10; "
+                          f"supported modes 0x{facts['modes']:08X}, mode display {mode})")
+    counts, file_counts = facts["counts_per_rev"], int(model.drive.encoder_counts_per_rev[k])
+    if counts <= 0 or counts != round(counts):
+        raise ConfigError(f"{where}: {name}: 0x608F × 0x6091 give {counts:g} increments per "
+                          "joint revolution; a whole positive number is needed")
+    if file_counts > 0 and round(counts) != file_counts:
+        raise ConfigError(f"{where}: {name}: the drive counts {round(counts)} per revolution, "
+                          f"the robot file {file_counts}; make them agree")
+    limit = float(model.torque_limit[k])
+    if abs(facts["clip_nm"] - limit) > 0.5e-3:
+        raise ConfigError(f"{where}: {name}: the drive clips torque at {facts['clip_nm']:g} N·m "
+                          f"(rated torque × max torque), the robot file's torque_limit is "
+                          f"{limit:g} N·m; make them agree")

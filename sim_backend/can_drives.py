@@ -1,0 +1,335 @@
+"""Emulated CiA 402 servo drives, one per joint of the simulated arm, on a python-can bus in this
+process (``virtual``: python-can's in-process bus; any other interface works too).
+
+Each drive is a canopen ``LocalNode`` with the object dictionary of ``drivers/cia402_servo.eds``:
+SDO server, NMT slave with heartbeat producer, EMCY producer, the PDOs as the host maps them
+(read back from the dictionary on NMT start), the 402 state machine on the controlword. The
+drives share one arm (the joints are coupled). On SYNC: in real time (the default) the arm
+first advances on the wall clock to now with the torques held since the last SYNC, the sample
+is taken, the TPDOs go out, then the torques of the RPDOs received since take effect — a drive
+latches its counters and its set-point on SYNC. In lock-step the new torques take effect, the
+arm advances exactly one period, then the sample goes out (deterministic tests; 0x2000 = 1 tells
+the host). The arm moves only while every drive is in "operation enabled"; otherwise the brakes
+hold it (``brake=False``: it falls, unpowered).
+
+In real time each drive watches its RPDO's deadline (0x1400 sub 5, set by the host): no RPDO
+for that long while enabled is a fault, EMCY 0x8250. Faults can be injected
+(``CanFaultInjection``): a node that goes silent, stops its heartbeat, raises a fault with an
+EMCY code, drops TPDOs, or refuses to enable.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from functools import partial
+from types import TracebackType
+from typing import Any
+
+import canopen
+import numpy as np
+from canopen.objectdictionary import ODVariable
+from canopen.pdo import PdoMap
+from canopen.sdo import SdoAbortedError
+
+from autarep_hw.config import ExperimentConfig
+from drivers import cia402 as d
+from drivers.can_backend import DEFAULT_NODE_IDS, maps_of
+from sim_backend.plant import build_plant
+
+WATCH_PERIOD_S = 0.005            # how often a real-time drive checks its RPDO deadline
+ABORT_VALUE_RANGE = 0x06090030    # SDO abort: value range of parameter exceeded
+
+
+@dataclass(frozen=True)
+class CanFaultInjection:
+    """What to break, on request: ``node`` (a node ID) is the one that fails; times in seconds
+    of the drives' clock (the wall clock since start, or the periods of lock-step)."""
+
+    node: int = 3
+    silent_after_s: float | None = None      # the node answers nothing any more (hung)
+    heartbeat_stop_after_s: float | None = None   # only its heartbeat stops
+    fault_after_s: float | None = None       # it faults and sends EMCY error_code
+    error_code: int = 0x2310                 # continuous over-current
+    drop_rate: float = 0.0                   # every drive's TPDOs lost at this rate
+    refuse_enable: bool = False              # no DC-link voltage: it stays switch on disabled
+
+
+class _Drive:
+    """One joint's drive: its node, its 402 state and what it last received."""
+
+    def __init__(self, node: canopen.LocalNode, joint: int) -> None:
+        self.node = node
+        self.joint = joint
+        self.state = "switch on disabled"
+        self.error_code = 0
+        self.target_permille = 0
+        self.new_rpdo = False
+        self.last_rpdo = time.monotonic()
+        self.silent = False
+        self.controlword: int | None = None        # of the last RPDO, applied on SYNC
+        self.deadline_s = 0.0                      # for the next RPDO while enabled (0: none)
+        self.fault_fired = False                   # the injected fault happened
+        self.tpdo_layouts: list[tuple[int, int, Any, tuple[int, ...]]] = []   # cob, every, …
+        self.rpdo_layout: tuple[Any, tuple[int, ...]] | None = None
+
+
+class EmulatedDrives:
+    def __init__(self, config: ExperimentConfig, channel: str, *, interface: str = "virtual",
+                 node_ids: tuple[int, ...] = DEFAULT_NODE_IDS, lockstep: bool = False,
+                 faults: CanFaultInjection | None = None, brake: bool = True) -> None:
+        robot = config.robot
+        self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
+                                 config.source)
+        self.n = robot.nq
+        self.dt = 1.0 / config.rate_hz
+        self.lockstep = lockstep
+        self.brake = brake
+        self.faults = faults or CanFaultInjection()
+        self.rng = np.random.default_rng(self.plant.params.seed + 2)
+        counts = self.plant.params.encoder_counts_per_rev.copy()
+        self.counts_per_rev = np.where(counts > 0, counts, robot.drive.encoder_counts_per_rev)
+        self.rated_mnm = np.round(self.plant.torque_limit * 1000.0).astype(int)
+        self.tau = np.zeros(self.n)             # the torques in effect [N·m]
+        self.syncs = 0
+        self._lock = threading.RLock()
+        self._stopped = threading.Event()
+        self.start = time.monotonic()
+        self.network = canopen.Network()
+        self.network.connect(interface=interface, channel=channel)
+        self.drives = [_Drive(self._node(nid, k, robot), k) for k, nid in enumerate(node_ids)]
+        self.network.subscribe(0x80, self._on_sync)
+        self.network.subscribe(0, self._on_nmt)
+        for drive in self.drives:
+            drive.node.nmt.send_command(0x81)          # boot-up, then pre-operational
+            drive.node.nmt.send_command(0x80)
+        self._watch = None
+        if not lockstep:
+            self._watch = threading.Thread(target=self._watch_deadlines, daemon=True,
+                                           name="emulated drives' deadlines")
+            self._watch.start()
+
+    def _node(self, nid: int, k: int, robot: Any) -> canopen.LocalNode:
+        node = self.network.create_node(nid, d.EDS_FILE)
+        gear = robot.drive.gear_ratio
+        ratio = int(gear[k]) if gear is not None and gear[k] >= 1 else 1
+        counts = int(self.counts_per_rev[k])
+        if counts % ratio:
+            ratio = 1
+        facts = {(d.ENCODER_RESOLUTION, 1): counts // ratio, (d.ENCODER_RESOLUTION, 2): 1,
+                 (d.GEAR_RATIO, 1): ratio, (d.GEAR_RATIO, 2): 1,
+                 (d.RATED_TORQUE, 0): int(self.rated_mnm[k]), (d.MAX_TORQUE, 0): 1000,
+                 (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}
+        for (index, sub), value in facts.items():
+            entry = node.object_dictionary[index]
+            od = entry if isinstance(entry, ODVariable) else entry[sub]
+            node.data_store.setdefault(index, {})[sub] = od.encode_raw(value)
+        node.add_read_callback(lambda index, subindex, od, k=k: self._live_value(k, index))
+        node.add_write_callback(lambda index, subindex, od, data, k=k:
+                                self._on_write(k, index, od, data))
+        return node
+
+    # -- the dictionary's live objects -----------------------------------------------------
+    def statusword(self, k: int) -> int:
+        drive = self.drives[k]
+        word = d.STATUSWORD_OF[drive.state] | d.REMOTE
+        if drive.state in ("ready to switch on", "switched on", "operation enabled"):
+            word |= d.VOLTAGE_ENABLED
+        return word
+
+    def _sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder counts and velocities [increments, increments/s] of every joint now."""
+        per_rad = self.counts_per_rev / (2 * math.pi)
+        counts = np.floor(self.plant.encoder_angle() * per_rad + 1e-6).astype(np.int64)
+        return counts, np.round(self.plant.params.direction * self.plant.v * per_rad)
+
+    def _values(self, k: int, sample: tuple[np.ndarray, np.ndarray]) -> dict[int, int]:
+        """The live objects of drive k as the host reads them (SDO or TPDO), with the joints'
+        ``sample`` (``_sample``)."""
+        drive = self.drives[k]
+        counts, velocity = int(sample[0][k]), int(sample[1][k])
+        return {
+            d.STATUSWORD: self.statusword(k),
+            d.POSITION_ACTUAL: (counts + 2**31) % 2**32 - 2**31,
+            d.VELOCITY_ACTUAL: velocity,
+            d.TORQUE_ACTUAL: round(self.plant.tau_applied[k] * 1e6 / self.rated_mnm[k]),
+            d.MODES_OF_OPERATION_DISPLAY: d.CYCLIC_SYNCHRONOUS_TORQUE,
+            0x603F: drive.error_code, 0x1001: 0x01 if drive.error_code else 0}
+
+    def _live_value(self, k: int, index: int) -> int | None:
+        if self.drives[k].silent or index not in (d.STATUSWORD, d.POSITION_ACTUAL,
+                                                   d.VELOCITY_ACTUAL, d.TORQUE_ACTUAL,
+                                                   d.MODES_OF_OPERATION_DISPLAY, 0x603F, 0x1001):
+            return None
+        with self._lock:
+            return self._values(k, self._sample())[index]
+
+    def _on_write(self, k: int, index: int, od: Any, data: bytes) -> None:
+        if index == d.MODES_OF_OPERATION and od.decode_raw(data) != d.CYCLIC_SYNCHRONOUS_TORQUE:
+            raise SdoAbortedError(ABORT_VALUE_RANGE)
+        if index == d.CONTROLWORD:
+            with self._lock:
+                self._command(k, od.decode_raw(data))
+
+    def _command(self, k: int, controlword: int) -> None:
+        """The 402 state machine of drive k on one controlword."""
+        drive = self.drives[k]
+        new = d.next_state(drive.state, controlword)
+        if new is None or (self.faults.refuse_enable and self._failing(k)
+                           and new == "ready to switch on"):
+            return
+        if new == "operation enabled" and drive.state != new:
+            drive.target_permille = 0                # never resume an old set-point
+            drive.last_rpdo = time.monotonic()
+        if drive.state == "fault":
+            drive.error_code = 0
+            drive.node.emcy.reset()
+        drive.state = new
+
+    def _failing(self, k: int) -> bool:
+        return self.drives[k].node.id == self.faults.node
+
+    # -- NMT and PDOs ------------------------------------------------------------------------
+    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        """After the node's own NMT handling: on start, read the PDO mapping the host wrote."""
+        for drive in self.drives:
+            if data[1] in (0, drive.node.id) and data[0] == 0x01 and not drive.silent:
+                self._configure_pdos(drive)
+
+    def _configure_pdos(self, drive: _Drive) -> None:
+        node = drive.node
+        node.rpdo.read()
+        node.tpdo.read()
+        rpdo = maps_of(node.rpdo)[1]
+        with self._lock:
+            drive.tpdo_layouts = [(m.cob_id, m.trans_type, *d.pdo_layout(m))
+                                  for m in maps_of(node.tpdo).values()
+                                  if m.enabled and m.cob_id is not None
+                                  and m.trans_type is not None and 1 <= m.trans_type <= 240]
+            drive.rpdo_layout = d.pdo_layout(rpdo) if rpdo.enabled else None
+            drive.deadline_s = (rpdo.event_timer or 0) / 1000.0 if rpdo.enabled else 0.0
+        if not rpdo.callbacks:
+            rpdo.add_callback(partial(self._on_rpdo, drive))
+
+    def _on_rpdo(self, drive: _Drive, rpdo: PdoMap) -> None:
+        if drive.rpdo_layout is None or drive.silent:
+            return
+        layout, indices = drive.rpdo_layout
+        values = dict(zip(indices, layout.unpack(rpdo.data), strict=True))
+        with self._lock:
+            drive.last_rpdo = time.monotonic()
+            drive.new_rpdo = True
+            drive.target_permille = values.get(d.TARGET_TORQUE, 0)
+            drive.controlword = values.get(d.CONTROLWORD)
+
+    def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.syncs += 1
+            self._scheduled_faults(now)
+            if self.lockstep:
+                self._latch_targets()
+                self._advance(self.dt)
+            else:
+                self._catch_up(now)
+            sample = self._sample()
+            frames = [(cob, layout.pack(*(values[i] for i in indices)))
+                      for k, drive in enumerate(self.drives)
+                      if not drive.silent and drive.node.nmt.state == "OPERATIONAL"
+                      for values in (self._values(k, sample),)
+                      for cob, every, layout, indices in drive.tpdo_layouts
+                      if self.syncs % every == 0]
+            if not self.lockstep:
+                self._latch_targets()
+        for cob, payload in frames:
+            if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
+                continue
+            self.network.send_message(cob, payload)
+
+    def _latch_targets(self) -> None:
+        """The RPDOs received since the last SYNC take effect (controlword, then torque)."""
+        for k, drive in enumerate(self.drives):
+            if not drive.new_rpdo:
+                continue
+            drive.new_rpdo = False
+            if drive.controlword is not None:
+                self._command(k, drive.controlword)
+            if drive.state == "operation enabled":
+                self.tau[k] = drive.target_permille * self.rated_mnm[k] / 1e6
+        for k, drive in enumerate(self.drives):
+            if drive.state != "operation enabled":
+                self.tau[k] = 0.0
+
+    # -- the arm and its clock ---------------------------------------------------------------
+    def _advance(self, dt: float) -> None:
+        if all(drive.state == "operation enabled" for drive in self.drives):
+            self.plant.step(self.tau, dt)
+        elif self.brake:
+            self.plant.hold(dt)
+        else:
+            self.plant.step(np.zeros(self.n), dt)
+
+    def _catch_up(self, now: float) -> None:
+        """Real time: the arm advances to ``now`` in whole periods, then the remainder."""
+        elapsed = now - self.start
+        while self.plant.t + self.dt <= elapsed:
+            self._advance(self.dt)
+        if elapsed - self.plant.t > 1e-6:
+            self._advance(elapsed - self.plant.t)
+
+    def drive_time(self, now: float) -> float:
+        """The drives' clock [s]: the wall clock since start, or the periods of lock-step."""
+        return self.plant.t if self.lockstep else now - self.start
+
+    def _fault(self, k: int, code: int) -> None:
+        drive = self.drives[k]
+        if drive.state == "fault":
+            return
+        drive.state, drive.error_code = "fault", code
+        self.tau[k] = 0.0
+        drive.node.emcy.send(code, 0x01)
+
+    def _scheduled_faults(self, now: float) -> None:
+        f, t = self.faults, self.drive_time(now)
+        for k, drive in enumerate(self.drives):
+            if not self._failing(k):
+                continue
+            if f.fault_after_s is not None and t >= f.fault_after_s and not drive.fault_fired:
+                drive.fault_fired = True
+                self._fault(k, f.error_code)
+            if f.heartbeat_stop_after_s is not None and t >= f.heartbeat_stop_after_s:
+                drive.node.nmt.stop_heartbeat()
+            if f.silent_after_s is not None and t >= f.silent_after_s and not drive.silent:
+                drive.silent = True
+                drive.node.nmt.stop_heartbeat()
+                self.network.unsubscribe(drive.node.sdo.rx_cobid, drive.node.sdo.on_request)
+
+    def _watch_deadlines(self) -> None:
+        """Real time: a drive in operation whose RPDO is overdue faults (EMCY 0x8250)."""
+        while not self._stopped.wait(WATCH_PERIOD_S):
+            now = time.monotonic()
+            with self._lock:
+                self._scheduled_faults(now)
+                for k, drive in enumerate(self.drives):
+                    if (drive.deadline_s and drive.state == "operation enabled"
+                            and now - drive.last_rpdo > drive.deadline_s):
+                        self._catch_up(now)
+                        self._fault(k, 0x8250)
+
+    # -- lifetime ----------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stopped.set()
+        if self._watch is not None:
+            self._watch.join(timeout=1.0)
+        for drive in self.drives:
+            drive.node.nmt.stop_heartbeat()
+        self.network.disconnect()
+
+    def __enter__(self) -> EmulatedDrives:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
