@@ -99,14 +99,14 @@ class CanDrivesBackend(Backend):
         self._layouts: dict[tuple[int, int | str], tuple[Any, tuple[int, ...]]] = {}
         self._pdos: list[tuple[PdoMap, PdoMap, PdoMap]] = []    # per joint: RPDO1, TPDO1, 2
         self._t0 = time.monotonic()
-        self.network = canopen.Network()
-        if trace is not None:
+        if trace is None:
+            self.network = canopen.Network()
+        else:
             try:
-                self.network.listeners.append(cast(Any, can.Logger(trace)))
+                self.network = TracedNetwork(Trace(can.Logger(trace)))
             except (ValueError, OSError) as exc:
                 raise ConfigError(f"{where}: trace file '{trace}': {exc}") from None
-        bus_options: dict[str, Any] = {"interface": interface, "channel": channel,
-                                       "receive_own_messages": trace is not None}
+        bus_options: dict[str, Any] = {"interface": interface, "channel": channel}
         if bitrate is not None:
             bus_options["bitrate"] = bitrate
         try:
@@ -371,6 +371,40 @@ class CanDrivesBackend(Backend):
 
     def __repr__(self) -> str:
         return f"CanDrivesBackend({self.url!r})"
+
+
+class Trace(can.Listener):
+    """A python-can writer (``can.Logger``) fed from two threads: the bus's notifier (the frames
+    received) and the host's sends (``TracedNetwork``); one lock."""
+
+    def __init__(self, writer: can.Listener) -> None:
+        self.writer = writer
+        self.lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self.lock:
+            self.writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        with self.lock:
+            self.writer.stop()
+
+
+class TracedNetwork(canopen.Network):
+    """A canopen network that records every frame to a ``Trace``: the received ones as a
+    listener of the bus, the sent ones from ``send_message`` (the override canopen provides
+    for this), so no interface needs to echo the host's own frames back."""
+
+    def __init__(self, trace: Trace) -> None:
+        super().__init__()
+        self.trace = trace
+        self.listeners.append(cast(Any, trace))
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        super().send_message(can_id, data, remote)
+        self.trace.on_message_received(can.Message(
+            timestamp=time.time(), arbitration_id=can_id, data=bytes(data),
+            is_remote_frame=remote, is_extended_id=can_id > 0x7FF, is_rx=False))
 
 
 def maps_of(pdo: PdoBase) -> PdoMaps:

@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from autarep_hw.errors import ConfigError
 from autarep_hw.stop_reasons import STOP_REASONS
 
 if TYPE_CHECKING:
@@ -20,9 +19,11 @@ if TYPE_CHECKING:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     cal = sub.add_parser("calibrate", help="find encoder offsets, directions and friction")
-    cal.add_argument("--backend", required=True, metavar="URL", help="sim or serial:PORT")
+    cal.add_argument("--backend", required=True, metavar="URL",
+                     help="sim, serial:PORT or can:INTERFACE:CHANNEL")
     cal.add_argument("--emulate", action="store_true",
-                     help="with --backend serial: start the bridge emulator on a pty and use it")
+                     help="with --backend serial: start the bridge emulator on a pty and use "
+                     "it; with --backend can:…: emulated CiA 402 drives on that bus")
     cal.add_argument("--config", type=Path, help="experiment file: the robot, the rate and "
                      "(simulated arm, emulator) the true arm in [plant]")
     cal.add_argument("--out", type=Path, required=True, metavar="FILE",
@@ -39,28 +40,20 @@ def run(args: argparse.Namespace) -> int:
 
     import tomli_w
 
-    from autarep_hw.config import default_config, load_config
-    from sim_backend import emulate_cli
+    from autarep_hw.config import default_config, from_dict, load_config
+    from sim_backend.emulated import emulated
     config = load_config(args.config) if args.config else default_config()
-    url, emulator = args.backend, None
+    if not args.emulate:
+        return _calibrate(args, config, args.backend)
     # the arm is [robot] and [plant]; the experiment's [[disturbance]] entries are test signals
     # (the default's are 20 % of each joint's torque limit), not part of the arm
     arm_doc = {key: value for key, value in config.doc.items() if key != "disturbance"}
-    workdir = tempfile.TemporaryDirectory()
-    try:
-        if args.emulate:
-            if url.partition(":")[0] != "serial":
-                raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
-            arm_file = Path(workdir.name) / "arm.toml"
-            arm_file.write_text(tomli_w.dumps(arm_doc))
-            emulator, port = emulate_cli.start_on_pty(arm_file)
-            url = f"serial:{port}"
-        return _calibrate(args, config, url)
-    finally:
-        workdir.cleanup()
-        if emulator is not None:
-            emulator.kill()
-            emulator.wait()
+    with tempfile.TemporaryDirectory() as workdir:
+        arm_file = Path(workdir) / "arm.toml"
+        arm_file.write_text(tomli_w.dumps(arm_doc))
+        arm = from_dict(arm_doc, str(arm_file), config.robot)
+        with emulated(args.backend, arm, arm_file) as (url, _):
+            return _calibrate(args, config, url)
 
 
 def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -56,24 +57,37 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(sim)
     run = sub.add_parser("run", help="run an experiment on a backend (sim, serial:PORT, …)")
     run.add_argument("--backend", required=True, metavar="URL",
-                     help="sim, or serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …)")
+                     help="sim; serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …); "
+                     "can:INTERFACE:CHANNEL (python-can: can:socketcan:can0, can:virtual:arm)")
     run.add_argument("--emulate", action="store_true",
-                     help="with --backend serial: start the bridge emulator on a pty and use it")
+                     help="with --backend serial: start the bridge emulator on a pty and use "
+                     "it; with --backend can:…: emulated CiA 402 drives on that bus")
     run.add_argument("--watchdog-ms", type=int, metavar="MS",
                      help="with --backend serial: the board's watchdog (10 … 1000; default 30, "
-                     "docs/protocol.md §6)")
+                     "docs/protocol.md §6); with can: the drives' deadline for the next RPDO")
     run.add_argument("--clear-faults", action="store_true",
-                     help="with --backend serial: clear a fault the board has latched before "
-                     "enabling (check the arm and the cause first)")
+                     help="with --backend serial or can: clear a fault the device has latched "
+                     "before enabling (check the arm and the cause first)")
+    run.add_argument("--trace", type=Path, metavar="FILE",
+                     help="with --backend can: record every frame to FILE (.asc, .blf, .log …: "
+                     "python-can's writer for the extension; replay with python -m can.player)")
+    run.add_argument("--node-ids", type=_node_ids, metavar="ID,…",
+                     help="with --backend can: the drives' node IDs in joint order (default "
+                     "1,2,3,4,5)")
+    run.add_argument("--bitrate", type=int, metavar="BIT/S",
+                     help="with --backend can: the bus's bitrate (default 1000000; none on "
+                     "virtual); the loop rate must fit it (docs/can.md)")
     _add_run_options(run)
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
     dash = sub.add_parser("dashboard", help="watch and drive the arm live (terminal UI)")
     dash.add_argument("--backend", default="sim", metavar="URL",
-                      help="sim (default: the simulated arm, running at once) or serial:PORT")
+                      help="sim (default: the simulated arm, running at once), serial:PORT or "
+                      "can:INTERFACE:CHANNEL")
     dash.add_argument("--emulate", action="store_true",
-                      help="with --backend serial: start the bridge emulator on a pty and use it")
+                      help="with --backend serial: start the bridge emulator on a pty and use "
+                      "it; with --backend can:…: emulated CiA 402 drives on that bus")
     dash.add_argument("--config", type=Path, help="experiment file (TOML); default: built-in")
     dash.add_argument("--controller", choices=CONTROLLERS, help="the controller to start with")
     dash.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
@@ -128,46 +142,65 @@ def _print_run(result: ExperimentResult) -> None:
         print(f"stop: {s['message']}")
 
 
+# the options of the run command that only some backends take: option → the URL schemes
+DEVICE_OPTIONS = {"clear_faults": ("serial", "can"), "watchdog_ms": ("serial", "can"),
+                  "trace": ("can",), "node_ids": ("can",), "bitrate": ("can",)}
+
+
+def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
+    """The backend options given on the command line (ConfigError for one the backend of
+    ``url`` does not take)."""
+    options: dict[str, object] = {}
+    scheme = url.partition(":")[0]
+    for key, schemes in DEVICE_OPTIONS.items():
+        value = getattr(args, key, None) or None
+        if value is None:
+            continue
+        if scheme not in schemes:
+            flag = "--" + key.replace("_", "-")
+            raise ConfigError(f"{flag} needs --backend {' or '.join(schemes)}, got '{url}'")
+        options[key] = str(value) if isinstance(value, Path) else value
+    return options
+
+
+def _node_ids(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"node IDs are integers separated by commas, got "
+                                         f"{text!r}") from None
+
+
 def cmd_run(args: argparse.Namespace, url: str) -> int:
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.experiment import run_experiment
+    from sim_backend.emulated import check_emulated, emulated
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
-    emulator = None
-    if getattr(args, "emulate", False):
-        if url.partition(":")[0] != "serial":
-            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
-        emulator, port = emulate_cli.start_on_pty(args.config)
-        url = f"serial:{port}"
-        print(f"bridge emulator on {port} (pid {emulator.pid})")
+    emulate = getattr(args, "emulate", False)
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
-    serial_only = {"clear_faults": getattr(args, "clear_faults", False) or None,
-                   "watchdog_ms": getattr(args, "watchdog_ms", None)}
-    for key, value in serial_only.items():
-        if value is None:
-            continue
-        if url.partition(":")[0] != "serial":
-            raise ConfigError(f"--{key.replace('_', '-')} needs --backend serial, got '{url}'")
-        options[key] = value
-    # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated board
+    options.update(_device_options(args, url))
+    if emulate:
+        check_emulated(url)
+    # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated device
     # started for this run, and the simulated arm, start fresh
-    persistent = url != "sim" and emulator is None
+    persistent = url != "sim" and not emulate
     latched = latch.read_latch(url) if persistent else None
     if latched is not None:
         print(f"autarep: stopped: {url}: a stop is latched since {latched['since']} "
               f"({latched['reason']}: {latched['message']}); check the arm, then run "
               f"autarep reset --backend {url}", file=sys.stderr)
         return 3
-    try:
+    with contextlib.ExitStack() as stack:
+        if emulate:
+            url, started = stack.enter_context(
+                emulated(url, config, args.config, getattr(args, "node_ids", None)))
+            print(started)
         with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)
-    finally:
-        if emulator is not None:
-            emulator.kill()
-            emulator.wait()
     _print_run(result)
     reason = result.summary["stop_reason"]
     if persistent and reason not in UNLATCHED | DEVICE_LATCHED:
@@ -191,30 +224,23 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
                     observer=args.observer, calibration=args.calibration,
                     journal=args.journal)
     load_spec_config(spec)                     # bad input: one line and exit 2, before any UI
-    emulator = None
     if args.emulate:
-        if url.partition(":")[0] != "serial":
-            raise ConfigError(f"--emulate needs --backend serial, got '{url}'")
-        emulator, port = emulate_cli.start_on_pty(args.config)
-        url = f"serial:{port}"
-    spec = replace(spec, backend_url=url, autostart=url == "sim" or emulator is not None,
-                   persistent_latch=url != "sim" and emulator is None)
+        from sim_backend.emulated import check_emulated
+        check_emulated(url)
+    # the emulated device starts in the loop's process (a virtual CAN bus is one process's)
+    spec = replace(spec, emulate=args.emulate, autostart=url == "sim" or args.emulate,
+                   persistent_latch=url != "sim" and not args.emulate)
     cpus = dedicated_cpus()
     if cpus is not None:          # the loop gets a core of its own; this process, the others
         os.sched_setaffinity(0, cpus[1])
+    link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
     try:
-        link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
-        try:
-            hello = link.wait_hello()
-            app = Dashboard(link, hello, autostart=spec.autostart)
-            app.run()
-            code = app.return_code
-        finally:
-            link.close()
+        hello = link.wait_hello()
+        app = Dashboard(link, hello, autostart=spec.autostart)
+        app.run()
+        code = app.return_code
     finally:
-        if emulator is not None:
-            emulator.kill()
-            emulator.wait()
+        link.close()
     return code if code is not None else 0
 
 

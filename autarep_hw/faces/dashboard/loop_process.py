@@ -40,9 +40,10 @@ UI_TIMEOUT_S = 0.5
 class LoopSpec:
     """What the loop process opens: the experiment file (None: the built-in default) with the
     command line's overrides, the backend URL and its options, a calibration file, whether the
-    UI starts the arm at once (the simulated arm and an emulated board), whether its
-    latched stops outlive the process (a real arm: autarep_hw/latch.py), and the file the
-    events are journalled to (appended)."""
+    UI starts the arm at once (the simulated arm and an emulated device), whether its
+    latched stops outlive the process (a real arm: autarep_hw/latch.py), the file the
+    events are journalled to (appended), and whether the loop's process starts the emulated
+    device behind the URL first (``sim_backend.emulated``)."""
 
     backend_url: str = "sim"
     config_path: Path | None = None
@@ -55,6 +56,7 @@ class LoopSpec:
     ui_timeout_s: float = UI_TIMEOUT_S
     realtime: bool = True
     journal: Path | None = None
+    emulate: bool = False
 
 
 def load_spec_config(spec: LoopSpec) -> Any:
@@ -75,18 +77,24 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.safety import SafetyStop
     from autarep_hw.session import LiveLoop
+    from sim_backend.emulated import emulated
+    device = contextlib.ExitStack()
     try:
         config = load_spec_config(spec)
         calibration = (load_calibration(spec.calibration, config.robot.joint_names)
                        if spec.calibration else None)
-        options = (config.sim_options() if spec.backend_url == "sim"
+        url = spec.backend_url
+        if spec.emulate:
+            url, _ = device.enter_context(emulated(url, config, spec.config_path))
+        options = (config.sim_options() if url == "sim"
                    else {"rate_hz": config.rate_hz, "robot": config.robot,
                          **dict(spec.backend_options)})
-        backend = open_backend(spec.backend_url, calibration=calibration, **options)
+        backend = open_backend(url, calibration=calibration, **options)
     except AutarepError as exc:
+        device.close()
         conn.send(("error", str(exc), 2 if isinstance(exc, ConfigError) else 3))
         return
-    with backend, contextlib.ExitStack() as stack:
+    with device, backend, contextlib.ExitStack() as stack:
         journal = (stack.enter_context(spec.journal.open("a", encoding="utf-8"))
                    if spec.journal else None)
         live = LiveLoop(backend, config, realtime=spec.realtime, journal=journal)

@@ -1,0 +1,61 @@
+"""``--emulate``: the emulated device behind a backend URL, for the length of one command."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+
+from autarep_hw.config import ExperimentConfig
+from autarep_hw.errors import ConfigError
+
+EMULATED_SCHEMES = ("serial", "can")
+
+
+def check_emulated(url: str) -> None:
+    """ConfigError unless ``url`` names something ``emulated`` can stand in for."""
+    scheme, _, address = url.partition(":")
+    if scheme not in EMULATED_SCHEMES:
+        raise ConfigError(f"--emulate needs --backend serial or can:<interface>:<channel>, got "
+                          f"'{url}'")
+    if scheme == "can":
+        interface, _, channel = address.partition(":")
+        if interface not in can.VALID_INTERFACES or not channel:
+            raise ConfigError(f"--emulate: backend '{url}': give a python-can interface and a "
+                              "channel, e.g. can:virtual:arm")
+
+
+@contextlib.contextmanager
+def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None,
+             node_ids: tuple[int, ...] | None = None) -> Iterator[tuple[str, str]]:
+    """Yield (the URL to open, what was started): for ``serial`` the bridge board as a child
+    process on a new pty (its arm from ``config_path``, the built-in one without it); for
+    ``can:<interface>:<channel>`` CiA 402 drives on that bus in this process (python-can's
+    ``virtual`` bus only connects buses of one process), their arm from ``config``, with
+    ``node_ids`` (default 1–5). Stopped on exit."""
+    check_emulated(url)
+    scheme, _, address = url.partition(":")
+    if scheme == "serial":
+        from sim_backend.emulate_cli import start_on_pty
+        child, port = start_on_pty(config_path)
+        try:
+            yield f"serial:{port}", f"bridge emulator on {port} (pid {child.pid})"
+        finally:
+            child.kill()
+            child.wait()
+        return
+    from drivers.can_backend import DEFAULT_NODE_IDS
+    from sim_backend.can_drives import EmulatedDrives
+    interface, _, channel = address.partition(":")
+    try:
+        drives = EmulatedDrives(config, channel, interface=interface,
+                                node_ids=node_ids or DEFAULT_NODE_IDS)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise ConfigError(f"--emulate: backend '{url}': cannot open the bus: {exc}") from None
+    try:
+        yield url, (f"{len(drives.drives)} emulated CiA 402 drives on {interface} channel "
+                    f"'{channel}' (node IDs {', '.join(str(x.node.id) for x in drives.drives)})")
+    finally:
+        drives.stop()
