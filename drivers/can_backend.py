@@ -5,10 +5,12 @@ On open: every node to NMT pre-operational; over SDO the checks (a CiA 402 drive
 cyclic synchronous torque; its encoder increments per joint revolution and its torque clip
 against the robot file), mode of operation 10, the PDO mapping (RPDO1: controlword + target
 torque, with the drive's deadline for it; TPDO1: position + velocity actual; TPDO2:
-statusword + torque actual; all synchronous), the heartbeat producer time; then NMT
-operational and one SYNC for the first state. Every ``write`` sends one RPDO per drive and a
-SYNC, and waits for the TPDOs it answers with; a period without all of them is counted and the
-previous state kept; ``max_missed`` in a row, or a drive whose heartbeat is older than
+statusword + torque actual), the heartbeat producer time; then NMT operational and one SYNC
+for the first state. A period: the first ``read`` after a ``write`` sends a SYNC (the drives
+sample on it) and waits for the TPDOs it answers with; ``write`` sends one RPDO per drive,
+which the drive applies as it arrives (event-driven, so the torque acts a computation after
+its sample, not a period later). A period without all TPDOs is counted and the previous state
+kept; ``max_missed`` in a row, or a drive whose heartbeat is older than
 ``heartbeat_timeout``, raise LinkLostError. An EMCY makes the state carry a fault naming the
 node, the error code and its meaning (the loop stops: device_fault).
 
@@ -29,6 +31,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import replace
 from functools import partial
 from typing import Any, cast
 
@@ -89,6 +92,7 @@ class CanDrivesBackend(Backend):
         self.clear_faults = clear_faults
         self.missed = 0
         self.syncs = 0
+        self._sample_due = False           # a write since the last sample: the next read takes one
         self.counters_ = {"frames_sent": 0, "tpdos_received": 0, "timeouts": 0, "emcys": 0}
         self._gripper = 0.0
         self._lock = threading.Lock()
@@ -162,7 +166,7 @@ class CanDrivesBackend(Backend):
                 raise ConfigError(f"{where}: {self._name(k)} sends no heartbeat "
                                   f"(producer time set to {heartbeat_ms} ms)") from None
         self._state = JointState(0.0, np.zeros(len(self.nodes)), np.zeros(len(self.nodes)))
-        if not self._exchange(None):
+        if not self._exchange():
             raise ConfigError(f"{where}: no TPDOs answer the first SYNC from "
                               f"{self._missing_names()}")
 
@@ -184,7 +188,9 @@ class CanDrivesBackend(Backend):
                 if objects is not None:
                     for index in objects:
                         pdo_map.add_variable(index)
-                    pdo_map.trans_type = 1                 # synchronous, every SYNC
+                    # TPDOs synchronous (sampled on every SYNC); the RPDO event-driven (applied
+                    # as it arrives, not at the next SYNC: no period of delay; docs/can.md)
+                    pdo_map.trans_type = 1 if kind == "tpdo" else 255
                     if kind == "rpdo" and 5 in pdo_map.com_record.od:
                         pdo_map.event_timer = watchdog_ms  # the drive's deadline for it
                     if kind == "tpdo":
@@ -215,16 +221,8 @@ class CanDrivesBackend(Backend):
                 self._emcy[k].append(entry)
 
     # -- one period -------------------------------------------------------------------------
-    def _exchange(self, tau: np.ndarray | None) -> bool:
-        """Send the RPDOs (unless ``tau`` is None), then a SYNC; wait for every TPDO. True: the
-        state is this period's."""
-        if tau is not None:
-            permille = np.clip(np.round(tau / self.rated_nm * 1000.0), -self._max_permille,
-                               self._max_permille)
-            for k, (rpdo, _, _) in enumerate(self._pdos):
-                layout, _ = self._layouts[(k, "rpdo")]
-                assert rpdo.cob_id is not None
-                self._send(rpdo.cob_id, layout.pack(d.ENABLE_OPERATION, int(permille[k])))
+    def _exchange(self) -> bool:
+        """Send a SYNC and wait for every TPDO. True: the state is this SYNC's sample."""
         with self._lock:
             self._arrived.clear()
             self._all_arrived.clear()
@@ -339,9 +337,12 @@ class CanDrivesBackend(Backend):
             self._walk(k, d.SWITCH_ON, "switched on", "switch on")
             self._walk(k, d.ENABLE_OPERATION, "operation enabled", "enable operation")
         # in real time the arm moved while the drives were enabled: the next read is a sample
-        # taken after it (with zero torque since, the drives' set-points are reset on enable)
-        if not self.lockstep:
-            self._check_link(self._exchange(None))
+        # taken after it (with zero torque since, the drives' set-points are reset on enable);
+        # in lock-step it stood still, and every statusword has just said "operation enabled"
+        if self.lockstep:
+            self._state = replace(self._state, status=Status(enabled=True))
+        else:
+            self._check_link(self._exchange())
 
     def _disable(self) -> None:
         silent = []
@@ -352,12 +353,25 @@ class CanDrivesBackend(Backend):
                 silent.append(self._name(k))
         if silent:
             raise LinkLostError(f"{self.url}: cannot disable {', '.join(silent)}: no answer")
+        self._state = replace(self._state, status=replace(self._state.status, enabled=False))
 
     def _read(self) -> JointState:
+        """The first read after a write takes the period's sample (SYNC, TPDOs); the reads
+        after it, until the next write, return the same sample."""
+        if self._sample_due:
+            self._sample_due = False
+            self._check_link(self._exchange())
         return self._state
 
     def _write(self, tau: np.ndarray) -> None:
-        self._check_link(self._exchange(tau))
+        """One RPDO per drive; the drives apply it as it arrives (event-driven RPDO)."""
+        permille = np.clip(np.round(tau / self.rated_nm * 1000.0), -self._max_permille,
+                           self._max_permille)
+        for k, (rpdo, _, _) in enumerate(self._pdos):
+            layout, _ = self._layouts[(k, "rpdo")]
+            assert rpdo.cob_id is not None
+            self._send(rpdo.cob_id, layout.pack(d.ENABLE_OPERATION, int(permille[k])))
+        self._sample_due = True
 
     def _set_gripper(self, opening: float) -> None:
         self._gripper = opening        # no gripper drive on the bus yet (docs/can.md)

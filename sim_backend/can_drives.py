@@ -4,13 +4,14 @@ process (``virtual``: python-can's in-process bus; any other interface works too
 Each drive is a canopen ``LocalNode`` with the object dictionary of ``drivers/cia402_servo.eds``:
 SDO server, NMT slave with heartbeat producer, EMCY producer, the PDOs as the host maps them
 (read back from the dictionary on NMT start), the 402 state machine on the controlword. The
-drives share one arm (the joints are coupled). On SYNC: in real time (the default) the arm
-first advances on the wall clock to now with the torques held since the last SYNC, the sample
-is taken, the TPDOs go out, then the torques of the RPDOs received since take effect — a drive
-latches its counters and its set-point on SYNC. In lock-step the new torques take effect, the
-arm advances exactly one period, then the sample goes out (deterministic tests; 0x2000 = 1 tells
-the host). The arm moves only while every drive is in "operation enabled"; otherwise the brakes
-hold it (``brake=False``: it falls, unpowered).
+drives share one arm (the joints are coupled). In real time (the default) the arm advances on
+the wall clock under the torques in effect: up to each SYNC, where the drives latch their
+counters and send the TPDOs, and up to each RPDO, whose torque takes effect as it arrives when
+the RPDO is event-driven (transmission type 254/255, as the host maps it) or at the next SYNC
+when it is synchronous. In lock-step each SYNC advances the arm exactly one period, then the
+sample goes out (deterministic tests; 0x2000 = 1 tells the host). The arm moves only while
+every drive is in "operation enabled"; otherwise the brakes hold it (``brake=False``: it falls,
+unpowered).
 
 In real time each drive watches its RPDO's deadline (0x1400 sub 5, set by the host): no RPDO
 for that long while enabled is a fault, EMCY 0x8250. Faults can be injected
@@ -43,6 +44,15 @@ WATCH_PERIOD_S = 0.005            # how often a real-time drive checks its RPDO 
 ABORT_VALUE_RANGE = 0x06090030    # SDO abort: value range of parameter exceeded
 
 
+def sent_at(timestamp: float | None) -> float:
+    """When a frame with the bus's ``timestamp`` [s, wall clock] was sent, on the monotonic
+    clock: a drive acts on a frame as it arrives, and on a real bus it arrives as it is sent;
+    this thread may run later (the loop beside it holds the interpreter), so the arm is
+    advanced to the frame's time, not to the time its callback runs."""
+    now = time.monotonic()
+    return now if timestamp is None else now - max(0.0, time.time() - timestamp)
+
+
 @dataclass(frozen=True)
 class CanFaultInjection:
     """What to break, on request: ``node`` (a node ID) is the one that fails; times in seconds
@@ -66,7 +76,8 @@ class _Drive:
         self.state = "switch on disabled"
         self.error_code = 0
         self.target_permille = 0
-        self.new_rpdo = False
+        self.new_rpdo = False                      # a synchronous RPDO waits for SYNC
+        self.rpdo_on_sync = False                  # its transmission type is 0 … 240
         self.last_rpdo = time.monotonic()
         self.silent = False
         self.controlword: int | None = None        # of the last RPDO, applied on SYNC
@@ -187,6 +198,8 @@ class EmulatedDrives:
             drive.error_code = 0
             drive.node.emcy.reset()
         drive.state = new
+        if new != "operation enabled" or drive.target_permille == 0:
+            self.tau[k] = 0.0
 
     def _failing(self, k: int) -> bool:
         return self.drives[k].node.id == self.faults.node
@@ -209,28 +222,38 @@ class EmulatedDrives:
                                   if m.enabled and m.cob_id is not None
                                   and m.trans_type is not None and 1 <= m.trans_type <= 240]
             drive.rpdo_layout = d.pdo_layout(rpdo) if rpdo.enabled else None
+            drive.rpdo_on_sync = rpdo.trans_type is not None and rpdo.trans_type <= 240
             drive.deadline_s = (rpdo.event_timer or 0) / 1000.0 if rpdo.enabled else 0.0
         if not rpdo.callbacks:
             rpdo.add_callback(partial(self._on_rpdo, drive))
 
     def _on_rpdo(self, drive: _Drive, rpdo: PdoMap) -> None:
+        """An event-driven RPDO takes effect as it arrives (in real time the arm first advances
+        to now under the torque before it); a synchronous one at the next SYNC."""
         if drive.rpdo_layout is None or drive.silent:
             return
         layout, indices = drive.rpdo_layout
         values = dict(zip(indices, layout.unpack(rpdo.data), strict=True))
         with self._lock:
-            drive.last_rpdo = time.monotonic()
-            drive.new_rpdo = True
+            drive.last_rpdo = sent_at(rpdo.timestamp)
             drive.target_permille = values.get(d.TARGET_TORQUE, 0)
             drive.controlword = values.get(d.CONTROLWORD)
+            if drive.rpdo_on_sync:
+                drive.new_rpdo = True
+                return
+            if not self.lockstep:
+                self._catch_up(drive.last_rpdo)
+            self._apply(drive)
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        now = time.monotonic()
+        """Sample every joint and send the TPDOs; synchronous RPDOs take effect (in lock-step
+        first, and the arm advances one period before the sample)."""
+        now = sent_at(timestamp)
         with self._lock:
             self.syncs += 1
             self._scheduled_faults(now)
             if self.lockstep:
-                self._latch_targets()
+                self._apply_synchronous()
                 self._advance(self.dt)
             else:
                 self._catch_up(now)
@@ -242,25 +265,25 @@ class EmulatedDrives:
                       for cob, every, layout, indices in drive.tpdo_layouts
                       if self.syncs % every == 0]
             if not self.lockstep:
-                self._latch_targets()
+                self._apply_synchronous()
         for cob, payload in frames:
             if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
                 continue
             self.network.send_message(cob, payload)
 
-    def _latch_targets(self) -> None:
-        """The RPDOs received since the last SYNC take effect (controlword, then torque)."""
-        for k, drive in enumerate(self.drives):
-            if not drive.new_rpdo:
-                continue
-            drive.new_rpdo = False
-            if drive.controlword is not None:
-                self._command(k, drive.controlword)
-            if drive.state == "operation enabled":
-                self.tau[k] = drive.target_permille * self.rated_mnm[k] / 1e6
-        for k, drive in enumerate(self.drives):
-            if drive.state != "operation enabled":
-                self.tau[k] = 0.0
+    def _apply_synchronous(self) -> None:
+        for drive in self.drives:
+            if drive.new_rpdo:
+                drive.new_rpdo = False
+                self._apply(drive)
+
+    def _apply(self, drive: _Drive) -> None:
+        """The last RPDO of ``drive`` takes effect: its controlword, then its torque."""
+        k = drive.joint
+        if drive.controlword is not None:
+            self._command(k, drive.controlword)
+        self.tau[k] = (drive.target_permille * self.rated_mnm[k] / 1e6
+                       if drive.state == "operation enabled" else 0.0)
 
     # -- the arm and its clock ---------------------------------------------------------------
     def _advance(self, dt: float) -> None:

@@ -1,0 +1,267 @@
+"""The CAN backend (CiA 402 drives over CANopen) against the emulated drives on python-can's
+virtual bus: the real canopen stack on both sides, the real python-can bus, the simulated arm."""
+
+import contextlib
+import itertools
+import json
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from autarep_hw import open_backend, run_experiment
+from autarep_hw.config import default_config
+from autarep_hw.errors import ConfigError
+from autarep_hw.experiment import worst_error_pct
+from drivers import cia402 as d
+from sim_backend.can_drives import CanFaultInjection, EmulatedDrives
+from tests.backend_contract import check_lifecycle
+from tests.test_hil import tolerant
+
+CHANNELS = itertools.count()
+# a lock-step run's host waits this long for the TPDOs: a lock-step arm stands still while it
+# waits, and the shared machine may stall the drives' thread (the bound has its own test)
+LOCKSTEP_REPLY_TIMEOUT_S = 0.1
+
+
+@contextlib.contextmanager
+def drives(config=None, **options) -> Iterator[tuple[EmulatedDrives, str]]:
+    """Emulated drives on a channel of their own; yields them and the backend URL."""
+    channel = f"test-{next(CHANNELS)}"
+    with EmulatedDrives(config or default_config(), channel, **options) as emulated:
+        yield emulated, f"can:virtual:{channel}"
+
+
+def lockstep_arm(url: str, config=None, **options):
+    config = config or default_config()
+    return open_backend(url, robot=config.robot, rate_hz=config.rate_hz,
+                        **{"reply_timeout_s": LOCKSTEP_REPLY_TIMEOUT_S, **options})
+
+
+def test_can_backend_passes_the_contract_in_lockstep_and_real_time() -> None:
+    with drives(lockstep=True) as (_, url):
+        check_lifecycle(lambda: lockstep_arm(url))
+    with drives() as (_, url):
+        check_lifecycle(lambda: open_backend(url, watchdog_ms=500, reply_timeout_s=0.2))
+
+
+def test_lockstep_tracking_equals_the_simulation() -> None:
+    config = default_config().override(duration_s=3.0)
+    pure = run_experiment(config).summary
+    with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
+        assert arm.lockstep
+        hil = run_experiment(config, arm).summary
+    assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
+    # the same arm, the same laws; only the wire's quantisation between them (torque per
+    # mille of the rated torque, velocity in increments per second)
+    assert worst_error_pct(hil) == pytest.approx(worst_error_pct(pure), rel=0.05)
+    assert hil["counters"]["timeouts"] == 0
+
+
+def test_real_time_tracking_on_the_virtual_bus_within_twice_the_simulation() -> None:
+    """The drives on the wall clock, in this process beside the loop (one interpreter), the
+    default experiment at 1 kHz (measured here: 0.056 % against 0.052 % simulated); tolerant
+    of this shared machine's stalls (the real-time bounds have their own tests)."""
+    config = tolerant(default_config()).override(duration_s=3.0)
+    pure = worst_error_pct(run_experiment(config).summary)
+    with drives(config) as (_, url), \
+            open_backend(url, robot=config.robot, watchdog_ms=500, reply_timeout_s=0.2) as arm:
+        assert not arm.lockstep
+        summary = run_experiment(config, arm).summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    assert 0.5 < summary["real_time_factor"] < 1.2
+    assert worst_error_pct(summary) <= 2 * pure, (worst_error_pct(summary), pure)
+
+
+def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):
+    config = default_config().override(duration_s=duration_s)
+    with drives(config, lockstep=True, faults=faults) as (_, url), \
+            lockstep_arm(url, config, **options) as arm:
+        return run_experiment(config, arm)
+
+
+def test_heartbeat_loss_is_link_lost_naming_the_node() -> None:
+    """The PDOs still flow, the heartbeat stops (its thread is wall-clock, so the time is
+    the wall clock's even in lock-step): lost after 3 × 50 ms."""
+    result = run_with(CanFaultInjection(node=2, heartbeat_stop_after_s=0.5), duration_s=60)
+    assert result.exit_code == 3 and result.summary["stop_reason"] == "link_lost"
+    assert "node 2 (shoulder): no heartbeat for" in result.summary["message"]
+
+
+def test_a_silent_node_is_link_lost_after_three_syncs() -> None:
+    """Three SYNCs unanswered (20 ms each, inside the 150 ms its heartbeat may be late)."""
+    result = run_with(CanFaultInjection(node=4, silent_after_s=1.0), reply_timeout_s=0.02)
+    summary = result.summary
+    assert result.exit_code == 3 and summary["stop_reason"] == "link_lost"
+    assert "no TPDO from node 4 (wrist_pitch) for 3 SYNCs in a row" in summary["message"]
+    assert summary["counters"]["timeouts"] == 3
+    assert 0.99 < result.log.column("t")[-1] < 1.01
+
+
+def test_emcy_is_a_device_fault_with_its_code_and_meaning() -> None:
+    result = run_with(CanFaultInjection(node=3, fault_after_s=1.0, error_code=0x2310))
+    summary = result.summary
+    assert result.exit_code == 3 and summary["stop_reason"] == "device_fault"
+    assert "node 3 (elbow): EMCY 0x2310 (continuous over-current)" in summary["message"]
+    assert summary["counters"]["emcys"] == 1
+    assert result.log.column("t")[-1] < 1.01
+
+
+def test_a_drive_that_refuses_enable_is_named_with_its_statusword() -> None:
+    result = run_with(CanFaultInjection(node=5, refuse_enable=True))
+    assert result.exit_code == 3 and result.summary["cycles"] == 0
+    message = result.summary["message"]
+    assert "node 5 (wrist_roll) refused shutdown (ready to switch on): statusword 0x0240 " \
+           "(switch on disabled)" in message
+    assert len(message.splitlines()) == 1
+
+
+def test_a_faulted_drive_refuses_enable_until_cleared() -> None:
+    faults = CanFaultInjection(node=1, fault_after_s=0.0)
+    with drives(lockstep=True, faults=faults) as (_, url):
+        with lockstep_arm(url) as arm:
+            # the fault fires on the first SYNC, at open
+            assert "node 1 (waist): EMCY 0x2310" in arm.read().status.faults[0]
+            with pytest.raises(Exception, match=r"node 1 \(waist\) is in fault \(statusword "
+                               r"0x0208; EMCY 0x2310 \(continuous over-current\)\)"):
+                arm.enable()
+        with lockstep_arm(url, clear_faults=True) as arm:
+            arm.enable()
+            arm.write(np.zeros(5))
+            assert arm.read().status.enabled and not arm.read().status.faults
+
+
+def test_dropped_tpdos_are_counted_not_fatal() -> None:
+    result = run_with(CanFaultInjection(drop_rate=0.001))
+    summary = result.summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    # 10 TPDOs a period, 2000 periods: about 20 lost, each a period without its sample
+    assert 5 <= summary["counters"]["timeouts"] <= 60
+
+
+def test_the_drives_fault_when_the_host_stops_sending() -> None:
+    """Real time: the host enables, commands, then goes quiet past the RPDO deadline it set
+    (0x1400 sub 5): the drives fault with EMCY 0x8250 and the arm stops on its brakes."""
+    with drives() as (emulated, url), open_backend(url, watchdog_ms=30,
+                                                   reply_timeout_s=0.2) as arm:
+        arm.enable()
+        for _ in range(5):
+            arm.write(np.zeros(5))
+        time.sleep(0.2)
+        arm.write(np.zeros(5))
+        status = arm.read().status
+        assert not status.enabled
+        assert any("EMCY 0x8250 (RPDO timeout" in fault for fault in status.faults), status
+        assert all(drive.state == "fault" for drive in emulated.drives)
+
+
+def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) -> None:
+    """Every frame of a lock-step run in an .asc and a .blf: per period 5 RPDOs, a SYNC and
+    10 TPDOs (docs/can.md's bus load), and the SDO configuration at open."""
+    config = default_config().override(duration_s=0.5)
+    for name in ("bus.asc", "bus.blf"):
+        path = tmp_path / name
+        with drives(config, lockstep=True) as (_, url), \
+                lockstep_arm(url, config, trace=str(path)) as arm:
+            summary = run_experiment(config, arm).summary
+        assert summary["stop_reason"] == "completed"
+        frames = list(can.LogReader(str(path)))
+        kinds = Counter(frame_kind(f.arbitration_id) for f in frames)
+        syncs = kinds["SYNC"]
+        # every SYNC but the first (at open) and the one that read after enabling has RPDOs
+        assert syncs >= summary["cycles"] and kinds["TPDO"] == 10 * syncs
+        assert kinds["RPDO"] == 5 * (syncs - 1)
+        assert kinds["SDO request"] == kinds["SDO response"] > 50
+        assert sum(not f.is_rx for f in frames) == syncs + kinds["RPDO"] + kinds["SDO request"] \
+            + kinds["NMT"]
+
+
+def frame_kind(cob_id: int) -> str:
+    function = cob_id & 0x780
+    return {0x000: "NMT", 0x080: "SYNC" if cob_id == 0x80 else "EMCY", 0x180: "TPDO",
+            0x280: "TPDO", 0x200: "RPDO", 0x580: "SDO response", 0x600: "SDO request",
+            0x700: "heartbeat"}.get(function, "other")
+
+
+def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
+    from autarep_hw import load_robot
+    robot = tmp_path / "arm.toml"
+    text = Path(load_robot("autarep").source).read_text()
+    with drives(lockstep=True) as (_, url):
+        robot.write_text(text.replace("torque_limit = 20.0", "torque_limit = 25.0", 1))
+        with pytest.raises(ConfigError, match=r"node 2 \(shoulder\): the drive clips torque at "
+                           r"20 N·m .*torque_limit is 25 N·m"):
+            open_backend(url, robot=str(robot))
+        robot.write_text(text.replace("encoder_counts_per_rev = 307200",
+                                      "encoder_counts_per_rev = 4096", 1))
+        with pytest.raises(ConfigError, match=r"node 1 \(waist\): the drive counts 307200 per "
+                           r"revolution, the robot file 4096"):
+            open_backend(url, robot=str(robot))
+        with pytest.raises(ConfigError, match=r"node 6 \(wrist_roll\) does not answer"):
+            open_backend(url, node_ids=[1, 2, 3, 4, 6])
+
+
+def test_bad_can_urls_and_options_are_one_line_errors() -> None:
+    cases = [
+        (["run", "--backend", "can:nosuchbus:can0"], "unknown python-can interface 'nosuchbus'"),
+        (["run", "--backend", "can:virtual"], "give an interface and a channel"),
+        (["run", "--backend", "can:", "--emulate"], "give a python-can interface and a channel"),
+        (["run", "--backend", "can:socketcan:can0"],
+         "rate_hz 1000 does not fit the bus: one period of 5 drives is 1680 bits at worst, "
+         "so 1000000 bit/s carries at most 595 Hz"),
+        (["run", "--backend", "can:virtual:x", "--node-ids", "1,2,3"],
+         "node_ids must be 5 distinct integers"),
+        (["run", "--backend", "sim", "--trace", "x.asc"], "--trace needs --backend can"),
+        (["run", "--backend", "can:virtual:x", "--emulate", "--trace", "bus.nope"],
+         "trace file 'bus.nope'"),
+    ]
+    for args, expected in cases:
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2, (args, out.stdout, out.stderr)
+        assert expected in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_one_command_run_on_emulated_drives_with_a_trace(tmp_path: Path) -> None:
+    """``autarep run --backend can:virtual:arm --emulate --trace bus.asc``: the done-when of
+    the CAN backend, shortened; a 500 ms deadline so a stall of this machine is not a fault
+    (the deadline has its own test)."""
+    trace = tmp_path / "bus.asc"
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
+                          "can:virtual:arm", "--emulate", "--watchdog-ms", "500", "--trace",
+                          str(trace), "--duration", "1.5", "--controller", "pbc", "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert out.returncode in (0, 3), out.stdout + out.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["backend"] == "can:virtual:arm"
+    assert "5 emulated CiA 402 drives on virtual channel 'arm'" in out.stdout
+    syncs = sum(frame.arbitration_id == 0x80 for frame in can.LogReader(str(trace)))
+    assert syncs >= summary["cycles"] > 0
+
+
+def test_cia402_state_machine_and_units() -> None:
+    state = "switch on disabled"
+    for word, expected in ((d.SHUTDOWN, "ready to switch on"), (d.SWITCH_ON, "switched on"),
+                           (d.ENABLE_OPERATION, "operation enabled"),
+                           (d.SHUTDOWN, "ready to switch on"),
+                           (d.DISABLE_VOLTAGE, "switch on disabled")):
+        state = d.next_state(state, word)
+        assert state == expected
+    assert d.next_state("switch on disabled", d.ENABLE_OPERATION) is None     # no skipping
+    assert d.next_state("fault", d.ENABLE_OPERATION) is None
+    assert d.next_state("fault", d.FAULT_RESET) == "switch on disabled"
+    assert d.next_state("operation enabled", 0x02) == "quick stop active"
+    for name, word in d.STATUSWORD_OF.items():
+        assert d.state_name(word | d.REMOTE) == name
+    assert d.state_name(0x0627) == "operation enabled"
+    assert d.error_meaning(0x2310) == "continuous over-current"
+    assert d.error_meaning(0x2399) == "current" and d.error_meaning(0x8199) == "communication"
+    # one period of 5 drives: 5 × (79 + 111 + 79) + 47 bits, 1392; at worst with stuff bits 1680
+    assert d.period_bits(5) == 1392 and d.period_bits(5, worst_case=True) == 1680
+    assert int(d.max_rate_hz(5, 1_000_000)) == 595
