@@ -266,6 +266,35 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
         emulator.wait()
 
 
+def test_the_dashboard_on_emulated_can_drives(tmp_path: Path) -> None:
+    """``autarep dashboard --backend can:virtual:dash --emulate``: the loop's process starts the
+    drives on the virtual bus (one process's) and runs; E-stop disables the drives."""
+    config = tmp_path / "tolerant.toml"
+    config.write_text(TOLERANT)
+    link = LoopProcess(LoopSpec(backend_url="can:virtual:dash", config_path=config,
+                                emulate=True, backend_options=(("watchdog_ms", 500),
+                                                               ("reply_timeout_s", 0.2))))
+    app = Dashboard(link, link.wait_hello())
+
+    async def drive() -> None:
+        async with app.run_test(size=(140, 45)) as pilot:
+            await until(pilot, lambda: state(app) == "RUNNING"
+                        and app.status["periods"] > 500, "RUNNING on the CAN drives")
+            assert app.hello["backend"] == "can:virtual:dash"
+            assert app.status["counters"]["tpdos_received"] > 5000
+            await pilot.press("e")
+            await until(pilot, lambda: state(app) == "E-STOP" and not app.status["enabled"],
+                        "the E-stop")
+            await pilot.press("q")
+            await until(pilot, lambda: app.loop_ended, "the safe stop")
+        assert app.return_code == 0
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+
+
 def test_position_bar() -> None:
     assert position_bar(0.0, -1.0, 1.0, 5) == "├──●──┤"
     assert position_bar(-1.0, -1.0, 1.0, 5) == "├●────┤"

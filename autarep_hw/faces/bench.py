@@ -6,6 +6,7 @@ of the same run. See BENCHMARKS.md for what limits each figure.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -435,6 +436,69 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
 
 
+def can_bus(exchanges: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
+    """The CAN backend on emulated real-time drives on python-can's virtual bus (in this
+    process, as ``--emulate`` runs them): one period's exchange (RPDOs, SYNC, every TPDO) p50 /
+    p99; the highest loop rate with < 1 % overruns (fresh drives per rate); and, from the trace
+    of a lock-step run, the frames and bits of one period against docs/can.md's count."""
+    import tempfile
+
+    import can
+
+    from autarep_hw.backend import open_backend
+    from drivers import cia402
+    from sim_backend.can_drives import EmulatedDrives
+
+    config = default_config()
+    with EmulatedDrives(config, "bench-exchange"), \
+            open_backend("can:virtual:bench-exchange", watchdog_ms=500) as arm:
+        arm.enable()
+        zero = np.zeros(len(arm.joint_names))
+        times = []
+        for _ in range(exchanges):
+            start = time.perf_counter_ns()
+            arm.write(zero)
+            arm.read()
+            times.append((time.perf_counter_ns() - start) / 1000.0)
+        arm.disable()
+        times.sort()
+        exchange = {"p50_us": round(times[len(times) // 2], 1),
+                    "p99_us": round(times[int(len(times) * 0.99)], 1),
+                    "timeouts": arm.counters()["timeouts"]}
+    best, tried = 0.0, {}
+    for rate in rates:
+        run_config = default_config().override(duration_s=rate_run_s, rate_hz=rate,
+                                               controller="pbc")
+        channel = f"bench-{int(rate)}"
+        with EmulatedDrives(run_config, channel), \
+                open_backend(f"can:virtual:{channel}", rate_hz=rate) as arm:
+            s = run_experiment(run_config, arm).summary
+        share = s["overruns"] / max(s["cycles"], 1)
+        tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
+                                 "timeouts": s["counters"]["timeouts"]}
+        if s["stop_reason"] == "completed" and share < 0.01:
+            best = max(best, rate)
+    with tempfile.TemporaryDirectory() as tmp:
+        trace = str(Path(tmp) / "bus.blf")
+        short = default_config().override(duration_s=0.5)
+        with EmulatedDrives(short, "bench-trace", lockstep=True), \
+                open_backend("can:virtual:bench-trace", trace=trace,
+                             reply_timeout_s=0.1) as arm:
+            run_experiment(short, arm)
+        frames = list(can.LogReader(trace))
+    syncs = [i for i, f in enumerate(frames) if f.arbitration_id == 0x80]
+    # the periods of the run: from one SYNC to the next, the SDO traffic of the stop left out
+    periods = [frames[a:b] for a, b in itertools.pairwise(syncs[1:])]
+    counts = sorted(len(period) for period in periods)
+    bits = sorted(sum(cia402.frame_bits(f.dlc) for f in period) for period in periods)
+    return {"exchange": exchange, "max_rate_hz": best, "rates": tried,
+            "frames_per_period_median": counts[len(counts) // 2],
+            "bits_per_period_median": bits[len(bits) // 2],
+            "bits_per_period_computed": cia402.period_bits(5),
+            "bits_per_period_worst_case": cia402.period_bits(5, worst_case=True),
+            "max_rate_at_1Mbit_hz": math.floor(cia402.max_rate_hz(5, 1_000_000))}
+
+
 def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None,
                     emulator_args: list[str] | None = None) -> dict[str, Any]:
     """The summary of one run of ``config`` over a fresh real-time bridge emulator on a pty
@@ -528,6 +592,11 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_round_trip_p99_us"] = hil_result["round_trip"]["p99_us"]
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
+    can_result = can_bus(500 if quick else 5000, [1000.0] if quick else
+                         [250.0, 500.0, 750.0, 1000.0, 1250.0], 0.5 if quick else 2.0)
+    result["can_exchange_p99_us"] = can_result["exchange"]["p99_us"]
+    result["can_max_rate_hz"] = can_result["max_rate_hz"]
+    result["can"] = can_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
     live = dashboard_loop_timing(3.0 if quick else 5.0, 1 if quick else 3)
     result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
@@ -564,6 +633,14 @@ def report(result: dict[str, Any]) -> str:
               f"HIL over a pty: round trip p99 {result['hil_round_trip_p99_us']:.0f} µs, "
               f"max rate with < 1 % overruns {result['hil_max_rate_hz']:.0f} Hz, "
               f"{result['hil']['bytes_per_cycle']} bytes per cycle",
+              f"CAN (5 emulated CiA 402 drives, virtual bus): exchange p99 "
+              f"{result['can_exchange_p99_us']:.0f} µs, max rate with < 1 % overruns "
+              f"{result['can_max_rate_hz']:.0f} Hz; trace: "
+              f"{result['can']['frames_per_period_median']} frames, "
+              f"{result['can']['bits_per_period_median']} bits per period (computed "
+              f"{result['can']['bits_per_period_computed']}, worst case "
+              f"{result['can']['bits_per_period_worst_case']}: at most "
+              f"{result['can']['max_rate_at_1Mbit_hz']} Hz at 1 Mbit/s)",
               "worst travel under a held full torque [mrad, max over joints]: " + ", ".join(
                   f"{ms} ms {max(v):.0f}"
                   for ms, v in result["held_torque_travel"]["mrad_after_ms"].items()),
