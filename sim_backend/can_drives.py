@@ -90,7 +90,10 @@ class _Drive:
 class EmulatedDrives:
     def __init__(self, config: ExperimentConfig, channel: str, *, interface: str = "virtual",
                  node_ids: tuple[int, ...] = DEFAULT_NODE_IDS, lockstep: bool = False,
-                 faults: CanFaultInjection | None = None, brake: bool = True) -> None:
+                 faults: CanFaultInjection | None = None, brake: bool = True,
+                 bitrate: int | None = None) -> None:
+        """``bitrate`` [bit/s]: frames take their time on the wire (``_arrival``); None: an
+        ideal bus, every frame there as it is sent."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
@@ -104,6 +107,8 @@ class EmulatedDrives:
         self.counts_per_rev = np.where(counts > 0, counts, robot.drive.encoder_counts_per_rev)
         self.rated_mnm = np.round(self.plant.torque_limit * 1000.0).astype(int)
         self.tau = np.zeros(self.n)             # the torques in effect [N·m]
+        self.bitrate = bitrate
+        self._bus_free_at = 0.0                  # [s, monotonic] when the wire is free again
         self.syncs = 0
         self._lock = threading.RLock()
         self._stopped = threading.Event()
@@ -235,7 +240,7 @@ class EmulatedDrives:
         layout, indices = drive.rpdo_layout
         values = dict(zip(indices, layout.unpack(rpdo.data), strict=True))
         with self._lock:
-            drive.last_rpdo = sent_at(rpdo.timestamp)
+            drive.last_rpdo = self._arrival(sent_at(rpdo.timestamp), len(rpdo.data))
             drive.target_permille = values.get(d.TARGET_TORQUE, 0)
             drive.controlword = values.get(d.CONTROLWORD)
             if drive.rpdo_on_sync:
@@ -248,8 +253,8 @@ class EmulatedDrives:
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         """Sample every joint and send the TPDOs; synchronous RPDOs take effect (in lock-step
         first, and the arm advances one period before the sample)."""
-        now = sent_at(timestamp)
         with self._lock:
+            now = self._arrival(sent_at(timestamp), len(data))
             self.syncs += 1
             self._scheduled_faults(now)
             if self.lockstep:
@@ -266,10 +271,23 @@ class EmulatedDrives:
                       if self.syncs % every == 0]
             if not self.lockstep:
                 self._apply_synchronous()
+            arrived = max([now, *(self._arrival(now, len(payload)) for _, payload in frames)])
+        if not self.lockstep:
+            time.sleep(max(0.0, arrived - time.monotonic()))     # the TPDOs' time on the wire
         for cob, payload in frames:
             if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
                 continue
             self.network.send_message(cob, payload)
+
+    def _arrival(self, sent: float, data_bytes: int) -> float:
+        """When a frame of ``data_bytes`` sent at ``sent`` [s, monotonic] has crossed the bus:
+        after the frames before it, at ``bitrate`` (its nominal length, docs/can.md); at once
+        on an ideal bus. Only the period's frames are counted (SYNC, PDOs; heartbeats and SDO
+        are a few per second)."""
+        if self.bitrate is None:
+            return sent
+        self._bus_free_at = max(sent, self._bus_free_at) + d.frame_bits(data_bytes) / self.bitrate
+        return self._bus_free_at
 
     def _apply_synchronous(self) -> None:
         for drive in self.drives:

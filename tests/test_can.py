@@ -161,6 +161,24 @@ def test_the_drives_fault_when_the_host_stops_sending() -> None:
         assert all(drive.state == "fault" for drive in emulated.drives)
 
 
+def test_frames_take_their_wire_time_at_the_bitrate() -> None:
+    """With a bitrate the emulated bus is not instant: from the SYNC to the last TPDO is at
+    least the SYNC's and the 10 TPDOs' bits at 1 Mbit/s (a lower bound: a loaded machine can
+    only add to it)."""
+    wire_s = (d.frame_bits(0) + 5 * (d.frame_bits(8) + d.frame_bits(4))) / 1e6     # 997 µs
+    with drives(bitrate=1_000_000) as (_, url), \
+            open_backend(url, rate_hz=250.0, bitrate=1_000_000, watchdog_ms=500,
+                         reply_timeout_s=0.2) as arm:
+        arm.enable()
+        exchanges = []
+        for _ in range(20):
+            arm.write(np.zeros(5))
+            start = time.perf_counter()
+            arm.read()
+            exchanges.append(time.perf_counter() - start)
+    assert min(exchanges) >= wire_s, (min(exchanges), wire_s)
+
+
 def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) -> None:
     """Every frame of a lock-step run in an .asc and a .blf: per period 5 RPDOs, a SYNC and
     10 TPDOs (docs/can.md's bus load), and the SDO configuration at open."""

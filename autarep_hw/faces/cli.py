@@ -76,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "1,2,3,4,5)")
     run.add_argument("--bitrate", type=int, metavar="BIT/S",
                      help="with --backend can: the bus's bitrate (default 1000000; none on "
-                     "virtual); the loop rate must fit it (docs/can.md)")
+                     "virtual); the loop rate must fit it (docs/can.md); with --emulate the "
+                     "emulated drives' frames take their time on the wire at it")
     _add_run_options(run)
     demo = sub.add_parser("demo", help="SMC and PBC without and with a DO; print a table")
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
@@ -197,7 +198,8 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     with contextlib.ExitStack() as stack:
         if emulate:
             url, started = stack.enter_context(
-                emulated(url, config, args.config, getattr(args, "node_ids", None)))
+                emulated(url, config, args.config, getattr(args, "node_ids", None),
+                         getattr(args, "bitrate", None)))
             print(started)
         with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)
