@@ -436,11 +436,35 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
 
 
-def can_bus(exchanges: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
+def can_max_rate(rates: list[float], run_s: float, bitrate: int | None) -> dict[str, Any]:
+    """The highest of ``rates`` [Hz] at which a run over fresh emulated real-time drives
+    completes with < 1 % overruns; their frames on an ideal bus, or taking their wire time at
+    ``bitrate``."""
+    from autarep_hw.backend import open_backend
+    from sim_backend.can_drives import EmulatedDrives
+
+    best, tried = 0.0, {}
+    for rate in rates:
+        config = default_config().override(duration_s=run_s, rate_hz=rate, controller="pbc")
+        channel = f"bench-{int(rate)}-{bitrate}"
+        with EmulatedDrives(config, channel, bitrate=bitrate), \
+                open_backend(f"can:virtual:{channel}", rate_hz=rate, bitrate=bitrate) as arm:
+            s = run_experiment(config, arm).summary
+        share = s["overruns"] / max(s["cycles"], 1)
+        tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
+                                 "timeouts": s["counters"]["timeouts"]}
+        if s["stop_reason"] == "completed" and share < 0.01:
+            best = max(best, rate)
+    return {"max_rate_hz": best, "rates": tried}
+
+
+def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
+            rate_run_s: float) -> dict[str, Any]:
     """The CAN backend on emulated real-time drives on python-can's virtual bus (in this
     process, as ``--emulate`` runs them): one period's exchange (RPDOs, SYNC, every TPDO) p50 /
-    p99; the highest loop rate with < 1 % overruns (fresh drives per rate); and, from the trace
-    of a lock-step run, the frames and bits of one period against docs/can.md's count."""
+    p99; the highest loop rate with < 1 % overruns on an ideal bus (``rates``) and with the
+    frames' wire time at 1 Mbit/s (``wire_rates``); and, from the trace of a lock-step run, the
+    frames and bits of one period against docs/can.md's count."""
     import tempfile
 
     import can
@@ -465,19 +489,8 @@ def can_bus(exchanges: int, rates: list[float], rate_run_s: float) -> dict[str, 
         exchange = {"p50_us": round(times[len(times) // 2], 1),
                     "p99_us": round(times[int(len(times) * 0.99)], 1),
                     "timeouts": arm.counters()["timeouts"]}
-    best, tried = 0.0, {}
-    for rate in rates:
-        run_config = default_config().override(duration_s=rate_run_s, rate_hz=rate,
-                                               controller="pbc")
-        channel = f"bench-{int(rate)}"
-        with EmulatedDrives(run_config, channel), \
-                open_backend(f"can:virtual:{channel}", rate_hz=rate) as arm:
-            s = run_experiment(run_config, arm).summary
-        share = s["overruns"] / max(s["cycles"], 1)
-        tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
-                                 "timeouts": s["counters"]["timeouts"]}
-        if s["stop_reason"] == "completed" and share < 0.01:
-            best = max(best, rate)
+    ideal = can_max_rate(rates, rate_run_s, None)
+    wire = can_max_rate(wire_rates, rate_run_s, 1_000_000)
     with tempfile.TemporaryDirectory() as tmp:
         trace = str(Path(tmp) / "bus.blf")
         short = default_config().override(duration_s=0.5)
@@ -491,7 +504,8 @@ def can_bus(exchanges: int, rates: list[float], rate_run_s: float) -> dict[str, 
     periods = [frames[a:b] for a, b in itertools.pairwise(syncs[1:])]
     counts = sorted(len(period) for period in periods)
     bits = sorted(sum(cia402.frame_bits(f.dlc) for f in period) for period in periods)
-    return {"exchange": exchange, "max_rate_hz": best, "rates": tried,
+    return {"exchange": exchange, "max_rate_hz": ideal["max_rate_hz"], "rates": ideal["rates"],
+            "max_rate_at_1Mbit_wire_hz": wire["max_rate_hz"], "rates_at_1Mbit_wire": wire["rates"],
             "frames_per_period_median": counts[len(counts) // 2],
             "bits_per_period_median": bits[len(bits) // 2],
             "bits_per_period_computed": cia402.period_bits(5),
@@ -593,7 +607,9 @@ def run(quick: bool) -> dict[str, Any]:
     result["hil_max_rate_hz"] = hil_result["max_rate_hz"]
     result["hil"] = hil_result
     can_result = can_bus(500 if quick else 5000, [1000.0] if quick else
-                         [250.0, 500.0, 750.0, 1000.0, 1250.0], 0.5 if quick else 2.0)
+                         [250.0, 500.0, 750.0, 1000.0, 1250.0],
+                         [400.0] if quick else [250.0, 333.0, 400.0, 500.0],
+                         0.5 if quick else 2.0)
     result["can_exchange_p99_us"] = can_result["exchange"]["p99_us"]
     result["can_max_rate_hz"] = can_result["max_rate_hz"]
     result["can"] = can_result
@@ -635,7 +651,8 @@ def report(result: dict[str, Any]) -> str:
               f"{result['hil']['bytes_per_cycle']} bytes per cycle",
               f"CAN (5 emulated CiA 402 drives, virtual bus): exchange p99 "
               f"{result['can_exchange_p99_us']:.0f} µs, max rate with < 1 % overruns "
-              f"{result['can_max_rate_hz']:.0f} Hz; trace: "
+              f"{result['can_max_rate_hz']:.0f} Hz (frames with their wire time at 1 Mbit/s: "
+              f"{result['can']['max_rate_at_1Mbit_wire_hz']:.0f} Hz); trace: "
               f"{result['can']['frames_per_period_median']} frames, "
               f"{result['can']['bits_per_period_median']} bits per period (computed "
               f"{result['can']['bits_per_period_computed']}, worst case "
