@@ -28,6 +28,7 @@ for the next period's: CANopen's limit, counted nowhere; the reply timeout bound
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -46,6 +47,10 @@ from autarep_hw.backend import Backend, JointState, Status
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from drivers import cia402 as d
+
+# canopen also logs what it raises (an SDO timeout, an abort); without a handler configured
+# Python would print that to stderr beside the one-line error this backend gives instead
+logging.getLogger("canopen").addHandler(logging.NullHandler())
 
 DEFAULT_NODE_IDS = (1, 2, 3, 4, 5)
 DEFAULT_BITRATE = 1_000_000
