@@ -198,6 +198,13 @@ def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) 
         assert kinds["SDO request"] == kinds["SDO response"] > 50
         assert sum(not f.is_rx for f in frames) == syncs + kinds["RPDO"] + kinds["SDO request"] \
             + kinds["NMT"]
+        # and python-can's player replays it, frame by frame (-v prints each it sends)
+        replay = subprocess.run([sys.executable, "-m", "can.player", "-v", "-i", "virtual",
+                                 "-c", "replay", "--ignore-timestamps", "-g", "0", str(path)],
+                                capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        assert sum(line.startswith("Timestamp:") for line in replay.stdout.splitlines()) \
+            == len(frames)
 
 
 def frame_kind(cob_id: int) -> str:
