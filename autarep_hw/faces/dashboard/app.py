@@ -121,7 +121,10 @@ class Dashboard(App[int]):
 
     # -- the loop's reports ---------------------------------------------------------------------
     def poll_loop(self) -> None:
-        """Read what the loop published, send the heartbeat, redraw."""
+        """Read what the loop published, send the heartbeat, redraw. Nothing once the app is
+        shutting down (a timer can fire while the screen's widgets are being removed)."""
+        if not self.is_running:
+            return
         for message in self.link.receive():
             if message[0] == "telemetry":
                 _, self.status, rows, events = message
@@ -188,7 +191,9 @@ class Dashboard(App[int]):
 
     def _update_plots(self) -> None:
         """The selected joint's q, q_d and τ, d̂ (and the true disturbance where there is
-        one) over the history."""
+        one) over the history; nothing once the app is shutting down."""
+        if not self.is_running:
+            return
         rows = list(self.history)[::PLOT_EVERY]
         j, n = self.selected, self.n
         name = self.joints[j]
