@@ -234,6 +234,11 @@ def cycle_bytes(n: int) -> int:
     return len(encode(Command(0, (0,) * n))) + len(encode(State(0, 0, (0,) * n, 0, 0)))
 
 
+def poll_bytes(n: int) -> int:
+    """Bytes on the wire per Poll/State pair for n joints, delimiters included."""
+    return len(encode(Poll())) + len(encode(State(0, 0, (0,) * n, 0, 0)))
+
+
 def wire_limited_rate_hz(n: int, baudrate: int = 1_000_000) -> int:
     """The highest sequential cycle rate a UART at ``baudrate`` 8N1 (10 bits a byte) carries
     for n joints, ignoring both sides' processing time (§8 of docs/protocol.md)."""

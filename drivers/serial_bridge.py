@@ -12,7 +12,11 @@ Time: a State's ``time_us`` is when the board latched the counts, on the board's
 driver unwraps it (u32 µs wraps every 71.6 min) into ``JointState.t`` [s], so the loop and the
 velocity estimate use the board's own intervals. The board latches a sample as each Command
 starts, so the torque that acted up to that sample is the *previous* Command's: the State carries
-it as ``tau_applied`` for the observers.
+it as ``tau_applied`` for the observers. That sample is a period old when the loop computes the
+next Command from it: one period of sample-to-torque delay. With ``sample_on_read`` (the default
+where the wire has room for it: at 500 Hz, not at 1 kHz) the first ``read`` after a ``write``
+Polls instead, so the period's sample is taken as the period starts and the torque computed from
+it acts a computation and a round trip later; the Command's State then only checks the link.
 """
 
 from __future__ import annotations
@@ -63,15 +67,29 @@ def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz:
                           f"{identity.max_rate_hz} Hz")
 
 
+# the share of a period the wire may take: the Command/State alone at 1 kHz (60 B, 600 µs)
+WIRE_SHARE = 0.6
+
+
+def sample_on_read_fits(n: int, rate_hz: float, baudrate: int = BAUDRATE) -> bool:
+    """Whether a period at ``rate_hz`` has room for a Poll/State besides the Command/State: the
+    two exchanges' bytes (8N1: 10 bits a byte) take at most ``WIRE_SHARE`` of the period, as
+    the Command/State alone does at 1 kHz (docs/protocol.md §8). For 5 joints: up to 571 Hz."""
+    wire_s = (p.cycle_bytes(n) + p.poll_bytes(n)) * 10 / baudrate
+    return wire_s <= WIRE_SHARE / rate_hz
+
+
 class SerialBridgeBackend(Backend):
     """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01), ``max_missed`` (3),
     ``watchdog_ms`` (30), ``clear_faults`` (False: a latched fault refuses enable),
-    ``robot`` ("autarep"), ``velocity_cutoff_hz``."""
+    ``robot`` ("autarep"), ``velocity_cutoff_hz``, ``sample_on_read`` (None: where the wire
+    has room for it, ``sample_on_read_fits``; see the module's docstring)."""
 
     def __init__(self, address: str, *, rate_hz: float = 1000.0, reply_timeout_s: float = 0.01,
                  max_missed: int = 3, watchdog_ms: int = p.DEFAULT_WATCHDOG_MS,
                  clear_faults: bool = False, robot: RobotModel | str = "autarep",
-                 velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> None:
+                 velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+                 sample_on_read: bool | None = None) -> None:
         where = f"backend 'serial:{address}'"
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
         super().__init__(f"serial:{address}", model.joint_names, model.torque_limit,
@@ -80,6 +98,9 @@ class SerialBridgeBackend(Backend):
                                              positive=True)
         self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
         self.clear_faults = clear_faults
+        self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
+                               if sample_on_read is None else bool(sample_on_read))
+        self._sample_due = False         # sample_on_read: a write since the last sample
         if not address:
             raise ConfigError("backend 'serial:': give a port, e.g. serial:/dev/ttyACM0")
         try:
@@ -240,6 +261,14 @@ class SerialBridgeBackend(Backend):
         self._ack(p.Disable())
 
     def _read(self) -> JointState:
+        """With ``sample_on_read`` the first read after a write Polls: the period's sample is
+        taken as the period starts; else the State of the last Command."""
+        if self._sample_due:
+            self._sample_due = False
+            self._send(p.Poll())
+            reply = self._reply(seq=0)
+            if reply is not None:
+                self._update(reply, tau_applied=self._tau_active)
         return self._state
 
     def _write(self, tau: np.ndarray) -> None:
@@ -247,16 +276,25 @@ class SerialBridgeBackend(Backend):
         mnm = np.clip(np.round(tau * 1000.0), -32767, 32767)
         self._send(p.Command(self.seq, tuple(int(v) for v in mnm), self._gripper))
         before, self._tau_active = self._tau_active, mnm / 1000.0
-        reply = self._receive(p.State, self.reply_timeout_s, seq=self.seq)
+        reply = self._reply(seq=self.seq)
+        if self.sample_on_read:
+            self._sample_due = True           # the reply was the link's check; Poll samples
+        elif reply is not None:
+            self._update(reply, tau_applied=before)
+
+    def _reply(self, seq: int) -> p.State | None:
+        """The State with ``seq``, or None: a miss, counted; ``max_missed`` in a row raise
+        LinkLostError."""
+        reply = self._receive(p.State, self.reply_timeout_s, seq=seq)
         if reply is None:
             self.counters_["timeouts"] += 1
             self.missed += 1
             if self.missed >= self.max_missed:
                 raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing")
-            return
+            return None
         assert isinstance(reply, p.State)
         self.missed = 0
-        self._update(reply, tau_applied=before)
+        return reply
 
     def _set_gripper(self, opening: float) -> None:
         self._gripper = round(opening * 65535)

@@ -39,6 +39,26 @@ def test_tracking_over_the_pty_matches_the_simulation() -> None:
     assert hil["counters"]["frames_received"] >= 3000 and hil["counters"]["crc_errors"] == 0
 
 
+def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockstep() -> None:
+    """``sample_on_read``: a Poll per period takes the sample as the period starts, the Command's
+    State only checks the link; on by default where the wire has room (500 Hz, not 1 kHz). In
+    lock-step nothing moves between the two, so the run is the simulation's."""
+    from drivers.serial_bridge import sample_on_read_fits
+    assert sample_on_read_fits(5, 500.0) and not sample_on_read_fits(5, 1000.0)
+    config = default_config().override(duration_s=2.0)
+    pure = worst_error_pct(run_experiment(config).summary)
+    with emulator("--lockstep") as (_, port), \
+            open_backend(f"serial:{port}", sample_on_read=True,
+                         reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+        assert arm.sample_on_read
+        hil = run_experiment(config, arm).summary
+    assert hil["stop_reason"] == "completed" and hil["cycles"] == 2000
+    assert worst_error_pct(hil) == pytest.approx(pure, rel=1e-6)
+    # a Command and a Poll per period (and the stop's hold), each answered
+    sent, received = hil["counters"]["frames_sent"], hil["counters"]["frames_received"]
+    assert sent >= 2 * hil["cycles"] and received >= sent - 5
+
+
 def test_real_time_board_over_the_pty() -> None:
     config = tolerant(default_config()).override(duration_s=1.5, controller="pbc")
     # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
@@ -332,7 +352,8 @@ def error_pct(log: np.ndarray, names: tuple[str, ...], amplitude: float) -> np.n
         / amplitude * 100
 
 
-@pytest.mark.parametrize(("controller", "rate_hz"), [("smc", 1000.0), ("pbc", 500.0)])
+@pytest.mark.parametrize(("controller", "rate_hz"), [("smc", 1000.0), ("pbc", 500.0),
+                                                     ("smc", 500.0)])
 def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate_hz) -> None:
     """A moving reference over the real-time board: the loop's clock is the board's, so the
     reference never lags the arm. Target 2x the simulation + 0.1 % (met in `autarep bench`,
