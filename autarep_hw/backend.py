@@ -26,6 +26,15 @@ if TYPE_CHECKING:
     from autarep_hw.model import RobotModel
 
 
+# How long a hardware backend waits for the device's reply in a period [s], unless told: a
+# device on its own clock must answer well within a period or two; a lock-step device (an
+# emulator advancing one period per command) stands still while the host waits, so a late reply
+# costs nothing there, and three in a row are only a stall of this machine (the emulator is
+# another process or thread): tens of milliseconds on a shared one, seen in CI
+REPLY_TIMEOUT_S = 0.01
+LOCKSTEP_REPLY_TIMEOUT_S = 0.1
+
+
 @dataclass(frozen=True)
 class Status:
     """Device status that comes with every reading."""

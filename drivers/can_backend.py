@@ -43,7 +43,13 @@ from canopen.pdo import PdoBase, PdoMap, PdoMaps
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from autarep_hw import schema
-from autarep_hw.backend import Backend, JointState, Status
+from autarep_hw.backend import (
+    LOCKSTEP_REPLY_TIMEOUT_S,
+    REPLY_TIMEOUT_S,
+    Backend,
+    JointState,
+    Status,
+)
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from drivers import cia402 as d
@@ -62,14 +68,16 @@ STATE_WAIT_S = 0.2           # how long a drive may take for one step of the sta
 class CanDrivesBackend(Backend):
     """Options: ``rate_hz`` (1000), ``node_ids`` (1–5, in joint order), ``bitrate`` (for the
     interface and the bus-load check; default 1 Mbit/s, none on ``virtual``), ``reply_timeout_s``
-    (0.01), ``max_missed`` (3), ``heartbeat_ms`` (50; lost after 3×), ``watchdog_ms`` (30: the
+    (0.01; 0.1 for lock-step drives: ``autarep_hw.backend.REPLY_TIMEOUT_S``), ``max_missed``
+    (3), ``heartbeat_ms`` (50; lost after 3×), ``watchdog_ms`` (30: the
     drives' deadline for the next RPDO), ``clear_faults`` (False), ``robot`` ("autarep"),
     ``eds`` (the drives' EDS; default ``drivers/cia402_servo.eds``), ``trace`` (a file: every
     frame, python-can's writer chosen by its extension, .asc .blf .log …)."""
 
     def __init__(self, address: str, *, rate_hz: float = 1000.0,
                  node_ids: list[int] | tuple[int, ...] | None = None, bitrate: int | None = None,
-                 reply_timeout_s: float = 0.01, max_missed: int = 3, heartbeat_ms: int = 50,
+                 reply_timeout_s: float | None = None, max_missed: int = 3,
+                 heartbeat_ms: int = 50,
                  watchdog_ms: int = 30, clear_faults: bool = False,
                  robot: RobotModel | str = "autarep", eds: str | None = None,
                  trace: str | None = None) -> None:
@@ -89,8 +97,10 @@ class CanDrivesBackend(Backend):
             bitrate = schema.integer(bitrate, "bitrate", where, minimum=10_000)
         if interface != "virtual" or bitrate is not None:
             _check_bus_load(self.rate_hz, len(self.node_ids), bitrate or DEFAULT_BITRATE, where)
-        self.reply_timeout_s = schema.number(reply_timeout_s, "reply_timeout_s", where,
-                                             positive=True)
+        self._default_timeout = reply_timeout_s is None
+        self.reply_timeout_s = (REPLY_TIMEOUT_S if reply_timeout_s is None else
+                                schema.number(reply_timeout_s, "reply_timeout_s", where,
+                                              positive=True))
         self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
         heartbeat_ms = schema.integer(heartbeat_ms, "heartbeat_ms", where, minimum=1)
         self.heartbeat_timeout_s = 3 * heartbeat_ms / 1000.0
@@ -162,6 +172,8 @@ class CanDrivesBackend(Backend):
         self.rated_nm = np.array(rated)
         self._max_permille = np.round(np.array(clip) / self.rated_nm * 1000.0)
         self.lockstep = all(lockstep)
+        if self.lockstep and self._default_timeout:
+            self.reply_timeout_s = LOCKSTEP_REPLY_TIMEOUT_S
         for node in self.nodes:
             node.nmt.state = "OPERATIONAL"
         for k, node in enumerate(self.nodes):

@@ -29,7 +29,13 @@ import numpy as np
 import serial
 
 from autarep_hw import schema
-from autarep_hw.backend import Backend, JointState, Status
+from autarep_hw.backend import (
+    LOCKSTEP_REPLY_TIMEOUT_S,
+    REPLY_TIMEOUT_S,
+    Backend,
+    JointState,
+    Status,
+)
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
@@ -80,12 +86,14 @@ def sample_on_read_fits(n: int, rate_hz: float, baudrate: int = BAUDRATE) -> boo
 
 
 class SerialBridgeBackend(Backend):
-    """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01), ``max_missed`` (3),
+    """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01; 0.1 for a lock-step board:
+    ``autarep_hw.backend.REPLY_TIMEOUT_S``), ``max_missed`` (3),
     ``watchdog_ms`` (30), ``clear_faults`` (False: a latched fault refuses enable),
     ``robot`` ("autarep"), ``velocity_cutoff_hz``, ``sample_on_read`` (None: where the wire
     has room for it, ``sample_on_read_fits``; see the module's docstring)."""
 
-    def __init__(self, address: str, *, rate_hz: float = 1000.0, reply_timeout_s: float = 0.01,
+    def __init__(self, address: str, *, rate_hz: float = 1000.0,
+                 reply_timeout_s: float | None = None,
                  max_missed: int = 3, watchdog_ms: int = p.DEFAULT_WATCHDOG_MS,
                  clear_faults: bool = False, robot: RobotModel | str = "autarep",
                  velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ,
@@ -94,9 +102,11 @@ class SerialBridgeBackend(Backend):
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
         super().__init__(f"serial:{address}", model.joint_names, model.torque_limit,
                          schema.number(rate_hz, "rate_hz", where, positive=True))
-        self.reply_timeout_s = schema.number(reply_timeout_s, "reply_timeout_s", where,
-                                             positive=True)
+        self.reply_timeout_s = (REPLY_TIMEOUT_S if reply_timeout_s is None else
+                                schema.number(reply_timeout_s, "reply_timeout_s", where,
+                                              positive=True))
         self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
+        self._default_timeout = reply_timeout_s is None
         self.clear_faults = clear_faults
         self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
                                if sample_on_read is None else bool(sample_on_read))
@@ -186,6 +196,8 @@ class SerialBridgeBackend(Backend):
         check_identity(where, identity, model, self.rate_hz)
         self.identity = identity
         self.lockstep = bool(identity.capabilities & p.CAP_LOCKSTEP)
+        if self.lockstep and self._default_timeout:
+            self.reply_timeout_s = LOCKSTEP_REPLY_TIMEOUT_S
         self._rad_per_count = 2 * math.pi / np.array(identity.counts_per_rev, dtype=float)
         ack = self._ack(p.SetWatchdog(watchdog_ms))
         if ack.result != p.ACK_OK:

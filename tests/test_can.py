@@ -25,9 +25,6 @@ from tests.backend_contract import check_lifecycle
 from tests.test_hil import tolerant
 
 CHANNELS = itertools.count()
-# a lock-step run's host waits this long for the TPDOs: a lock-step arm stands still while it
-# waits, and the shared machine may stall the drives' thread (the bound has its own test)
-LOCKSTEP_REPLY_TIMEOUT_S = 0.1
 
 
 @contextlib.contextmanager
@@ -39,9 +36,11 @@ def drives(config=None, **options) -> Iterator[tuple[EmulatedDrives, str]]:
 
 
 def lockstep_arm(url: str, config=None, **options):
+    """The backend on lock-step drives (its reply timeout then defaults to 100 ms: a lock-step
+    arm stands still while the host waits, and this shared machine may stall the drives'
+    thread; the bound has its own test)."""
     config = config or default_config()
-    return open_backend(url, robot=config.robot, rate_hz=config.rate_hz,
-                        **{"reply_timeout_s": LOCKSTEP_REPLY_TIMEOUT_S, **options})
+    return open_backend(url, robot=config.robot, rate_hz=config.rate_hz, **options)
 
 
 def test_can_backend_passes_the_contract_in_lockstep_and_real_time() -> None:
@@ -55,7 +54,7 @@ def test_lockstep_tracking_equals_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = run_experiment(config).summary
     with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
-        assert arm.lockstep
+        assert arm.lockstep and arm.reply_timeout_s == 0.1
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
     # the same arm, the same laws; only the wire's quantisation between them (torque per

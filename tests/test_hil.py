@@ -19,20 +19,19 @@ from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
 from tests.backend_contract import check_lifecycle
-from tests.hil import LOCKSTEP_REPLY_TIMEOUT_S, emulator
+from tests.hil import emulator
 
 
 def test_serial_backend_passes_the_contract() -> None:
     with emulator("--lockstep") as (_, port):
-        check_lifecycle(lambda: open_backend(f"serial:{port}",
-                                             reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S))
+        check_lifecycle(lambda: open_backend(f"serial:{port}"))
 
 
 def test_tracking_over_the_pty_matches_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator("--lockstep") as (_, port), \
-            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+            open_backend(f"serial:{port}") as arm:
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
     assert worst_error_pct(hil) <= 2 * pure
@@ -48,9 +47,9 @@ def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockste
     config = default_config().override(duration_s=2.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator("--lockstep") as (_, port), \
-            open_backend(f"serial:{port}", sample_on_read=True,
-                         reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+            open_backend(f"serial:{port}", sample_on_read=True) as arm:
         assert arm.sample_on_read
+        assert arm.reply_timeout_s == 0.1         # lock-step: a late reply costs nothing
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 2000
     assert worst_error_pct(hil) == pytest.approx(pure, rel=1e-6)
@@ -64,7 +63,7 @@ def test_real_time_board_over_the_pty() -> None:
     # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
     # so that a stall of this shared machine does not end it
     with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
-        assert not arm.lockstep
+        assert not arm.lockstep and arm.reply_timeout_s == 0.01
         summary = run_experiment(config, arm).summary
     assert summary["stop_reason"] == "completed"
     assert 0.5 < summary["real_time_factor"] < 1.2               # paced by the wall clock
@@ -245,7 +244,7 @@ def test_version_mismatch_is_a_clear_error() -> None:
 
 def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> None:
     with emulator("--lockstep", "--corrupt-rate", "0.01") as (_, port), \
-            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+            open_backend(f"serial:{port}") as arm:
         summary = run_experiment(default_config().override(duration_s=3.0), arm).summary
     counters = summary["counters"]
     assert summary["stop_reason"] == "completed"
@@ -288,7 +287,7 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
         line = child.stdout.readline().strip()
         assert line.startswith("LISTEN socket://127.0.0.1:")
         url = line.split()[1]
-        with open_backend(f"serial:{url}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+        with open_backend(f"serial:{url}") as arm:
             summary = run_experiment(default_config().override(duration_s=1.2), arm).summary
         assert summary["stop_reason"] == "completed" and summary["backend"] == f"serial:{url}"
     finally:
@@ -298,7 +297,7 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
 
 def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
     with emulator("--lockstep", "--drop-rate", "0.02") as (_, port), \
-            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+            open_backend(f"serial:{port}") as arm:
         summary = run_experiment(default_config().override(duration_s=2.0), arm).summary
     assert summary["stop_reason"] == "completed"
     assert 10 <= summary["counters"]["timeouts"] <= 120       # ≈ 2 % of 2000 Commands
@@ -419,7 +418,7 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
 
 
 def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None,
-                        watchdog_ms: int = 30, reply_timeout_s: float = 0.01) -> dict:
+                        watchdog_ms: int = 30, reply_timeout_s: float | None = None) -> dict:
     with emulator(*extra, config=emulator_config) as (_, port), \
             open_backend(f"serial:{port}", rate_hz=config.rate_hz, watchdog_ms=watchdog_ms,
                          reply_timeout_s=reply_timeout_s) as arm:
@@ -445,8 +444,7 @@ def test_each_limit_trips_over_the_bridge(tmp_path: Path, safety, impact, reason
         doc["disturbance"].append({"type": "impact", "start_s": 1.5, **impact})
     path = tmp_path / "exp.toml"
     path.write_text(toml_text(doc, safety))
-    summary = run_over_the_bridge(load_config(path), "--lockstep", emulator_config=path,
-                                  reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S)
+    summary = run_over_the_bridge(load_config(path), "--lockstep", emulator_config=path)
     assert summary["stop_reason"] == reason, summary["message"]
     assert summary["stop_action"] in ("hold", "yield") and summary["stop_travel_rad"]
 
@@ -488,7 +486,7 @@ def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, rea
     the run, and no torque computed from a glitched sample is ever written."""
     config = default_config().override(duration_s=3.0)
     with emulator("--lockstep", *extra) as (_, port), \
-            open_backend(f"serial:{port}", reply_timeout_s=LOCKSTEP_REPLY_TIMEOUT_S) as arm:
+            open_backend(f"serial:{port}") as arm:
         result = run_experiment(config, arm)
     summary, t = result.summary, result.log.column("t")
     assert summary["stop_reason"] == reason, summary["message"]
