@@ -111,6 +111,9 @@ class SerialBridgeBackend(Backend):
         self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
                                if sample_on_read is None else bool(sample_on_read))
         self._sample_due = False         # sample_on_read: a write since the last sample
+        # sample_on_read: the torque before the last Command, the last, and when it took effect
+        self._tau_switch: tuple[np.ndarray, np.ndarray, int | None] = (
+            np.zeros(model.nq), np.zeros(model.nq), None)
         if not address:
             raise ConfigError("backend 'serial:': give a port, e.g. serial:/dev/ttyACM0")
         try:
@@ -280,8 +283,19 @@ class SerialBridgeBackend(Backend):
             self._send(p.Poll())
             reply = self._reply(seq=0)
             if reply is not None:
-                self._update(reply, tau_applied=self._tau_active)
+                self._update(reply, tau_applied=self._interval_torque(reply.time_us))
         return self._state
+
+    def _interval_torque(self, sampled_us: int) -> np.ndarray:
+        """The mean torque [N·m] since the previous sample, up to one sampled at
+        ``sampled_us``: the Command before the last until the last took effect (its State's
+        time, on the board's clock), the last one after; what the observers integrate."""
+        before, after, started_us = self._tau_switch
+        if started_us is None:
+            return after
+        whole = (sampled_us - self._time_us) % 2**32
+        first = min((started_us - self._time_us) % 2**32, whole)
+        return after if whole == 0 else (before * first + after * (whole - first)) / whole
 
     def _write(self, tau: np.ndarray) -> None:
         self.seq = (self.seq + 1) % 65536
@@ -291,6 +305,8 @@ class SerialBridgeBackend(Backend):
         reply = self._reply(seq=self.seq)
         if self.sample_on_read:
             self._sample_due = True           # the reply was the link's check; Poll samples
+            self._tau_switch = (before, self._tau_active,
+                                reply.time_us if reply is not None else None)
         elif reply is not None:
             self._update(reply, tau_applied=before)
 
