@@ -289,9 +289,11 @@ class SerialBridgeBackend(Backend):
     def _interval_torque(self, sampled_us: int) -> np.ndarray:
         """The mean torque [N·m] since the previous sample, up to one sampled at
         ``sampled_us``: the Command before the last until the last took effect (its State's
-        time, on the board's clock), the last one after; what the observers integrate."""
+        time, on the board's clock), the last one after; what the observers integrate. A
+        lock-step board's time stands still from the Poll to the Command, which then acts
+        over the whole period (its State is latched after it)."""
         before, after, started_us = self._tau_switch
-        if started_us is None:
+        if started_us is None or self.lockstep:
             return after
         whole = (sampled_us - self._time_us) % 2**32
         first = min((started_us - self._time_us) % 2**32, whole)
