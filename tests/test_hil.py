@@ -58,6 +58,26 @@ def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockste
     assert sent >= 2 * hil["cycles"] and received >= sent - 5
 
 
+def test_sampling_on_read_gives_the_observers_the_mean_torque_of_the_interval() -> None:
+    """Real time: between two Polls the Command before the last acts until the last one
+    arrives (at its State's time on the board's clock), then the last: the torque the
+    observers get is that mix, with one weight for every joint."""
+    with emulator() as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=500.0, watchdog_ms=500) as arm:
+        assert arm.sample_on_read and not arm.lockstep
+        arm.enable()
+        a, b = np.full(5, 0.2), np.full(5, -0.3)
+        for _ in range(3):
+            arm.write(a)
+            arm.read()
+        arm.write(b)
+        mixed = arm.read().tau_applied
+    assert mixed is not None
+    weight = (mixed - b) / (a - b)                 # the share of the interval a acted for
+    np.testing.assert_allclose(weight, weight[0], atol=1e-9)
+    assert 0.0 < weight[0] < 1.0, weight
+
+
 def test_real_time_board_over_the_pty() -> None:
     config = tolerant(default_config()).override(duration_s=1.5, controller="pbc")
     # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
