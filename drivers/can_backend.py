@@ -131,6 +131,8 @@ class CanDrivesBackend(Backend):
         try:
             self.network.connect(**bus_options)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
+            if isinstance(self.network, TracedNetwork):
+                self.network.trace.stop()          # close the trace file
             raise ConfigError(f"{where}: cannot open the bus: {exc}") from None
         try:
             self._open(where, model, eds or d.EDS_FILE, heartbeat_ms,
@@ -153,8 +155,12 @@ class CanDrivesBackend(Backend):
             name = self._name(k)
             try:
                 facts = _drive_facts(node)
+                _check_drive(where, name, facts, model, k)       # before changing anything
                 node.sdo[d.MODES_OF_OPERATION].raw = d.CYCLIC_SYNCHRONOUS_TORQUE
                 mode = node.sdo[d.MODES_OF_OPERATION_DISPLAY].raw
+                if mode != d.CYCLIC_SYNCHRONOUS_TORQUE:
+                    raise ConfigError(f"{where}: {name} stays in mode of operation {mode}, not "
+                                      "10 (cyclic synchronous torque)")
                 self._map_pdos(k, node, watchdog_ms)
                 node.sdo[d.PRODUCER_HEARTBEAT_MS].raw = heartbeat_ms
             except SdoCommunicationError:
@@ -162,7 +168,6 @@ class CanDrivesBackend(Backend):
                                   "power, its node ID and the bitrate") from None
             except SdoAbortedError as exc:
                 raise ConfigError(f"{where}: {name} refused the configuration: {exc}") from None
-            _check_drive(where, name, facts, mode, model, k)
             counts.append(facts["counts_per_rev"])
             rated.append(facts["rated_nm"])
             clip.append(facts["clip_nm"])
@@ -477,15 +482,15 @@ def _drive_facts(node: canopen.RemoteNode) -> dict[str, Any]:
             "clip_nm": rated_mnm * sdo[d.MAX_TORQUE].raw / 1e6, "lockstep": lockstep}
 
 
-def _check_drive(where: str, name: str, facts: dict[str, Any], mode: int, model: RobotModel,
+def _check_drive(where: str, name: str, facts: dict[str, Any], model: RobotModel,
                  k: int) -> None:
     """Refuse a drive that is not what the robot file describes (ConfigError naming it)."""
     if facts["device_type"] & 0xFFFF != d.PROFILE_402:
         raise ConfigError(f"{where}: {name} is not a CiA 402 drive (device type "
                           f"0x{facts['device_type']:08X})")
-    if not facts["modes"] & d.CST_SUPPORTED or mode != d.CYCLIC_SYNCHRONOUS_TORQUE:
-        raise ConfigError(f"{where}: {name} does not run cyclic synchronous torque (mode 10; "
-                          f"supported modes 0x{facts['modes']:08X}, mode display {mode})")
+    if not facts["modes"] & d.CST_SUPPORTED:
+        raise ConfigError(f"{where}: {name} does not offer cyclic synchronous torque (mode 10; "
+                          f"supported drive modes 0x{facts['modes']:08X})")
     counts, file_counts = facts["counts_per_rev"], int(model.drive.encoder_counts_per_rev[k])
     if counts <= 0 or counts != round(counts):
         raise ConfigError(f"{where}: {name}: 0x608F × 0x6091 give {counts:g} increments per "

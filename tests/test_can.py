@@ -228,7 +228,7 @@ def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
     from autarep_hw import load_robot
     robot = tmp_path / "arm.toml"
     text = Path(load_robot("autarep").source).read_text()
-    with drives(lockstep=True) as (_, url):
+    with drives(lockstep=True) as (emulated, url):
         robot.write_text(text.replace("torque_limit = 20.0", "torque_limit = 25.0", 1))
         with pytest.raises(ConfigError, match=r"node 2 \(shoulder\): the drive clips torque at "
                            r"20 N·m .*torque_limit is 25 N·m"):
@@ -240,6 +240,12 @@ def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
             open_backend(url, robot=str(robot))
         with pytest.raises(ConfigError, match=r"node 6 \(wrist_roll\) does not answer"):
             open_backend(url, node_ids=[1, 2, 3, 4, 6])
+        # another profile (0x191 = 401, I/O modules) answering on node 2: refused as it is
+        emulated.drives[1].node.data_store.setdefault(d.DEVICE_TYPE, {})[0] = \
+            (0x00020191).to_bytes(4, "little")
+        with pytest.raises(ConfigError, match=r"node 2 \(shoulder\) is not a CiA 402 drive "
+                           r"\(device type 0x00020191\)"):
+            open_backend(url)
 
 
 def test_bad_can_urls_and_options_are_one_line_errors() -> None:
