@@ -49,7 +49,6 @@ def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockste
     with emulator("--lockstep") as (_, port), \
             open_backend(f"serial:{port}", sample_on_read=True) as arm:
         assert arm.sample_on_read
-        assert arm.reply_timeout_s == 0.1         # lock-step: a late reply costs nothing
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 2000
     assert worst_error_pct(hil) == pytest.approx(pure, rel=1e-6)
@@ -63,7 +62,8 @@ def test_sampling_on_read_gives_the_observers_the_mean_torque_of_the_interval() 
     arrives (at its State's time on the board's clock), then the last: the torque the
     observers get is that mix, with one weight for every joint."""
     with emulator() as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=500.0, watchdog_ms=500) as arm:
+            open_backend(f"serial:{port}", rate_hz=500.0, watchdog_ms=500,
+                         reply_timeout_s=0.2) as arm:
         assert arm.sample_on_read and not arm.lockstep
         arm.enable()
         a, b = np.full(5, 0.2), np.full(5, -0.3)
@@ -78,12 +78,29 @@ def test_sampling_on_read_gives_the_observers_the_mean_torque_of_the_interval() 
     assert 0.0 < weight[0] < 1.0, weight
 
 
+def test_the_reply_timeout_defaults_by_the_boards_clock() -> None:
+    """10 ms for a board on its own clock, 100 ms for a lock-step one (it stands still while
+    the host waits); as given when given, also from the command line's milliseconds."""
+    with emulator() as (_, port):
+        with open_backend(f"serial:{port}") as arm:
+            assert not arm.lockstep and arm.reply_timeout_s == 0.01
+        with open_backend(f"serial:{port}", reply_timeout_s=0.05) as arm:
+            assert arm.reply_timeout_s == 0.05
+    with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
+        assert arm.lockstep and arm.reply_timeout_s == 0.1
+    from autarep_hw.faces.cli import _device_options, build_parser
+    args = build_parser().parse_args(["run", "--backend", "serial:x", "--reply-timeout-ms", "50"])
+    assert _device_options(args, "serial:x") == {"reply_timeout_s": 0.05}
+
+
 def test_real_time_board_over_the_pty() -> None:
     config = tolerant(default_config()).override(duration_s=1.5, controller="pbc")
-    # a tracking test, not a watchdog test (those are below): a 500 ms watchdog and stall bound,
-    # so that a stall of this shared machine does not end it
-    with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=500) as arm:
-        assert not arm.lockstep and arm.reply_timeout_s == 0.01
+    # a tracking test, not a watchdog or link test (those are below): a 500 ms watchdog, stall
+    # bound and 200 ms reply timeout, so that a stall of this shared machine does not end it (a
+    # fresh clone's CI once lost the link on three 10 ms timeouts in the sine test below)
+    with emulator() as (_, port), open_backend(f"serial:{port}", watchdog_ms=500,
+                                               reply_timeout_s=0.2) as arm:
+        assert not arm.lockstep
         summary = run_experiment(config, arm).summary
     assert summary["stop_reason"] == "completed"
     assert 0.5 < summary["real_time_factor"] < 1.2               # paced by the wall clock
@@ -382,7 +399,8 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
                                                   duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with emulator(config=SINE) as (_, port), \
-            open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=500) as arm:  # as above
+            open_backend(f"serial:{port}", rate_hz=rate_hz, watchdog_ms=500,
+                         reply_timeout_s=0.2) as arm:                    # as above
         assert not arm.lockstep
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed", hil["message"]
@@ -402,11 +420,13 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     riding = tmp_path / "sine_tolerant.toml"
     riding.write_text(tomli_w.dumps(tolerant(config).doc))
     with emulator(config=SINE) as (_, port):
-        # a 200 ms watchdog: the 12 ms stops plus this shared machine's own stalls must not
-        # reach the board's watchdog (30 ms by default), which would end the run as a fault
+        # a 200 ms watchdog and reply timeout: the 12 ms stops plus this shared machine's own
+        # stalls must not reach the board's watchdog (30 ms by default), which would end the
+        # run as a fault, nor three 10 ms reply timeouts in a row (link_lost)
         host = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                                  f"serial:{port}", "--config", str(riding), "--out",
-                                 str(tmp_path), "--watchdog-ms", "200"], stdout=subprocess.PIPE,
+                                 str(tmp_path), "--watchdog-ms", "200", "--reply-timeout-ms",
+                                 "200"], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         log_path = tmp_path / "log.csv"
 

@@ -68,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clear-faults", action="store_true",
                      help="with --backend serial or can: clear a fault the device has latched "
                      "before enabling (check the arm and the cause first)")
+    run.add_argument("--reply-timeout-ms", type=_positive, metavar="MS",
+                     help="with --backend serial or can: how long to wait for the device's "
+                     "reply each period (default 10; 100 against a lock-step emulator); three "
+                     "missed in a row are link_lost")
     run.add_argument("--trace", type=Path, metavar="FILE",
                      help="with --backend can: record every frame to FILE (.asc, .blf, .log …: "
                      "python-can's writer for the extension; replay with python -m can.player)")
@@ -145,7 +149,8 @@ def _print_run(result: ExperimentResult) -> None:
 
 # the options of the run command that only some backends take: option → the URL schemes
 DEVICE_OPTIONS = {"clear_faults": ("serial", "can"), "watchdog_ms": ("serial", "can"),
-                  "trace": ("can",), "node_ids": ("can",), "bitrate": ("can",)}
+                  "reply_timeout_ms": ("serial", "can"), "trace": ("can",),
+                  "node_ids": ("can",), "bitrate": ("can",)}
 
 
 def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
@@ -160,7 +165,10 @@ def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
         if scheme not in schemes:
             flag = "--" + key.replace("_", "-")
             raise ConfigError(f"{flag} needs --backend {' or '.join(schemes)}, got '{url}'")
-        options[key] = str(value) if isinstance(value, Path) else value
+        if key == "reply_timeout_ms":              # the backends take seconds
+            options["reply_timeout_s"] = value / 1000.0
+        else:
+            options[key] = str(value) if isinstance(value, Path) else value
     return options
 
 
