@@ -125,8 +125,10 @@ def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None
     """The two-terminal workflow: the board runs on its own, the host comes later."""
     with emulator() as (_, port):
         time.sleep(2.0)
+        # 200 ms reply timeout: a workflow test, not a link test (a stall must not end it)
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                              f"serial:{port}", "--duration", "1.2", "--out", str(tmp_path)],
+                              f"serial:{port}", "--duration", "1.2", "--reply-timeout-ms", "200",
+                              "--out", str(tmp_path)],
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "summary.json").read_text())["stop_reason"] == "completed"
@@ -302,11 +304,12 @@ def test_missing_port_is_exit_2() -> None:
 
 
 def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
-    """The one-command demo; a 200 ms watchdog, because under the full suite this machine once
-    stalled the host past the default 30 ms and the board rightly tripped (the watchdog has
-    its own tests)."""
+    """The one-command demo; a 200 ms watchdog and reply timeout, because under the full suite
+    this machine once stalled the host past the default 30 ms and the board rightly tripped
+    (the watchdog and the link's bound have their own tests)."""
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                          "serial", "--emulate", "--watchdog-ms", "200", "--duration", "1.5",
+                          "serial", "--emulate", "--watchdog-ms", "200", "--reply-timeout-ms",
+                          "200", "--duration", "1.5",
                           "--controller", "pbc", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stdout + out.stderr
