@@ -122,16 +122,23 @@ def test_disabled_board_holds_the_arm_on_its_brakes_unless_told_it_has_none() ->
 
 
 def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None:
-    """The two-terminal workflow: the board runs on its own, the host comes later."""
+    """The two-terminal workflow: the board runs on its own, the host comes later. A workflow
+    test, not a test of the real-time bounds (they have their own): the file rides out stalls
+    (tolerant), with a 500 ms watchdog and a 200 ms reply timeout — a fresh clone's CI once
+    ended it with exit 3 on a stall of this shared machine."""
+    import tomli_w
+    riding = tmp_path / "tolerant.toml"
+    riding.write_text(tomli_w.dumps(tolerant(default_config()).doc))
     with emulator() as (_, port):
         time.sleep(2.0)
-        # 200 ms reply timeout: a workflow test, not a link test (a stall must not end it)
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                              f"serial:{port}", "--duration", "1.2", "--reply-timeout-ms", "200",
-                              "--out", str(tmp_path)],
+                              f"serial:{port}", "--config", str(riding), "--duration", "1.2",
+                              "--watchdog-ms", "500", "--reply-timeout-ms", "200",
+                              "--out", str(tmp_path / "out")],
                              capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert json.loads((tmp_path / "summary.json").read_text())["stop_reason"] == "completed"
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["stop_reason"] \
+        == "completed"
 
 
 def test_garbage_on_the_line_then_a_normal_run() -> None:
