@@ -405,57 +405,63 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
     child, port = start_on_pty()
     try:
         with open_backend(f"serial:{port}") as arm:
-            arm.enable()
-            zero = np.zeros(len(arm.joint_names))
-            times = []
-            for _ in range(round_trips):
-                start = time.perf_counter_ns()
-                arm.write(zero)
-                times.append((time.perf_counter_ns() - start) / 1000.0)
-            arm.disable()
-            times.sort()
-            rtt = {"p50_us": round(times[len(times) // 2], 1),
-                   "p99_us": round(times[int(len(times) * 0.99)], 1),
-                   "timeouts": arm.counters()["timeouts"]}
+            rtt = timed_exchanges(arm, round_trips)
     finally:
         child.kill()
         child.wait()
-    best, tried = 0.0, {}
-    for rate in rates:
-        # a pty has no wire limit: the emulator is told to accept the rates tried
-        s = run_on_emulator(default_config().override(duration_s=rate_run_s, rate_hz=rate,
-                                                      controller="pbc"), None,
-                            ["--max-rate-hz", str(int(max(rates)))])
-        share = s["overruns"] / max(s["cycles"], 1)
-        tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
-                                 "timeouts": s["counters"]["timeouts"]}
-        if s["stop_reason"] == "completed" and share < 0.01:
-            best = max(best, rate)
+    # a pty has no wire limit: the emulator is told to accept the rates tried
+    highest = highest_rate(rates, rate_run_s, lambda config: run_on_emulator(
+        config, None, ["--max-rate-hz", str(int(max(rates)))]))
     frame_bytes = p.cycle_bytes(5)
-    return {"round_trip": rtt, "max_rate_hz": best, "rates": tried,
+    return {"round_trip": rtt, "max_rate_hz": highest["max_rate_hz"], "rates": highest["rates"],
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
 
 
-def can_max_rate(rates: list[float], run_s: float, bitrate: int | None) -> dict[str, Any]:
-    """The highest of ``rates`` [Hz] at which a run over fresh emulated real-time drives
-    completes with < 1 % overruns; their frames on an ideal bus, or taking their wire time at
-    ``bitrate``."""
-    from autarep_hw.backend import open_backend
-    from sim_backend.can_drives import EmulatedDrives
+def timed_exchanges(arm: Any, count: int) -> dict[str, Any]:
+    """Enable ``arm`` and time ``count`` periods' exchanges with the device (a zero-torque
+    ``write`` and the ``read`` after it) [µs]: p50, p99, and the link's timeouts."""
+    arm.enable()
+    zero = np.zeros(len(arm.joint_names))
+    times = []
+    for _ in range(count):
+        start = time.perf_counter_ns()
+        arm.write(zero)
+        arm.read()
+        times.append((time.perf_counter_ns() - start) / 1000.0)
+    arm.disable()
+    times.sort()
+    return {"p50_us": round(times[len(times) // 2], 1),
+            "p99_us": round(times[int(len(times) * 0.99)], 1),
+            "timeouts": arm.counters()["timeouts"]}
 
+
+def highest_rate(rates: list[float], run_s: float,
+                 run: Callable[[ExperimentConfig], dict[str, Any]]) -> dict[str, Any]:
+    """The highest of ``rates`` [Hz] at which ``run`` (the summary of the default experiment
+    with PBC for ``run_s`` at that rate, on a fresh device) completes with < 1 % overruns,
+    and what each rate gave."""
     best, tried = 0.0, {}
     for rate in rates:
-        config = default_config().override(duration_s=run_s, rate_hz=rate, controller="pbc")
-        channel = f"bench-{int(rate)}-{bitrate}"
-        with EmulatedDrives(config, channel, bitrate=bitrate), \
-                open_backend(f"can:virtual:{channel}", rate_hz=rate, bitrate=bitrate) as arm:
-            s = run_experiment(config, arm).summary
+        s = run(default_config().override(duration_s=run_s, rate_hz=rate, controller="pbc"))
         share = s["overruns"] / max(s["cycles"], 1)
         tried[str(int(rate))] = {"overrun_share": round(share, 4), "stop_reason": s["stop_reason"],
                                  "timeouts": s["counters"]["timeouts"]}
         if s["stop_reason"] == "completed" and share < 0.01:
             best = max(best, rate)
     return {"max_rate_hz": best, "rates": tried}
+
+
+def run_on_can_drives(config: ExperimentConfig, bitrate: int | None) -> dict[str, Any]:
+    """The summary of one run of ``config`` over fresh emulated real-time CAN drives; their
+    frames on an ideal bus, or taking their wire time at ``bitrate``."""
+    from autarep_hw.backend import open_backend
+    from sim_backend.can_drives import EmulatedDrives
+
+    channel = f"bench-{int(config.rate_hz)}-{bitrate}"
+    with EmulatedDrives(config, channel, bitrate=bitrate), \
+            open_backend(f"can:virtual:{channel}", rate_hz=config.rate_hz,
+                         bitrate=bitrate) as arm:
+        return run_experiment(config, arm).summary
 
 
 def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
@@ -476,21 +482,10 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
     config = default_config()
     with EmulatedDrives(config, "bench-exchange"), \
             open_backend("can:virtual:bench-exchange", watchdog_ms=500) as arm:
-        arm.enable()
-        zero = np.zeros(len(arm.joint_names))
-        times = []
-        for _ in range(exchanges):
-            start = time.perf_counter_ns()
-            arm.write(zero)
-            arm.read()
-            times.append((time.perf_counter_ns() - start) / 1000.0)
-        arm.disable()
-        times.sort()
-        exchange = {"p50_us": round(times[len(times) // 2], 1),
-                    "p99_us": round(times[int(len(times) * 0.99)], 1),
-                    "timeouts": arm.counters()["timeouts"]}
-    ideal = can_max_rate(rates, rate_run_s, None)
-    wire = can_max_rate(wire_rates, rate_run_s, 1_000_000)
+        exchange = timed_exchanges(arm, exchanges)
+    ideal = highest_rate(rates, rate_run_s, lambda config: run_on_can_drives(config, None))
+    wire = highest_rate(wire_rates, rate_run_s,
+                        lambda config: run_on_can_drives(config, 1_000_000))
     with tempfile.TemporaryDirectory() as tmp:
         trace = str(Path(tmp) / "bus.blf")
         short = default_config().override(duration_s=0.5)
