@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -55,13 +55,20 @@ class JointState:
     float64 of shape (n,). ``tau_applied`` [N·m], shape (n,): the torque that acted on the arm
     between the previous sample and this one, where the backend knows it better than "the last
     command written" (the servo bridge latches a sample as each command starts, so the torque
-    before it is the command before the last); None otherwise."""
+    before it is the command before the last); None otherwise.
+
+    The gripper, as its drive reports it with the same sample: ``gripper_opening_m`` [m]
+    between the fingers (0 = closed) and ``gripper_force_n`` [N], the closing force the gripper
+    motor gives, from its current (while the fingers hold an object still: the grasp force;
+    negative while opening); None where the backend has no gripper."""
 
     t: float
     q: np.ndarray
     qd: np.ndarray
     status: Status = field(default_factory=lambda: Status(enabled=False))
     tau_applied: np.ndarray | None = None
+    gripper_opening_m: float | None = None
+    gripper_force_n: float | None = None
 
 
 class Backend(ABC):
@@ -108,8 +115,7 @@ class Backend(ABC):
         if self.calibration is None:
             return state
         cal = self.calibration
-        return JointState(state.t, cal.joint_angle(state.q), cal.joint_velocity(state.qd),
-                          state.status, state.tau_applied)
+        return replace(state, q=cal.joint_angle(state.q), qd=cal.joint_velocity(state.qd))
 
     def write(self, tau: np.ndarray) -> None:
         """Command joint torques tau [N·m], shape (n,), for the next control period."""
@@ -124,12 +130,17 @@ class Backend(ABC):
             raise LimitError(f"{self.url}: non-finite torque command {tau}")
         self._write(tau)
 
-    def set_gripper(self, opening: float) -> None:
-        """Gripper opening, 0 = closed … 1 = fully open."""
+    def set_gripper(self, opening: float, force_n: float | None = None) -> None:
+        """Gripper opening set-point, 0 = closed … 1 = fully open, and the grasp force [N] its
+        drive may squeeze with (None: keep the present one; the drive clips it to its stall
+        force). The gripper's drive runs its own position loop: the fingers stop where they
+        meet an object and press on it with that force."""
         self._check_open("set_gripper")
         if not 0.0 <= opening <= 1.0:
             raise LimitError(f"{self.url}: gripper opening {opening} outside [0, 1]")
-        self._set_gripper(float(opening))
+        if force_n is not None and not (math.isfinite(force_n) and force_n > 0):
+            raise LimitError(f"{self.url}: gripper force {force_n} N must be > 0")
+        self._set_gripper(float(opening), None if force_n is None else float(force_n))
 
     def close(self) -> None:
         """Disable outputs and release the transport. Idempotent; never raises a BackendError
@@ -184,7 +195,7 @@ class Backend(ABC):
     def _write(self, tau: np.ndarray) -> None: ...
 
     @abstractmethod
-    def _set_gripper(self, opening: float) -> None: ...
+    def _set_gripper(self, opening: float, force_n: float | None) -> None: ...
 
     @abstractmethod
     def _close(self) -> None: ...

@@ -395,7 +395,7 @@ class CanDrivesBackend(Backend):
             self._send(rpdo.cob_id, layout.pack(d.ENABLE_OPERATION, int(permille[k])))
         self._sample_due = True
 
-    def _set_gripper(self, opening: float) -> None:
+    def _set_gripper(self, opening: float, force_n: float | None) -> None:
         self._gripper = opening        # no gripper drive on the bus yet (docs/can.md)
 
     def _close(self) -> None:

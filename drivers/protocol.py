@@ -1,4 +1,4 @@
-"""Servo-bridge wire protocol v2: a pure codec, bytes in → messages out (docs/protocol.md).
+"""Servo-bridge wire protocol v3: a pure codec, bytes in → messages out (docs/protocol.md).
 
 Frame on the wire: COBS( payload ‖ CRC-32(payload) little-endian ) ‖ 0x00, where payload =
 type (u8) ‖ body (little-endian fields). CRC-32 is the ISO-HDLC / IEEE 802.3 CRC (zlib.crc32:
@@ -15,7 +15,8 @@ from typing import ClassVar
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
+BAUDRATE = 2_000_000        # a UART's rate, 8N1 (docs/protocol.md §1); USB-CDC ignores it
 MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer runs are garbage
 MAX_JOINTS = 16
 # the watchdog after power-up and the host's default: 1.5× the longest host stall seen on a
@@ -56,18 +57,19 @@ class Message:
         return cls(*struct.unpack("<" + cls.FORMAT, body))
 
 
-def unpack_counted(body: bytes, head: str, count_at: int, item: str, tail: str
+def unpack_counted(body: bytes, head: str, count_at: int, items: str, tail: str
                    ) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
-    """Split a body laid out as ``head`` fields (the count n is head field ``count_at``), then n
-    ``item`` fields, then ``tail`` fields. Raises struct.error unless the length is exact."""
+    """Split a body laid out as ``head`` fields (the count n is head field ``count_at``), then
+    for each field type in ``items`` n such fields, then ``tail`` fields. Raises struct.error
+    unless the length is exact."""
     head_size = struct.calcsize("<" + head)
     head_values = struct.unpack_from("<" + head, body)
     n = head_values[count_at]
-    layout = f"<{n}{item}{tail}"
+    layout = "<" + "".join(f"{n}{item}" for item in items) + tail
     if n > MAX_JOINTS or len(body) != head_size + struct.calcsize(layout):
         raise struct.error("length does not match the count")
     values = struct.unpack_from(layout, body, head_size)
-    return head_values, values[:n], values[n:]
+    return head_values, values[:n * len(items)], values[n * len(items):]
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,15 @@ class Ping(Message):
     TYPE = 0x06
     FORMAT = "I"
     token: int
+
+
+@dataclass(frozen=True)
+class SetGripperForce(Message):
+    """Host → device: the grasp force the gripper's drive may squeeze with [0.01 N], > 0 (the
+    board clips it to the gripper's stall force)."""
+    TYPE = 0x07
+    FORMAT = "H"
+    force_cn: int
 
 
 @dataclass(frozen=True)
@@ -185,24 +196,30 @@ class Pong(Message):
 
 @dataclass(frozen=True)
 class State(Message):
-    """Device → host, reply to Command: sequence echo, device time [µs], encoder counts (i32)."""
+    """Device → host, reply to Command and Poll: sequence echo, device time [µs], encoder
+    counts (i32), the mean torque the drives gave since the previous State's sample [mN·m,
+    i16], the gripper's opening [0.01 mm, u16] and closing force [0.01 N, i16], status and the
+    board's count of discarded frames."""
     TYPE = 0x90
     seq: int
     time_us: int
     counts: tuple[int, ...]
+    torque_mnm: tuple[int, ...]
+    gripper_opening_10um: int
+    gripper_force_cn: int
     status: int
     rx_errors: int
 
     def pack_body(self) -> bytes:
         n = len(self.counts)
-        return struct.pack(f"<HIB{n}iHH", self.seq, self.time_us, n, *self.counts, self.status,
-                           self.rx_errors)
+        return struct.pack(f"<HIB{n}i{n}hHhHH", self.seq, self.time_us, n, *self.counts,
+                           *self.torque_mnm, self.gripper_opening_10um, self.gripper_force_cn,
+                           self.status, self.rx_errors)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> State:
-        (seq, time_us, _), counts, (status, rx_errors) = unpack_counted(body, "HIB", 2, "i",
-                                                                        "HH")
-        return cls(seq, time_us, counts, status, rx_errors)
+        (seq, time_us, n), values, tail = unpack_counted(body, "HIB", 2, "ih", "HhHH")
+        return cls(seq, time_us, values[:n], values[n:], *tail)
 
 
 @dataclass(frozen=True)
@@ -225,21 +242,25 @@ class Unusable:
 
 
 MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
-    Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, Command, Poll,
+    Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, SetGripperForce, Command, Poll,
     Identity, Ack, Pong, State, Nak)}
+
+
+def _state_bytes(n: int) -> int:
+    return len(encode(State(0, 0, (0,) * n, (0,) * n, 0, 0, 0, 0)))
 
 
 def cycle_bytes(n: int) -> int:
     """Bytes on the wire per Command/State pair for n joints, delimiters included."""
-    return len(encode(Command(0, (0,) * n))) + len(encode(State(0, 0, (0,) * n, 0, 0)))
+    return len(encode(Command(0, (0,) * n))) + _state_bytes(n)
 
 
 def poll_bytes(n: int) -> int:
     """Bytes on the wire per Poll/State pair for n joints, delimiters included."""
-    return len(encode(Poll())) + len(encode(State(0, 0, (0,) * n, 0, 0)))
+    return len(encode(Poll())) + _state_bytes(n)
 
 
-def wire_limited_rate_hz(n: int, baudrate: int = 1_000_000) -> int:
+def wire_limited_rate_hz(n: int, baudrate: int = BAUDRATE) -> int:
     """The highest sequential cycle rate a UART at ``baudrate`` 8N1 (10 bits a byte) carries
     for n joints, ignoring both sides' processing time (§8 of docs/protocol.md)."""
     return baudrate // 10 // cycle_bytes(n)

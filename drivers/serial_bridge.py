@@ -10,13 +10,15 @@ to joint angles when a calibration is applied).
 
 Time: a State's ``time_us`` is when the board latched the counts, on the board's clock; the
 driver unwraps it (u32 µs wraps every 71.6 min) into ``JointState.t`` [s], so the loop and the
-velocity estimate use the board's own intervals. The board latches a sample as each Command
-starts, so the torque that acted up to that sample is the *previous* Command's: the State carries
-it as ``tau_applied`` for the observers. That sample is a period old when the loop computes the
-next Command from it: one period of sample-to-torque delay. With ``sample_on_read`` (the default
-where the wire has room for it: at 500 Hz, not at 1 kHz) the first ``read`` after a ``write``
-Polls instead, so the period's sample is taken as the period starts and the torque computed from
-it acts a computation and a round trip later; the Command's State then only checks the link.
+velocity estimate use the board's own intervals. Each State also carries the mean torque the
+drives gave since the previous State's sample (from the motor currents: within a DC servo's
+speed envelope, not the set-point) as ``tau_applied`` for the observers, and the gripper's
+opening and force. The board latches a sample as each Command starts: that sample is a period
+old when the loop computes the next Command from it, one period of sample-to-torque delay. With
+``sample_on_read`` (the default where the wire has room for it: at 500 Hz, not at 1 kHz) the
+first ``read`` after a ``write`` Polls instead, so the period's sample is taken as the period
+starts and the torque computed from it acts a computation and a round trip later; the
+Command's State then only checks the link.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
 from drivers import protocol as p
 
-BAUDRATE = 1_000_000
+BAUDRATE = p.BAUDRATE
 LATCHED_HINT = ("a fault is latched on the bridge; clear it with autarep run --clear-faults "
                 "(clear_faults=True) after checking the arm")
 
@@ -73,7 +75,8 @@ def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz:
                           f"{identity.max_rate_hz} Hz")
 
 
-# the share of a period the wire may take: the Command/State alone at 1 kHz (60 B, 600 µs)
+# the share of a period the wire may take: the Command/State alone at 1 kHz over protocol v2's
+# 1 Mbaud (60 B, 600 µs)
 WIRE_SHARE = 0.6
 
 
@@ -111,9 +114,7 @@ class SerialBridgeBackend(Backend):
         self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
                                if sample_on_read is None else bool(sample_on_read))
         self._sample_due = False         # sample_on_read: a write since the last sample
-        # sample_on_read: the torque before the last Command, the last, and when it took effect
-        self._tau_switch: tuple[np.ndarray, np.ndarray, int | None] = (
-            np.zeros(model.nq), np.zeros(model.nq), None)
+        self._command_state: p.State | None = None   # sample_on_read: the last Command's State
         if not address:
             raise ConfigError("backend 'serial:': give a port, e.g. serial:/dev/ttyACM0")
         try:
@@ -124,14 +125,13 @@ class SerialBridgeBackend(Backend):
         self.decoder = p.Decoder()
         self.seq = 0
         self.missed = 0
-        self._gripper = 0                            # 0 … 65535
+        self._gripper = 65535                        # 0 … 65535: open, as at power-up
         self.counters_ = {"frames_sent": 0, "timeouts": 0, "stale_replies": 0,
                           "device_rx_errors": 0}
         self._velocity = VelocityEstimator(model.nq, self.rate_hz, velocity_cutoff_hz)
         self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
         self._time_us = 0
         self._time_s = 0.0                           # the board's clock, unwrapped [s]
-        self._tau_active = np.zeros(model.nq)        # what the board applies now [N·m]
         try:
             self._handshake(where, model, schema.integer(watchdog_ms, "watchdog_ms", where,
                                                          minimum=10))
@@ -215,7 +215,9 @@ class SerialBridgeBackend(Backend):
 
     # -- state ------------------------------------------------------------------------------
     def _update(self, state: p.State, first: bool = False,
-                tau_applied: np.ndarray | None = None) -> None:
+                torque_mnm: np.ndarray | None = None) -> None:
+        """Take a State as this period's sample; ``torque_mnm``: the interval's mean torque
+        where it spans more than this State's own interval (``_joined_torque``)."""
         q = np.array(state.counts, dtype=float) * self._rad_per_count
         if first:
             self._velocity.reset(q)
@@ -227,7 +229,11 @@ class SerialBridgeBackend(Backend):
             self._time_s += dt
         self._time_us = state.time_us
         self.counters_["device_rx_errors"] = state.rx_errors
-        self._state = JointState(self._time_s, q, qd, self._status(state.status), tau_applied)
+        if torque_mnm is None:
+            torque_mnm = np.array(state.torque_mnm, dtype=float)
+        self._state = JointState(self._time_s, q, qd, self._status(state.status),
+                                 torque_mnm / 1000.0,
+                                 state.gripper_opening_10um * 1e-5, state.gripper_force_cn * 0.01)
 
     @staticmethod
     def _status(bits: int) -> Status:
@@ -254,7 +260,6 @@ class SerialBridgeBackend(Backend):
     def _enable(self) -> None:
         """Enable, then Poll: the next read is a sample taken after enabling (the board zeroes
         its set-points, so zero torque acts from then until the first Command)."""
-        self._tau_active = np.zeros(len(self.joint_names))
         if self._ack(p.Enable()).result == p.ACK_REFUSED:
             if not self.clear_faults:
                 raise DeviceFaultError(f"{self.url}: the bridge refuses to enable: {LATCHED_HINT}")
@@ -263,7 +268,7 @@ class SerialBridgeBackend(Backend):
                 raise DeviceFaultError(f"{self.url}: the bridge refuses to enable")
         state = self._transact(p.Poll(), p.State)
         assert isinstance(state, p.State)
-        self._update(state, tau_applied=self._tau_active)
+        self._update(state)
 
     def _clear_fault(self) -> None:
         cleared = self._ack(p.ClearFault())
@@ -283,34 +288,35 @@ class SerialBridgeBackend(Backend):
             self._send(p.Poll())
             reply = self._reply(seq=0)
             if reply is not None:
-                self._update(reply, tau_applied=self._interval_torque(reply.time_us))
+                self._update(reply, torque_mnm=self._joined_torque(reply))
         return self._state
 
-    def _interval_torque(self, sampled_us: int) -> np.ndarray:
-        """The mean torque [N·m] since the previous sample, up to one sampled at
-        ``sampled_us``: the Command before the last until the last took effect (its State's
-        time, on the board's clock), the last one after; what the observers integrate. A
-        lock-step board's time stands still from the Poll to the Command, which then acts
-        over the whole period (its State is latched after it)."""
-        before, after, started_us = self._tau_switch
-        if started_us is None or self.lockstep:
-            return after
-        whole = (sampled_us - self._time_us) % 2**32
-        first = min((started_us - self._time_us) % 2**32, whole)
-        return after if whole == 0 else (before * first + after * (whole - first)) / whole
+    def _joined_torque(self, poll_state: p.State) -> np.ndarray:
+        """The mean torque [mN·m] since the last sample the host took (the previous Poll's):
+        each State reports its own interval since the board's previous sample, so the
+        Command's State (the old torque, up to the Command) and the Poll's (the new one) are
+        weighted by their intervals on the board's clock. A lock-step board's clock stands
+        still from the Command to the Poll: the Command's State holds the whole period."""
+        poll = np.array(poll_state.torque_mnm, dtype=float)
+        part, self._command_state = self._command_state, None
+        if part is None:
+            return poll                       # the Command's State was lost: the best known
+        first = (part.time_us - self._time_us) % 2**32
+        second = (poll_state.time_us - part.time_us) % 2**32
+        if first + second == 0:
+            return poll
+        return (np.array(part.torque_mnm, dtype=float) * first + poll * second) / (first + second)
 
     def _write(self, tau: np.ndarray) -> None:
         self.seq = (self.seq + 1) % 65536
         mnm = np.clip(np.round(tau * 1000.0), -32767, 32767)
         self._send(p.Command(self.seq, tuple(int(v) for v in mnm), self._gripper))
-        before, self._tau_active = self._tau_active, mnm / 1000.0
         reply = self._reply(seq=self.seq)
         if self.sample_on_read:
             self._sample_due = True           # the reply was the link's check; Poll samples
-            self._tau_switch = (before, self._tau_active,
-                                reply.time_us if reply is not None else None)
+            self._command_state = reply
         elif reply is not None:
-            self._update(reply, tau_applied=before)
+            self._update(reply)
 
     def _reply(self, seq: int) -> p.State | None:
         """The State with ``seq``, or None: a miss, counted; ``max_missed`` in a row raise
@@ -326,8 +332,14 @@ class SerialBridgeBackend(Backend):
         self.missed = 0
         return reply
 
-    def _set_gripper(self, opening: float) -> None:
+    def _set_gripper(self, opening: float, force_n: float | None) -> None:
+        """The opening goes with every Command; a new force is set at once (Ack)."""
         self._gripper = round(opening * 65535)
+        if force_n is not None:
+            force_cn = min(max(round(force_n * 100), 1), 65535)
+            if self._ack(p.SetGripperForce(force_cn)).result != p.ACK_OK:
+                raise DeviceFaultError(f"{self.url}: the bridge refused a gripper force of "
+                                       f"{force_n:g} N")
 
     def _close(self) -> None:
         self.port.close()

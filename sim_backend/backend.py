@@ -42,7 +42,6 @@ class SimBackend(Backend):
         self.plant = build_plant(model, plant, disturbance, "sim backend")
         self.dt = 1.0 / rate_hz
         self.steps = 0                  # periods advanced; the sample time is steps·dt
-        self.gripper_opening = 0.0
         self._velocity = VelocityEstimator(model.nq, rate_hz,
                                            schema.number(velocity_cutoff_hz, "velocity_cutoff_hz",
                                                          "sim backend", positive=True))
@@ -63,16 +62,19 @@ class SimBackend(Backend):
         # the speed envelope) comes back as tau_applied, as the serial bridge's does
         applied = self.plant.tau_applied.copy() if self.plant.params.drive == "dc_servo" \
             and self.steps > 0 else None
+        gripper = self.plant.gripper
         return JointState(self.steps * self.dt, self._q_meas.copy(), self._qd_meas.copy(),
-                          STATUS[self._enabled], applied)
+                          STATUS[self._enabled], applied, gripper.opening_m, gripper.force_n)
 
     def _write(self, tau: np.ndarray) -> None:
         self.plant.step(tau, self.dt)
         self.steps += 1
         self._measure()
 
-    def _set_gripper(self, opening: float) -> None:
-        self.gripper_opening = opening
+    def _set_gripper(self, opening: float, force_n: float | None) -> None:
+        self.plant.gripper.command(opening)
+        if force_n is not None:
+            self.plant.gripper.set_force(force_n)
 
     def _close(self) -> None:
         pass

@@ -55,7 +55,7 @@ class BridgeBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
                  faults: FaultInjection | None = None, start: float | None = None,
                  brake: bool = True, max_rate_hz: int | None = None) -> None:
-        """``max_rate_hz`` (reported in Identity): default the 1 Mbaud wire limit for the
+        """``max_rate_hz`` (reported in Identity): default the 2 Mbaud wire limit for the
         arm's joint count (a real board's ceiling; a pty has none)."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
@@ -84,6 +84,9 @@ class BridgeBoard:
         self._glitch_index = robot.joint_names.index(self.faults.glitch_joint)
         self._frozen_counts: np.ndarray | None = None
         self._last_spike = self.start
+        # what the drives gave since the last sample: ∫τ dt [N·m·s] over interval [s]
+        self._torque_integral = np.zeros(self.n)
+        self._interval_s = 0.0
 
     # -- the clock -------------------------------------------------------------------------
     def _advance(self, dt: float) -> None:
@@ -94,7 +97,9 @@ class BridgeBoard:
         elif self.brake:
             self.plant.hold(dt)
         else:
-            self.plant.step(np.zeros(self.n), dt)
+            self.plant.step(np.zeros(self.n), dt, gripper_powered=False)
+        self._torque_integral += self.plant.tau_applied * dt
+        self._interval_s += dt
 
     def tick(self, now: float, watchdog: bool = True) -> None:
         """Advance the arm to ``now`` (real time) and run the scheduled faults and (unless
@@ -161,7 +166,18 @@ class BridgeBoard:
             counts[self._glitch_index] += f.glitch_counts
         counts = (counts + 2**31) % 2**32 - 2**31          # i32 wrap, like a hardware counter
         time_us = round(self.plant.t * 1e6) % 2**32          # when the counts were sampled
-        return p.State(seq, time_us, tuple(int(c) for c in counts), self.status(),
+        # the mean torque since the last sample, as the motor currents tell it (the board's
+        # current sensing: within the drives' envelope, not the set-point)
+        torque = (self._torque_integral / self._interval_s if self._interval_s > 0
+                  else self.plant.tau_applied)
+        self._torque_integral = np.zeros(self.n)
+        self._interval_s = 0.0
+        mnm = np.clip(np.round(torque * 1000), -32767, 32767).astype(int)
+        gripper = self.plant.gripper
+        return p.State(seq, time_us, tuple(int(c) for c in counts), tuple(mnm.tolist()),
+                       min(round(gripper.opening_m * 1e5), 0xFFFF),
+                       max(min(round(gripper.force_n * 100), 32767), -32767),
+                       self.status(),
                        min(self.decoder.stats.crc_errors + self.decoder.stats.framing_errors,
                            0xFFFF))
 
@@ -180,6 +196,7 @@ class BridgeBoard:
             limit = self.plant.torque_limit
             self.clipped = bool(np.any(np.abs(tau) > limit))
             self.setpoint = np.clip(tau, -limit, limit)
+            self.plant.gripper.command(message.gripper / 65535)
             if self.lockstep:
                 self._advance(self.dt)
             return self._state(message.seq, now)
@@ -210,6 +227,11 @@ class BridgeBoard:
             if not 10 <= message.timeout_ms <= 1000:
                 return self._ack(message, p.ACK_BAD_ARGUMENT)
             self.watchdog_s = message.timeout_ms / 1000.0
+            return self._ack(message)
+        if isinstance(message, p.SetGripperForce):
+            if message.force_cn == 0:
+                return self._ack(message, p.ACK_BAD_ARGUMENT)
+            self.plant.gripper.set_force(message.force_cn / 100)
             return self._ack(message)
         if isinstance(message, p.Ping):
             return p.Pong(message.token)

@@ -28,8 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="an unbraked arm: with the outputs off it falls onto its stops "
                     "(default: holding brakes keep it still)")
     em.add_argument("--max-rate-hz", type=int, metavar="HZ",
-                    help="the highest rate the board accepts (default: the 1 Mbaud wire limit, "
-                    "1666 Hz for 5 joints)")
+                    help="the highest rate the board accepts (default: the 2 Mbaud wire limit, "
+                    "2702 Hz for 5 joints)")
     em.add_argument("--drop-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--delay-ms", type=float, default=0.0, metavar="MS")

@@ -8,6 +8,12 @@
 - τ_stop: mechanical stops at the joint limits, a one-sided spring-damper whose stiffness is set
   per joint from its inertia at q0 for a 40 Hz contact mode (ζ = 0.7), so the stop is stiff but
   resolved by the integrator at 1 kHz.
+- Backlash (``[plant] backlash_rad``, per joint, 0 = none, the default): a dead zone between
+  the motor and the link. After the torque reverses, the rotor (its armature, joint side)
+  travels the gap under its own torque and nothing reaches the link until it meets the other
+  flank (a plastic impact). The rotor's inertia stays lumped with the link meanwhile (a few ms).
+  The encoder sits on the motor shaft: it reads q + the rotor's place in the gap.
+- The gripper (``sim_backend.gripper``): its own motor, position loop and object contact.
 - Integration: one explicit midpoint (RK2) step on Pinocchio's ABA per control period, τ and
   τ_dist held (zero-order hold, like a PWM amplifier updated once per period). Measured on the
   frictionless arm at 1 kHz: relative energy drift 8e-8 over a 0.5 s fall at up to 7 rad/s and
@@ -24,7 +30,7 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,6 +39,7 @@ import pinocchio as pin
 from autarep_hw import schema
 from autarep_hw.model import RobotModel
 from sim_backend.disturbance import Disturbance, total
+from sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
 
 FRICTION_SMOOTHING_RAD_S = 0.02
 STOP_FREQUENCY_HZ = 40.0
@@ -68,7 +75,8 @@ def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
               "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s",
-              "drive", "no_load_speed_rad_s", "gear_efficiency")
+              "drive", "no_load_speed_rad_s", "gear_efficiency", "backlash_rad",
+              *GRIPPER_KEYS)
 DRIVES = ("ideal", "dc_servo")
 
 
@@ -97,6 +105,8 @@ class PlantParams:
     drive: str = "ideal"
     no_load_speed_rad_s: np.ndarray | None = None     # at the joint [rad/s]
     gear_efficiency: np.ndarray | None = None
+    backlash_rad: np.ndarray | None = None        # the gear's play at the joint [rad]; None: 0
+    gripper: GripperParams = field(default_factory=GripperParams)
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -135,6 +145,9 @@ class PlantParams:
             seed=schema.integer(table.get("seed", 0), "seed", where, minimum=0),
             noise_rad=get("noise_rad", 0.0, minimum=0.0),
             delay_s=schema.number(table.get("delay_s", 0.0), "delay_s", where, minimum=0.0),
+            backlash_rad=(get("backlash_rad", 0.0, minimum=0.0) if "backlash_rad" in table
+                          else None),
+            gripper=GripperParams.from_plant(table, where),
             **_drive(table, robot, where),
         )
 
@@ -205,16 +218,26 @@ class ArmPlant:
         self._quantised = cpr > 0
         self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
+        self.gripper = Gripper(params.gripper)
+        self._gripper_powered = True
+        # backlash: the rotor's place in the gap (relative to the link) [rad] and its rate
+        self._play = (None if params.backlash_rad is None or not np.any(params.backlash_rad > 0)
+                      else 0.5 * params.backlash_rad)
+        self.gap = np.zeros(n)
+        self._gap_rate = np.zeros(n)
+        self._rotor_inertia = np.maximum(self.true.pin_model.armature.copy(), 1e-6)
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""
         return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joints))
 
-    def step(self, tau: np.ndarray, dt: float) -> None:
-        """Write tau [N·m] (saturated here) and advance the state by dt [s]. Without a delay tau
+    def step(self, tau: np.ndarray, dt: float, gripper_powered: bool = True) -> None:
+        """Write tau [N·m] (saturated here) and advance the state by dt [s] (the gripper's
+        drive on, unless ``gripper_powered`` is False: the outputs are off). Without a delay tau
         acts over the whole step; with ``delay_s`` it takes effect delay_s after now, and until
         then the torque written before it acts (the step is split where a command takes
         effect), as a sample-to-torque delay on the bench would."""
+        self._gripper_powered = gripper_powered
         if self._dc_servo:
             low, high = self._envelope()
             tau_sat = np.minimum(np.maximum(tau, low), high)
@@ -258,6 +281,8 @@ class ArmPlant:
         """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint
         step."""
         motor = tau_sat - self.gear_loss(tau_sat, self.v) if self._dc_servo else tau_sat
+        if self._play is not None:
+            motor = self._through_backlash(motor, dt)
         tau_in = motor + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances and self.inject else motor
         q, v = self.q, self.v
@@ -269,18 +294,37 @@ class ArmPlant:
         a_mid = self._accel(q + half * v, v_mid, tau_in)
         self.q = q + dt * v_mid
         self.v = v + dt * a_mid
+        self.gripper.step(dt, self._gripper_powered)
         self.t += dt
+
+    def _through_backlash(self, motor: np.ndarray, dt: float) -> np.ndarray:
+        """The torque [N·m], shape (n,), that reaches the links when the motors give ``motor``
+        for dt [s]: all of it where the rotor presses on the flank its torque points to,
+        nothing where it is crossing the gap (advanced here, semi-implicit Euler)."""
+        assert self._play is not None
+        play = self._play
+        engaged = ((self.gap >= play) & (motor > 0)) | ((self.gap <= -play) & (motor < 0))
+        free = ~engaged & (play > 0)
+        self._gap_rate = np.where(free, self._gap_rate + dt * motor / self._rotor_inertia, 0.0)
+        gap = self.gap + dt * self._gap_rate
+        hit = free & (np.abs(gap) >= play)
+        self.gap = np.clip(gap, -play, play)
+        self._gap_rate[hit] = 0.0
+        return np.where(free, 0.0, motor)
 
     def hold(self, dt: float) -> None:
         """Brakes engaged for dt [s]: every joint held still where it is; time passes."""
         self.v = np.zeros(self.n)
         self.tau_applied = np.zeros(self.n)
+        self.gripper.step(dt, powered=False)
         self.t += dt
 
     def encoder_angle(self) -> np.ndarray:
-        """Raw encoder angle [rad] = direction·q + offset, quantised and with noise."""
+        """Raw encoder angle [rad] = direction·(q + the rotor's place in the backlash gap) + offset,
+        quantised and with noise (the encoder is on the motor shaft)."""
         p = self.params
-        raw = p.direction * self.q + p.encoder_offset_rad
+        shaft = self.q if self._play is None else self.q + self.gap
+        raw = p.direction * shaft + p.encoder_offset_rad
         if self._noisy:
             raw += p.noise_rad * self.rng.standard_normal(self.n)
         if not self._any_quantised:

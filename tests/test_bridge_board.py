@@ -37,11 +37,11 @@ def enabled_board(now: float = 0.0, **kw) -> BridgeBoard:
 
 def test_identity_reports_counts_torque_limits_and_the_wire_limited_rate() -> None:
     identity = ask(board(), p.Hello(p.PROTOCOL_VERSION), 0.0)
-    assert isinstance(identity, p.Identity) and identity.version == 2
+    assert isinstance(identity, p.Identity) and identity.version == 3
     assert identity.torque_limit_mnm == (10000, 20000, 10000, 4000, 1000)
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
-    # 5 joints: 22 + 38 = 60 bytes a cycle, 100 000 bytes/s at 1 Mbaud → 1666 Hz
-    assert p.cycle_bytes(N) == 60 and identity.max_rate_hz == 1666
+    # 5 joints: 22 + 52 = 74 bytes a cycle, 200 000 bytes/s at 2 Mbaud → 2702 Hz
+    assert p.cycle_bytes(N) == 74 and identity.max_rate_hz == 2702
     assert len(identity.pack_body()) == 10 + 6 * N
 
 

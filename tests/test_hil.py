@@ -144,7 +144,7 @@ def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None
 def test_garbage_on_the_line_then_a_normal_run() -> None:
     with emulator("--lockstep") as (child, port):
         rng = np.random.default_rng(5)
-        with serial.Serial(port, 1_000_000, timeout=0.5) as raw:
+        with serial.Serial(port, 2_000_000, timeout=0.5) as raw:
             raw.write(rng.integers(0, 256, 20_000, dtype=np.uint8).tobytes())
             raw.flush()
             time.sleep(0.2)
@@ -213,7 +213,7 @@ def raw_transact(port: serial.Serial, message: p.Message) -> p.Message:
 
 
 def test_board_watchdog_disables_when_the_host_stops_sending() -> None:
-    with emulator() as (_, path), serial.Serial(path, 1_000_000, timeout=0.05) as port:
+    with emulator() as (_, path), serial.Serial(path, 2_000_000, timeout=0.05) as port:
         assert raw_transact(port, p.SetWatchdog(50)) == p.Ack(p.SetWatchdog.TYPE, 0, 0)
         assert raw_transact(port, p.Enable()).result == p.ACK_OK
         for seq in range(1, 20):
@@ -272,14 +272,14 @@ def test_a_board_that_disagrees_with_the_robot_file_is_refused(tmp_path: Path) -
         with pytest.raises(ConfigError, match=r"joint 'waist': the bridge counts 307200 per "
                            r"revolution, the robot file 4096"):
             open_backend(f"serial:{port}", robot=str(robot))
-        with pytest.raises(ConfigError, match=r"rate_hz 2000 is above the bridge's maximum of "
-                           r"1666 Hz"):
-            open_backend(f"serial:{port}", rate_hz=2000.0)
+        with pytest.raises(ConfigError, match=r"rate_hz 3000 is above the bridge's maximum of "
+                           r"2702 Hz"):
+            open_backend(f"serial:{port}", rate_hz=3000.0)
 
 
 def test_version_mismatch_is_a_clear_error() -> None:
     with emulator("--protocol-version", "1") as (_, port):
-        with pytest.raises(ConfigError, match="protocol v1, this host speaks v2"):
+        with pytest.raises(ConfigError, match="protocol v1, this host speaks v3"):
             open_backend(f"serial:{port}")
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1"], capture_output=True,

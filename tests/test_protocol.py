@@ -29,7 +29,7 @@ def test_crc_is_the_one_the_spec_names() -> None:
 
 def test_codec_matches_every_vector_in_the_spec() -> None:
     vectors = spec_vectors()
-    assert len(vectors) == 13                           # every message type has its vector
+    assert len(vectors) == 14                           # every message type has its vector
     types = set()
     for name, payload, crc, frame in vectors:
         assert p.crc32(payload) == crc, name
@@ -41,19 +41,22 @@ def test_codec_matches_every_vector_in_the_spec() -> None:
     assert types == set(p.MESSAGES)
 
 
+STATE = p.State(3, 10, (1, 2, 3, 4, 5), (0, 1, -1, 2, -2), 6000, 0, p.ENABLED, 0)
+
+
 def test_decoder_resyncs_after_garbage() -> None:
-    frame = p.encode(p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0))
+    frame = p.encode(STATE)
     decoder = p.Decoder()
     junk = bytes(range(1, 256)) * 80                    # 20 kB without a delimiter
     out = decoder.feed(junk + b"\x00" + frame + frame[:5])
-    assert out == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+    assert out == [STATE]
     assert decoder.stats.bytes_discarded >= len(junk)
     # a frame split across reads is reassembled
-    assert decoder.feed(frame[5:]) == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+    assert decoder.feed(frame[5:]) == [STATE]
     # a frame cut short by garbage is dropped, and the next one after the delimiter is fine
     assert decoder.feed(frame[:9] + b"\x17\x2a" + frame) == []
     assert decoder.stats.crc_errors + decoder.stats.framing_errors >= 2
-    assert decoder.feed(frame) == [p.State(3, 10, (1, 2, 3, 4, 5), p.ENABLED, 0)]
+    assert decoder.feed(frame) == [STATE]
 
 
 def test_intact_frames_that_cannot_be_acted_on_are_unusable_not_dropped() -> None:
@@ -74,9 +77,12 @@ messages = st.one_of(
     st.builds(p.Ping, st.integers(0, 2**32 - 1)),
     st.builds(p.Command, st.integers(0, 65535), st.lists(i16, max_size=16).map(tuple),
               st.integers(0, 65535)),
-    st.builds(p.State, st.integers(0, 65535), st.integers(0, 2**32 - 1),
-              st.lists(st.integers(-2**31, 2**31 - 1), max_size=16).map(tuple),
-              st.integers(0, 65535), st.integers(0, 65535)),
+    st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
+        p.State, st.integers(0, 65535), st.integers(0, 2**32 - 1),
+        st.lists(st.integers(-2**31, 2**31 - 1), min_size=n, max_size=n).map(tuple),
+        st.lists(i16, min_size=n, max_size=n).map(tuple), st.integers(0, 65535), i16,
+        st.integers(0, 65535), st.integers(0, 65535))),
+    st.builds(p.SetGripperForce, st.integers(0, 65535)),
     st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
         p.Identity, st.just(p.PROTOCOL_VERSION), st.integers(0, 255), st.integers(0, 65535),
         st.integers(0, 2**32 - 1),
