@@ -115,7 +115,7 @@ class LiveLoop:
         n = len(backend.joint_names)
         self.q_d, self.tau, self.d_hat = self.sample.q.copy(), np.zeros(n), np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
-        self.gripper_open = False
+        self.gripper_open = True            # a gripper powers up with the fingers open
         self.disturbance_on = True
         self.finished = False
         self.decimate = decimate
@@ -172,6 +172,8 @@ class LiveLoop:
                 "jitter_p99_us": round(jitter, 1),
                 "periods": self.periods, "overruns": self.overruns, "skipped": self.skipped,
                 "counters": self.backend.counters(), "gripper_open": self.gripper_open,
+                "gripper_opening_m": self.sample.gripper_opening_m,
+                "gripper_force_n": self.sample.gripper_force_n,
                 "disturbance_on": self.disturbance_on, "t": self.sample.t,
                 "q_d": self.q_d.tolist(), "q": self.sample.q.tolist(),
                 "tau": self.tau.tolist(), "d_hat": self.d_hat.tolist(),

@@ -60,7 +60,7 @@ def test_every_key_drives_the_loop_process() -> None:
             for key, field, expected in [("c", "controller", "pbc"),
                                          ("o", "observer", "none"),
                                          ("t", "selected_reference", "sine"),
-                                         ("g", "gripper_open", True),
+                                         ("g", "gripper_open", False),
                                          ("d", "disturbance_on", False)]:
                 await pilot.press(key)
                 await until(pilot, lambda f=field, e=expected: app.status[f] == e,

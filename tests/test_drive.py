@@ -122,3 +122,61 @@ def test_references_the_drives_cannot_follow_are_refused_before_the_arm_moves() 
                                        "frequency_hz": 0.6}}, "<fast>")
     with pytest.raises(ConfigError, match=r"joint 'shoulder' would move at up to 1\.88 rad/s"):
         run_experiment(config)
+
+
+def test_backlash_is_a_dead_zone_on_reversal() -> None:
+    """10 mrad of play on the roll: after the torque reverses nothing reaches the link until
+    the rotor has crossed the gap (√(2·b·J/τ) = 22 ms here), and the motor-shaft encoder reads
+    the rotor's side of the gap; without play the link feels the reversal at once."""
+    def reversal(backlash: float) -> tuple[np.ndarray, float]:
+        arm = plant(**LOSSLESS, drive="ideal", backlash_rad=[0, 0, 0, 0, backlash])
+        accelerations = []
+        for k in range(200):
+            tau = arm.nominal.gravity(arm.q)
+            tau[ROLL] = 0.2 if k < 100 else -0.2
+            before = arm.v[ROLL]
+            arm.step(tau, 1e-3)
+            accelerations.append((arm.v[ROLL] - before) / 1e-3)
+        return np.array(accelerations), float(arm.encoder_angle()[ROLL] - arm.q[ROLL])
+    rigid, _ = reversal(0.0)
+    play, shaft_minus_link = reversal(0.01)
+    full = 0.2 / load_robot("autarep").mass_matrix(np.zeros(5))[ROLL, ROLL]
+    assert np.all(np.abs(rigid[100:] + full) < 0.02 * full)          # at once
+    dead = np.flatnonzero(np.abs(play[100:]) < 1e-9)
+    assert 15 <= dead.size <= 30 and dead[0] == 0                    # ≈ 22 ms of nothing
+    assert play[-1] == pytest.approx(rigid[-1], rel=0.02)            # then all of it again
+    assert shaft_minus_link == pytest.approx(-0.005)                 # on the other flank
+    with pytest.raises(ConfigError, match="backlash_rad"):
+        from_dict({"plant": {"backlash_rad": -0.001}}, "<t>")
+
+
+def test_the_gripper_closes_on_an_object_and_reports_the_set_force() -> None:
+    """A 30 mm object, a 12 N grasp: the fingers stop at it (squeezing it by 12 N / 3 kN/m =
+    4 mm), and the force from the motor current, in JointState, is within 10 % of the set one,
+    as is the object's true push."""
+    from sim_backend.backend import SimBackend
+    with SimBackend(plant={"gripper_object_width_m": 0.03}) as arm:
+        arm.enable()
+        first = arm.read()
+        assert first.gripper_opening_m == pytest.approx(0.06)          # power-up: open
+        arm.set_gripper(0.0, force_n=12.0)
+        for _ in range(3000):
+            arm.write(arm.plant.nominal.gravity(arm.plant.q))
+        held = arm.read()
+        assert held.gripper_opening_m == pytest.approx(0.026, abs=0.5e-3)
+        assert held.gripper_force_n == pytest.approx(12.0, rel=0.1)
+        assert arm.plant.gripper.contact_force() == pytest.approx(12.0, rel=0.1)
+        arm.set_gripper(1.0)
+        for _ in range(2000):
+            arm.write(arm.plant.nominal.gravity(arm.plant.q))
+        assert arm.read().gripper_opening_m == pytest.approx(0.06, abs=0.2e-3)
+    with SimBackend() as empty:                                  # nothing between the fingers
+        empty.enable()
+        empty.set_gripper(0.0)
+        for _ in range(2500):
+            empty.write(empty.plant.nominal.gravity(empty.plant.q))
+        assert empty.read().gripper_opening_m < 0.5e-3
+    with pytest.raises(ConfigError, match="gripper_object_width_m"):
+        from_dict({"plant": {"gripper_object_width_m": 0.07}}, "<t>")
+    with pytest.raises(ConfigError, match="gripper_force_n"):
+        from_dict({"plant": {"gripper_force_n": 45.0}}, "<t>")

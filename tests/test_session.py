@@ -140,8 +140,12 @@ def test_jog_home_gripper_and_disturbance() -> None:
     live.apply("home")
     run(live, 4000)
     assert np.max(np.abs(live.sample.q)) < 2e-3
-    live.apply("gripper")
-    assert live.backend.gripper_opening == 1.0 and live.status()["gripper_open"]
+    assert live.status()["gripper_open"] and live.status()["gripper_opening_m"] == 0.06
+    live.apply("gripper")                               # close: on nothing, to 0 in ~1.5 s
+    run(live, 2000)
+    status = live.status()
+    assert not status["gripper_open"] and live.backend.plant.gripper.target_m == 0.0
+    assert status["gripper_opening_m"] < 1e-3 and status["gripper_force_n"] is not None
     live.apply("disturbance")
     assert not live.backend.plant.inject and not live.status()["disturbance_on"]
 

@@ -54,6 +54,15 @@ def position_bar(q: float, low: float, high: float, width: int = BAR_WIDTH) -> s
     return "├" + "─" * at + "●" + "─" * (width - 1 - at) + "┤"
 
 
+def gripper_text(status: dict[str, Any]) -> str:
+    """The gripper's command and, where the backend reports them, its opening and force."""
+    text = "open" if status.get("gripper_open") else "close"
+    opening, force = status.get("gripper_opening_m"), status.get("gripper_force_n")
+    if opening is not None and force is not None:
+        text += f" {opening * 1e3:.1f} mm {force:+.1f} N"
+    return text
+
+
 class Dashboard(App[int]):
     """The main screen: header, joint table, two plots of the selected joint, events, keys."""
 
@@ -171,8 +180,7 @@ class Dashboard(App[int]):
         counters = s.get("counters") or {}
         if counters:
             text.append("  link " + " ".join(f"{k} {v}" for k, v in counters.items()))
-        text.append(f"\nt {s.get('t', 0.0):.2f} s  gripper "
-                    f"{'open' if s.get('gripper_open') else 'closed'}  disturbance "
+        text.append(f"\nt {s.get('t', 0.0):.2f} s  gripper {gripper_text(s)}  disturbance "
                     f"{'on' if s.get('disturbance_on', True) else 'off'}  selected "
                     f"{self.joints[self.selected]}")
         return text
