@@ -604,3 +604,36 @@ def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None
     log = np.genfromtxt(tmp_path / "again" / "log.csv", delimiter=",", names=True)
     assert abs(log["q_elbow"][0]) > 0.1                        # where the stop left it
     assert log["q_d_elbow"][0] == pytest.approx(log["q_elbow"][0] + 0.5, abs=2e-3)
+
+
+def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:
+    """Protocol v3 end to end: a 25 mm object grasped with 8 N (SetGripperForce) is reported
+    in JointState within 10 % of it; the roll driven at full torque by the DC-servo drive nears
+    its no-load speed, and the State's torque (from the motor current) falls with the speed,
+    below the set-point, as the DO must be told."""
+    config = tmp_path / "grip.toml"
+    config.write_text('[plant]\ndrive = "dc_servo"\ngripper_object_width_m = 0.025\n'
+                      "q0 = [0.0, 0.0, 0.0, 0.0, -2.5]\n")
+    with emulator("--lockstep", config=config) as (_, port), \
+            open_backend(f"serial:{port}") as arm:
+        arm.enable()
+        assert arm.read().gripper_opening_m == pytest.approx(0.06, abs=1e-4)
+        arm.set_gripper(0.0, force_n=8.0)
+        robot = load_robot("autarep")
+        tau = np.zeros(5)
+        for _ in range(300):
+            tau = robot.gravity(arm.read().q)
+            tau[4] = 1.0                                         # the roll's torque limit
+            arm.write(tau)
+        fast = arm.read()
+        for _ in range(1700):
+            arm.write(robot.gravity(arm.read().q))
+        held = arm.read()
+    # with η = 0.7 and friction the roll settles at 5.45 rad/s of its 7.85 no-load speed,
+    # where the drive gives 1 − 5.45/7.85 of its 1 N·m: 0.31 N·m for the 1 N·m asked
+    no_load = 471.0 / 60
+    assert fast.tau_applied is not None and fast.qd[4] > 0.6 * no_load
+    assert fast.tau_applied[4] == pytest.approx(1.0 - fast.qd[4] / no_load, abs=0.02)
+    assert fast.tau_applied[4] < 0.5 * tau[4]
+    assert held.gripper_opening_m == pytest.approx(0.025 - 8.0 / 3000, abs=0.5e-3)
+    assert held.gripper_force_n == pytest.approx(8.0, rel=0.1)
