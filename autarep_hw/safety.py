@@ -38,6 +38,20 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "torque_rate_limit_nm_s", "tracking_error_limit_rad", "collision_threshold_nm",
         "max_stall_s", "max_consecutive_overruns", "max_overrun_share", "overrun_window",
         "stop_hold_s", "stop_damping_hz")
+# a joint faster than this share of its drive's no-load speed is not being driven by its motor
+# (a fall, a collision, a slipping gear, an encoder glitch): the default velocity limit where
+# the robot file gives the drives; 20 rad/s where it does not
+DRIVE_SPEED_MARGIN = 1.5
+VELOCITY_LIMIT_RAD_S = 20.0
+
+
+def default_velocity_limit(robot: RobotModel) -> np.ndarray:
+    """[safety] velocity_limit_rad_s when the file does not set it [rad/s], shape (n,):
+    DRIVE_SPEED_MARGIN × each joint's no-load speed (the robot file's), at most 20 rad/s."""
+    no_load = robot.drive.no_load_speed_rad_s
+    if no_load is None:
+        return np.full(robot.nq, VELOCITY_LIMIT_RAD_S)
+    return np.minimum(DRIVE_SPEED_MARGIN * no_load, VELOCITY_LIMIT_RAD_S)
 # a shared machine deschedules a process for 10–20 ms now and then; the loop rides that out
 # (skipping the periods, keeping time by the clock) and stops beyond this; the servo bridge's own
 # watchdog (30 ms by default: docs/protocol.md §6) acts first on the bench
@@ -142,7 +156,8 @@ class Safety:
             soft_lower=robot.lower + margin,
             soft_upper=robot.upper - margin,
             margin_rad=margin,
-            velocity_limit=per_joint("velocity_limit_rad_s", 20.0),
+            velocity_limit=per_joint("velocity_limit_rad_s",
+                                     default_velocity_limit(robot).tolist()),
             torque_limit=frac * robot.torque_limit,
             tracking_error_limit=per_joint("tracking_error_limit_rad", 1.0),
             max_stall_s=number("max_stall_s", DEFAULT_MAX_STALL_S, positive=True),

@@ -153,9 +153,14 @@ class PlantParams:
 
 
 def _drive(table: Mapping[str, Any], robot: RobotModel, where: str) -> dict[str, Any]:
-    """[plant] drive, no_load_speed_rad_s and gear_efficiency (defaults: the robot file's)."""
-    drive = schema.choice(table.get("drive", "ideal"), "drive", where, DRIVES)
+    """[plant] drive, no_load_speed_rad_s and gear_efficiency (defaults: the robot file's).
+    The drive is "dc_servo" where the robot file gives every joint's no-load speed (the
+    built-in one does), else "ideal"."""
     d = robot.drive
+    described = d.no_load_speed_rad_s is not None and bool(np.all(np.isfinite(
+        d.no_load_speed_rad_s)))
+    drive = schema.choice(table.get("drive", "dc_servo" if described else "ideal"), "drive",
+                          where, DRIVES)
     speed = table.get("no_load_speed_rad_s",
                       None if d.no_load_speed_rad_s is None else list(d.no_load_speed_rad_s))
     efficiency = table.get("gear_efficiency",

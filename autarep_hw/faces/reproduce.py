@@ -59,6 +59,8 @@ def figure_jobs() -> list[Job]:
         doc["observer"] = {"type": "momentum"}
         doc["trajectory"]["amplitude_rad"] = 0.9
         doc["plant"]["drive"] = drive
+        if drive == "ideal":          # faster than the drives can go: examples/ideal_drive.toml
+            doc.setdefault("safety", {})["velocity_limit_rad_s"] = 20.0
         jobs.append(Job(doc, f"fig11 {drive}", (*COLUMNS, "qd"), {"figure": f"fig11_{drive}"}))
     return jobs
 
