@@ -22,6 +22,7 @@ from autarep_hw.stop_reasons import STOP_REASONS
 from autarep_hw.trajectory import (
     Trajectory,
     check_step_within_tracking_limit,
+    check_within_drive_envelope,
     check_within_soft_limits,
     check_within_speed_limit,
 )
@@ -114,6 +115,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                                          config.robot.joint_names, config.where("trajectory"))
         check_within_speed_limit(config.trajectory, config.robot, config.duration_s,
                                  config.where("trajectory"))
+        check_within_drive_envelope(config.trajectory, first.q, config.robot,
+                                    config.duration_s, config.where("trajectory"))
         cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)

@@ -38,9 +38,11 @@ KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "torque_rate_limit_nm_s", "tracking_error_limit_rad", "collision_threshold_nm",
         "max_stall_s", "max_consecutive_overruns", "max_overrun_share", "overrun_window",
         "stop_hold_s", "stop_damping_hz")
-# a joint faster than this share of its drive's no-load speed is not being driven by its motor
+# a joint faster than this many times its drive's no-load speed is not being driven by its motor
 # (a fall, a collision, a slipping gear, an encoder glitch): the default velocity limit where
-# the robot file gives the drives; 20 rad/s where it does not
+# the robot file gives the drives, 20 rad/s where it does not. Gravity and the coupled joints can
+# carry a joint past its no-load speed; the examples' scenarios (both laws) peak at 0.95 × (the
+# shoulder on the Table 1 step, measured)
 DRIVE_SPEED_MARGIN = 1.5
 VELOCITY_LIMIT_RAD_S = 20.0
 

@@ -44,6 +44,7 @@ from autarep_hw.trajectory import (
     Trajectory,
     TrajectorySpec,
     check_step_within_tracking_limit,
+    check_within_drive_envelope,
     check_within_soft_limits,
     check_within_speed_limit,
 )
@@ -426,6 +427,7 @@ class LiveLoop:
         check_step_within_tracking_limit(spec, self.config.safety.tracking_error_limit,
                                          self.backend.joint_names, where)
         check_within_speed_limit(spec, self.robot, horizon, where)
+        check_within_drive_envelope(spec, state.q, self.robot, horizon, where)
         return Reference(Trajectory(spec, state.q), state.t, name, hold_after)
 
     def _replan(self, kind: str, name: str) -> None:
@@ -441,6 +443,8 @@ class LiveLoop:
         check_within_soft_limits(spec, self.sample.q, self.robot, self.config.safety.margin_rad,
                                  move_s, f"reference '{name}'")
         check_within_speed_limit(spec, self.robot, move_s, f"reference '{name}'")
+        check_within_drive_envelope(spec, self.sample.q, self.robot, move_s,
+                                    f"reference '{name}'")
         self.reference = Reference(Trajectory(spec, self.sample.q), self.sample.t, name)
         assert self.law is not None
         self.law.switch()

@@ -196,6 +196,45 @@ def check_within_speed_limit(spec: TrajectorySpec, robot: RobotModel, duration_s
                               "follow it; slow the reference")
 
 
+# the share of the torque a drive can give at the reference's speed that the reference's own
+# torque (the model's, friction and the gear's loss included) may take: the rest is the law's,
+# for disturbances, model error and the tracking error
+TORQUE_SHARE = 0.8
+ENVELOPE_CHECK_STEP_S = 0.005
+
+
+def check_within_drive_envelope(spec: TrajectorySpec, q_start: np.ndarray, robot: RobotModel,
+                                duration_s: float, where: str = "[trajectory]") -> None:
+    """Reject a reference whose own torque the drives cannot give, before the arm moves: along
+    it (every 5 ms of ``duration_s`` [s] from ``q_start`` [rad]) the model's inverse dynamics
+    plus the robot file's friction, through the gear (÷ η), against TORQUE_SHARE of what a DC
+    servo gives at that speed (the torque limit, falling linearly to 0 at the no-load speed
+    when motoring). No check where the robot file gives no drive data."""
+    drive = robot.drive
+    if drive.no_load_speed_rad_s is None or not np.all(np.isfinite(drive.no_load_speed_rad_s)):
+        return
+    eta = np.ones(robot.nq) if drive.gear_efficiency is None else drive.gear_efficiency
+    trajectory = Trajectory(spec, q_start)
+    for t in np.arange(0.0, duration_s + 1e-9, ENVELOPE_CHECK_STEP_S):
+        q, qd, qdd = trajectory(float(t))
+        tau = (robot.inverse_dynamics(q, qd, qdd) + drive.coulomb_nm * np.sign(qd)
+               + drive.viscous_nm_s * qd)
+        motoring = tau * qd > 0
+        needed = np.where(motoring, np.abs(tau) / eta, np.abs(tau) * eta)
+        share = np.where(motoring, np.maximum(1.0 - np.abs(qd) / drive.no_load_speed_rad_s,
+                                              0.0), 1.0)
+        available = TORQUE_SHARE * robot.torque_limit * share
+        short = np.flatnonzero(needed > available)
+        if short.size:
+            j = int(short[0])
+            raise ConfigError(f"{where}: joint '{robot.joint_names[j]}' would need "
+                              f"{needed[j]:.2f} N·m from its drive at t = {t:.2f} s "
+                              f"({abs(qd[j]):.2f} rad/s), more than the "
+                              f"{available[j]:.2f} N·m it can give there ({TORQUE_SHARE:g} of "
+                              f"its {robot.torque_limit[j]:g} N·m limit at that speed; the "
+                              "robot file's drive): slow or shrink the reference")
+
+
 def check_step_within_tracking_limit(spec: TrajectorySpec, limit_rad: np.ndarray,
                                      joint_names: list[str], where: str) -> None:
     """A step starts as a tracking error of its own size: reject one the safety layer would stop

@@ -220,8 +220,8 @@ class Driver:
         total = 2 * ramp_s + cruise_s
         sign = math.copysign(1.0, distance)
         t0 = self.t
-        mode = JointMode("hold", target=start)
-        self.modes[j] = mode
+        self.hold(j, start)            # its integral starts afresh after another mode's
+        mode = self.modes[j]
         while self.t - t0 < total:
             s = self.t - t0
             if s < ramp_s:

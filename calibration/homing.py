@@ -3,8 +3,9 @@
 The robot file's ``lower``/``upper`` are the stops. Joint by joint (the others hold), a
 velocity-controlled approach: FAST_RAD_S until APPROACH_RAD before where the stop should be,
 then SLOW_RAD_S; the stop is reached when the joint stalls — speed under STALL_RAD_S with the
-velocity loop's torque at its limit (HOMING_SHARE × the joint's torque limit, on top of the
-gravity model) for STALL_S. The raw angles at the two stops give the encoder offset (their
+velocity loop's torque at its limit (HOMING_SHARE × the joint's torque limit on top of the
+gravity model, divided by the gear's efficiency from the robot file: the gear loses (1 − η) of
+what the motor gives) for STALL_S. The raw angles at the two stops give the encoder offset (their
 midpoint is the midpoint of [lower, upper]; the contact force is the same both ways, so the
 stops' give cancels), the direction (as a check of step "direction") and the span: its
 difference from upper − lower is a counts-per-radian error, reported beyond 1 %. Then the
@@ -17,6 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from autarep_hw.model import RobotModel
 from calibration.driver import CalibrationAbort, Driver, each_joint
 
 FAST_RAD_S = 1.2
@@ -53,7 +55,7 @@ def home_joints(driver: Driver, joints: list[int],
 def home_joint(driver: Driver, j: int) -> HomingResult:
     robot = driver.robot
     lower, upper = float(robot.lower[j]), float(robot.upper[j])
-    limit = HOMING_SHARE * float(robot.torque_limit[j])
+    limit = HOMING_SHARE * float(robot.torque_limit[j]) / gear_efficiency(robot, j)
     raw_lower = _into_stop(driver, j, lower, -1.0, limit)
     # now the lower stop is known: the upper one is expected a span further
     driver.offset[j] = raw_lower - driver.direction[j] * lower
@@ -65,6 +67,13 @@ def home_joint(driver: Driver, j: int) -> HomingResult:
     driver.move_to(j, 0.0, FAST_RAD_S)
     return HomingResult(raw_lower, raw_upper, offset, direction, span,
                         span / (upper - lower) - 1.0)
+
+
+def gear_efficiency(robot: RobotModel, j: int) -> float:
+    """Joint j's gear efficiency η from the robot file (1 where it gives none): the velocity
+    loop's torque reaches the link through the gear, which loses (1 − η) of it."""
+    eta = robot.drive.gear_efficiency
+    return 1.0 if eta is None else float(eta[j])
 
 
 def _into_stop(driver: Driver, j: int, stop: float, sign: float, torque_limit: float) -> float:

@@ -22,15 +22,18 @@ from sim_backend import emulate_cli
 
 JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 # two arms unlike the model's defaults: large offsets, reversed encoders, other friction and
-# link masses; the second is the issue's kind of held-out arm
+# link masses; the second is the issue's kind of held-out arm. Their drives are ideal (a
+# lossless gear), so that Coulomb + viscous friction is the whole truth; the DC-servo arm's
+# gear loss is its own test below
 ARMS = {
     "offsets+reversed": {"encoder_offset_rad": [0.3, -0.2, 0.1, 0.5, -1.0],
-                         "direction": [1, -1, 1, -1, 1], "mass_scale": 1.1},
+                         "direction": [1, -1, 1, -1, 1], "mass_scale": 1.1, "drive": "ideal"},
     "held-out": {"encoder_offset_rad": [2.0, 1.2, -0.7, -2.5, 0.05],
                  "direction": [-1, 1, -1, -1, -1], "mass_scale": 1.2, "seed": 3,
                  "coulomb_nm": [0.8, 1.5, 0.9, 0.35, 0.1],
-                 "viscous_nm_s": [0.5, 1.0, 0.7, 0.2, 0.05]},
+                 "viscous_nm_s": [0.5, 1.0, 0.7, 0.2, 0.05], "drive": "ideal"},
 }
+DC_SERVO_HELD_OUT = {**ARMS["held-out"], "drive": "dc_servo"}
 
 
 def check_against_truth(result, plant) -> None:
@@ -57,12 +60,34 @@ def test_every_step_on_simulated_arms_finds_the_truth(arm: str) -> None:
     assert set(result.timing) == {"direction", "homing", "friction"}
 
 
+def test_on_the_dc_servo_arm_homing_is_exact_and_friction_is_what_the_motor_supplies() -> None:
+    """The held-out arm on the DC-servo drive (η = 0.8): offsets within 2 mrad, directions
+    exact (homing's torque is divided by η, or the heavier elbow crawled up against gravity
+    below the stall speed for 53 s). The friction step measures what the motor must supply,
+    friction / η where no gravity loads the gear (waist, roll); on the shoulder and elbow the
+    gear's loss on the gravity torque adds to it (measured 1.5× and 1.7× the link's Coulomb:
+    Coulomb + viscous does not describe a load-dependent loss; README, "Calibration")."""
+    config = from_dict({"plant": DC_SERVO_HELD_OUT}, "<dc-servo held-out>")
+    with open_backend("sim", **config.sim_options()) as backend:
+        result = calibrate(backend, config.robot)
+        truth = backend.plant.params
+    for j, name in enumerate(JOINTS):
+        assert result.direction[j].direction == result.homing[j].direction \
+            == truth.direction[j], name
+        assert abs(result.homing[j].encoder_offset_rad - truth.encoder_offset_rad[j]) < 2e-3
+    for j in (0, 4):
+        f = result.friction[j]
+        assert f.coulomb_nm == pytest.approx(truth.coulomb_nm[j] / 0.8, rel=0.1)
+        assert f.viscous_nm_s == pytest.approx(truth.viscous_nm_s[j] / 0.8, rel=0.15)
+
+
 def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
-    """`autarep calibrate` on the held-out arm, then `autarep run --calibration` on it: the
-    reference is planned and tracked in joint angles (without the file the raw angles put
-    the shoulder outside its limits before the arm moves)."""
+    """`autarep calibrate` on the held-out arm (DC-servo drive), then `autarep run
+    --calibration` on it: the reference is planned and tracked in joint angles (without the
+    file the raw angles put the shoulder outside its limits before the arm moves)."""
     arm = tmp_path / "arm.toml"
-    arm.write_text("[plant]\n" + "\n".join(f"{k} = {v!r}" for k, v in ARMS["held-out"].items()))
+    arm.write_text("[plant]\n" + "\n".join(f"{k} = {v!r}"
+                                            for k, v in DC_SERVO_HELD_OUT.items()))
     out = tmp_path / "cal.toml"
     cli = [sys.executable, "-m", "autarep_hw.faces.cli"]
     done = subprocess.run([*cli, "calibrate", "--backend", "sim", "--config", str(arm),
@@ -71,7 +96,8 @@ def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
     assert "wrote" in done.stdout and "Coulomb" in done.stdout and "not homed" not in done.stdout
     cal = load_calibration(out, JOINTS)
     assert cal.coulomb_nm is not None and cal.friction_samples is not None
-    np.testing.assert_allclose(cal.coulomb_nm, ARMS["held-out"]["coulomb_nm"], rtol=0.1)
+    np.testing.assert_allclose(cal.encoder_offset_rad, DC_SERVO_HELD_OUT["encoder_offset_rad"],
+                               atol=2e-3)
     run = [*cli, "run", "--backend", "sim", "--config", str(arm), "--duration", "2"]
     assert subprocess.run(run, capture_output=True, text=True, timeout=120).returncode == 2
     tracked = subprocess.run([*run, "--calibration", str(out)], capture_output=True, text=True,

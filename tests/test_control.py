@@ -13,7 +13,8 @@ from autarep_hw.experiment import worst_error_pct
 from autarep_hw.loop import Snapshot
 from autarep_hw.safety import SafetyStop
 
-IDEAL_PLANT = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0}
+IDEAL_PLANT = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0,
+               "drive": "ideal"}
 
 
 def experiment(controller: str, observer: str = "none", *, plant=None, disturbance=None,
@@ -22,6 +23,10 @@ def experiment(controller: str, observer: str = "none", *, plant=None, disturban
            "trajectory": trajectory or {"type": "step", "amplitude_rad": 0.2},
            "plant": plant if plant is not None else {}, "disturbance": disturbance or [],
            "loop": {"duration_s": duration}}
+    if doc["plant"].get("drive") == "ideal":
+        # a torque source moves faster than the robot file's drives: the supervisor's velocity
+        # limit (by default 1.5 × their no-load speeds) as before the DC-servo drive
+        doc["safety"] = {"velocity_limit_rad_s": 20.0}
     doc.update(extra or {})
     return from_dict(doc, "test")
 
@@ -177,9 +182,13 @@ def test_anti_windup_follows_the_applied_torque_not_the_control_law() -> None:
     base = default_config()
     doc = copy.deepcopy(base.doc)
     doc["plant"]["coulomb_nm"] = 1.0
+    # a torque source: through the DC-servo drive's gear (η = 0.7) the roll's 1 N·m could not
+    # move against 1 N·m of friction at all
+    doc["plant"]["drive"] = "ideal"
     doc["loop"]["duration_s"] = 4.0
-    # friction as large as a torque limit is a load past the default collision threshold
-    doc["safety"] = {"collision_threshold_nm": False}
+    # friction as large as a torque limit is a load past the default collision threshold; the
+    # ideal drive's step is faster than the drives' speed (examples/ideal_drive.toml)
+    doc["safety"] = {"collision_threshold_nm": False, "velocity_limit_rad_s": 20.0}
     with_do = run_experiment(from_dict(doc, "friction")).summary
     doc["observer"] = {"type": "none"}
     without = run_experiment(from_dict(doc, "friction")).summary
@@ -215,7 +224,8 @@ def test_observers_integrate_the_measured_interval(kind) -> None:
     q0 = np.array([0.0, 0.3, 0.5, 0.0, 0.0])
     estimates = {}
     for measured in (True, False):
-        plant = build_plant(robot, {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "q0": q0.tolist()},
+        plant = build_plant(robot, {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "q0": q0.tolist(),
+                                    "drive": "ideal"},
                             [{"type": "step", "amplitude_nm": d.tolist()}], "test")
         observer = observer_class(kind)(robot, 1e-3, {})
         model = robot.clone()

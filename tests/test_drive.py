@@ -32,20 +32,21 @@ def full_torque_on(arm, j: int, seconds: float, dt: float = 1e-3) -> list[float]
 
 def test_the_robot_file_gives_each_joint_its_no_load_speed() -> None:
     drive = load_robot("autarep").drive
-    np.testing.assert_allclose(drive.no_load_speed_rad_s, 471.0 / np.array([150, 300, 200,
+    np.testing.assert_allclose(drive.no_load_speed_rad_s, 942.0 / np.array([150, 300, 200,
                                                                             100, 60]))
-    np.testing.assert_allclose(drive.gear_efficiency, 0.7)
+    np.testing.assert_allclose(drive.gear_efficiency, 0.8)
 
 
 def test_no_load_speed_is_reached_and_not_exceeded_under_full_torque() -> None:
     start = [0.0, 0.0, 0.0, 0.0, -2.5]              # room to run: the roll's range is ±2.9
     arm = plant(**LOSSLESS, gear_efficiency=1.0, q0=start)
     v_nl = float(arm.params.no_load_speed_rad_s[ROLL])
-    speeds = full_torque_on(arm, ROLL, 0.3)      # time constant M·v_nl/τ_max ≈ 0.04 s
+    speeds = full_torque_on(arm, ROLL, 0.4)      # time constant M·v_nl/τ_max ≈ 0.1 s
     assert max(speeds) <= v_nl * (1 + 1e-3)
     assert speeds[-1] > 0.99 * v_nl
-    ideal = build_plant(load_robot("autarep"), {**LOSSLESS, "q0": start}, [], "<ideal>")
-    assert max(full_torque_on(ideal, ROLL, 0.3)) > 2 * v_nl     # a torque source does not
+    ideal = build_plant(load_robot("autarep"), {**LOSSLESS, "q0": start, "drive": "ideal"}, [],
+                        "<ideal>")
+    assert max(full_torque_on(ideal, ROLL, 0.4)) > 2 * v_nl     # a torque source does not
 
 
 def test_stall_torque_is_the_limit_and_half_speed_gives_half() -> None:
@@ -64,8 +65,8 @@ def test_stall_torque_is_the_limit_and_half_speed_gives_half() -> None:
 
 
 def test_the_gear_loss_is_friction_that_grows_with_the_load() -> None:
-    """With η = 0.7 the true disturbance the model sees (d_true: the drive loss is in it, as
-    friction is) is −0.3·|τ| against the motion, at half and at full load alike."""
+    """With η = 0.8 the true disturbance the model sees (d_true: the drive loss is in it, as
+    friction is) is −0.2·|τ| against the motion, at a quarter and at half load alike."""
     losses = []
     for load in (0.25, 0.5):
         arm = plant(**LOSSLESS)
@@ -74,7 +75,7 @@ def test_the_gear_loss_is_friction_that_grows_with_the_load() -> None:
         tau[ROLL] = load * arm.torque_limit[ROLL]
         arm.step(tau, 1e-4)
         losses.append(-arm.d_true[ROLL])
-    np.testing.assert_allclose(losses, 0.3 * np.array([0.25, 0.5]) * 1.0, rtol=0.02)
+    np.testing.assert_allclose(losses, 0.2 * np.array([0.25, 0.5]) * 1.0, rtol=0.02)
 
 
 def test_energy_is_conserved_with_all_losses_off() -> None:
@@ -99,29 +100,40 @@ def test_the_ideal_switch_and_bad_values() -> None:
         from_dict({"plant": {"drive": "dc_servo", "gear_efficiency": 1.2}}, "<t>")
 
 
-def test_the_default_scenario_still_runs_on_the_dc_servo_arm() -> None:
-    """The drive's amplifier reports the torque it gave (JointState.tau_applied), so the DO
-    does not mistake the speed envelope for a disturbance (without that the 0.5 rad step
-    ended in a false collision stop): SMC + momentum DO, max error 0.048 %."""
+def test_the_default_scenario_runs_on_the_dc_servo_arm_its_default() -> None:
+    """The default arm has the DC-servo drive. Its amplifier reports the torque it gave
+    (JointState.tau_applied), so the DO does not mistake the speed envelope for a disturbance
+    (without that the 0.5 rad step ended in a false collision stop): SMC + momentum DO, max
+    error 0.052 %, as on the ideal drive; the joints keep below their no-load speeds (the
+    shoulder peaks at 0.93 ×), and the supervisor's default velocity limit is 1.5 × them."""
     from autarep_hw.config import default_config
     from autarep_hw.experiment import run_experiment, worst_error_pct
-    doc = default_config().doc
-    config = from_dict({**doc, "plant": {**doc["plant"], "drive": "dc_servo"}}, "<dc>")
+    config = default_config()
+    assert build_plant(config.robot, config.doc["plant"], [], "<d>").params.drive == "dc_servo"
     result = run_experiment(config)
     assert result.summary["stop_reason"] == "completed"
     assert worst_error_pct(result.summary) < 0.1
     speeds = np.abs(result.log.column("qd")).max(axis=0)
-    assert speeds[0] < 1.3 * 471.0 / 150                       # the waist: near its 3.14
+    no_load = config.robot.drive.no_load_speed_rad_s
+    assert no_load is not None and np.all(speeds < no_load)
+    np.testing.assert_allclose(config.safety.velocity_limit, np.minimum(1.5 * no_load, 20.0))
 
 
 def test_references_the_drives_cannot_follow_are_refused_before_the_arm_moves() -> None:
-    """A 0.5 rad sine at 0.6 Hz asks the shoulder for 1.88 rad/s; its drive's no-load speed
-    is 471/300 = 1.57 rad/s (the robot file): refused with the joint and both speeds."""
+    """Too fast: a 0.5 rad sine at 0.8 Hz asks the shoulder for 2.51 rad/s, more than 0.75 of
+    its drive's no-load speed 942/300 = 3.14 rad/s. Too strong: a 0.4 rad sine of the elbow at
+    1.2 Hz is within that (3.02 of 4.71 rad/s), but lifting the forearm at that speed needs
+    5.35 N·m of its drive (through the gear), where it gives 0.8 × 10 × (1 − 3.02/4.71)."""
     from autarep_hw.experiment import run_experiment
-    config = from_dict({"trajectory": {"type": "sine", "amplitude_rad": 0.5,
-                                       "frequency_hz": 0.6}}, "<fast>")
-    with pytest.raises(ConfigError, match=r"joint 'shoulder' would move at up to 1\.88 rad/s"):
-        run_experiment(config)
+    fast = from_dict({"trajectory": {"type": "sine", "amplitude_rad": 0.5,
+                                     "frequency_hz": 0.8}}, "<fast>")
+    with pytest.raises(ConfigError, match=r"joint 'shoulder' would move at up to 2\.51 rad/s"):
+        run_experiment(fast)
+    strong = from_dict({"trajectory": {"type": "sine", "joints": ["elbow"],
+                                       "amplitude_rad": 0.4, "frequency_hz": 1.2}}, "<strong>")
+    with pytest.raises(ConfigError, match=r"joint 'elbow' would need 5\.35 N·m from its drive "
+                                          r"at t = 0\.00 s \(3\.02 rad/s\), more than the 2\.88"):
+        run_experiment(strong)
 
 
 def test_backlash_is_a_dead_zone_on_reversal() -> None:

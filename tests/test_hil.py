@@ -478,7 +478,8 @@ def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None
 @pytest.mark.parametrize(("safety", "impact", "reason"), [
     ({"velocity_limit_rad_s": 3.0}, None, "velocity_limit"),
     ({}, {"joint": "elbow", "amplitude_nm": 12.0, "duration_s": 0.1}, "collision"),
-    ({"tracking_error_limit_rad": 0.6, "collision_threshold_nm": False},
+    ({"tracking_error_limit_rad": 0.6, "collision_threshold_nm": False,
+      "velocity_limit_rad_s": 100.0},
      {"joint": "shoulder", "amplitude_nm": -60.0, "duration_s": 0.5}, "tracking_error"),
     ({"collision_threshold_nm": False, "tracking_error_limit_rad": 3.0,
       "velocity_limit_rad_s": 100.0},
@@ -629,10 +630,10 @@ def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:
         for _ in range(1700):
             arm.write(robot.gravity(arm.read().q))
         held = arm.read()
-    # with η = 0.7 and friction the roll settles at 5.45 rad/s of its 7.85 no-load speed,
-    # where the drive gives 1 − 5.45/7.85 of its 1 N·m: 0.31 N·m for the 1 N·m asked
-    no_load = 471.0 / 60
-    assert fast.tau_applied is not None and fast.qd[4] > 0.6 * no_load
+    # after 0.3 s at full torque the roll runs at well over half its no-load speed, where
+    # the drive gives 1 − speed/no-load speed of the 1 N·m asked (η and friction keep it below)
+    no_load = 942.0 / 60
+    assert fast.tau_applied is not None and fast.qd[4] > 0.5 * no_load
     assert fast.tau_applied[4] == pytest.approx(1.0 - fast.qd[4] / no_load, abs=0.02)
     assert fast.tau_applied[4] < 0.5 * tau[4]
     assert held.gripper_opening_m == pytest.approx(0.025 - 8.0 / 3000, abs=0.5e-3)

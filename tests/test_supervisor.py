@@ -33,7 +33,8 @@ def doc_with(*, safety=None, impact=None, duration_s=2.0, **tables) -> dict:
 
 @pytest.mark.parametrize(("safety", "impact", "reason", "joint"), [
     ({"velocity_limit_rad_s": 3.0}, None, "velocity_limit", "wrist_roll"),
-    ({"tracking_error_limit_rad": 0.6, "collision_threshold_nm": False},
+    ({"tracking_error_limit_rad": 0.6, "collision_threshold_nm": False,
+      "velocity_limit_rad_s": 100.0},
      {**IMPACT, "joint": "shoulder", "amplitude_nm": -60.0, "duration_s": 0.5},
      "tracking_error", "shoulder"),
     ({"collision_threshold_nm": False, "tracking_error_limit_rad": 3.0,
@@ -154,7 +155,9 @@ def test_every_stop_reason_has_an_action_and_an_exit_code() -> None:
 def test_collision_detection_delay_and_no_false_alarm_on_the_default_scenarios() -> None:
     """The default threshold (0.9 τmax) on every observer and both laws: the default scenarios'
     own disturbances (up to 0.3 τmax injected, mass ×1.1, friction) never trip it; a 12 N·m
-    pulse on the elbow (1.2 τmax) is caught within 10 ms (measured: 4–5 ms)."""
+    pulse on the elbow (1.2 τmax) is caught within 20 ms: measured 14–16 ms on the DC-servo arm,
+    whose gear loses up to 0.3 × the torque the law answers with and so takes that much of the
+    pulse (the ideal drive's: 5–7 ms; a 14 N·m pulse: 5–7 ms)."""
     for name in ("default.toml", "fig8_fig9_disturbance.toml", "sine_realtime.toml"):
         for controller in ("smc", "pbc"):
             for observer in ("paper", "ndob", "momentum"):
@@ -166,7 +169,7 @@ def test_collision_detection_delay_and_no_false_alarm_on_the_default_scenarios()
         result = run_experiment(from_dict(doc_with(impact=IMPACT, observer={"type": observer})))
         assert result.summary["stop_reason"] == "collision"
         delay_s = result.log.column("t")[-1] - IMPACT["start_s"]
-        assert 0.0 <= delay_s <= 0.010, (observer, delay_s)
+        assert 0.0 <= delay_s <= 0.020, (observer, delay_s)
 
 
 def test_collision_threshold_without_an_observer_is_refused() -> None:
