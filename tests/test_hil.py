@@ -524,17 +524,19 @@ def toml_text(doc: dict, safety: dict) -> str:
 
 @pytest.mark.parametrize(("extra", "reason", "stopped_by_s"), [
     (["--glitch-at", "1.0", "--glitch-joint", "wrist_roll"], "velocity_limit", 1.0),
-    (["--glitch-at", "1.0", "--glitch-joint", "shoulder"], "collision", 1.0),
-    (["--freeze-encoder-at", "1.0"], "collision", 1.5),
+    (["--glitch-at", "1.0", "--glitch-joint", "shoulder"], "velocity_limit", 1.0),
+    (["--freeze-encoder-at", "1.0"], "collision", 2.5),
     (["--fault-after", "1.0"], "device_fault", 1.1),
 ])
 def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, reason,
                                                                       stopped_by_s) -> None:
-    """An encoder glitch of 1000 counts for one State (51 mrad on the wrist roll: the velocity
-    limit; 10 mrad on the shoulder: the observer's estimate jumps past the collision
-    threshold), a frozen encoder (the torque the arm gets no longer moves it as measured: the
-    estimate grows until it is a collision, measured 0.31 s), a board fault mid-run: each stops
-    the run, and no torque computed from a glitched sample is ever written."""
+    """An encoder glitch of 1000 counts for one State (51 mrad on the wrist roll, 10 mrad on the
+    shoulder: in 1 ms both beyond the velocity limit, 1.5 × the drives' no-load speeds; with a
+    20 rad/s limit the shoulder's was caught by the observer's estimate jumping past the
+    collision threshold), a frozen encoder (the torque the arm gets no longer moves it as
+    measured: the estimate grows until it is a collision, measured 0.88 s on the DC-servo arm,
+    0.31 s on the ideal drive), a board fault mid-run: each stops the run, and no torque
+    computed from a glitched sample is ever written."""
     config = default_config().override(duration_s=3.0)
     with emulator("--lockstep", *extra) as (_, port), \
             open_backend(f"serial:{port}") as arm:
