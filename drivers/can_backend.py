@@ -59,6 +59,8 @@ from drivers import cia402 as d
 logging.getLogger("canopen").addHandler(logging.NullHandler())
 
 DEFAULT_NODE_IDS = (1, 2, 3, 4, 5)
+DEFAULT_GRIPPER_NODE_ID = 6
+GRIPPER_SYNC_EVERY = 10      # the gripper's TPDOs answer every 10th SYNC (it is slow)
 DEFAULT_BITRATE = 1_000_000
 FAULT_HINT = ("a drive is in fault; clear it with autarep run --clear-faults (clear_faults=True) "
               "after checking the arm")
@@ -72,7 +74,10 @@ class CanDrivesBackend(Backend):
     (3), ``heartbeat_ms`` (50; lost after 3×), ``watchdog_ms`` (30: the
     drives' deadline for the next RPDO), ``clear_faults`` (False), ``robot`` ("autarep"),
     ``eds`` (the drives' EDS; default ``drivers/cia402_servo.eds``), ``trace`` (a file: every
-    frame, python-can's writer chosen by its extension, .asc .blf .log …)."""
+    frame, python-can's writer chosen by its extension, .asc .blf .log …),
+    ``gripper_node_id`` (6: the gripper's CiA 402 drive, cyclic synchronous position; 0 or
+    None: no gripper on the bus, JointState's gripper fields are None), ``gripper_eds``
+    (default ``drivers/cia402_gripper.eds``)."""
 
     def __init__(self, address: str, *, rate_hz: float = 1000.0,
                  node_ids: list[int] | tuple[int, ...] | None = None, bitrate: int | None = None,
@@ -80,7 +85,8 @@ class CanDrivesBackend(Backend):
                  heartbeat_ms: int = 50,
                  watchdog_ms: int = 30, clear_faults: bool = False,
                  robot: RobotModel | str = "autarep", eds: str | None = None,
-                 trace: str | None = None) -> None:
+                 trace: str | None = None, gripper_node_id: int | None = DEFAULT_GRIPPER_NODE_ID,
+                 gripper_eds: str | None = None) -> None:
         where = f"backend 'can:{address}'"
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
         super().__init__(f"can:{address}", model.joint_names, model.torque_limit,
@@ -93,10 +99,13 @@ class CanDrivesBackend(Backend):
             raise ConfigError(f"{where}: unknown python-can interface '{interface}' (available: "
                               f"{', '.join(sorted(can.VALID_INTERFACES))})")
         self.node_ids = _node_ids(node_ids, model, where)
+        self.n = model.nq
+        self.gripper_node_id = _gripper_node_id(gripper_node_id, self.node_ids, where)
         if bitrate is not None:
             bitrate = schema.integer(bitrate, "bitrate", where, minimum=10_000)
         if interface != "virtual" or bitrate is not None:
-            _check_bus_load(self.rate_hz, len(self.node_ids), bitrate or DEFAULT_BITRATE, where)
+            _check_bus_load(self.rate_hz, len(self.node_ids), bitrate or DEFAULT_BITRATE,
+                            self.gripper_node_id is not None, where)
         self._default_timeout = reply_timeout_s is None
         self.reply_timeout_s = (REPLY_TIMEOUT_S if reply_timeout_s is None else
                                 schema.number(reply_timeout_s, "reply_timeout_s", where,
@@ -109,11 +118,13 @@ class CanDrivesBackend(Backend):
         self.syncs = 0
         self._sample_due = False           # a write since the last sample: the next read takes one
         self.counters_ = {"frames_sent": 0, "tpdos_received": 0, "timeouts": 0, "emcys": 0}
-        self._gripper = 0.0
+        self._gripper_target = 1.0         # the opening set-point: open, as at power-up
+        self._gripper: tuple[PdoMap, PdoMap, PdoMap] | None = None   # its RPDO1, TPDO1, 2
         self._lock = threading.Lock()
         self._arrived: set[tuple[int, int]] = set()
         self._all_arrived = threading.Event()
-        self._emcy: list[list[canopen.emcy.EmcyError]] = [[] for _ in self.node_ids]
+        self._emcy: list[list[canopen.emcy.EmcyError]] = [
+            [] for _ in range(self.n + (self.gripper_node_id is not None))]
         # (joint index, "rpdo" | TPDO number) → the frame's struct and its object indices
         self._layouts: dict[tuple[int, int | str], tuple[Any, tuple[int, ...]]] = {}
         self._pdos: list[tuple[PdoMap, PdoMap, PdoMap]] = []    # per joint: RPDO1, TPDO1, 2
@@ -135,23 +146,30 @@ class CanDrivesBackend(Backend):
                 self.network.trace.stop()          # close the trace file
             raise ConfigError(f"{where}: cannot open the bus: {exc}") from None
         try:
-            self._open(where, model, eds or d.EDS_FILE, heartbeat_ms,
-                       schema.integer(watchdog_ms, "watchdog_ms", where, minimum=1))
+            self._open(where, model, eds or d.EDS_FILE, gripper_eds or d.GRIPPER_EDS_FILE,
+                       heartbeat_ms, schema.integer(watchdog_ms, "watchdog_ms", where,
+                                                    minimum=1))
         except BaseException:
             self.network.disconnect()
             raise
 
     # -- open -------------------------------------------------------------------------------
-    def _open(self, where: str, model: RobotModel, eds: str, heartbeat_ms: int,
-              watchdog_ms: int) -> None:
-        try:
-            self.nodes = [self.network.add_node(nid, eds) for nid in self.node_ids]
-        except (OSError, ValueError, KeyError) as exc:
-            raise ConfigError(f"{where}: EDS '{eds}': {exc}") from None
+    def _open(self, where: str, model: RobotModel, eds: str, gripper_eds: str,
+              heartbeat_ms: int, watchdog_ms: int) -> None:
+        """The joints' drives, then the gripper's: ``self.nodes`` holds them in that order."""
+        drives = [(nid, eds) for nid in self.node_ids]
+        if self.gripper_node_id is not None:
+            drives.append((self.gripper_node_id, gripper_eds))
+        self.nodes = []
+        for nid, file in drives:
+            try:
+                self.nodes.append(self.network.add_node(nid, file))
+            except (OSError, ValueError, KeyError) as exc:
+                raise ConfigError(f"{where}: EDS '{file}': {exc}") from None
         for node in self.nodes:
             node.nmt.state = "PRE-OPERATIONAL"
         counts, rated, clip, lockstep = [], [], [], []
-        for k, node in enumerate(self.nodes):
+        for k, node in enumerate(self.nodes[:self.n]):
             name = self._name(k)
             try:
                 facts = _drive_facts(node)
@@ -161,7 +179,7 @@ class CanDrivesBackend(Backend):
                 if mode != d.CYCLIC_SYNCHRONOUS_TORQUE:
                     raise ConfigError(f"{where}: {name} stays in mode of operation {mode}, not "
                                       "10 (cyclic synchronous torque)")
-                self._map_pdos(k, node, watchdog_ms)
+                self._pdos.append(self._map_pdos(k, node, d.RPDO1, 1, watchdog_ms))
                 node.sdo[d.PRODUCER_HEARTBEAT_MS].raw = heartbeat_ms
             except SdoCommunicationError:
                 raise ConfigError(f"{where}: {name} does not answer (SDO timeout): check its "
@@ -177,6 +195,8 @@ class CanDrivesBackend(Backend):
         self.rated_nm = np.array(rated)
         self._max_permille = np.round(np.array(clip) / self.rated_nm * 1000.0)
         self.lockstep = all(lockstep)
+        if self.gripper_node_id is not None:
+            self._open_gripper(where, heartbeat_ms)
         if self.lockstep and self._default_timeout:
             self.reply_timeout_s = LOCKSTEP_REPLY_TIMEOUT_S
         for node in self.nodes:
@@ -187,16 +207,54 @@ class CanDrivesBackend(Backend):
             except canopen.nmt.NmtError:
                 raise ConfigError(f"{where}: {self._name(k)} sends no heartbeat "
                                   f"(producer time set to {heartbeat_ms} ms)") from None
-        self._state = JointState(0.0, np.zeros(len(self.nodes)), np.zeros(len(self.nodes)))
+        self._state = JointState(0.0, np.zeros(self.n), np.zeros(self.n))
         if not self._exchange():
             raise ConfigError(f"{where}: no TPDOs answer the first SYNC from "
                               f"{self._missing_names()}")
 
-    def _map_pdos(self, k: int, node: canopen.RemoteNode, watchdog_ms: int) -> None:
-        """The PDO layout of docs/can.md on node ``k`` (every other PDO of the drive off)."""
+    def _open_gripper(self, where: str, heartbeat_ms: int) -> None:
+        """The gripper's drive (the last of ``self.nodes``): a CiA 402 drive that offers cyclic
+        synchronous position, its opening limits [µm] and rated force; its RPDO carries the
+        opening set-point when it changes (no deadline: its own position loop holds it), its
+        TPDOs answer every GRIPPER_SYNC_EVERY-th SYNC (the loop does not wait for them)."""
+        k, node = self.n, self.nodes[self.n]
+        name = self._name(k)
+        sdo = node.sdo
+        try:
+            device_type, modes = sdo[d.DEVICE_TYPE].raw, sdo[d.SUPPORTED_DRIVE_MODES].raw
+            if device_type & 0xFFFF != d.PROFILE_402 or not modes & d.CSP_SUPPORTED:
+                raise ConfigError(f"{where}: {name} is not a CiA 402 drive with cyclic "
+                                  f"synchronous position (device type 0x{device_type:08X}, "
+                                  f"supported drive modes 0x{modes:08X})")
+            closed, fully_open = (sdo[d.SOFTWARE_POSITION_LIMIT][1].raw,
+                                  sdo[d.SOFTWARE_POSITION_LIMIT][2].raw)
+            if fully_open <= closed:
+                raise ConfigError(f"{where}: {name}: its position limits (0x607D) are "
+                                  f"[{closed}, {fully_open}] µm; the open one must be larger")
+            self._gripper_limits_um = (int(closed), int(fully_open))
+            self._gripper_rated_n = sdo[d.RATED_TORQUE].raw / 1000.0
+            sdo[d.MODES_OF_OPERATION].raw = d.CYCLIC_SYNCHRONOUS_POSITION
+            if sdo[d.MODES_OF_OPERATION_DISPLAY].raw != d.CYCLIC_SYNCHRONOUS_POSITION:
+                raise ConfigError(f"{where}: {name} stays out of mode 8 (cyclic synchronous "
+                                  "position)")
+            self._gripper = self._map_pdos(k, node, d.GRIPPER_RPDO1, GRIPPER_SYNC_EVERY, None)
+            sdo[d.PRODUCER_HEARTBEAT_MS].raw = heartbeat_ms
+        except SdoCommunicationError:
+            raise ConfigError(f"{where}: {name} does not answer (SDO timeout): check its power "
+                              "and its node ID, or open without a gripper "
+                              "(gripper_node_id=0, --gripper-node 0)") from None
+        except SdoAbortedError as exc:
+            raise ConfigError(f"{where}: {name} refused the configuration: {exc}") from None
+
+    def _map_pdos(self, k: int, node: canopen.RemoteNode, rpdo: tuple[int, ...],
+                  tpdo_every: int, watchdog_ms: int | None) -> tuple[PdoMap, PdoMap, PdoMap]:
+        """The PDO layout of docs/can.md on node ``k`` (every other PDO of the drive off):
+        RPDO1 of the objects ``rpdo``, event-driven, with ``watchdog_ms`` as the drive's
+        deadline for it (None: none); TPDO1 and TPDO2 on every ``tpdo_every``-th SYNC, the
+        joints' (every SYNC) counted as they arrive."""
         node.rpdo.read()
         node.tpdo.read()
-        wanted = {("rpdo", 1): d.RPDO1, ("tpdo", 1): d.TPDO1, ("tpdo", 2): d.TPDO2}
+        wanted = {("rpdo", 1): rpdo, ("tpdo", 1): d.TPDO1, ("tpdo", 2): d.TPDO2}
         rpdos, tpdos = maps_of(node.rpdo), maps_of(node.tpdo)
         missing = [f"{kind.upper()}{number}" for kind, number in wanted
                    if number not in (rpdos if kind == "rpdo" else tpdos)]
@@ -210,19 +268,19 @@ class CanDrivesBackend(Backend):
                 if objects is not None:
                     for index in objects:
                         pdo_map.add_variable(index)
-                    # TPDOs synchronous (sampled on every SYNC); the RPDO event-driven (applied
-                    # as it arrives, not at the next SYNC: no period of delay; docs/can.md)
-                    pdo_map.trans_type = 1 if kind == "tpdo" else 255
+                    # TPDOs synchronous (sampled on SYNC); the RPDO event-driven (applied as it
+                    # arrives, not at the next SYNC: no period of delay; docs/can.md)
+                    pdo_map.trans_type = tpdo_every if kind == "tpdo" else 255
                     if kind == "rpdo" and 5 in pdo_map.com_record.od:
-                        pdo_map.event_timer = watchdog_ms  # the drive's deadline for it
-                    if kind == "tpdo":
+                        pdo_map.event_timer = watchdog_ms or 0   # the drive's deadline for it
+                    if kind == "tpdo" and k < self.n:
                         pdo_map.add_callback(self._tpdo_callback(k, number))
                 pdo_map.save()
-        self._pdos.append((rpdos[1], tpdos[1], tpdos[2]))
         self._layouts[(k, "rpdo")] = d.pdo_layout(rpdos[1])
         self._layouts[(k, 1)] = d.pdo_layout(tpdos[1])
         self._layouts[(k, 2)] = d.pdo_layout(tpdos[2])
         node.emcy.add_callback(partial(self._on_emcy, k))
+        return rpdos[1], tpdos[1], tpdos[2]
 
     # -- the bus's threads ------------------------------------------------------------------
     def _tpdo_callback(self, k: int, number: int) -> Any:
@@ -230,7 +288,7 @@ class CanDrivesBackend(Backend):
             with self._lock:
                 self._arrived.add((k, number))
                 self.counters_["tpdos_received"] += 1
-                if len(self._arrived) == 2 * len(self.nodes):
+                if len(self._arrived) == 2 * self.n:
                     self._all_arrived.set()
         return arrived
 
@@ -264,20 +322,28 @@ class CanDrivesBackend(Backend):
         self.counters_["frames_sent"] += 1
 
     def _decode(self, t: float) -> None:
-        n = len(self.nodes)
+        n = self.n
         counts, velocity, torque = np.zeros(n), np.zeros(n), np.zeros(n)
         faults: list[str] = []
         enabled = True
-        for k, (_, tpdo1, tpdo2) in enumerate(self._pdos):
-            layout, indices = self._layouts[(k, 1)]
-            values = dict(zip(indices, layout.unpack(tpdo1.data), strict=True))
-            layout, indices = self._layouts[(k, 2)]
-            values.update(zip(indices, layout.unpack(tpdo2.data), strict=True))
-            counts[k], velocity[k] = values[d.POSITION_ACTUAL], values[d.VELOCITY_ACTUAL]
-            torque[k] = values[d.TORQUE_ACTUAL]
+        opening_m = force_n = None
+        drives = [*self._pdos, *([self._gripper] if self._gripper is not None else [])]
+        for k, (_, tpdo1, tpdo2) in enumerate(drives):
+            values = self._tpdo_values(k, tpdo1, tpdo2)
+            if values is None:                      # the gripper's first TPDOs are still due
+                continue
+            if k < n:
+                counts[k], velocity[k] = values[d.POSITION_ACTUAL], values[d.VELOCITY_ACTUAL]
+                torque[k] = values[d.TORQUE_ACTUAL]
+            else:
+                closed_um = self._gripper_limits_um[0]
+                opening_m = (values[d.POSITION_ACTUAL] - closed_um) * 1e-6
+                force_n = values[d.TORQUE_ACTUAL] * self._gripper_rated_n / 1000.0
             status = values[d.STATUSWORD]
             state = d.state_name(status)
-            enabled = enabled and state == "operation enabled"
+            # the joints' drives say whether the arm is enabled (the gripper's TPDOs come only
+            # every GRIPPER_SYNC_EVERY-th SYNC: its statusword may be older); a fault counts
+            enabled = enabled and (k == n or state == "operation enabled")
             with self._lock:
                 emcys = list(self._emcy[k])
             for entry in emcys:
@@ -288,7 +354,17 @@ class CanDrivesBackend(Backend):
         self._state = JointState(
             t, counts * self._rad_per_count, velocity * self._rad_per_count,
             Status(enabled=enabled, faults=tuple(faults), message=FAULT_HINT if faults else ""),
-            torque * self.rated_nm / 1000.0)
+            torque * self.rated_nm / 1000.0, opening_m, force_n)
+
+    def _tpdo_values(self, k: int, tpdo1: PdoMap, tpdo2: PdoMap) -> dict[int, int] | None:
+        """Drive k's last TPDO1 and TPDO2 by object index (None before both arrived)."""
+        out: dict[int, int] = {}
+        for number, tpdo in ((1, tpdo1), (2, tpdo2)):
+            layout, indices = self._layouts[(k, number)]
+            if tpdo.timestamp is None or len(tpdo.data) != layout.size:
+                return None
+            out.update(zip(indices, layout.unpack(tpdo.data), strict=True))
+        return out
 
     def _check_link(self, complete: bool) -> None:
         if complete:
@@ -308,11 +384,13 @@ class CanDrivesBackend(Backend):
 
     def _missing_names(self) -> str:
         with self._lock:
-            missing = {k for k in range(len(self.nodes))
+            missing = {k for k in range(self.n)
                        if (k, 1) not in self._arrived or (k, 2) not in self._arrived}
         return ", ".join(self._name(k) for k in sorted(missing)) or "no node"
 
     def _name(self, k: int) -> str:
+        if k == self.n:
+            return f"node {self.gripper_node_id} (gripper)"
         return f"node {self.node_ids[k]} ({self.joint_names[k]})"
 
     # -- the state machine ------------------------------------------------------------------
@@ -358,6 +436,7 @@ class CanDrivesBackend(Backend):
             self._walk(k, d.SHUTDOWN, "ready to switch on", "shutdown (ready to switch on)")
             self._walk(k, d.SWITCH_ON, "switched on", "switch on")
             self._walk(k, d.ENABLE_OPERATION, "operation enabled", "enable operation")
+        self._send_gripper_target()
         # in real time the arm moved while the drives were enabled: the next read is a sample
         # taken after it (with zero torque since, the drives' set-points are reset on enable);
         # in lock-step it stood still, and every statusword has just said "operation enabled"
@@ -396,7 +475,33 @@ class CanDrivesBackend(Backend):
         self._sample_due = True
 
     def _set_gripper(self, opening: float, force_n: float | None) -> None:
-        self._gripper = opening        # no gripper drive on the bus yet (docs/can.md)
+        """The gripper drive's grasp force (0x6072 over SDO, per mille of its rated force) and
+        opening set-point (its RPDO, sent now while enabled, else at the next enable). Without a
+        gripper on the bus: nothing to command, DeviceFaultError."""
+        if self._gripper is None:
+            raise DeviceFaultError(f"{self.url}: no gripper drive on this bus (gripper_node_id "
+                                   "is 0)")
+        if force_n is not None:
+            permille = min(max(round(force_n / self._gripper_rated_n * 1000.0), 1), 1000)
+            try:
+                self.nodes[self.n].sdo[d.MAX_TORQUE].raw = permille
+            except SdoCommunicationError as exc:
+                raise LinkLostError(f"{self.url}: {self._name(self.n)} does not answer: "
+                                    f"{exc}") from exc
+        self._gripper_target = opening
+        if self.enabled:
+            self._send_gripper_target()
+
+    def _send_gripper_target(self) -> None:
+        """The gripper's RPDO: enable operation and the opening set-point [µm]."""
+        if self._gripper is None:
+            return
+        closed, fully_open = self._gripper_limits_um
+        target = round(closed + self._gripper_target * (fully_open - closed))
+        layout, _ = self._layouts[(self.n, "rpdo")]
+        rpdo = self._gripper[0]
+        assert rpdo.cob_id is not None
+        self._send(rpdo.cob_id, layout.pack(d.ENABLE_OPERATION, target))
 
     def _close(self) -> None:
         self.network.disconnect()
@@ -458,13 +563,25 @@ def _node_ids(node_ids: Any, model: RobotModel, where: str) -> tuple[int, ...]:
     return ids
 
 
-def _check_bus_load(rate_hz: float, drives: int, bitrate: int, where: str) -> None:
-    limit = d.max_rate_hz(drives, bitrate)
+def _gripper_node_id(value: Any, node_ids: tuple[int, ...], where: str) -> int | None:
+    if value is None or value == 0:
+        return None
+    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 127 \
+            or value in node_ids:
+        raise ConfigError(f"{where}: gripper_node_id must be 0 (no gripper) or a node ID in "
+                          f"1 … 127 other than the joints' {list(node_ids)}, got {value!r}")
+    return value
+
+
+def _check_bus_load(rate_hz: float, drives: int, bitrate: int, gripper: bool,
+                    where: str) -> None:
+    limit = d.max_rate_hz(drives, bitrate, gripper, GRIPPER_SYNC_EVERY)
     if rate_hz > limit:
+        bits = d.period_bits(drives, True, gripper, GRIPPER_SYNC_EVERY)
         raise ConfigError(
-            f"{where}: rate_hz {rate_hz:g} does not fit the bus: one period of {drives} drives "
-            f"is {d.period_bits(drives, worst_case=True)} bits at worst, so {bitrate} bit/s "
-            f"carries at most {math.floor(limit)} Hz (docs/can.md)")
+            f"{where}: rate_hz {rate_hz:g} does not fit the bus: one period of {drives} drives"
+            f"{' and the gripper' if gripper else ''} is {bits:.0f} bits at worst, so {bitrate} "
+            f"bit/s carries at most {math.floor(limit)} Hz (docs/can.md)")
 
 
 def _drive_facts(node: canopen.RemoteNode) -> dict[str, Any]:

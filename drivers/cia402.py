@@ -13,6 +13,7 @@ from importlib import resources
 from typing import Any
 
 EDS_FILE = str(resources.files("drivers") / "cia402_servo.eds")   # one joint drive's dictionary
+GRIPPER_EDS_FILE = str(resources.files("drivers") / "cia402_gripper.eds")   # the gripper's
 
 # -- objects (CiA 301 communication, CiA 402 drive profile) --------------------------------------
 DEVICE_TYPE = 0x1000                  # low 16 bits: the profile number, 402
@@ -27,6 +28,8 @@ TARGET_TORQUE = 0x6071                # per mille of the rated torque, INTEGER16
 MAX_TORQUE = 0x6072                   # per mille of the rated torque, UNSIGNED16
 RATED_TORQUE = 0x6076                 # mN·m, UNSIGNED32
 TORQUE_ACTUAL = 0x6077                # per mille of the rated torque, INTEGER16
+TARGET_POSITION = 0x607A              # the gripper's opening set-point [µm], INTEGER32
+SOFTWARE_POSITION_LIMIT = 0x607D      # the gripper's: sub 1 closed, sub 2 fully open [µm]
 ENCODER_RESOLUTION = 0x608F           # sub 1 increments per sub 2 motor revolutions
 GEAR_RATIO = 0x6091                   # sub 1 motor revolutions per sub 2 shaft revolutions
 SUPPORTED_DRIVE_MODES = 0x6502
@@ -34,12 +37,16 @@ LOCKSTEP_EMULATION = 0x2000           # manufacturer object of the emulated driv
 
 CYCLIC_SYNCHRONOUS_TORQUE = 10        # 0x6060 value; bit 9 of 0x6502
 CST_SUPPORTED = 1 << 9
+CYCLIC_SYNCHRONOUS_POSITION = 8       # the gripper's mode; bit 7 of 0x6502
+CSP_SUPPORTED = 1 << 7
 PROFILE_402 = 402
 
 # the PDO layout the backend configures: what it sends and receives every period
 RPDO1 = (CONTROLWORD, TARGET_TORQUE)
 TPDO1 = (POSITION_ACTUAL, VELOCITY_ACTUAL)
 TPDO2 = (STATUSWORD, TORQUE_ACTUAL)
+GRIPPER_RPDO1 = (CONTROLWORD, TARGET_POSITION)      # the gripper's; its TPDOs are the joints'
+
 
 # -- the state machine ----------------------------------------------------------------------------
 SHUTDOWN = 0x06                      # → ready to switch on (power stage off)
@@ -158,13 +165,18 @@ def frame_bits(data_bytes: int, worst_case: bool = False) -> int:
     return bits + (34 + 8 * data_bytes - 1) // 4 if worst_case else bits
 
 
-def period_bits(drives: int, worst_case: bool = False) -> int:
-    """Bits of one control period: a 4-byte RPDO per drive, a SYNC without counter, an 8-byte
-    TPDO1 and a 4-byte TPDO2 per drive (heartbeats, at a few per second, left out)."""
-    return (drives * (frame_bits(4, worst_case) + frame_bits(8, worst_case)
-                      + frame_bits(4, worst_case)) + frame_bits(0, worst_case))
+def period_bits(drives: int, worst_case: bool = False, gripper: bool = False,
+                gripper_every: int = 1) -> float:
+    """Bits of one control period, on average: a 4-byte RPDO per joint drive, a SYNC without
+    counter, an 8-byte TPDO1 and a 4-byte TPDO2 per drive; with the ``gripper`` drive its two
+    TPDOs every ``gripper_every``-th period (its RPDO goes only when its set-point changes;
+    that, and heartbeats at a few per second, are left out)."""
+    tpdos = frame_bits(8, worst_case) + frame_bits(4, worst_case)
+    bits = drives * (frame_bits(4, worst_case) + tpdos) + frame_bits(0, worst_case)
+    return bits + (tpdos / gripper_every if gripper else 0)
 
 
-def max_rate_hz(drives: int, bitrate: int) -> float:
+def max_rate_hz(drives: int, bitrate: int, gripper: bool = False,
+                gripper_every: int = 1) -> float:
     """The highest loop rate [Hz] the bus carries with every frame at its worst-case length."""
-    return bitrate / period_bits(drives, worst_case=True)
+    return bitrate / period_bits(drives, True, gripper, gripper_every)

@@ -13,6 +13,11 @@ sample goes out (deterministic tests; 0x2000 = 1 tells the host). The arm moves 
 every drive is in "operation enabled"; otherwise the brakes hold it (``brake=False``: it falls,
 unpowered).
 
+The gripper's drive (node 6 unless told, ``gripper_node_id=None``: none) has the dictionary of
+``drivers/cia402_gripper.eds``: cyclic synchronous position of the plant's gripper (its opening
+in µm, its closing force per mille of the stall force, 0x6072 the grasp force), powered while
+it and the joints' drives are in "operation enabled".
+
 In real time each drive watches its RPDO's deadline (0x1400 sub 5, set by the host): no RPDO
 for that long while enabled is a fault, EMCY 0x8250. Faults can be injected
 (``CanFaultInjection``): a node that goes silent, stops its heartbeat, raises a fault with an
@@ -37,7 +42,7 @@ from canopen.sdo import SdoAbortedError
 
 from autarep_hw.config import ExperimentConfig
 from drivers import cia402 as d
-from drivers.can_backend import DEFAULT_NODE_IDS, maps_of
+from drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS, maps_of
 from sim_backend.plant import build_plant
 
 WATCH_PERIOD_S = 0.005            # how often a real-time drive checks its RPDO deadline
@@ -76,6 +81,7 @@ class _Drive:
         self.state = "switch on disabled"
         self.error_code = 0
         self.target_permille = 0
+        self.target_um = 0                         # the gripper's opening set-point
         self.new_rpdo = False                      # a synchronous RPDO waits for SYNC
         self.rpdo_on_sync = False                  # its transmission type is 0 … 240
         self.last_rpdo = time.monotonic()
@@ -91,7 +97,8 @@ class EmulatedDrives:
     def __init__(self, config: ExperimentConfig, channel: str, *, interface: str = "virtual",
                  node_ids: tuple[int, ...] = DEFAULT_NODE_IDS, lockstep: bool = False,
                  faults: CanFaultInjection | None = None, brake: bool = True,
-                 bitrate: int | None = None) -> None:
+                 bitrate: int | None = None,
+                 gripper_node_id: int | None = DEFAULT_GRIPPER_NODE_ID) -> None:
         """``bitrate`` [bit/s]: frames take their time on the wire (``_arrival``); None: an
         ideal bus, every frame there as it is sent."""
         robot = config.robot
@@ -116,6 +123,8 @@ class EmulatedDrives:
         self.network = canopen.Network()
         self.network.connect(interface=interface, channel=channel)
         self.drives = [_Drive(self._node(nid, k, robot), k) for k, nid in enumerate(node_ids)]
+        if gripper_node_id:
+            self.drives.append(_Drive(self._gripper_node(gripper_node_id), self.n))
         self.network.subscribe(0x80, self._on_sync)
         self.network.subscribe(0, self._on_nmt)
         for drive in self.drives:
@@ -147,6 +156,27 @@ class EmulatedDrives:
                                 self._on_write(k, index, od, data))
         return node
 
+    def _gripper_node(self, nid: int) -> canopen.LocalNode:
+        """The gripper's drive, index ``self.n``: positions in µm, forces in ‰ of the stall
+        force (its rated force, mN)."""
+        node = self.network.create_node(nid, d.GRIPPER_EDS_FILE)
+        gripper = self.plant.gripper
+        self.stall_mn = round(gripper.params.stall_force_n * 1000)
+        self.full_um = round(gripper.params.max_opening_m * 1e6)
+        facts = {(d.RATED_TORQUE, 0): self.stall_mn,
+                 (d.MAX_TORQUE, 0): round(gripper.force_limit_n * 1e6 / self.stall_mn),
+                 (d.SOFTWARE_POSITION_LIMIT, 1): 0,
+                 (d.SOFTWARE_POSITION_LIMIT, 2): self.full_um,
+                 (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}
+        for (index, sub), value in facts.items():
+            entry = node.object_dictionary[index]
+            od = entry if isinstance(entry, ODVariable) else entry[sub]
+            node.data_store.setdefault(index, {})[sub] = od.encode_raw(value)
+        node.add_read_callback(lambda index, subindex, od: self._live_value(self.n, index))
+        node.add_write_callback(lambda index, subindex, od, data:
+                                self._on_write(self.n, index, od, data))
+        return node
+
     # -- the dictionary's live objects -----------------------------------------------------
     def statusword(self, k: int) -> int:
         drive = self.drives[k]
@@ -165,6 +195,14 @@ class EmulatedDrives:
         """The live objects of drive k as the host reads them (SDO or TPDO), with the joints'
         ``sample`` (``_sample``)."""
         drive = self.drives[k]
+        if k == self.n:                                   # the gripper
+            gripper = self.plant.gripper
+            return {d.STATUSWORD: self.statusword(k),
+                    d.POSITION_ACTUAL: round(gripper.opening_m * 1e6),
+                    d.VELOCITY_ACTUAL: round(gripper.rate_m_s * 1e6),
+                    d.TORQUE_ACTUAL: round(gripper.force_n * 1e6 / self.stall_mn),
+                    d.MODES_OF_OPERATION_DISPLAY: d.CYCLIC_SYNCHRONOUS_POSITION,
+                    0x603F: drive.error_code, 0x1001: 0x01 if drive.error_code else 0}
         counts, velocity = int(sample[0][k]), int(sample[1][k])
         return {
             d.STATUSWORD: self.statusword(k),
@@ -183,8 +221,12 @@ class EmulatedDrives:
             return self._values(k, self._sample())[index]
 
     def _on_write(self, k: int, index: int, od: Any, data: bytes) -> None:
-        if index == d.MODES_OF_OPERATION and od.decode_raw(data) != d.CYCLIC_SYNCHRONOUS_TORQUE:
+        mode = d.CYCLIC_SYNCHRONOUS_POSITION if k == self.n else d.CYCLIC_SYNCHRONOUS_TORQUE
+        if index == d.MODES_OF_OPERATION and od.decode_raw(data) != mode:
             raise SdoAbortedError(ABORT_VALUE_RANGE)
+        if index == d.MAX_TORQUE and k == self.n:
+            with self._lock:
+                self.plant.gripper.set_force(od.decode_raw(data) * self.stall_mn / 1e6)
         if index == d.CONTROLWORD:
             with self._lock:
                 self._command(k, od.decode_raw(data))
@@ -203,7 +245,7 @@ class EmulatedDrives:
             drive.error_code = 0
             drive.node.emcy.reset()
         drive.state = new
-        if new != "operation enabled" or drive.target_permille == 0:
+        if k < self.n and (new != "operation enabled" or drive.target_permille == 0):
             self.tau[k] = 0.0
 
     def _failing(self, k: int) -> bool:
@@ -242,6 +284,7 @@ class EmulatedDrives:
         with self._lock:
             drive.last_rpdo = self._arrival(sent_at(rpdo.timestamp), len(rpdo.data))
             drive.target_permille = values.get(d.TARGET_TORQUE, 0)
+            drive.target_um = values.get(d.TARGET_POSITION, 0)
             drive.controlword = values.get(d.CONTROLWORD)
             if drive.rpdo_on_sync:
                 drive.new_rpdo = True
@@ -296,17 +339,23 @@ class EmulatedDrives:
                 self._apply(drive)
 
     def _apply(self, drive: _Drive) -> None:
-        """The last RPDO of ``drive`` takes effect: its controlword, then its torque."""
+        """The last RPDO of ``drive`` takes effect: its controlword, then its torque (the
+        gripper's: its opening set-point)."""
         k = drive.joint
         if drive.controlword is not None:
             self._command(k, drive.controlword)
+        if k == self.n:
+            if drive.state == "operation enabled":
+                self.plant.gripper.command(min(max(drive.target_um / self.full_um, 0.0), 1.0))
+            return
         self.tau[k] = (drive.target_permille * self.rated_mnm[k] / 1e6
                        if drive.state == "operation enabled" else 0.0)
 
     # -- the arm and its clock ---------------------------------------------------------------
     def _advance(self, dt: float) -> None:
-        if all(drive.state == "operation enabled" for drive in self.drives):
-            self.plant.step(self.tau, dt)
+        if all(drive.state == "operation enabled" for drive in self.drives[:self.n]):
+            gripper_on = all(drive.state == "operation enabled" for drive in self.drives)
+            self.plant.step(self.tau, dt, gripper_powered=gripper_on)
         elif self.brake:
             self.plant.hold(dt)
         else:
@@ -329,7 +378,8 @@ class EmulatedDrives:
         if drive.state == "fault":
             return
         drive.state, drive.error_code = "fault", code
-        self.tau[k] = 0.0
+        if k < self.n:
+            self.tau[k] = 0.0
         drive.node.emcy.send(code, 0x01)
 
     def _scheduled_faults(self, now: float) -> None:

@@ -29,14 +29,15 @@ def check_emulated(url: str) -> None:
 
 @contextlib.contextmanager
 def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None,
-             node_ids: tuple[int, ...] | None = None,
-             bitrate: int | None = None) -> Iterator[tuple[str, str]]:
+             node_ids: tuple[int, ...] | None = None, bitrate: int | None = None,
+             gripper_node_id: int | None = None) -> Iterator[tuple[str, str]]:
     """Yield (the URL to open, what was started): for ``serial`` the bridge board as a child
     process on a new pty (its arm from ``config_path``, the built-in one without it); for
     ``can:<interface>:<channel>`` CiA 402 drives on that bus in this process (python-can's
     ``virtual`` bus only connects buses of one process), their arm from ``config``, with
-    ``node_ids`` (default 1–5), their frames taking their wire time at ``bitrate`` (None: an
-    ideal bus). Stopped on exit."""
+    ``node_ids`` (default 1–5) and the gripper's drive at ``gripper_node_id`` (default 6; 0:
+    none), their frames taking their wire time at ``bitrate`` (None: an ideal bus). Stopped on
+    exit."""
     check_emulated(url)
     scheme, _, address = url.partition(":")
     if scheme == "serial":
@@ -48,18 +49,23 @@ def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None
             child.kill()
             child.wait()
         return
-    from drivers.can_backend import DEFAULT_NODE_IDS
+    from drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS
     from sim_backend.can_drives import EmulatedDrives
     interface, _, channel = address.partition(":")
     try:
-        drives = EmulatedDrives(config, channel, interface=interface,
-                                node_ids=node_ids or DEFAULT_NODE_IDS, bitrate=bitrate)
+        drives = EmulatedDrives(
+            config, channel, interface=interface, node_ids=node_ids or DEFAULT_NODE_IDS,
+            bitrate=bitrate,
+            gripper_node_id=DEFAULT_GRIPPER_NODE_ID if gripper_node_id is None else gripper_node_id)
     except (can.CanError, OSError, ValueError) as exc:
         raise ConfigError(f"--emulate: backend '{url}': cannot open the bus: {exc}") from None
     try:
         wire = f"{bitrate} bit/s" if bitrate else "an ideal bus"
-        yield url, (f"{len(drives.drives)} emulated CiA 402 drives on {interface} channel "
-                    f"'{channel}' (node IDs {', '.join(str(x.node.id) for x in drives.drives)}; "
-                    f"{wire})")
+        joints = drives.drives[:drives.n]
+        gripper = (f", the gripper's {drives.drives[-1].node.id}"
+                   if len(drives.drives) > drives.n else ", no gripper")
+        yield url, (f"{len(joints)} emulated CiA 402 drives on {interface} channel "
+                    f"'{channel}' (node IDs {', '.join(str(x.node.id) for x in joints)}"
+                    f"{gripper}; {wire})")
     finally:
         drives.stop()

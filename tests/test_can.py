@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from autarep_hw import open_backend, run_experiment
-from autarep_hw.config import default_config
-from autarep_hw.errors import ConfigError
+from autarep_hw.config import default_config, from_dict
+from autarep_hw.errors import ConfigError, DeviceFaultError
 from autarep_hw.experiment import worst_error_pct
 from drivers import cia402 as d
 from sim_backend.can_drives import CanFaultInjection, EmulatedDrives
@@ -170,7 +170,10 @@ def test_the_drives_fault_when_the_host_stops_sending() -> None:
         status = arm.read().status
         assert not status.enabled
         assert any("EMCY 0x8250 (RPDO timeout" in fault for fault in status.faults), status
-        assert all(drive.state == "fault" for drive in emulated.drives)
+        # the joints' drives; the gripper's has no deadline (its position loop holds the
+        # fingers, and an object between them, when the host stops)
+        assert all(drive.state == "fault" for drive in emulated.drives[:5])
+        assert emulated.drives[5].state == "operation enabled"
 
 
 def test_frames_take_their_wire_time_at_the_bitrate() -> None:
@@ -193,7 +196,8 @@ def test_frames_take_their_wire_time_at_the_bitrate() -> None:
 
 def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) -> None:
     """Every frame of a lock-step run in an .asc and a .blf: per period 5 RPDOs, a SYNC and
-    10 TPDOs (docs/can.md's bus load), and the SDO configuration at open."""
+    10 TPDOs, the gripper's 2 TPDOs every 10th SYNC and its RPDO at enable (docs/can.md's bus
+    load), and the SDO configuration at open."""
     config = default_config().override(duration_s=0.5)
     for name in ("bus.asc", "bus.blf"):
         path = tmp_path / name
@@ -203,10 +207,13 @@ def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) 
         assert summary["stop_reason"] == "completed"
         frames = list(can.LogReader(str(path)))
         kinds = Counter(frame_kind(f.arbitration_id) for f in frames)
+        gripper = Counter(frame_kind(f.arbitration_id) for f in frames
+                          if f.arbitration_id & 0x7F == 6 and f.arbitration_id != 0x80)
         syncs = kinds["SYNC"]
         # every SYNC but the first (at open) and the one that read after enabling has RPDOs
-        assert syncs >= summary["cycles"] and kinds["TPDO"] == 10 * syncs
-        assert kinds["RPDO"] == 5 * (syncs - 1)
+        assert syncs >= summary["cycles"] and kinds["TPDO"] - gripper["TPDO"] == 10 * syncs
+        assert gripper["TPDO"] == 2 * (syncs // 10)
+        assert kinds["RPDO"] - gripper["RPDO"] == 5 * (syncs - 1) and gripper["RPDO"] == 1
         assert kinds["SDO request"] == kinds["SDO response"] > 50
         assert sum(not f.is_rx for f in frames) == syncs + kinds["RPDO"] + kinds["SDO request"] \
             + kinds["NMT"]
@@ -240,8 +247,8 @@ def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=r"node 1 \(waist\): the drive counts 307200 per "
                            r"revolution, the robot file 4096"):
             open_backend(url, robot=str(robot))
-        with pytest.raises(ConfigError, match=r"node 6 \(wrist_roll\) does not answer"):
-            open_backend(url, node_ids=[1, 2, 3, 4, 6])
+        with pytest.raises(ConfigError, match=r"node 7 \(wrist_roll\) does not answer"):
+            open_backend(url, node_ids=[1, 2, 3, 4, 7])
         # another profile (0x191 = 401, I/O modules) answering on node 2: refused as it is
         emulated.drives[1].node.data_store.setdefault(d.DEVICE_TYPE, {})[0] = \
             (0x00020191).to_bytes(4, "little")
@@ -256,8 +263,8 @@ def test_bad_can_urls_and_options_are_one_line_errors() -> None:
         (["run", "--backend", "can:virtual"], "give an interface and a channel"),
         (["run", "--backend", "can:", "--emulate"], "give a python-can interface and a channel"),
         (["run", "--backend", "can:socketcan:can0"],
-         "rate_hz 1000 does not fit the bus: one period of 5 drives is 1680 bits at worst, "
-         "so 1000000 bit/s carries at most 595 Hz"),
+         "rate_hz 1000 does not fit the bus: one period of 5 drives and the gripper is 1703 "
+         "bits at worst, so 1000000 bit/s carries at most 587 Hz"),
         (["run", "--backend", "can:virtual:x", "--node-ids", "1,2,3"],
          "node_ids must be 5 distinct integers"),
         (["run", "--backend", "sim", "--trace", "x.asc"], "--trace needs --backend can"),
@@ -288,6 +295,39 @@ def test_one_command_run_on_emulated_drives_with_a_trace(tmp_path: Path) -> None
     assert syncs >= summary["cycles"] > 0
 
 
+def test_the_gripper_drive_grasps_with_the_force_set_and_reports_it() -> None:
+    """Node 6, CiA 402 in cyclic synchronous position: a 30 mm object closed on with 12 N
+    (0x6072 over SDO): the opening (0x6064, µm) stops at 26 mm, the force from the motor
+    current (0x6077, ‰ of the 30 N stall force) within 10 % of the set one; opened again. A
+    bus without a gripper drive: None in JointState with gripper_node_id=0, a one-line error
+    naming node 6 without it."""
+    config = from_dict({"plant": {"gripper_object_width_m": 0.03}}, "<grip>")
+    with drives(config, lockstep=True) as (emulated, url), \
+            lockstep_arm(url, config) as arm:
+        arm.enable()
+        arm.set_gripper(0.0, force_n=12.0)
+        for _ in range(3000):
+            arm.write(config.robot.gravity(arm.read().q))
+        held = arm.read()
+        assert held.gripper_opening_m == pytest.approx(0.03 - 12.0 / 3000, abs=0.5e-3)
+        assert held.gripper_force_n == pytest.approx(12.0, rel=0.1)
+        assert emulated.plant.gripper.contact_force() == pytest.approx(12.0, rel=0.1)
+        arm.set_gripper(1.0)
+        for _ in range(2000):
+            arm.write(config.robot.gravity(arm.read().q))
+        assert arm.read().gripper_opening_m == pytest.approx(0.06, abs=0.2e-3)
+    with drives(config, lockstep=True, gripper_node_id=None) as (_, url):
+        with lockstep_arm(url, config, gripper_node_id=0) as arm:
+            assert arm.read().gripper_opening_m is None and arm.read().gripper_force_n is None
+            with pytest.raises(DeviceFaultError, match="no gripper drive on this bus"):
+                arm.set_gripper(0.5)
+        with pytest.raises(ConfigError, match=r"node 6 \(gripper\) does not answer.*"
+                                              r"gripper_node_id=0"):
+            lockstep_arm(url, config)
+    with pytest.raises(ConfigError, match="gripper_node_id must be 0"):
+        open_backend("can:virtual:x", gripper_node_id=3)
+
+
 def test_cia402_state_machine_and_units() -> None:
     state = "switch on disabled"
     for word, expected in ((d.SHUTDOWN, "ready to switch on"), (d.SWITCH_ON, "switched on"),
@@ -308,3 +348,6 @@ def test_cia402_state_machine_and_units() -> None:
     # one period of 5 drives: 5 × (79 + 111 + 79) + 47 bits, 1392; at worst with stuff bits 1680
     assert d.period_bits(5) == 1392 and d.period_bits(5, worst_case=True) == 1680
     assert int(d.max_rate_hz(5, 1_000_000)) == 595
+    # the gripper's TPDOs (111 + 79 bits, 145 + 103 at worst) every 10th period: 19 on average
+    assert d.period_bits(5, False, True, 10) == 1411 and d.period_bits(5, True, True, 10) == 1703
+    assert int(d.max_rate_hz(5, 1_000_000, True, 10)) == 587

@@ -477,6 +477,7 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
 
     from autarep_hw.backend import open_backend
     from drivers import cia402
+    from drivers.can_backend import GRIPPER_SYNC_EVERY
     from sim_backend.can_drives import EmulatedDrives
 
     config = default_config()
@@ -499,13 +500,16 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
     periods = [frames[a:b] for a, b in itertools.pairwise(syncs[1:])]
     counts = sorted(len(period) for period in periods)
     bits = sorted(sum(cia402.frame_bits(f.dlc) for f in period) for period in periods)
+    # the joints' 16 frames every period, the gripper's two TPDOs every 10th (can_backend)
+    every = GRIPPER_SYNC_EVERY
     return {"exchange": exchange, "max_rate_hz": ideal["max_rate_hz"], "rates": ideal["rates"],
             "max_rate_at_1Mbit_wire_hz": wire["max_rate_hz"], "rates_at_1Mbit_wire": wire["rates"],
             "frames_per_period_median": counts[len(counts) // 2],
             "bits_per_period_median": bits[len(bits) // 2],
-            "bits_per_period_computed": cia402.period_bits(5),
-            "bits_per_period_worst_case": cia402.period_bits(5, worst_case=True),
-            "max_rate_at_1Mbit_hz": math.floor(cia402.max_rate_hz(5, 1_000_000))}
+            "bits_per_period_mean": round(sum(bits) / len(bits), 1),
+            "bits_per_period_computed": cia402.period_bits(5, False, True, every),
+            "bits_per_period_worst_case": cia402.period_bits(5, True, True, every),
+            "max_rate_at_1Mbit_hz": math.floor(cia402.max_rate_hz(5, 1_000_000, True, every))}
 
 
 def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None,
@@ -649,10 +653,11 @@ def report(result: dict[str, Any]) -> str:
               f"{result['can_max_rate_hz']:.0f} Hz (frames with their wire time at 1 Mbit/s: "
               f"{result['can']['max_rate_at_1Mbit_wire_hz']:.0f} Hz); trace: "
               f"{result['can']['frames_per_period_median']} frames, "
-              f"{result['can']['bits_per_period_median']} bits per period (computed "
-              f"{result['can']['bits_per_period_computed']}, worst case "
-              f"{result['can']['bits_per_period_worst_case']}: at most "
-              f"{result['can']['max_rate_at_1Mbit_hz']} Hz at 1 Mbit/s)",
+              f"{result['can']['bits_per_period_median']} bits per period (median), "
+              f"{result['can']['bits_per_period_mean']:.0f} on average (computed "
+              f"{result['can']['bits_per_period_computed']:.0f} with the gripper's TPDOs "
+              f"every 10th, worst case {result['can']['bits_per_period_worst_case']:.0f}: at "
+              f"most {result['can']['max_rate_at_1Mbit_hz']} Hz at 1 Mbit/s)",
               "worst travel under a held full torque [mrad, max over joints]: " + ", ".join(
                   f"{ms} ms {max(v):.0f}"
                   for ms, v in result["held_torque_travel"]["mrad_after_ms"].items()),

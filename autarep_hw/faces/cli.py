@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--node-ids", type=_node_ids, metavar="ID,…",
                      help="with --backend can: the drives' node IDs in joint order (default "
                      "1,2,3,4,5)")
+    run.add_argument("--gripper-node", dest="gripper_node_id", type=int, metavar="ID",
+                     help="with --backend can: the gripper drive's node ID (default 6; 0: no "
+                     "gripper on the bus)")
     run.add_argument("--bitrate", type=int, metavar="BIT/S",
                      help="with --backend can: the bus's bitrate (default 1000000; none on "
                      "virtual); the loop rate must fit it (docs/can.md); with --emulate the "
@@ -150,7 +153,7 @@ def _print_run(result: ExperimentResult) -> None:
 # the options of the run command that only some backends take: option → the URL schemes
 DEVICE_OPTIONS = {"clear_faults": ("serial", "can"), "watchdog_ms": ("serial", "can"),
                   "reply_timeout_ms": ("serial", "can"), "trace": ("can",),
-                  "node_ids": ("can",), "bitrate": ("can",)}
+                  "node_ids": ("can",), "bitrate": ("can",), "gripper_node_id": ("can",)}
 
 
 def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
@@ -159,8 +162,8 @@ def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
     options: dict[str, object] = {}
     scheme = url.partition(":")[0]
     for key, schemes in DEVICE_OPTIONS.items():
-        value = getattr(args, key, None) or None
-        if value is None:
+        value = getattr(args, key, None)
+        if value is None or value is False:
             continue
         if scheme not in schemes:
             flag = "--" + key.replace("_", "-")
@@ -207,7 +210,7 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         if emulate:
             url, started = stack.enter_context(
                 emulated(url, config, args.config, getattr(args, "node_ids", None),
-                         getattr(args, "bitrate", None)))
+                         getattr(args, "bitrate", None), getattr(args, "gripper_node_id", None)))
             print(started)
         with open_backend(url, calibration=calibration, **options) as backend:
             result = run_experiment(config, backend, out_dir=args.out)
