@@ -34,7 +34,7 @@ _REQUIRED_LINK_KEYS = ("name", "a", "alpha", "d", "mass", "com", "inertia", "low
 _OPTIONAL_LINK_KEYS = {"theta_offset": 0.0, "armature": 0.0, "coulomb_nm": 0.0,
                        "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0, "assumption": "",
                        "gear_ratio": 0.0, "motor_no_load_speed_rad_s": 0.0,
-                       "gear_efficiency": 1.0}
+                       "gear_efficiency": 1.0, "backlash_rad": 0.0}
 _TOP_KEYS = {"convention", "gravity", "link", "name", "assumption"}
 
 
@@ -50,6 +50,7 @@ class DriveParams:
     gear_ratio: np.ndarray | None = None
     no_load_speed_rad_s: np.ndarray | None = None
     gear_efficiency: np.ndarray | None = None
+    backlash_rad: np.ndarray | None = None         # the gear's play at the joint [rad]; 0: none
 
 
 def _number(path: Path, where: str, key: str, value: Any) -> float:
@@ -131,7 +132,7 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
     model.gravity = pin.Motion(np.concatenate([gravity, np.zeros(3)]))
     parent, after_parent = 0, pin.SE3.Identity()   # placement of link frame i−1 in parent joint
     coulomb, viscous, counts = [], [], []
-    ratios, no_load, efficiency = [], [], []
+    ratios, no_load, efficiency, backlash = [], [], [], []
     for index, link in enumerate(links):
         name = link.get("name", f"#{index + 1}") if isinstance(link, dict) else f"#{index + 1}"
         where = f"link '{name}'"
@@ -173,6 +174,9 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         ratios.append(ratio)
         no_load.append(motor_speed / ratio if ratio > 0 else math.inf)
         efficiency.append(eta)
+        backlash.append(_number(path, where, "backlash_rad", values["backlash_rad"]))
+        if backlash[-1] < 0:
+            raise RobotFileError(f"{path}: {where}: backlash_rad must be ≥ 0")
         coulomb.append(_number(path, where, "coulomb_nm", values["coulomb_nm"]))
         viscous.append(_number(path, where, "viscous_nm_s", values["viscous_nm_s"]))
         counts.append(cpr)
@@ -193,5 +197,6 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         model.armature[joint_id - 1] = armature
         parent, after_parent = joint_id, frame
     drive = DriveParams(np.array(coulomb), np.array(viscous), np.array(counts, dtype=np.int64),
-                        np.array(ratios), np.array(no_load), np.array(efficiency))
+                        np.array(ratios), np.array(no_load), np.array(efficiency),
+                        np.array(backlash))
     return model, drive

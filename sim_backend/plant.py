@@ -8,7 +8,8 @@
 - τ_stop: mechanical stops at the joint limits, a one-sided spring-damper whose stiffness is set
   per joint from its inertia at q0 for a 40 Hz contact mode (ζ = 0.7), so the stop is stiff but
   resolved by the integrator at 1 kHz.
-- Backlash (``[plant] backlash_rad``, per joint, 0 = none, the default): a dead zone between
+- Backlash (``[plant] backlash_rad``, per joint; default the robot file's ``backlash_rad``, 0 =
+  none, as in the built-in file): a dead zone between
   the motor and the link. After the torque reverses, the rotor (its armature, joint side)
   travels the gap under its own torque and nothing reaches the link until it meets the other
   flank (a plastic impact). The rotor's inertia stays lumped with the link meanwhile (a few ms).
@@ -106,6 +107,7 @@ class PlantParams:
     no_load_speed_rad_s: np.ndarray | None = None     # at the joint [rad/s]
     gear_efficiency: np.ndarray | None = None
     backlash_rad: np.ndarray | None = None        # the gear's play at the joint [rad]; None: 0
+    # (the robot file's backlash_rad per link, 0 where it gives none)
     gripper: GripperParams = field(default_factory=GripperParams)
 
     @classmethod
@@ -145,8 +147,8 @@ class PlantParams:
             seed=schema.integer(table.get("seed", 0), "seed", where, minimum=0),
             noise_rad=get("noise_rad", 0.0, minimum=0.0),
             delay_s=schema.number(table.get("delay_s", 0.0), "delay_s", where, minimum=0.0),
-            backlash_rad=(get("backlash_rad", 0.0, minimum=0.0) if "backlash_rad" in table
-                          else None),
+            backlash_rad=get("backlash_rad", 0.0 if robot.drive.backlash_rad is None
+                             else list(robot.drive.backlash_rad), minimum=0.0),
             gripper=GripperParams.from_plant(table, where),
             **_drive(table, robot, where),
         )

@@ -30,11 +30,19 @@ def full_torque_on(arm, j: int, seconds: float, dt: float = 1e-3) -> list[float]
     return speeds
 
 
-def test_the_robot_file_gives_each_joint_its_no_load_speed() -> None:
-    drive = load_robot("autarep").drive
-    np.testing.assert_allclose(drive.no_load_speed_rad_s, 942.0 / np.array([150, 300, 200,
-                                                                            100, 60]))
+def test_the_robot_file_gives_each_joint_its_drive() -> None:
+    """No-load speed = the motor's / N; the armature is the rotor's inertia (1.4e-6 kg·m²,
+    assumed) × N²; the encoder on the motor shaft counts 2048 per motor revolution, so 2048·N
+    per joint revolution; no backlash given (0)."""
+    robot = load_robot("autarep")
+    drive = robot.drive
+    ratio = np.array([150, 300, 200, 100, 60])
+    np.testing.assert_allclose(drive.no_load_speed_rad_s, 942.0 / ratio)
     np.testing.assert_allclose(drive.gear_efficiency, 0.8)
+    np.testing.assert_allclose(drive.gear_ratio, ratio)
+    np.testing.assert_allclose(robot.pin_model.armature, 1.4e-6 * ratio**2)
+    np.testing.assert_array_equal(drive.encoder_counts_per_rev, 2048 * ratio)
+    np.testing.assert_array_equal(drive.backlash_rad, 0.0)
 
 
 def test_no_load_speed_is_reached_and_not_exceeded_under_full_torque() -> None:
@@ -160,6 +168,19 @@ def test_backlash_is_a_dead_zone_on_reversal() -> None:
     assert shaft_minus_link == pytest.approx(-0.005)                 # on the other flank
     with pytest.raises(ConfigError, match="backlash_rad"):
         from_dict({"plant": {"backlash_rad": -0.001}}, "<t>")
+
+
+def test_the_robot_file_may_give_backlash_and_the_plant_takes_it(tmp_path) -> None:
+    from autarep_hw.model import built_in_path
+    text = built_in_path("autarep", ".toml").read_text()
+    robot_file = tmp_path / "arm.toml"
+    robot_file.write_text(text.replace('assumption = "roll stage and gripper 0.35 kg; gear 1:60"',
+                                       'assumption = "roll"\nbacklash_rad = 0.004'))
+    robot = load_robot(str(robot_file))
+    np.testing.assert_allclose(robot.drive.backlash_rad, [0, 0, 0, 0, 0.004])
+    arm = build_plant(robot, {}, [], "<t>")
+    assert arm.params.backlash_rad is not None and arm.params.backlash_rad[ROLL] == 0.004
+    assert build_plant(robot, {"backlash_rad": 0.0}, [], "<t>")._play is None
 
 
 def test_the_gripper_closes_on_an_object_and_reports_the_set_force() -> None:
