@@ -200,39 +200,58 @@ def check_within_speed_limit(spec: TrajectorySpec, robot: RobotModel, duration_s
 # torque (the model's, friction and the gear's loss included) may take: the rest is the law's,
 # for disturbances, model error and the tracking error
 TORQUE_SHARE = 0.8
-ENVELOPE_CHECK_STEP_S = 0.005
+ENVELOPE_CHECK_STEP_S = 0.01
+
+
+def envelope_check_times(spec: TrajectorySpec, duration_s: float) -> np.ndarray:
+    """When to evaluate a reference's torque [s]: every ENVELOPE_CHECK_STEP_S over what is not
+    a repeat of itself (a step: before and after it; a sine: its slowest joint's one cycle; a
+    quintic: its move; a ramp: all of ``duration_s``), so that the check costs a few ms even
+    for a long run (it runs between two periods when the dashboard switches references)."""
+    if spec.kind == "step":
+        return np.array([0.0, min(spec.start_s, duration_s)])
+    end = duration_s
+    if spec.kind == "sine":
+        moving = spec.frequency_hz[spec.frequency_hz > 0]
+        if moving.size:
+            end = min(end, spec.start_s + 1.0 / float(moving.min()))
+    elif spec.kind == "quintic":
+        end = min(end, spec.start_s + spec.move_s)
+    return np.arange(0.0, end + 1e-9, ENVELOPE_CHECK_STEP_S)
 
 
 def check_within_drive_envelope(spec: TrajectorySpec, q_start: np.ndarray, robot: RobotModel,
                                 duration_s: float, where: str = "[trajectory]") -> None:
     """Reject a reference whose own torque the drives cannot give, before the arm moves: along
-    it (every 5 ms of ``duration_s`` [s] from ``q_start`` [rad]) the model's inverse dynamics
-    plus the robot file's friction, through the gear (÷ η), against TORQUE_SHARE of what a DC
-    servo gives at that speed (the torque limit, falling linearly to 0 at the no-load speed
-    when motoring). No check where the robot file gives no drive data."""
+    it (at ``envelope_check_times`` of ``duration_s`` [s], from ``q_start`` [rad]) the model's
+    inverse dynamics plus the robot file's friction, through the gear (÷ η when motoring,
+    × η when braking), against TORQUE_SHARE of what a DC servo gives at that speed (the torque
+    limit, falling linearly to 0 at the no-load speed when motoring). No check where the robot
+    file gives no drive data."""
     drive = robot.drive
     if drive.no_load_speed_rad_s is None or not np.all(np.isfinite(drive.no_load_speed_rad_s)):
         return
     eta = np.ones(robot.nq) if drive.gear_efficiency is None else drive.gear_efficiency
     trajectory = Trajectory(spec, q_start)
-    for t in np.arange(0.0, duration_s + 1e-9, ENVELOPE_CHECK_STEP_S):
-        q, qd, qdd = trajectory(float(t))
-        tau = (robot.inverse_dynamics(q, qd, qdd) + drive.coulomb_nm * np.sign(qd)
-               + drive.viscous_nm_s * qd)
-        motoring = tau * qd > 0
-        needed = np.where(motoring, np.abs(tau) / eta, np.abs(tau) * eta)
-        share = np.where(motoring, np.maximum(1.0 - np.abs(qd) / drive.no_load_speed_rad_s,
-                                              0.0), 1.0)
-        available = TORQUE_SHARE * robot.torque_limit * share
-        short = np.flatnonzero(needed > available)
-        if short.size:
-            j = int(short[0])
-            raise ConfigError(f"{where}: joint '{robot.joint_names[j]}' would need "
-                              f"{needed[j]:.2f} N·m from its drive at t = {t:.2f} s "
-                              f"({abs(qd[j]):.2f} rad/s), more than the "
-                              f"{available[j]:.2f} N·m it can give there ({TORQUE_SHARE:g} of "
-                              f"its {robot.torque_limit[j]:g} N·m limit at that speed; the "
-                              "robot file's drive): slow or shrink the reference")
+    times = envelope_check_times(spec, duration_s)
+    samples = [trajectory(float(t)) for t in times]
+    qd = np.array([sample[1] for sample in samples])                       # (T, n)
+    tau = (np.array([robot.inverse_dynamics(*sample) for sample in samples])
+           + drive.coulomb_nm * np.sign(qd) + drive.viscous_nm_s * qd)
+    motoring = tau * qd > 0
+    needed = np.where(motoring, np.abs(tau) / eta, np.abs(tau) * eta)
+    share = np.where(motoring, np.maximum(1.0 - np.abs(qd) / drive.no_load_speed_rad_s, 0.0),
+                     1.0)
+    available = TORQUE_SHARE * robot.torque_limit * share
+    short = np.argwhere(needed > available)
+    if short.size:
+        k, j = (int(v) for v in short[0])
+        raise ConfigError(f"{where}: joint '{robot.joint_names[j]}' would need "
+                          f"{needed[k, j]:.2f} N·m from its drive at t = {times[k]:.2f} s "
+                          f"({abs(qd[k, j]):.2f} rad/s), more than the {available[k, j]:.2f} "
+                          f"N·m it can give there ({TORQUE_SHARE:g} of its "
+                          f"{robot.torque_limit[j]:g} N·m limit at that speed; the robot "
+                          "file's drive): slow or shrink the reference")
 
 
 def check_step_within_tracking_limit(spec: TrajectorySpec, limit_rad: np.ndarray,

@@ -177,7 +177,8 @@ class Dashboard(App[int]):
                     f"{h['rate_hz']:g} Hz  jitter p99 "
                     f"{s.get('jitter_p99_us', 0):.0f} µs  overruns {s.get('overruns', 0)} "
                     f"(skipped {s.get('skipped', 0)})")
-        counters = s.get("counters") or {}
+        # the link's counters that are not zero (all of them wrap an 80- or 140-column line)
+        counters = {k: v for k, v in (s.get("counters") or {}).items() if v}
         if counters:
             text.append("  link " + " ".join(f"{k} {v}" for k, v in counters.items()))
         text.append(f"\nt {s.get('t', 0.0):.2f} s  gripper {gripper_text(s)}  disturbance "
