@@ -120,11 +120,11 @@ class Gripper:
             self.force_n = self._motor_force()
             v = self.rate_m_s
             drive = -self.force_n + self.contact_force() - p.viscous_n_s_m * v
-            # Coulomb friction: it stops the fingers rather than push them back
-            stuck = abs(v) < 1e-4 and abs(drive) <= p.coulomb_n
-            if stuck:
+            # Coulomb friction: it stops the fingers rather than push them back; stuck, they
+            # stay so for the rest of the step (nothing that drives them changes within it)
+            if abs(v) < 1e-4 and abs(drive) <= p.coulomb_n:
                 self.rate_m_s = 0.0
-                continue
+                break
             sign = math.copysign(1.0, v) if abs(v) >= 1e-4 else math.copysign(1.0, drive)
             self.rate_m_s = v + h * (drive - p.coulomb_n * sign) / p.moving_mass_kg
             self.opening_m += h * self.rate_m_s

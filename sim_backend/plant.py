@@ -210,6 +210,11 @@ class ArmPlant:
         self.tau_applied = np.zeros(n)
         self.delay_s = params.delay_s
         self._dc_servo = params.drive == "dc_servo"
+        self._limits = self.torque_limit.tolist()
+        self._no_load = (None if params.no_load_speed_rad_s is None
+                         else params.no_load_speed_rad_s.tolist())
+        self._losses = (None if not self._dc_servo or params.gear_efficiency is None
+                        else (1.0 - params.gear_efficiency).tolist())
         # commands written but not yet in effect: (time they take effect [s], torque [N·m])
         self._pending: collections.deque[tuple[float, np.ndarray]] = collections.deque()
         m_diag = np.diag(self.true.mass_matrix(params.q0))
@@ -246,8 +251,8 @@ class ArmPlant:
         effect), as a sample-to-torque delay on the bench would."""
         self._gripper_powered = gripper_powered
         if self._dc_servo:
-            low, high = self._envelope()
-            tau_sat = np.minimum(np.maximum(tau, low), high)
+            tau_sat = np.array([min(max(t, low), high) for t, (low, high) in zip(
+                tau.tolist(), self.envelope_floats(), strict=True)])
         else:
             tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
         if self.delay_s == 0.0:
@@ -265,24 +270,31 @@ class ArmPlant:
                 self.t = end
                 return
 
-    def _envelope(self) -> tuple[np.ndarray, np.ndarray]:
-        """The DC-servo drive's torque range at the present speed [N·m], each shape (n,): the
-        full current limit against the motion (braking), in its direction falling linearly
-        to zero at the no-load speed (back-EMF), and zero beyond it."""
-        p = self.params
-        assert p.no_load_speed_rad_s is not None
-        share = np.maximum(1.0 - np.abs(self.v) / p.no_load_speed_rad_s, 0.0)
-        high = np.where(self.v > 0, self.torque_limit * share, self.torque_limit)
-        low = np.where(self.v < 0, -self.torque_limit * share, -self.torque_limit)
-        return low, high
+    def envelope_floats(self) -> list[tuple[float, float]]:
+        """The DC-servo drive's torque range (low, high) [N·m] per joint at the present speed:
+        the full current limit against the motion (braking), in its direction falling linearly
+        to zero at the no-load speed (back-EMF), and zero beyond it. Floats: at n = 5 a loop
+        costs a third of the NumPy expression."""
+        assert self._no_load is not None
+        out = []
+        for v, limit, no_load in zip(self.v.tolist(), self._limits, self._no_load, strict=True):
+            share = max(1.0 - abs(v) / no_load, 0.0)
+            out.append((-limit * share if v < 0 else -limit, limit * share if v > 0 else limit))
+        return out
+
+    def envelope(self) -> tuple[np.ndarray, np.ndarray]:
+        """``envelope_floats`` as two arrays (low, high) [N·m], each shape (n,)."""
+        low, high = zip(*self.envelope_floats(), strict=True)
+        return np.array(low), np.array(high)
 
     def gear_loss(self, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The gear's loss [N·m] when it transmits tau [N·m] at v [rad/s]: (1 − η)·|τ|,
         against the motion (smoothed like the Coulomb friction); zero for the ideal drive."""
-        eta = self.params.gear_efficiency
-        if self.params.drive != "dc_servo" or eta is None:
+        if self._losses is None:
             return np.zeros_like(tau)
-        return (1.0 - eta) * np.abs(tau) * np.tanh(v / FRICTION_SMOOTHING_RAD_S)
+        return np.array([loss * abs(t) * math.tanh(w / FRICTION_SMOOTHING_RAD_S)
+                         for loss, t, w in zip(self._losses, tau.tolist(), v.tolist(),
+                                               strict=True)])
 
     def _hold_for(self, tau_sat: np.ndarray, dt: float) -> None:
         """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint

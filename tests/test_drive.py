@@ -60,10 +60,10 @@ def test_no_load_speed_is_reached_and_not_exceeded_under_full_torque() -> None:
 def test_stall_torque_is_the_limit_and_half_speed_gives_half() -> None:
     arm = plant(**LOSSLESS, gear_efficiency=1.0)
     limit, v_nl = arm.torque_limit[ROLL], arm.params.no_load_speed_rad_s[ROLL]
-    low, high = arm._envelope()
+    low, high = arm.envelope()
     assert high[ROLL] == limit and low[ROLL] == -limit                     # at rest
     arm.v[ROLL] = 0.5 * v_nl
-    low, high = arm._envelope()
+    low, high = arm.envelope()
     assert high[ROLL] == pytest.approx(0.5 * limit)                       # motoring
     assert low[ROLL] == -limit                                            # braking: all of it
     tau = np.zeros(5)
