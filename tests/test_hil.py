@@ -462,9 +462,14 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     assert len(stalls) >= 2
     err = error_pct(log, names, 0.3)
     bound = 5 * pure + 0.5
+    checked = 0
     for t_stall in stalls:
         after = (log["t"] >= t_stall + 0.3) & (log["t"] < t_stall + 0.8)
+        if not after.any():         # a stall of this shared machine in the run's last 0.3 s
+            continue
         assert err[after].max() <= bound, (t_stall, err[after].max(), pure)
+        checked += 1
+    assert checked >= 2                     # the two SIGSTOPs, at ≈ 1.2 s and ≈ 2.4 s
 
 
 def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None,
