@@ -21,7 +21,8 @@ MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer run
 MAX_JOINTS = 16
 # the watchdog after power-up and the host's default: 1.5× the longest host stall seen on a
 # shared machine (20 ms); the worst held torque moves a joint of the simulated arm at most
-# 77 mrad in 30 ms, against 0.76 rad in 100 ms (docs/protocol.md §6, `autarep bench`)
+# 77 mrad in 30 ms on a torque source (57 on the DC-servo arm), against 0.76 rad in 100 ms
+# (docs/protocol.md §6, `autarep bench`)
 DEFAULT_WATCHDOG_MS = 30
 
 # status bits (u16) in State, Ack and Identity replies
