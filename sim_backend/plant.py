@@ -9,8 +9,8 @@
   per joint from its inertia at q0 for a 40 Hz contact mode (ζ = 0.7), so the stop is stiff but
   resolved by the integrator at 1 kHz.
 - Backlash (``[plant] backlash_rad``, per joint; default the robot file's ``backlash_rad``, 0 =
-  none, as in the built-in file): a dead zone between
-  the motor and the link. After the torque reverses, the rotor (its armature, joint side)
+  none, as in the built-in file): a dead zone between the motor and the link. After the torque
+  reverses, the rotor (its armature, joint side)
   travels the gap under its own torque and nothing reaches the link until it meets the other
   flank (a plastic impact). The rotor's inertia stays lumped with the link meanwhile (a few ms).
   The encoder sits on the motor shaft: it reads q + the rotor's place in the gap.
@@ -107,7 +107,6 @@ class PlantParams:
     no_load_speed_rad_s: np.ndarray | None = None     # at the joint [rad/s]
     gear_efficiency: np.ndarray | None = None
     backlash_rad: np.ndarray | None = None        # the gear's play at the joint [rad]; None: 0
-    # (the robot file's backlash_rad per link, 0 where it gives none)
     gripper: GripperParams = field(default_factory=GripperParams)
 
     @classmethod
