@@ -38,7 +38,7 @@ from autarep_hw.atomic_file import write_atomically
 from autarep_hw.dh import link_frame
 from autarep_hw.errors import ConfigError
 from autarep_hw.model import RobotModel
-from calibration.driver import Driver
+from calibration.driver import Driver, link_torque
 
 BASE_HZ = 0.1
 HARMONICS = 3
@@ -191,8 +191,10 @@ def derivatives(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
 
 def stack(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
           tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The stacked regressor rows and torques, without the rows of slow joints."""
+    """The stacked regressor rows and the links' torques (the applied ones less the gears'
+    loss, ``link_torque``), without the rows of slow joints."""
     data = robot.pin_model.createData()
+    tau = link_torque(robot, tau, qd)
     rows, torques = [], []
     for k in range(len(q)):
         y = _regressor(robot, data, q[k], qd[k], qdd[k])

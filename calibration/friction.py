@@ -8,7 +8,11 @@ and down — the same positions, the same gravity, whatever the gravity model's 
 
     (τ̄₊ − τ̄₋) / 2 = F_c + F_v · v
 
-and F_c, F_v are the least-squares line through the speeds, with its residual RMS.
+and F_c, F_v are the least-squares line through the speeds, with its residual RMS. The torque
+is the link's: the applied (motor-side) torque less what the gear loses, (1 − η)·|τ| against
+the motion with the robot file's efficiency η (1 where it gives none). Without that the
+DC-servo arm's loss on the gravity torque, which does not cancel between the two directions,
+took the shoulder's and the elbow's Coulomb to 1.5 and 1.7 × the truth.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.driver import Driver, each_joint
+from calibration.driver import Driver, each_joint, link_torque
 
 SPEEDS_RAD_S = (0.3, 0.6, 1.0)
 WINDOW_RAD = 0.5
@@ -69,8 +73,8 @@ def friction_of(driver: Driver, j: int) -> FrictionResult:
 def _pass(driver: Driver, j: int, speed: float, low: float, high: float,
           torque_limit: float) -> tuple[float, int]:
     """Run joint j at ``speed`` through [low, high] [rad] from the run-up beyond one end to
-    the run-up beyond the other; the mean applied torque [N·m] over the window and the
-    samples in it."""
+    the run-up beyond the other; the mean torque [N·m] the gear passes on to the link over the
+    window and the samples in it."""
     end = high + RUN_UP_RAD if speed > 0 else low - RUN_UP_RAD
     torques = []
     driver.velocity(j, speed, torque_limit)
@@ -79,7 +83,8 @@ def _pass(driver: Driver, j: int, speed: float, low: float, high: float,
         q = float(driver.q()[j])
         applied = driver.state.tau_applied
         if low <= q <= high:
-            torques.append(float(driver.tau[j] if applied is None else applied[j]))
+            motor = driver.tau if applied is None else applied
+            torques.append(float(link_torque(driver.robot, motor, np.full_like(motor, speed))[j]))
     driver.hold(j)
     driver.run(0.2)
     return float(np.mean(torques)), len(torques)

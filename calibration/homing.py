@@ -18,8 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from autarep_hw.model import RobotModel
-from calibration.driver import CalibrationAbort, Driver, each_joint
+from calibration.driver import CalibrationAbort, Driver, each_joint, gear_efficiency
 
 FAST_RAD_S = 1.2
 SLOW_RAD_S = 0.15
@@ -67,13 +66,6 @@ def home_joint(driver: Driver, j: int) -> HomingResult:
     driver.move_to(j, 0.0, FAST_RAD_S)
     return HomingResult(raw_lower, raw_upper, offset, direction, span,
                         span / (upper - lower) - 1.0)
-
-
-def gear_efficiency(robot: RobotModel, j: int) -> float:
-    """Joint j's gear efficiency η from the robot file (1 where it gives none): the velocity
-    loop's torque reaches the link through the gear, which loses (1 − η) of it."""
-    eta = robot.drive.gear_efficiency
-    return 1.0 if eta is None else float(eta[j])
 
 
 def _into_stop(driver: Driver, j: int, stop: float, sign: float, torque_limit: float) -> float:

@@ -22,18 +22,16 @@ from sim_backend import emulate_cli
 
 JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 # two arms unlike the model's defaults: large offsets, reversed encoders, other friction and
-# link masses; the second is the issue's kind of held-out arm. Their drives are ideal (a
-# lossless gear), so that Coulomb + viscous friction is the whole truth; the DC-servo arm's
-# gear loss is its own test below
+# link masses; the second is the issue's kind of held-out arm. Both on the default DC-servo
+# drive, whose gear loses 20 % (η = 0.8, the robot file's, which the routine takes into account)
 ARMS = {
     "offsets+reversed": {"encoder_offset_rad": [0.3, -0.2, 0.1, 0.5, -1.0],
-                         "direction": [1, -1, 1, -1, 1], "mass_scale": 1.1, "drive": "ideal"},
+                         "direction": [1, -1, 1, -1, 1], "mass_scale": 1.1},
     "held-out": {"encoder_offset_rad": [2.0, 1.2, -0.7, -2.5, 0.05],
                  "direction": [-1, 1, -1, -1, -1], "mass_scale": 1.2, "seed": 3,
                  "coulomb_nm": [0.8, 1.5, 0.9, 0.35, 0.1],
-                 "viscous_nm_s": [0.5, 1.0, 0.7, 0.2, 0.05], "drive": "ideal"},
+                 "viscous_nm_s": [0.5, 1.0, 0.7, 0.2, 0.05]},
 }
-DC_SERVO_HELD_OUT = {**ARMS["held-out"], "drive": "dc_servo"}
 
 
 def check_against_truth(result, plant) -> None:
@@ -60,34 +58,26 @@ def test_every_step_on_simulated_arms_finds_the_truth(arm: str) -> None:
     assert set(result.timing) == {"direction", "homing", "friction"}
 
 
-def test_on_the_dc_servo_arm_homing_is_exact_and_friction_is_what_the_motor_supplies() -> None:
-    """The held-out arm on the DC-servo drive (η = 0.8): offsets within 2 mrad, directions
-    exact (homing's torque is divided by η, or the heavier elbow crawled up against gravity
-    below the stall speed for 53 s). The friction step measures what the motor must supply,
-    friction / η where no gravity loads the gear (waist, roll); on the shoulder and elbow the
-    gear's loss on the gravity torque adds to it (measured 1.5× and 1.7× the link's Coulomb:
-    Coulomb + viscous does not describe a load-dependent loss; README, "Calibration")."""
-    config = from_dict({"plant": DC_SERVO_HELD_OUT}, "<dc-servo held-out>")
+def test_friction_is_the_links_only_with_the_gears_loss_taken_out() -> None:
+    """The held-out arm through a lossless gear (drive "ideal") while the robot file says
+    η = 0.8: the routine takes out a loss that is not there, and its Coulomb falls short where
+    gravity loads the gear (elbow: a third of the truth) — the friction step is as good as the
+    robot file's efficiency; the offsets do not depend on it."""
+    config = from_dict({"plant": {**ARMS["held-out"], "drive": "ideal"}}, "<lossless gear>")
     with open_backend("sim", **config.sim_options()) as backend:
         result = calibrate(backend, config.robot)
         truth = backend.plant.params
-    for j, name in enumerate(JOINTS):
-        assert result.direction[j].direction == result.homing[j].direction \
-            == truth.direction[j], name
+    for j in range(5):
         assert abs(result.homing[j].encoder_offset_rad - truth.encoder_offset_rad[j]) < 2e-3
-    for j in (0, 4):
-        f = result.friction[j]
-        assert f.coulomb_nm == pytest.approx(truth.coulomb_nm[j] / 0.8, rel=0.1)
-        assert f.viscous_nm_s == pytest.approx(truth.viscous_nm_s[j] / 0.8, rel=0.15)
+    assert result.friction[2].coulomb_nm < 0.5 * truth.coulomb_nm[2]
 
 
 def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
-    """`autarep calibrate` on the held-out arm (DC-servo drive), then `autarep run
-    --calibration` on it: the reference is planned and tracked in joint angles (without the
-    file the raw angles put the shoulder outside its limits before the arm moves)."""
+    """`autarep calibrate` on the held-out arm, then `autarep run --calibration` on it: the
+    reference is planned and tracked in joint angles (without the file the raw angles put
+    the shoulder outside its limits before the arm moves)."""
     arm = tmp_path / "arm.toml"
-    arm.write_text("[plant]\n" + "\n".join(f"{k} = {v!r}"
-                                            for k, v in DC_SERVO_HELD_OUT.items()))
+    arm.write_text("[plant]\n" + "\n".join(f"{k} = {v!r}" for k, v in ARMS["held-out"].items()))
     out = tmp_path / "cal.toml"
     cli = [sys.executable, "-m", "autarep_hw.faces.cli"]
     done = subprocess.run([*cli, "calibrate", "--backend", "sim", "--config", str(arm),
@@ -96,8 +86,7 @@ def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
     assert "wrote" in done.stdout and "Coulomb" in done.stdout and "not homed" not in done.stdout
     cal = load_calibration(out, JOINTS)
     assert cal.coulomb_nm is not None and cal.friction_samples is not None
-    np.testing.assert_allclose(cal.encoder_offset_rad, DC_SERVO_HELD_OUT["encoder_offset_rad"],
-                               atol=2e-3)
+    np.testing.assert_allclose(cal.coulomb_nm, ARMS["held-out"]["coulomb_nm"], rtol=0.1)
     run = [*cli, "run", "--backend", "sim", "--config", str(arm), "--duration", "2"]
     assert subprocess.run(run, capture_output=True, text=True, timeout=120).returncode == 2
     tracked = subprocess.run([*run, "--calibration", str(out)], capture_output=True, text=True,
@@ -136,9 +125,12 @@ def test_a_fault_mid_homing_disables_and_writes_nothing(tmp_path: Path) -> None:
     emulator, port = emulate_cli.start_on_pty(arm, ["--fault-after", "3"])
     out = tmp_path / "cal.toml"
     try:
+        # a 200 ms reply timeout: a stall of this shared machine is not the link lost (three
+        # 10 ms timeouts ended it as link_lost once under the full suite)
         done = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "calibrate",
                                "--backend", f"serial:{port}", "--config", str(arm),
-                               "--joints", "waist", "--out", str(out)],
+                               "--joints", "waist", "--out", str(out),
+                               "--reply-timeout-ms", "200"],
                               capture_output=True, text=True, timeout=120)
     finally:
         emulator.kill()

@@ -88,9 +88,9 @@ def test_the_reply_timeout_defaults_by_the_boards_clock() -> None:
             assert arm.reply_timeout_s == 0.05
     with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
         assert arm.lockstep and arm.reply_timeout_s == 0.1
-    from autarep_hw.faces.cli import _device_options, build_parser
+    from autarep_hw.faces.cli import build_parser, device_options
     args = build_parser().parse_args(["run", "--backend", "serial:x", "--reply-timeout-ms", "50"])
-    assert _device_options(args, "serial:x") == {"reply_timeout_s": 0.05}
+    assert device_options(args, "serial:x") == {"reply_timeout_s": 0.05}
 
 
 def test_real_time_board_over_the_pty() -> None:

@@ -33,6 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cal.add_argument("--steps", default="direction,homing,friction", metavar="STEP,…",
                      help="of direction, homing, friction, dynamics (default: the first "
                      "three; dynamics also writes FILE's stem + .robot.toml)")
+    cal.add_argument("--watchdog-ms", type=int, metavar="MS",
+                     help="with --backend serial or can: the device's watchdog (default 30)")
+    cal.add_argument("--reply-timeout-ms", type=float, metavar="MS",
+                     help="with --backend serial or can: how long to wait for the device's "
+                     "reply each period (default 10; 100 against a lock-step emulator)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +66,7 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
 
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration, write_calibration
+    from autarep_hw.faces.cli import device_options
     from autarep_hw.loop import StopFlag, signals_as_stop
     from calibration.driver import CalibrationAbort
     from calibration.dynamics import write_robot_file
@@ -69,6 +75,7 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
     options = ({**config.sim_options(), "disturbance": []} if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
+    options.update(device_options(args, url))
     flag = StopFlag()
     with open_backend(url, **options) as backend, signals_as_stop(flag), \
             Progress(TextColumn("{task.description:<28}"), BarColumn(),

@@ -156,7 +156,7 @@ DEVICE_OPTIONS = {"clear_faults": ("serial", "can"), "watchdog_ms": ("serial", "
                   "node_ids": ("can",), "bitrate": ("can",), "gripper_node_id": ("can",)}
 
 
-def _device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
+def device_options(args: argparse.Namespace, url: str) -> dict[str, object]:
     """The backend options given on the command line (ConfigError for one the backend of
     ``url`` does not take)."""
     options: dict[str, object] = {}
@@ -194,7 +194,7 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     emulate = getattr(args, "emulate", False)
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
-    options.update(_device_options(args, url))
+    options.update(device_options(args, url))
     if emulate:
         check_emulated(url)
     # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated device
