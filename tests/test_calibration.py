@@ -200,10 +200,11 @@ direction = [1, -1, 1, -1, 1]
 
 
 def test_identification_on_a_heavier_arm(tmp_path: Path) -> None:
-    """Link masses ×1.15: the identified model predicts the held-out motion's torques at
-    least 3× better than the nominal (measured: ~114×), its file loads with the dynamics of
+    """Link masses ×1.15 on the DC-servo arm: the identified model predicts the held-out
+    motion's torques at least 3× better than the nominal (measured: ~102×; 4.3× before the
+    gear's loss was taken out of the measured torques), its file loads with the dynamics of
     the estimate, and SMC without a DO on it with the friction feed-forward tracks at least
-    2× better than on the nominal model without (measured: 0.020 % against 0.560 %)."""
+    2× better than on the nominal model without (measured: 0.181 % against 0.707 %)."""
     config = from_dict({"plant": ARM_115}, "<heavier>")
     with open_backend("sim", **config.sim_options()) as backend:
         result = calibrate(backend, config.robot,
