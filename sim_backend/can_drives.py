@@ -114,6 +114,11 @@ class EmulatedDrives:
         self.counts_per_rev = np.where(counts > 0, counts, robot.drive.encoder_counts_per_rev)
         self.rated_mnm = np.round(self.plant.torque_limit * 1000.0).astype(int)
         self.tau = np.zeros(self.n)             # the torques in effect [N·m]
+        # torque actual (0x6077): the mean the motors gave between the last two SYNCs, as a
+        # drive's filtered current is; ∫τ dt [N·m·s] and its interval [s] since the last SYNC
+        self.torque_actual = np.zeros(self.n)
+        self._torque_integral = np.zeros(self.n)
+        self._interval_s = 0.0
         self.bitrate = bitrate
         self._bus_free_at = 0.0                  # [s, monotonic] when the wire is free again
         self.syncs = 0
@@ -208,7 +213,7 @@ class EmulatedDrives:
             d.STATUSWORD: self.statusword(k),
             d.POSITION_ACTUAL: (counts + 2**31) % 2**32 - 2**31,
             d.VELOCITY_ACTUAL: velocity,
-            d.TORQUE_ACTUAL: round(self.plant.tau_applied[k] * 1e6 / self.rated_mnm[k]),
+            d.TORQUE_ACTUAL: round(self.torque_actual[k] * 1e6 / self.rated_mnm[k]),
             d.MODES_OF_OPERATION_DISPLAY: d.CYCLIC_SYNCHRONOUS_TORQUE,
             0x603F: drive.error_code, 0x1001: 0x01 if drive.error_code else 0}
 
@@ -305,6 +310,7 @@ class EmulatedDrives:
                 self._advance(self.dt)
             else:
                 self._catch_up(now)
+            self._latch_torque_actual()
             sample = self._sample()
             frames = [(cob, layout.pack(*(values[i] for i in indices)))
                       for k, drive in enumerate(self.drives)
@@ -321,6 +327,16 @@ class EmulatedDrives:
             if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
                 continue
             self.network.send_message(cob, payload)
+
+    def _latch_torque_actual(self) -> None:
+        """At a SYNC: torque actual becomes the mean since the last one (the last step's where
+        no time passed)."""
+        if self._interval_s > 0:
+            self.torque_actual = self._torque_integral / self._interval_s
+        else:
+            self.torque_actual = self.plant.tau_applied.copy()
+        self._torque_integral = np.zeros(self.n)
+        self._interval_s = 0.0
 
     def _arrival(self, sent: float, data_bytes: int) -> float:
         """When a frame of ``data_bytes`` sent at ``sent`` [s, monotonic] has crossed the bus:
@@ -360,6 +376,8 @@ class EmulatedDrives:
             self.plant.hold(dt)
         else:
             self.plant.step(np.zeros(self.n), dt)
+        self._torque_integral += self.plant.tau_applied * dt
+        self._interval_s += dt
 
     def _catch_up(self, now: float) -> None:
         """Real time: the arm advances to ``now`` in whole periods, then the remainder."""
