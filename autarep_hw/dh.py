@@ -52,6 +52,11 @@ class DriveParams:
     gear_efficiency: np.ndarray | None = None
     backlash_rad: np.ndarray | None = None         # the gear's play at the joint [rad]; 0: none
 
+    def efficiency(self) -> np.ndarray:
+        """η per joint, shape (n,): 1 (a lossless gear) where the file gives none."""
+        return (np.ones_like(self.coulomb_nm) if self.gear_efficiency is None
+                else self.gear_efficiency)
+
 
 def _number(path: Path, where: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):

@@ -231,7 +231,7 @@ def check_within_drive_envelope(spec: TrajectorySpec, q_start: np.ndarray, robot
     drive = robot.drive
     if drive.no_load_speed_rad_s is None or not np.all(np.isfinite(drive.no_load_speed_rad_s)):
         return
-    eta = np.ones(robot.nq) if drive.gear_efficiency is None else drive.gear_efficiency
+    eta = drive.efficiency()
     trajectory = Trajectory(spec, q_start)
     times = envelope_check_times(spec, duration_s)
     samples = [trajectory(float(t)) for t in times]

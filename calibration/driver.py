@@ -54,19 +54,11 @@ def each_joint(driver: Driver, joints: list[int], routine: Callable[[Driver, int
     return results
 
 
-def gear_efficiency(robot: RobotModel, j: int) -> float:
-    """Joint j's gear efficiency η from the robot file (1 where it gives none): the gear loses
-    (1 − η) of the torque it transmits."""
-    eta = robot.drive.gear_efficiency
-    return 1.0 if eta is None else float(eta[j])
-
-
 def link_torque(robot: RobotModel, motor: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """The torque [N·m] the gears pass on to the links when the motors give ``motor`` [N·m]
     at joint velocities ``velocity`` [rad/s] (same shapes, (n,) or (N, n)): less the loss
     (1 − η)·|τ| against the motion, η the robot file's (the DC-servo drive's model)."""
-    eta = np.ones(robot.nq) if robot.drive.gear_efficiency is None else robot.drive.gear_efficiency
-    return motor - (1.0 - eta) * np.abs(motor) * np.sign(velocity)
+    return motor - (1.0 - robot.drive.efficiency()) * np.abs(motor) * np.sign(velocity)
 
 
 class CalibrationAbort(Exception):

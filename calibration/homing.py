@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from calibration.driver import CalibrationAbort, Driver, each_joint, gear_efficiency
+from calibration.driver import CalibrationAbort, Driver, each_joint
 
 FAST_RAD_S = 1.2
 SLOW_RAD_S = 0.15
@@ -54,7 +54,7 @@ def home_joints(driver: Driver, joints: list[int],
 def home_joint(driver: Driver, j: int) -> HomingResult:
     robot = driver.robot
     lower, upper = float(robot.lower[j]), float(robot.upper[j])
-    limit = HOMING_SHARE * float(robot.torque_limit[j]) / gear_efficiency(robot, j)
+    limit = HOMING_SHARE * float(robot.torque_limit[j]) / float(robot.drive.efficiency()[j])
     raw_lower = _into_stop(driver, j, lower, -1.0, limit)
     # now the lower stop is known: the upper one is expected a span further
     driver.offset[j] = raw_lower - driver.direction[j] * lower

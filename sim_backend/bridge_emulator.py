@@ -27,7 +27,7 @@ import numpy as np
 
 from autarep_hw.config import ExperimentConfig
 from drivers import protocol as p
-from sim_backend.plant import build_plant
+from sim_backend.plant import AppliedTorqueMean, build_plant
 
 FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
 
@@ -84,9 +84,7 @@ class BridgeBoard:
         self._glitch_index = robot.joint_names.index(self.faults.glitch_joint)
         self._frozen_counts: np.ndarray | None = None
         self._last_spike = self.start
-        # what the drives gave since the last sample: ∫τ dt [N·m·s] over interval [s]
-        self._torque_integral = np.zeros(self.n)
-        self._interval_s = 0.0
+        self._applied = AppliedTorqueMean(self.n)    # what the drives gave since a sample
 
     # -- the clock -------------------------------------------------------------------------
     def _advance(self, dt: float) -> None:
@@ -98,8 +96,7 @@ class BridgeBoard:
             self.plant.hold(dt)
         else:
             self.plant.step(np.zeros(self.n), dt, gripper_powered=False)
-        self._torque_integral += self.plant.tau_applied * dt
-        self._interval_s += dt
+        self._applied.add(self.plant, dt)
 
     def tick(self, now: float, watchdog: bool = True) -> None:
         """Advance the arm to ``now`` (real time) and run the scheduled faults and (unless
@@ -168,10 +165,7 @@ class BridgeBoard:
         time_us = round(self.plant.t * 1e6) % 2**32          # when the counts were sampled
         # the mean torque since the last sample, as the motor currents tell it (the board's
         # current sensing: within the drives' envelope, not the set-point)
-        torque = (self._torque_integral / self._interval_s if self._interval_s > 0
-                  else self.plant.tau_applied)
-        self._torque_integral = np.zeros(self.n)
-        self._interval_s = 0.0
+        torque = self._applied.take(self.plant)
         mnm = np.clip(np.round(torque * 1000), -32767, 32767).astype(int)
         gripper = self.plant.gripper
         return p.State(seq, time_us, tuple(int(c) for c in counts), tuple(mnm.tolist()),

@@ -43,7 +43,7 @@ from canopen.sdo import SdoAbortedError
 from autarep_hw.config import ExperimentConfig
 from drivers import cia402 as d
 from drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS, maps_of
-from sim_backend.plant import build_plant
+from sim_backend.plant import AppliedTorqueMean, build_plant
 
 WATCH_PERIOD_S = 0.005            # how often a real-time drive checks its RPDO deadline
 ABORT_VALUE_RANGE = 0x06090030    # SDO abort: value range of parameter exceeded
@@ -115,10 +115,9 @@ class EmulatedDrives:
         self.rated_mnm = np.round(self.plant.torque_limit * 1000.0).astype(int)
         self.tau = np.zeros(self.n)             # the torques in effect [N·m]
         # torque actual (0x6077): the mean the motors gave between the last two SYNCs, as a
-        # drive's filtered current is; ∫τ dt [N·m·s] and its interval [s] since the last SYNC
+        # drive's filtered current is
         self.torque_actual = np.zeros(self.n)
-        self._torque_integral = np.zeros(self.n)
-        self._interval_s = 0.0
+        self._applied = AppliedTorqueMean(self.n)
         self.bitrate = bitrate
         self._bus_free_at = 0.0                  # [s, monotonic] when the wire is free again
         self.syncs = 0
@@ -142,44 +141,40 @@ class EmulatedDrives:
             self._watch.start()
 
     def _node(self, nid: int, k: int, robot: Any) -> canopen.LocalNode:
-        node = self.network.create_node(nid, d.EDS_FILE)
+        """Joint k's drive: encoder increments per revolution through its gear, rated torque."""
         gear = robot.drive.gear_ratio
         ratio = int(gear[k]) if gear is not None and gear[k] >= 1 else 1
         counts = int(self.counts_per_rev[k])
         if counts % ratio:
             ratio = 1
-        facts = {(d.ENCODER_RESOLUTION, 1): counts // ratio, (d.ENCODER_RESOLUTION, 2): 1,
-                 (d.GEAR_RATIO, 1): ratio, (d.GEAR_RATIO, 2): 1,
-                 (d.RATED_TORQUE, 0): int(self.rated_mnm[k]), (d.MAX_TORQUE, 0): 1000,
-                 (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}
-        for (index, sub), value in facts.items():
-            entry = node.object_dictionary[index]
-            od = entry if isinstance(entry, ODVariable) else entry[sub]
-            node.data_store.setdefault(index, {})[sub] = od.encode_raw(value)
-        node.add_read_callback(lambda index, subindex, od, k=k: self._live_value(k, index))
-        node.add_write_callback(lambda index, subindex, od, data, k=k:
-                                self._on_write(k, index, od, data))
-        return node
+        return self._local_node(nid, k, d.EDS_FILE, {
+            (d.ENCODER_RESOLUTION, 1): counts // ratio, (d.ENCODER_RESOLUTION, 2): 1,
+            (d.GEAR_RATIO, 1): ratio, (d.GEAR_RATIO, 2): 1,
+            (d.RATED_TORQUE, 0): int(self.rated_mnm[k]), (d.MAX_TORQUE, 0): 1000})
 
     def _gripper_node(self, nid: int) -> canopen.LocalNode:
         """The gripper's drive, index ``self.n``: positions in µm, forces in ‰ of the stall
         force (its rated force, mN)."""
-        node = self.network.create_node(nid, d.GRIPPER_EDS_FILE)
         gripper = self.plant.gripper
         self.stall_mn = round(gripper.params.stall_force_n * 1000)
         self.full_um = round(gripper.params.max_opening_m * 1e6)
-        facts = {(d.RATED_TORQUE, 0): self.stall_mn,
-                 (d.MAX_TORQUE, 0): round(gripper.force_limit_n * 1e6 / self.stall_mn),
-                 (d.SOFTWARE_POSITION_LIMIT, 1): 0,
-                 (d.SOFTWARE_POSITION_LIMIT, 2): self.full_um,
-                 (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}
-        for (index, sub), value in facts.items():
+        return self._local_node(nid, self.n, d.GRIPPER_EDS_FILE, {
+            (d.RATED_TORQUE, 0): self.stall_mn,
+            (d.MAX_TORQUE, 0): round(gripper.force_limit_n * 1e6 / self.stall_mn),
+            (d.SOFTWARE_POSITION_LIMIT, 1): 0, (d.SOFTWARE_POSITION_LIMIT, 2): self.full_um})
+
+    def _local_node(self, nid: int, k: int, eds: str,
+                    facts: dict[tuple[int, int], int]) -> canopen.LocalNode:
+        """Drive k's node from ``eds`` with ``facts`` ((index, sub) → value) and the lock-step
+        flag in its dictionary, its live objects read and its writes handled here."""
+        node = self.network.create_node(nid, eds)
+        for (index, sub), value in {**facts, (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}.items():
             entry = node.object_dictionary[index]
             od = entry if isinstance(entry, ODVariable) else entry[sub]
             node.data_store.setdefault(index, {})[sub] = od.encode_raw(value)
-        node.add_read_callback(lambda index, subindex, od: self._live_value(self.n, index))
+        node.add_read_callback(lambda index, subindex, od: self._live_value(k, index))
         node.add_write_callback(lambda index, subindex, od, data:
-                                self._on_write(self.n, index, od, data))
+                                self._on_write(k, index, od, data))
         return node
 
     # -- the dictionary's live objects -----------------------------------------------------
@@ -310,7 +305,7 @@ class EmulatedDrives:
                 self._advance(self.dt)
             else:
                 self._catch_up(now)
-            self._latch_torque_actual()
+            self.torque_actual = self._applied.take(self.plant)
             sample = self._sample()
             frames = [(cob, layout.pack(*(values[i] for i in indices)))
                       for k, drive in enumerate(self.drives)
@@ -327,16 +322,6 @@ class EmulatedDrives:
             if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
                 continue
             self.network.send_message(cob, payload)
-
-    def _latch_torque_actual(self) -> None:
-        """At a SYNC: torque actual becomes the mean since the last one (the last step's where
-        no time passed)."""
-        if self._interval_s > 0:
-            self.torque_actual = self._torque_integral / self._interval_s
-        else:
-            self.torque_actual = self.plant.tau_applied.copy()
-        self._torque_integral = np.zeros(self.n)
-        self._interval_s = 0.0
 
     def _arrival(self, sent: float, data_bytes: int) -> float:
         """When a frame of ``data_bytes`` sent at ``sent`` [s, monotonic] has crossed the bus:
@@ -376,8 +361,7 @@ class EmulatedDrives:
             self.plant.hold(dt)
         else:
             self.plant.step(np.zeros(self.n), dt)
-        self._torque_integral += self.plant.tau_applied * dt
-        self._interval_s += dt
+        self._applied.add(self.plant, dt)
 
     def _catch_up(self, now: float) -> None:
         """Real time: the arm advances to ``now`` in whole periods, then the remainder."""

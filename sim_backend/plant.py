@@ -183,6 +183,29 @@ def _drive(table: Mapping[str, Any], robot: RobotModel, where: str) -> dict[str,
             "gear_efficiency": eta}
 
 
+class AppliedTorqueMean:
+    """The mean of the torque an arm's drives gave [N·m], shape (n,), between two samples, as
+    a device reports it from its motor currents: ``add`` after each stretch the plant advanced,
+    ``take`` at a sample (it starts the next interval)."""
+
+    def __init__(self, n: int) -> None:
+        self._integral = np.zeros(n)        # ∫τ dt [N·m·s] since the last sample
+        self._interval_s = 0.0
+
+    def add(self, plant: ArmPlant, dt: float) -> None:
+        """The plant just advanced dt [s] with ``plant.tau_applied``."""
+        self._integral += plant.tau_applied * dt
+        self._interval_s += dt
+
+    def take(self, plant: ArmPlant) -> np.ndarray:
+        """The mean since the last ``take`` (the last stretch's torque where no time passed)."""
+        mean = (self._integral / self._interval_s if self._interval_s > 0
+                else plant.tau_applied.copy())
+        self._integral = np.zeros_like(self._integral)
+        self._interval_s = 0.0
+        return mean
+
+
 class ArmPlant:
     """State (q [rad], v [rad/s], t [s]) of the true arm and its midpoint step.
 
