@@ -22,6 +22,7 @@ from autarep_hw.experiment import worst_error_pct
 from drivers import cia402 as d
 from sim_backend.can_drives import CanFaultInjection, EmulatedDrives
 from tests.backend_contract import check_lifecycle
+from tests.hil import away_from_stalls
 from tests.test_hil import tolerant
 
 CHANNELS = itertools.count()
@@ -85,10 +86,9 @@ def test_real_time_tracking_on_the_virtual_bus_within_twice_the_simulation() -> 
     assert 0.5 < summary["real_time_factor"] < 1.2
     t = result.log.column("t")
     error = np.abs(result.log.column("q_d") - result.log.column("q")).max(axis=1) / 0.5 * 100
-    stalls = t[1:][np.diff(t) > 0.010]
-    away = (t >= 1.0) & ~np.any((t[:, None] >= stalls) & (t[:, None] < stalls + 0.3), axis=1)
-    assert away.sum() > 500, (len(stalls), summary["skipped_periods"])
-    assert error[away].max() <= 2 * pure, (error[away].max(), pure, len(stalls))
+    away = away_from_stalls(t)
+    assert away.sum() > 500, summary["skipped_periods"]
+    assert error[away].max() <= 2 * pure, (error[away].max(), pure, summary["skipped_periods"])
 
 
 def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):
