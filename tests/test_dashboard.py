@@ -252,7 +252,8 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
                                                for line in app.query_one("#events",
                                                                          Log).lines),
                             "the refusal")
-                assert app.status["disturbance_on"] and state(app) == "RUNNING"
+                assert app.status["disturbance_on"] and state(app) == "RUNNING", \
+                    (app.status["reason"], app.status["message"])
                 await pilot.press("q")
                 await until(pilot, lambda: app.loop_ended, "the safe stop")
             assert app.return_code == 0 and not app.status["enabled"]
