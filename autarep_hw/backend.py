@@ -87,6 +87,10 @@ class Backend(ABC):
         # True when the device advances one period per write (the simulated arm, a lockstep
         # emulator); False for hardware on its own clock, which the loop must pace in real time
         self.lockstep = True
+        # the arm's own identity, where the device reports one (a servo bridge's unique ID, the
+        # CAN drives' serial numbers): what a latched stop belongs to (autarep_hw.latch). None:
+        # the device says none, and a latch falls back to the URL
+        self.arm_id: str | None = None
 
     # -- public API: shared checks, then the backend's core --------------------------------
     @property

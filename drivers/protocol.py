@@ -1,4 +1,4 @@
-"""Servo-bridge wire protocol v3: a pure codec, bytes in → messages out (docs/protocol.md).
+"""Servo-bridge wire protocol v4: a pure codec, bytes in → messages out (docs/protocol.md).
 
 Frame on the wire: COBS( payload ‖ CRC-32(payload) little-endian ) ‖ 0x00, where payload =
 type (u8) ‖ body (little-endian fields). CRC-32 is the ISO-HDLC / IEEE 802.3 CRC (zlib.crc32:
@@ -8,6 +8,7 @@ The streaming ``Decoder`` resyncs on the next 0x00 after any garbage and never r
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from dataclasses import dataclass
@@ -15,10 +16,15 @@ from typing import ClassVar
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 BAUDRATE = 2_000_000        # a UART's rate, 8N1 (docs/protocol.md §1); USB-CDC ignores it
 MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer runs are garbage
-MAX_JOINTS = 16
+# the body limit (240 bytes) bounds the joint count by the longest body: State's 15 + 8n ≤ 240
+MAX_JOINTS = 28
+MAX_BODY = 240
+# the board starts sending its reply within this of the request's delimiter (§6)
+REPLY_DEADLINE_S = 200e-6
+UID_BYTES = 12             # the board's unique ID in Identity (an STM32's 96-bit UID)
 # the watchdog after power-up and the host's default: 1.5× the longest host stall seen on a
 # shared machine (20 ms); the worst held torque moves a joint of the simulated arm at most
 # 77 mrad in 30 ms on a torque source (57 on the DC-servo arm), against 0.76 rad in 100 ms
@@ -38,6 +44,7 @@ FAULT_NAMES = {WATCHDOG: "watchdog", OVERCURRENT: "overcurrent", DRIVER_FAULT: "
 CAP_TORQUE = 1 << 0
 CAP_GRIPPER = 1 << 1
 CAP_LOCKSTEP = 1 << 2      # an emulator that advances one period per Command (tests)
+CAP_TORQUE_MEASURED = 1 << 3   # State's torque is from the motor currents, not the set-points
 
 # Ack results and Nak reasons
 ACK_OK, ACK_REFUSED, ACK_BAD_ARGUMENT = 0, 1, 2
@@ -147,21 +154,29 @@ class Poll(Message):
 
 @dataclass(frozen=True)
 class Identity(Message):
-    """Device → host, reply to Hello: the board's version, capabilities, rate, firmware, and per
-    joint its encoder counts per revolution and the torque limit it clips to [mN·m]."""
+    """Device → host, reply to Hello: the board's version, capabilities, the exchange rate it
+    meets its reply deadline at, firmware, its unique ID (96 bits), the gripper's full opening
+    [0.01 mm] and the force its drive is clipped to [0.01 N], and per joint its encoder counts
+    per revolution and the torque limit it clips to [mN·m]."""
     TYPE = 0x81
     version: int
     capabilities: int
     max_rate_hz: int
     firmware: int
+    uid: bytes
+    gripper_full_opening_10um: int
+    gripper_force_limit_cn: int
     counts_per_rev: tuple[int, ...]
     torque_limit_mnm: tuple[int, ...]
 
+    HEAD: ClassVar[str] = f"<HBBHI{UID_BYTES}sHH"
+
     def pack_body(self) -> bytes:
         n = len(self.counts_per_rev)
-        return struct.pack(f"<HBBHI{n}I{n}H", self.version, n, self.capabilities,
-                           self.max_rate_hz, self.firmware, *self.counts_per_rev,
-                           *self.torque_limit_mnm)
+        return struct.pack(f"{self.HEAD}{n}I{n}H", self.version, n, self.capabilities,
+                           self.max_rate_hz, self.firmware, self.uid,
+                           self.gripper_full_opening_10um, self.gripper_force_limit_cn,
+                           *self.counts_per_rev, *self.torque_limit_mnm)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> Identity:
@@ -169,13 +184,14 @@ class Identity(Message):
         Identity yields just its version (the rest empty), so a host can name the mismatch."""
         (version,) = struct.unpack_from("<H", body)
         if version != PROTOCOL_VERSION:
-            return cls(version, 0, 0, 0, (), ())
-        (_, n, caps, rate, firmware) = struct.unpack_from("<HBBHI", body)
+            return cls(version, 0, 0, 0, b"", 0, 0, (), ())
+        head_size = struct.calcsize(cls.HEAD)
+        (_, n, caps, rate, firmware, uid, opening, force) = struct.unpack_from(cls.HEAD, body)
         layout = f"<{n}I{n}H"
-        if n > MAX_JOINTS or len(body) != 10 + struct.calcsize(layout):
+        if n > MAX_JOINTS or len(body) != head_size + struct.calcsize(layout):
             raise struct.error("length does not match the count")
-        values = struct.unpack_from(layout, body, 10)
-        return cls(version, caps, rate, firmware, values[:n], values[n:])
+        values = struct.unpack_from(layout, body, head_size)
+        return cls(version, caps, rate, firmware, uid, opening, force, values[:n], values[n:])
 
 
 @dataclass(frozen=True)
@@ -198,14 +214,14 @@ class Pong(Message):
 @dataclass(frozen=True)
 class State(Message):
     """Device → host, reply to Command and Poll: sequence echo, device time [µs], encoder
-    counts (i32), the mean torque the drives gave since the previous State's sample [mN·m,
-    i16], the gripper's opening [0.01 mm, u16] and closing force [0.01 N, i16], status and the
-    board's count of discarded frames."""
+    counts (i32), each joint's torque impulse — the running ∫τ dt of the torque its drive gave
+    since power-up [µN·m·s = mN·m·ms, i32, wrapping] — the gripper's opening [0.01 mm, u16] and
+    closing force [0.01 N, i16], status and the board's count of discarded frames."""
     TYPE = 0x90
     seq: int
     time_us: int
     counts: tuple[int, ...]
-    torque_mnm: tuple[int, ...]
+    impulse_unms: tuple[int, ...]
     gripper_opening_10um: int
     gripper_force_cn: int
     status: int
@@ -213,14 +229,25 @@ class State(Message):
 
     def pack_body(self) -> bytes:
         n = len(self.counts)
-        return struct.pack(f"<HIB{n}i{n}hHhHH", self.seq, self.time_us, n, *self.counts,
-                           *self.torque_mnm, self.gripper_opening_10um, self.gripper_force_cn,
+        return struct.pack(f"<HIB{n}i{n}iHhHH", self.seq, self.time_us, n, *self.counts,
+                           *self.impulse_unms, self.gripper_opening_10um, self.gripper_force_cn,
                            self.status, self.rx_errors)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> State:
-        (seq, time_us, n), values, tail = unpack_counted(body, "HIB", 2, "ih", "HhHH")
+        (seq, time_us, n), values, tail = unpack_counted(body, "HIB", 2, "ii", "HhHH")
         return cls(seq, time_us, values[:n], values[n:], *tail)
+
+
+def wrap_i32(value: int) -> int:
+    """An integer as the i32 a wrapping counter holds (counts, impulses)."""
+    return (value + 2**31) % 2**32 - 2**31
+
+
+def impulse_difference_unms(later: tuple[int, ...], earlier: tuple[int, ...]) -> list[int]:
+    """The torque impulse [µN·m·s] each joint's drive gave between two States (i32 counters
+    that wrap): exact across any number of lost frames."""
+    return [wrap_i32(a - b) for a, b in zip(later, earlier, strict=True)]
 
 
 @dataclass(frozen=True)
@@ -249,6 +276,18 @@ MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
 
 def _state_bytes(n: int) -> int:
     return len(encode(State(0, 0, (0,) * n, (0,) * n, 0, 0, 0, 0)))
+
+
+def exchange_s(n: int, baudrate: int = BAUDRATE) -> float:
+    """One Command → State exchange on a UART at ``baudrate`` 8N1 (10 bits a byte) [s]: both
+    frames' wire time plus the board's reply deadline (§6)."""
+    return cycle_bytes(n) * 10 / baudrate + REPLY_DEADLINE_S
+
+
+def deadline_limited_rate_hz(n: int, baudrate: int = BAUDRATE) -> int:
+    """The ``max_rate_hz`` a board that just meets the reply deadline may claim for n joints
+    on a UART (§3): exchanges per second, a Poll + Command period counting two."""
+    return math.floor(1.0 / exchange_s(n, baudrate))
 
 
 def cycle_bytes(n: int) -> int:

@@ -6,14 +6,20 @@ error), SetWatchdog, Poll for the first state. Every ``write`` sends one Command
 the State with the same sequence number; a missing reply is counted and the previous state kept;
 ``max_missed`` consecutive misses, or a port that goes away, raise LinkLostError. Counts become
 radians with the counts-per-revolution of the handshake (raw encoder angle; calibration maps it
-to joint angles when a calibration is applied).
+to joint angles when a calibration is applied). The reply timeout is two periods (at most 10 ms):
+a lost frame costs the loop a period or two, not ten, and the board is lost when no reply came
+for ``LINK_TIMEOUT_S`` (the board's own watchdog's default), however many periods that is.
 
 Time: a State's ``time_us`` is when the board latched the counts, on the board's clock; the
 driver unwraps it (u32 µs wraps every 71.6 min) into ``JointState.t`` [s], so the loop and the
-velocity estimate use the board's own intervals. Each State also carries the mean torque the
-drives gave since the previous State's sample (from the motor currents: within a DC servo's
-speed envelope, not the set-point) as ``tau_applied`` for the observers, and the gripper's
-opening and force. The board latches a sample as each Command starts: that sample is a period
+velocity estimate use the board's own intervals. Each State also carries each drive's running
+torque impulse ∫τ dt (from the motor currents: within a DC servo's speed envelope, not the
+set-point); the difference between two samples' impulses over their interval is the mean torque
+that acted between them, exact however many frames were lost, and goes to the observers as
+``tau_applied``. A board without current sensing integrates its set-points instead (Identity
+says so): that echo is no measurement, so the driver limits it to the robot file's drive
+envelope at the measured speed, the torque a DC servo can give there. The gripper's opening and
+force come with every State. The board latches a sample as each Command starts: that sample is a period
 old when the loop computes the next Command from it, one period of sample-to-torque delay. With
 ``sample_on_read`` (the default where the wire has room for it: at 500 Hz, not at 1 kHz) the
 first ``read`` after a ``write`` Polls instead, so the period's sample is taken as the period
@@ -38,21 +44,26 @@ from autarep_hw.backend import (
     JointState,
     Status,
 )
+from autarep_hw.dh import drive_envelope
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
 from drivers import protocol as p
 
 BAUDRATE = p.BAUDRATE
+# no reply for this long [s] and the board is lost (link_lost): the board's default watchdog, so
+# host and board give up on each other together
+LINK_TIMEOUT_S = p.DEFAULT_WATCHDOG_MS / 1000.0
 LATCHED_HINT = ("a fault is latched on the bridge; clear it with autarep run --clear-faults "
                 "(clear_faults=True) after checking the arm")
 
 
-def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz: float) -> None:
+def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz: float,
+                   exchanges: int = 1) -> None:
     """Refuse a board that disagrees with the robot model (ConfigError naming the joint and both
     values): the joint count; the torque limit it clips to (to the mN·m the wire carries); the
     counts per revolution where the robot file states them (0 there: the board's are used);
-    a rate above the board's max_rate_hz."""
+    more exchanges a second (``exchanges`` per period at ``rate_hz``) than its max_rate_hz."""
     counts, limits = identity.counts_per_rev, identity.torque_limit_mnm
     if len(counts) != model.nq:
         raise ConfigError(f"{where}: the bridge reports {len(counts)} joints, the robot model "
@@ -70,8 +81,10 @@ def check_identity(where: str, identity: p.Identity, model: RobotModel, rate_hz:
             raise ConfigError(f"{where}: joint '{name}': the bridge clips torque at "
                               f"{board_mnm / 1000:g} N·m, the robot file's torque_limit is "
                               f"{file_nm:g} N·m; make them agree")
-    if rate_hz > identity.max_rate_hz:
-        raise ConfigError(f"{where}: rate_hz {rate_hz:g} is above the bridge's maximum of "
+    if rate_hz * exchanges > identity.max_rate_hz:
+        per = " (a Poll and a Command each period)" if exchanges > 1 else ""
+        raise ConfigError(f"{where}: rate_hz {rate_hz:g}{per} needs {rate_hz * exchanges:g} "
+                          f"exchanges a second, above the bridge's maximum of "
                           f"{identity.max_rate_hz} Hz")
 
 
@@ -83,21 +96,22 @@ WIRE_SHARE = 0.6
 def sample_on_read_fits(n: int, rate_hz: float, baudrate: int = BAUDRATE) -> bool:
     """Whether a period at ``rate_hz`` has room for a Poll/State besides the Command/State: the
     two exchanges' bytes (8N1: 10 bits a byte) take at most ``WIRE_SHARE`` of the period, as
-    the Command/State alone does at 1 kHz (docs/protocol.md §8). For 5 joints: up to 571 Hz."""
+    the Command/State alone does at 1 kHz (docs/protocol.md §8). For 5 joints: up to 784 Hz."""
     wire_s = (p.cycle_bytes(n) + p.poll_bytes(n)) * 10 / baudrate
     return wire_s <= WIRE_SHARE / rate_hz
 
 
 class SerialBridgeBackend(Backend):
-    """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (0.01; 0.1 for a lock-step board:
-    ``autarep_hw.backend.REPLY_TIMEOUT_S``), ``max_missed`` (3),
+    """Options: ``rate_hz`` (1000), ``reply_timeout_s`` (two periods, at most 0.01; 0.1 for a
+    lock-step board: ``autarep_hw.backend.REPLY_TIMEOUT_S``), ``max_missed`` (the misses in a
+    row that make ``LINK_TIMEOUT_S``, at least 3),
     ``watchdog_ms`` (30), ``clear_faults`` (False: a latched fault refuses enable),
     ``robot`` ("autarep"), ``velocity_cutoff_hz``, ``sample_on_read`` (None: where the wire
     has room for it, ``sample_on_read_fits``; see the module's docstring)."""
 
     def __init__(self, address: str, *, rate_hz: float = 1000.0,
                  reply_timeout_s: float | None = None,
-                 max_missed: int = 3, watchdog_ms: int = p.DEFAULT_WATCHDOG_MS,
+                 max_missed: int | None = None, watchdog_ms: int = p.DEFAULT_WATCHDOG_MS,
                  clear_faults: bool = False, robot: RobotModel | str = "autarep",
                  velocity_cutoff_hz: float = DEFAULT_CUTOFF_HZ,
                  sample_on_read: bool | None = None) -> None:
@@ -105,16 +119,18 @@ class SerialBridgeBackend(Backend):
         model = robot if isinstance(robot, RobotModel) else load_robot(robot)
         super().__init__(f"serial:{address}", model.joint_names, model.torque_limit,
                          schema.number(rate_hz, "rate_hz", where, positive=True))
-        self.reply_timeout_s = (REPLY_TIMEOUT_S if reply_timeout_s is None else
+        self.reply_timeout_s = (min(REPLY_TIMEOUT_S, 2.0 / self.rate_hz)
+                                if reply_timeout_s is None else
                                 schema.number(reply_timeout_s, "reply_timeout_s", where,
                                               positive=True))
-        self.max_missed = schema.integer(max_missed, "max_missed", where, minimum=1)
+        self._max_missed = (None if max_missed is None else
+                            schema.integer(max_missed, "max_missed", where, minimum=1))
+        self.max_missed = self._max_missed or 3          # until the handshake
         self._default_timeout = reply_timeout_s is None
         self.clear_faults = clear_faults
-        self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
-                               if sample_on_read is None else bool(sample_on_read))
+        self._sample_on_read = sample_on_read
+        self.sample_on_read = False      # decided by the handshake (the board's rate)
         self._sample_due = False         # sample_on_read: a write since the last sample
-        self._command_state: p.State | None = None   # sample_on_read: the last Command's State
         if not address:
             raise ConfigError("backend 'serial:': give a port, e.g. serial:/dev/ttyACM0")
         try:
@@ -125,12 +141,14 @@ class SerialBridgeBackend(Backend):
         self.decoder = p.Decoder()
         self.seq = 0
         self.missed = 0
-        self._gripper = 65535                        # 0 … 65535: open, as at power-up
+        self._gripper = 65535        # 0 … 65535; the handshake sets it to the fingers' opening
+        self._model = model
         self.counters_ = {"frames_sent": 0, "timeouts": 0, "stale_replies": 0,
                           "device_rx_errors": 0}
         self._velocity = VelocityEstimator(model.nq, self.rate_hz, velocity_cutoff_hz)
         self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
         self._time_us = 0
+        self._impulse: tuple[int, ...] = ()          # the last sample's torque impulses [µN·m·s]
         self._time_s = 0.0                           # the board's clock, unwrapped [s]
         try:
             self._handshake(where, model, schema.integer(watchdog_ms, "watchdog_ms", where,
@@ -196,11 +214,19 @@ class SerialBridgeBackend(Backend):
             raise ConfigError(f"{where}: the bridge speaks protocol v{identity.version}, this "
                               f"host speaks v{p.PROTOCOL_VERSION}; update the firmware or "
                               "autarep-hw so they match")
-        check_identity(where, identity, model, self.rate_hz)
+        wanted = self._sample_on_read
+        self.sample_on_read = (sample_on_read_fits(model.nq, self.rate_hz)
+                               and 2 * self.rate_hz <= identity.max_rate_hz
+                               if wanted is None else bool(wanted))
+        check_identity(where, identity, model, self.rate_hz, 2 if self.sample_on_read else 1)
         self.identity = identity
+        self.arm_id = f"bridge-{identity.uid.hex()}" if any(identity.uid) else None
+        self.torque_measured = bool(identity.capabilities & p.CAP_TORQUE_MEASURED)
         self.lockstep = bool(identity.capabilities & p.CAP_LOCKSTEP)
         if self.lockstep and self._default_timeout:
             self.reply_timeout_s = LOCKSTEP_REPLY_TIMEOUT_S
+        if self._max_missed is None:
+            self.max_missed = max(3, math.ceil(LINK_TIMEOUT_S / self.reply_timeout_s - 1e-9))
         self._rad_per_count = 2 * math.pi / np.array(identity.counts_per_rev, dtype=float)
         ack = self._ack(p.SetWatchdog(watchdog_ms))
         if ack.result != p.ACK_OK:
@@ -212,28 +238,46 @@ class SerialBridgeBackend(Backend):
             state = self._transact(p.Poll(), p.State)
             assert isinstance(state, p.State)
         self._update(state, first=True)
+        full = identity.gripper_full_opening_10um
+        if full > 0:                 # the first Command keeps the fingers where they are
+            self._gripper = min(round(state.gripper_opening_10um / full * 65535), 65535)
 
     # -- state ------------------------------------------------------------------------------
-    def _update(self, state: p.State, first: bool = False,
-                torque_mnm: np.ndarray | None = None) -> None:
-        """Take a State as this period's sample; ``torque_mnm``: the interval's mean torque
-        where it spans more than this State's own interval (``_joined_torque``)."""
+    def _update(self, state: p.State, first: bool = False) -> None:
+        """Take a State as this period's sample: the torque that acted since the previous
+        sample is the impulses' difference over the board's interval."""
         q = np.array(state.counts, dtype=float) * self._rad_per_count
+        interval_us = (state.time_us - self._time_us) % 2**32          # device clock, wraps
+        tau = np.zeros_like(q)
         if first:
             self._velocity.reset(q)
             qd = np.zeros_like(q)
             self._time_s = state.time_us * 1e-6
         else:
-            dt = ((state.time_us - self._time_us) % 2**32) * 1e-6     # device clock, wraps
-            qd = self._velocity.update(q, dt)
-            self._time_s += dt
+            qd = self._velocity.update(q, interval_us * 1e-6)
+            self._time_s += interval_us * 1e-6
+            if interval_us > 0:
+                tau = self._interval_torque(state, interval_us, qd)
+            elif self._state.tau_applied is not None:
+                tau = self._state.tau_applied
         self._time_us = state.time_us
+        self._impulse = state.impulse_unms
         self.counters_["device_rx_errors"] = state.rx_errors
-        if torque_mnm is None:
-            torque_mnm = np.array(state.torque_mnm, dtype=float)
-        self._state = JointState(self._time_s, q, qd, self._status(state.status),
-                                 torque_mnm / 1000.0,
+        self._state = JointState(self._time_s, q, qd, self._status(state.status), tau,
                                  state.gripper_opening_10um * 1e-5, state.gripper_force_cn * 0.01)
+
+    def _interval_torque(self, state: p.State, interval_us: int, qd: np.ndarray) -> np.ndarray:
+        """The mean torque [N·m] between the last sample and ``state``, interval_us [µs]
+        apart: Δ∫τ dt [µN·m·s] / Δt [µs]. An echo of the set-points (no current sensing) is
+        limited to what the drives can give at the measured speed qd [rad/s]."""
+        tau = np.array(p.impulse_difference_unms(state.impulse_unms, self._impulse),
+                       dtype=float) / interval_us
+        no_load = self._model.drive.no_load_speed_rad_s
+        if self.torque_measured or no_load is None:
+            return tau
+        low, high = zip(*drive_envelope(qd.tolist(), self.torque_limit.tolist(),
+                                        no_load.tolist()), strict=True)
+        return np.minimum(np.maximum(tau, low), high)
 
     @staticmethod
     def _status(bits: int) -> Status:
@@ -288,24 +332,8 @@ class SerialBridgeBackend(Backend):
             self._send(p.Poll())
             reply = self._reply(seq=0)
             if reply is not None:
-                self._update(reply, torque_mnm=self._joined_torque(reply))
+                self._update(reply)
         return self._state
-
-    def _joined_torque(self, poll_state: p.State) -> np.ndarray:
-        """The mean torque [mN·m] since the last sample the host took (the previous Poll's):
-        each State reports its own interval since the board's previous sample, so the
-        Command's State (the old torque, up to the Command) and the Poll's (the new one) are
-        weighted by their intervals on the board's clock. A lock-step board's clock stands
-        still from the Command to the Poll: the Command's State holds the whole period."""
-        poll = np.array(poll_state.torque_mnm, dtype=float)
-        part, self._command_state = self._command_state, None
-        if part is None:
-            return poll                       # the Command's State was lost: the best known
-        first = (part.time_us - self._time_us) % 2**32
-        second = (poll_state.time_us - part.time_us) % 2**32
-        if first + second == 0:
-            return poll
-        return (np.array(part.torque_mnm, dtype=float) * first + poll * second) / (first + second)
 
     def _write(self, tau: np.ndarray) -> None:
         self.seq = (self.seq + 1) % 65536
@@ -314,7 +342,6 @@ class SerialBridgeBackend(Backend):
         reply = self._reply(seq=self.seq)
         if self.sample_on_read:
             self._sample_due = True           # the reply was the link's check; Poll samples
-            self._command_state = reply
         elif reply is not None:
             self._update(reply)
 
@@ -326,7 +353,8 @@ class SerialBridgeBackend(Backend):
             self.counters_["timeouts"] += 1
             self.missed += 1
             if self.missed >= self.max_missed:
-                raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing")
+                raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing "
+                                    f"({self.missed * self.reply_timeout_s * 1e3:.0f} ms)")
             return None
         assert isinstance(reply, p.State)
         self.missed = 0

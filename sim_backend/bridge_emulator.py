@@ -27,7 +27,7 @@ import numpy as np
 
 from autarep_hw.config import ExperimentConfig
 from drivers import protocol as p
-from sim_backend.plant import AppliedTorqueMean, build_plant
+from sim_backend.plant import ArmPlant, build_plant
 
 FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
 
@@ -36,7 +36,8 @@ FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
 class FaultInjection:
     """What to break, on request: rates in [0, 1], times in seconds of the board's clock."""
 
-    drop_rate: float = 0.0            # Commands lost on the wire: not applied, not answered
+    drop_rate: float = 0.0            # requests lost on the wire (host → board): not acted on
+    drop_reply_rate: float = 0.0      # replies lost on the wire (board → host): acted on, unseen
     corrupt_rate: float = 0.0         # replies with one byte flipped
     delay_s: float = 0.0              # added before every reply
     stop_after_s: float | None = None    # then answer nothing (a hung board)
@@ -51,12 +52,37 @@ class FaultInjection:
     protocol_version: int = p.PROTOCOL_VERSION
 
 
+class TorqueImpulse:
+    """The running ∫τ dt of the torque each joint's drive gave since power-up [N·m·s], shape
+    (n,), as State reports it (§3): from the motor currents (``measured``: the torque the plant's
+    drives really gave) or, on a board without current sensing, the clipped set-points while
+    the outputs are on. ``add`` after each stretch the plant advanced."""
+
+    def __init__(self, n: int, measured: bool) -> None:
+        self.measured = measured
+        self.integral = np.zeros(n)
+
+    def add(self, plant: ArmPlant, setpoint: np.ndarray, outputs_on: bool, dt: float) -> None:
+        if self.measured:
+            self.integral += plant.tau_applied * dt
+        elif outputs_on:
+            self.integral += setpoint * dt
+
+    def wire(self) -> tuple[int, ...]:
+        """The integral in µN·m·s as the State's wrapping i32 counters."""
+        return tuple(p.wrap_i32(int(v)) for v in np.round(self.integral * 1e6).tolist())
+
+
 class BridgeBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
                  faults: FaultInjection | None = None, start: float | None = None,
-                 brake: bool = True, max_rate_hz: int | None = None) -> None:
-        """``max_rate_hz`` (reported in Identity): default the 2 Mbaud wire limit for the
-        arm's joint count (a real board's ceiling; a pty has none)."""
+                 brake: bool = True, max_rate_hz: int | None = None,
+                 uid: bytes | None = None, current_sense: bool = True) -> None:
+        """``max_rate_hz`` (reported in Identity): default what a board meeting the reply
+        deadline can claim on 2 Mbaud for the arm's joint count (§3; a pty has no wire
+        limit). ``uid``: the board's 96-bit unique ID (default: a fresh random one per
+        board, as two boards never share one). ``current_sense``: State's torque from the
+        drives' currents (else the set-points', and Identity says so)."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
@@ -65,7 +91,11 @@ class BridgeBoard:
             self.counts_per_rev = robot.drive.encoder_counts_per_rev.copy()
         self.n = robot.nq
         self.dt = 1.0 / config.rate_hz
-        self.max_rate_hz = p.wire_limited_rate_hz(self.n) if max_rate_hz is None else max_rate_hz
+        self.max_rate_hz = (p.deadline_limited_rate_hz(self.n) if max_rate_hz is None
+                            else max_rate_hz)
+        self.uid = os.urandom(p.UID_BYTES) if uid is None else uid
+        if len(self.uid) != p.UID_BYTES:
+            raise ValueError(f"a board's uid is {p.UID_BYTES} bytes, got {len(self.uid)}")
         self.torque_limit_mnm = tuple(int(v) for v in np.round(self.plant.torque_limit * 1000))
         self.lockstep = lockstep
         self.brake = brake
@@ -84,19 +114,20 @@ class BridgeBoard:
         self._glitch_index = robot.joint_names.index(self.faults.glitch_joint)
         self._frozen_counts: np.ndarray | None = None
         self._last_spike = self.start
-        self._applied = AppliedTorqueMean(self.n)    # what the drives gave since a sample
+        self.impulse = TorqueImpulse(self.n, current_sense)
 
     # -- the clock -------------------------------------------------------------------------
     def _advance(self, dt: float) -> None:
         """One stretch of dt [s] of the arm: driven by the set-point, held by the brakes, or
         (unbraked) falling with the outputs off."""
-        if self.enabled and not self.fault_bits:
+        outputs_on = self.enabled and not self.fault_bits
+        if outputs_on:
             self.plant.step(self.setpoint, dt)
         elif self.brake:
             self.plant.hold(dt)
         else:
             self.plant.step(np.zeros(self.n), dt, gripper_powered=False)
-        self._applied.add(self.plant, dt)
+        self.impulse.add(self.plant, self.setpoint, outputs_on, dt)
 
     def tick(self, now: float, watchdog: bool = True) -> None:
         """Advance the arm to ``now`` (real time) and run the scheduled faults and (unless
@@ -120,7 +151,18 @@ class BridgeBoard:
 
     def _latch(self, bit: int) -> None:
         self.fault_bits |= bit | p.FAULT_LATCHED
+        self._outputs_off()
+
+    def _outputs_off(self) -> None:
+        """Disable (a request or a fault): set-points zeroed, the gripper's set-point its
+        present opening (§6: it neither opens nor closes on what it holds)."""
         self.enabled = False
+        self.setpoint = np.zeros(self.n)
+        self._hold_gripper()
+
+    def _hold_gripper(self) -> None:
+        gripper = self.plant.gripper
+        gripper.command(gripper.opening_m / gripper.params.max_opening_m)
 
     def reply_delay(self, now: float) -> float:
         """How long the reply to a request received now waits [s]: ``delay_s``, plus
@@ -163,12 +205,8 @@ class BridgeBoard:
             counts[self._glitch_index] += f.glitch_counts
         counts = (counts + 2**31) % 2**32 - 2**31          # i32 wrap, like a hardware counter
         time_us = round(self.plant.t * 1e6) % 2**32          # when the counts were sampled
-        # the mean torque since the last sample, as the motor currents tell it (the board's
-        # current sensing: within the drives' envelope, not the set-point)
-        torque = self._applied.take(self.plant)
-        mnm = np.clip(np.round(torque * 1000), -32767, 32767).astype(int)
         gripper = self.plant.gripper
-        return p.State(seq, time_us, tuple(int(c) for c in counts), tuple(mnm.tolist()),
+        return p.State(seq, time_us, tuple(int(c) for c in counts), self.impulse.wire(),
                        min(round(gripper.opening_m * 1e5), 0xFFFF),
                        max(min(round(gripper.force_n * 100), 32767), -32767),
                        self.status(),
@@ -178,13 +216,11 @@ class BridgeBoard:
     def _ack(self, request: p.Message, result: int = p.ACK_OK) -> p.Ack:
         return p.Ack(request.TYPE, result, self.status())
 
-    def handle(self, message: p.Message, now: float) -> p.Message | None:
-        """The reply to one valid message (None: dropped on purpose)."""
+    def handle(self, message: p.Message, now: float) -> p.Message:
+        """The reply to one valid message."""
         if isinstance(message, p.Command):
             if len(message.torque_mnm) != self.n:
                 return p.Nak(message.TYPE, p.NAK_BAD_JOINT_COUNT)
-            if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
-                return None
             self.last_command = now
             tau = np.array(message.torque_mnm, dtype=float) / 1000.0
             limit = self.plant.torque_limit
@@ -197,8 +233,12 @@ class BridgeBoard:
         if isinstance(message, p.Poll):
             return self._state(0, now)
         if isinstance(message, p.Hello):
-            caps = p.CAP_TORQUE | p.CAP_GRIPPER | (p.CAP_LOCKSTEP if self.lockstep else 0)
+            caps = (p.CAP_TORQUE | p.CAP_GRIPPER | (p.CAP_LOCKSTEP if self.lockstep else 0)
+                    | (p.CAP_TORQUE_MEASURED if self.impulse.measured else 0))
+            gripper = self.plant.gripper.params
             return p.Identity(self.faults.protocol_version, caps, self.max_rate_hz, FIRMWARE,
+                              self.uid, round(gripper.max_opening_m * 1e5),
+                              round(gripper.stall_force_n * 100),
                               tuple(int(c) for c in self.counts_per_rev),
                               self.torque_limit_mnm)
         if isinstance(message, p.Enable):
@@ -207,10 +247,10 @@ class BridgeBoard:
             self.enabled = True
             self.last_command = now
             self.setpoint = np.zeros(self.n)       # never resume an old set-point
+            self._hold_gripper()
             return self._ack(message)
-        if isinstance(message, p.Disable):
-            self.enabled = False
-            self.setpoint = np.zeros(self.n)
+        if isinstance(message, p.Disable):      # Ack OK also with a fault latched (§6)
+            self._outputs_off()
             return self._ack(message)
         if isinstance(message, p.ClearFault):
             # a cause that persists re-latches at once: the bit stays, the Ack says REFUSED
@@ -240,11 +280,14 @@ class BridgeBoard:
         if self.silent(now):
             return []
         frames = []
+        f = self.faults
         for message in self.decoder.feed(data):
+            if f.drop_rate and self.rng.random() < f.drop_rate:
+                continue                            # lost on its way to the board
             reply = (p.Nak(message.request, message.reason) if isinstance(message, p.Unusable)
                      else self.handle(message, now))
-            if reply is None:
-                continue
+            if reply is None or (f.drop_reply_rate and self.rng.random() < f.drop_reply_rate):
+                continue                            # lost on its way to the host
             frame = bytearray(p.encode(reply))
             if self.faults.corrupt_rate and self.rng.random() < self.faults.corrupt_rate:
                 i = int(self.rng.integers(0, len(frame) - 1))

@@ -30,7 +30,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--max-rate-hz", type=int, metavar="HZ",
                     help="the highest rate the board accepts (default: the 2 Mbaud wire limit, "
                     "2702 Hz for 5 joints)")
-    em.add_argument("--drop-rate", type=float, default=0.0, metavar="R")
+    em.add_argument("--drop-rate", type=float, default=0.0, metavar="R",
+                    help="share of the host's frames lost on the way to the board")
+    em.add_argument("--drop-reply-rate", type=float, default=0.0, metavar="R",
+                    help="share of the board's replies lost on the way to the host (the board "
+                    "acted on the request)")
+    em.add_argument("--uid", metavar="HEX", help="the board's 96-bit unique ID, 24 hex digits "
+                    "(default: a fresh random one per process, as every board has its own)")
+    em.add_argument("--no-current-sense", action="store_true",
+                    help="a board without current sensing: State's torque integrates the "
+                    "set-points, and Identity says so")
     em.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R")
     em.add_argument("--delay-ms", type=float, default=0.0, metavar="MS")
     em.add_argument("--stop-after", type=float, metavar="S", help="stop answering after S s")
@@ -51,7 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def faults_from(args: argparse.Namespace) -> FaultInjection:
     from sim_backend.bridge_emulator import FaultInjection
-    for name in ("drop_rate", "corrupt_rate"):
+    for name in ("drop_rate", "drop_reply_rate", "corrupt_rate"):
         value = getattr(args, name)
         if not 0.0 <= value <= 1.0:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {value}")
@@ -60,12 +69,26 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
     extra = {} if args.protocol_version is None else {"protocol_version": args.protocol_version}
     if args.delay_spike_ms < 0:
         raise ConfigError(f"--delay-spike-ms must be ≥ 0, got {args.delay_spike_ms}")
-    return FaultInjection(args.drop_rate, args.corrupt_rate, args.delay_ms / 1000.0,
+    return FaultInjection(args.drop_rate, args.drop_reply_rate, args.corrupt_rate,
+                          args.delay_ms / 1000.0,
                           args.stop_after, args.fault_after, args.fault_persists,
                           glitch_at_s=args.glitch_at, glitch_counts=args.glitch_counts,
                           glitch_joint=args.glitch_joint, freeze_at_s=args.freeze_encoder_at,
                           spike_every_s=args.delay_spike_every, spike_ms=args.delay_spike_ms,
                           **extra)
+
+
+def uid_from(text: str | None) -> bytes | None:
+    """``--uid HEX`` as the board's 12 bytes (None: not given)."""
+    if text is None:
+        return None
+    try:
+        uid = bytes.fromhex(text)
+    except ValueError:
+        uid = b""
+    if len(uid) != 12:
+        raise ConfigError(f"--uid must be 24 hex digits (96 bits), got {text!r}")
+    return uid
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
         raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
     board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),
-                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz)
+                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz,
+                        uid=uid_from(args.uid), current_sense=not args.no_current_sense)
     try:
         if args.pty:
             serve_pty(board)

@@ -38,6 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from autarep_hw import schema
+from autarep_hw.dh import drive_envelope
 from autarep_hw.model import RobotModel
 from sim_backend.disturbance import Disturbance, total
 from sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
@@ -293,16 +294,10 @@ class ArmPlant:
                 return
 
     def envelope_floats(self) -> list[tuple[float, float]]:
-        """The DC-servo drive's torque range (low, high) [N·m] per joint at the present speed:
-        the full current limit against the motion (braking), in its direction falling linearly
-        to zero at the no-load speed (back-EMF), and zero beyond it. Floats: at n = 5 a loop
-        costs a third of the NumPy expression."""
+        """The DC-servo drive's torque range (low, high) [N·m] per joint at the present speed
+        (``autarep_hw.dh.drive_envelope``)."""
         assert self._no_load is not None
-        out = []
-        for v, limit, no_load in zip(self.v.tolist(), self._limits, self._no_load, strict=True):
-            share = max(1.0 - abs(v) / no_load, 0.0)
-            out.append((-limit * share if v < 0 else -limit, limit * share if v > 0 else limit))
-        return out
+        return drive_envelope(self.v.tolist(), self._limits, self._no_load)
 
     def envelope(self) -> tuple[np.ndarray, np.ndarray]:
         """``envelope_floats`` as two arrays (low, high) [N·m], each shape (n,)."""

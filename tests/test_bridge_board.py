@@ -35,14 +35,111 @@ def enabled_board(now: float = 0.0, **kw) -> BridgeBoard:
     return b
 
 
-def test_identity_reports_counts_torque_limits_and_the_wire_limited_rate() -> None:
+def test_identity_reports_counts_limits_the_gripper_the_uid_and_an_honest_rate() -> None:
     identity = ask(board(), p.Hello(p.PROTOCOL_VERSION), 0.0)
-    assert isinstance(identity, p.Identity) and identity.version == 3
+    assert isinstance(identity, p.Identity) and identity.version == 4
     assert identity.torque_limit_mnm == (10000, 20000, 10000, 4000, 1000)
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
-    # 5 joints: 22 + 52 = 74 bytes a cycle, 200 000 bytes/s at 2 Mbaud → 2702 Hz
-    assert p.cycle_bytes(N) == 74 and identity.max_rate_hz == 2702
-    assert len(identity.pack_body()) == 10 + 6 * N
+    # 5 joints: 22 + 62 = 84 bytes a cycle, 420 µs at 2 Mbaud, + the 200 µs reply deadline
+    assert p.cycle_bytes(N) == 84 and identity.max_rate_hz == 1612
+    assert len(identity.pack_body()) == 26 + 6 * N
+    assert identity.capabilities & p.CAP_TORQUE_MEASURED
+    assert identity.gripper_full_opening_10um == 6000             # 60 mm
+    assert identity.gripper_force_limit_cn == 3000                # the 30 N stall force
+    # every board its own UID, unless told one
+    other = ask(board(), p.Hello(p.PROTOCOL_VERSION), 0.0)
+    assert isinstance(other, p.Identity) and len(other.uid) == 12 and other.uid != identity.uid
+    told = ask(board(uid=bytes(range(12))), p.Hello(p.PROTOCOL_VERSION), 0.0)
+    assert isinstance(told, p.Identity) and told.uid == bytes(range(12))
+
+
+def test_a_board_without_current_sensing_says_so_and_integrates_its_set_points() -> None:
+    b = enabled_board(current_sense=False)
+    identity = ask(b, p.Hello(p.PROTOCOL_VERSION), 0.0)
+    assert isinstance(identity, p.Identity)
+    assert not identity.capabilities & p.CAP_TORQUE_MEASURED
+    first = ask(b, command(1, (2000, 0, 0, 0, 0)), 0.001)
+    second = ask(b, command(2), 0.011)                  # 10 ms of 2 N·m on the waist
+    assert isinstance(first, p.State) and isinstance(second, p.State)
+    assert p.impulse_difference_unms(second.impulse_unms, first.impulse_unms)[0] == 20000
+
+
+def test_the_impulse_is_the_torque_that_acted_across_a_lost_state() -> None:
+    """Three States 10 ms apart at 1 N·m on the elbow; the middle one lost: the first and
+    last still give the mean over the 20 ms (the elbow's drive gives its set-point at rest)."""
+    b = enabled_board()
+    first = ask(b, command(1, (0, 0, 1000, 0, 0)), 0.001)
+    ask(b, command(2, (0, 0, 1000, 0, 0)), 0.011)               # this State is "lost"
+    last = ask(b, command(3, (0, 0, 1000, 0, 0)), 0.021)
+    assert isinstance(first, p.State) and isinstance(last, p.State)
+    dt_us = last.time_us - first.time_us
+    mean = p.impulse_difference_unms(last.impulse_unms, first.impulse_unms)[2] / dt_us
+    assert dt_us == 20000 and mean == pytest.approx(1.0, abs=0.02)
+
+
+def test_the_gripper_keeps_its_opening_on_enable_disable_and_a_fault() -> None:
+    """§3: the gripper's set-point becomes its present opening, never 0 (closed)."""
+    b = board()
+    opening = b.plant.gripper.opening_m
+    for request, now in ((p.Enable(), 0.0), (p.Disable(), 0.01), (p.Enable(), 0.02)):
+        ask(b, request, now)
+        assert b.plant.gripper.target_m == pytest.approx(opening)
+    ask(b, p.Command(1, (0,) * N, 32768), 0.021)               # half open: it starts to close
+    b.tick(0.2)
+    assert b.fault_bits & p.WATCHDOG                            # the host went silent
+    assert b.plant.gripper.target_m == pytest.approx(b.plant.gripper.opening_m)
+
+
+def test_disable_with_a_fault_latched_is_acked_ok_and_keeps_the_fault() -> None:
+    b = board(faults=FaultInjection(fault_after_s=0.0))
+    b.tick(0.001)
+    ack = ask(b, p.Disable(), 0.002)
+    assert ack.result == p.ACK_OK and ack.status & (p.FAULT_LATCHED | p.DRIVER_FAULT)
+
+
+def test_a_watchdog_shorter_than_the_time_elapsed_trips_at_the_next_tick() -> None:
+    """§6: SetWatchdog is answered first (the status before the trip); the tick trips it."""
+    b = enabled_board()
+    ask(b, command(1), 0.001)
+    ack = ask(b, p.SetWatchdog(10), 0.030)                       # 29 ms since the Command
+    assert ack.result == p.ACK_OK and not ack.status & p.FAULT_LATCHED
+    b.tick(0.0301)
+    assert b.fault_bits & p.WATCHDOG
+
+
+def test_clearfault_clears_what_has_gone_and_keeps_what_persists() -> None:
+    """A watchdog trip and a persisting driver fault: ClearFault clears WATCHDOG, keeps
+    DRIVER_FAULT and FAULT_LATCHED, and is REFUSED (§6)."""
+    b = enabled_board(faults=FaultInjection(fault_after_s=0.1, fault_persists=True))
+    b.tick(0.06)                                                 # watchdog (50 ms)
+    b.tick(0.11)                                                 # then the driver fault
+    assert b.fault_bits & p.WATCHDOG and b.fault_bits & p.DRIVER_FAULT
+    ack = ask(b, p.ClearFault(), 0.12)
+    assert ack.result == p.ACK_REFUSED
+    assert ack.status & (p.DRIVER_FAULT | p.FAULT_LATCHED) == p.DRIVER_FAULT | p.FAULT_LATCHED
+    assert not ack.status & p.WATCHDOG
+
+
+def spec_exchanges() -> list[tuple[bytes, bytes]]:
+    """The request → reply byte vectors of docs/protocol.md §9, "Board exchanges"."""
+    import re
+    from pathlib import Path
+    spec = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    pairs = re.findall(r"  - request: `([0-9a-f ]+)`\n  - reply: `([0-9a-f ]+)`", spec)
+    return [(bytes.fromhex(a), bytes.fromhex(b)) for a, b in pairs]
+
+
+def test_the_board_answers_the_spec_exchanges_byte_for_byte() -> None:
+    exchanges = spec_exchanges()
+    assert len(exchanges) == 2
+    for request, reply in exchanges:
+        assert enabled_board().receive(request, 0.001) == [reply]
+    # the over-long run of the same section: counted once, then a Poll is answered
+    b = enabled_board()
+    before = ask(b, p.Poll(), 0.001)
+    after = ask(b, b"\x01" * 300 + b"\x00" + p.encode(p.Poll()), 0.002)
+    assert isinstance(before, p.State) and isinstance(after, p.State)
+    assert after.rx_errors == before.rx_errors + 1
 
 
 def test_a_command_of_wrong_length_and_wrong_count_is_nakd_for_its_length_first() -> None:

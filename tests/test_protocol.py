@@ -29,7 +29,7 @@ def test_crc_is_the_one_the_spec_names() -> None:
 
 def test_codec_matches_every_vector_in_the_spec() -> None:
     vectors = spec_vectors()
-    assert len(vectors) == 14                           # every message type has its vector
+    assert len(vectors) == 16               # every message type and every Nak reason has one
     types = set()
     for name, payload, crc, frame in vectors:
         assert p.crc32(payload) == crc, name
@@ -41,7 +41,7 @@ def test_codec_matches_every_vector_in_the_spec() -> None:
     assert types == set(p.MESSAGES)
 
 
-STATE = p.State(3, 10, (1, 2, 3, 4, 5), (0, 1, -1, 2, -2), 6000, 0, p.ENABLED, 0)
+STATE = p.State(3, 10, (1, 2, 3, 4, 5), (0, 1, -1, 2, -2**31), 6000, 0, p.ENABLED, 0)
 
 
 def test_decoder_resyncs_after_garbage() -> None:
@@ -80,12 +80,13 @@ messages = st.one_of(
     st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
         p.State, st.integers(0, 65535), st.integers(0, 2**32 - 1),
         st.lists(st.integers(-2**31, 2**31 - 1), min_size=n, max_size=n).map(tuple),
-        st.lists(i16, min_size=n, max_size=n).map(tuple), st.integers(0, 65535), i16,
-        st.integers(0, 65535), st.integers(0, 65535))),
+        st.lists(st.integers(-2**31, 2**31 - 1), min_size=n, max_size=n).map(tuple),
+        st.integers(0, 65535), i16, st.integers(0, 65535), st.integers(0, 65535))),
     st.builds(p.SetGripperForce, st.integers(0, 65535)),
     st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
         p.Identity, st.just(p.PROTOCOL_VERSION), st.integers(0, 255), st.integers(0, 65535),
-        st.integers(0, 2**32 - 1),
+        st.integers(0, 2**32 - 1), st.binary(min_size=p.UID_BYTES, max_size=p.UID_BYTES),
+        st.integers(0, 65535), st.integers(0, 65535),
         st.lists(st.integers(0, 2**32 - 1), min_size=n, max_size=n).map(tuple),
         st.lists(st.integers(0, 65535), min_size=n, max_size=n).map(tuple))),
     st.builds(p.Ack, st.integers(0, 255), st.integers(0, 255), st.integers(0, 65535)),
@@ -160,4 +161,28 @@ def test_an_identity_of_another_version_yields_its_version_only() -> None:
     torque limits) decodes to its version, so the host can name the mismatch."""
     v1_body = struct.pack("<HBBHI5I", 1, 5, 3, 1000, 0x10000, *([4096] * 5))
     assert p.decode_frame(p.encode_payload(bytes([p.Identity.TYPE]) + v1_body)[:-1]) == \
-        p.Identity(1, 0, 0, 0, (), ())
+        p.Identity(1, 0, 0, 0, b"", 0, 0, (), ())
+
+
+def test_the_joint_count_is_bounded_by_the_longest_body() -> None:
+    """n ≤ 28 (§2): State's 15 + 8n bytes is the longest body, and 28 joints fit in 240."""
+    assert 15 + 8 * p.MAX_JOINTS <= p.MAX_BODY < 15 + 8 * (p.MAX_JOINTS + 1)
+    n = p.MAX_JOINTS
+    state = p.State(1, 2, (7,) * n, (-9,) * n, 0, 0, 0, 0)
+    assert p.Decoder().feed(p.encode(state)) == [state]
+
+
+def test_impulse_differences_are_exact_across_the_wrap() -> None:
+    """The i32 impulses wrap; the difference of two States' is the interval's, also across
+    the wrap (§3, "Torque impulse")."""
+    assert p.impulse_difference_unms((-2**31 + 5,), (2**31 - 10,)) == [15]
+    assert p.impulse_difference_unms((10, -3), (40, 7)) == [-30, -10]
+    assert p.wrap_i32(2**31) == -2**31
+
+
+def test_the_rate_a_board_may_claim_includes_the_reply_deadline() -> None:
+    """§3 "Rate" and §8: 5 joints at 2 Mbaud, 84 bytes a cycle, 420 µs of wire; with the
+    200 µs deadline 1612 exchanges a second, the wire alone 2380."""
+    assert p.cycle_bytes(5) == 84 and p.poll_bytes(5) == 69
+    assert p.wire_limited_rate_hz(5) == 2380 and p.deadline_limited_rate_hz(5) == 1612
+    assert "**1612 Hz**" in SPEC and "**2380 Hz**" in SPEC and "**62 bytes**" in SPEC

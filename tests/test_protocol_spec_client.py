@@ -34,12 +34,15 @@ def exchange(port: serial.Serial, request: bytes) -> tuple[int, bytes]:
 def test_client_from_the_spec_runs_a_few_cycles() -> None:
     with emulator("--lockstep") as (_, path), serial.Serial(path, 2_000_000, timeout=0.05) as port:
         port.write(b"\x00")
-        kind, body = exchange(port, frame(0x01, struct.pack("<H", 3)))          # Hello
+        kind, body = exchange(port, frame(0x01, struct.pack("<H", 4)))          # Hello
         assert kind == 0x81
         version, n, caps, max_rate, _firmware = struct.unpack_from("<HBBHI", body)
-        counts_per_rev = struct.unpack_from(f"<{n}I", body, 10)
-        torque_limit_mnm = struct.unpack_from(f"<{n}H", body, 10 + 4 * n)
-        assert (version, n) == (3, 5) and len(body) == 10 + 6 * n and caps & 1
+        uid = body[10:22]
+        full_opening, force_limit = struct.unpack_from("<HH", body, 22)
+        counts_per_rev = struct.unpack_from(f"<{n}I", body, 26)
+        torque_limit_mnm = struct.unpack_from(f"<{n}H", body, 26 + 4 * n)
+        assert (version, n) == (4, 5) and len(body) == 26 + 6 * n and caps & 1 and caps & 8
+        assert any(uid) and full_opening == 6000 and force_limit == 3000
         assert all(c > 0 for c in counts_per_rev) and max_rate >= 1000
         assert torque_limit_mnm[1] == 20000                 # the shoulder's 20 N·m
 
@@ -54,21 +57,25 @@ def test_client_from_the_spec_runs_a_few_cycles() -> None:
         kind, body = exchange(port, frame(0x07, struct.pack("<H", 1000)))       # 10 N grasp
         assert kind == 0x80 and struct.unpack("<BBH", body)[:2] == (0x07, 0)
 
-        angles, openings = [], []
+        angles, openings, impulses, times = [], [], [], []
         for seq in range(1, 51):            # hold the waist with +0.5 N·m: it must turn positive
             torques = struct.pack("<5h", 500, 0, 0, 0, 0)
             kind, body = exchange(port, frame(0x10, struct.pack("<HB", seq, n) + torques +
                                               struct.pack("<H", 0)))      # gripper: close
-            assert kind == 0x90 and len(body) == 15 + 6 * n
+            assert kind == 0x90 and len(body) == 15 + 8 * n
             echo, time_us, count_n = struct.unpack_from("<HIB", body)
             counts = struct.unpack_from(f"<{n}i", body, 7)
-            torque = struct.unpack_from(f"<{n}h", body, 7 + 4 * n)
-            opening, force, status, rx_errors = struct.unpack_from("<HhHH", body, 7 + 6 * n)
+            impulse = struct.unpack_from(f"<{n}i", body, 7 + 4 * n)
+            opening, force, status, rx_errors = struct.unpack_from("<HhHH", body, 7 + 8 * n)
             assert (echo, count_n) == (seq, n) and status & 1 and rx_errors == 0
-            assert torque[1:] == (0, 0, 0, 0) and (seq == 1 or torque[0] == 500)
+            assert impulse[1:] == (0, 0, 0, 0)
+            impulses.append(impulse[0])
+            times.append(time_us)
             angles.append(counts[0] / counts_per_rev[0] * 6.283185307179586)
             openings.append(opening / 1e5)
         assert angles[-1] > angles[0] and time_us > 0
+        # the waist's drive gave its 0.5 N·m: the impulses' difference over the times' [mN·m]
+        assert round((impulses[-1] - impulses[1]) / (times[-1] - times[1]) * 1000) == 500
         # the fingers close (from 60 mm, about 40 mm/s), pushed by up to 10 N from the motor
         assert 0.0599 <= openings[0] <= 0.06 and 0.056 < openings[-1] < 0.059 and 0 < force <= 1000
 

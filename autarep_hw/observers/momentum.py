@@ -3,9 +3,17 @@
     p = M(q)q̇,   ṗ = τ + d + Cᵀ(q, q̇)q̇ − g(q)      (uses Ṁ = C + Cᵀ, Christoffel C)
     r = K_O [p − p(0) − ∫(τ + Cᵀq̇ − g + r) dt]   ⇒   ṙ = K_O (d − r)
 
-a decoupled first-order filter of d per joint: no q̈, no M⁻¹. Discrete: the integral advances by
-the measured interval Δt with the previous sample's torque and state (forward Euler), stable for
-K_O·Δt < 2 (at 40 Hz: Δt < 8 ms; a longer stall is a named stop before it gets here).
+a decoupled first-order filter of d per joint: no q̈, no M⁻¹. Discrete, over the measured
+interval Δt between two samples: the momentum balance gives the mean disturbance the interval
+saw, d_Δ = (p_k − p_{k−1})/Δt − τ̄ − β_{k−1} (τ̄ the mean torque that acted over the interval,
+β = Cᵀq̇ − g at the previous sample), and the filter takes it exactly for a held input:
+
+    r_k = r_{k−1} + (1 − e^{−K_O Δt}) (d_Δ − r_{k−1})
+
+which is the integral form above with forward Euler's K_O·Δt replaced by 1 − e^{−K_O·Δt}: the
+same at a nominal period (K_O·Δt = 0.25 at 40 Hz and 1 kHz: 0.221 against 0.251), and stable for
+any Δt — a lost frame or skipped periods make a 5–20 ms interval, where K_O·Δt passes 2 and the
+Euler step swung d̂ from one sign to the other (docs/safety.md, "A lost frame").
 Parameter: bandwidth_hz [Hz] (per joint), K_O = 2π·bandwidth_hz.
 """
 
@@ -29,17 +37,23 @@ class MomentumObserver(Observer):
         """Cᵀ(q, q̇)q̇ − g(q) [N·m] (Christoffel C)."""
         return terms.qd.dot(terms.coriolis) - terms.gravity        # q̇ᵀC = (Cᵀq̇)ᵀ
 
+    def _gain(self, dt: float) -> np.ndarray:
+        """1 − e^{−K_O·Δt}, shape (n,) (or a scalar)."""
+        return -np.expm1(-self.k_o * dt)
+
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
-        self.k_o = 2 * math.pi * self.params["bandwidth_hz"]
-        self.p0 = terms.mass.dot(terms.qd)
-        self.integral = np.zeros(self.robot.nq)
+        self.k_o = 2 * math.pi * np.asarray(self.params["bandwidth_hz"], dtype=float)
+        self.gain = self._gain(self.dt)                      # at the nominal period
+        self.p_prev = terms.mass.dot(terms.qd)
         self.beta_prev = self._beta(terms)
         self.d_hat = np.zeros(self.robot.nq)
         return self.d_hat
 
     def update(self, terms: DynamicsTerms, tau_applied: np.ndarray, dt: float) -> np.ndarray:
-        self.integral += dt * (tau_applied + self.beta_prev + self.d_hat)
         p = terms.mass.dot(terms.qd)
-        self.d_hat = self.k_o * (p - self.p0 - self.integral)     # a new array each period
+        d_interval = (p - self.p_prev) * (1.0 / dt) - tau_applied - self.beta_prev
+        gain = self.gain if dt == self.dt else self._gain(dt)
+        self.d_hat = self.d_hat + gain * (d_interval - self.d_hat)   # a new array each period
+        self.p_prev = p
         self.beta_prev = self._beta(terms)
         return self.d_hat
