@@ -4,6 +4,11 @@ Tables: [robot] [controller] [observer] [trajectory] [[disturbance]] [plant] [lo
 Gains sit directly in [controller] / [observer] (for the ``type`` named there) or in a sub-table
 per type, e.g. [controller.pbc], so that a command-line ``--controller pbc`` finds its own gains.
 Unknown keys, wrong types, NaN and negative gains are errors that name the file and the key.
+
+Command-line overrides (``--controller``, ``--observer``, ``--duration``, ``--realtime``, the
+rate) are written into the document before it is validated, so every check — the ones across
+keys too — runs on the configuration that will run, and a message names where each value came
+from: the file's table and key, or the option (``origins``).
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ class ExperimentConfig:
     # simulated arm is always built from [robot] and [plant])
     control_robot: RobotModel = field(repr=False)
     friction_feedforward: bool          # [controller] friction_feedforward
+    # "table.key" → the command-line option that set it (absent: the file, or the default)
+    origins: dict[str, str] = field(default_factory=dict, repr=False)
 
     def where(self, table: str) -> str:
         return f"{self.source}: [{table}]"
@@ -82,33 +89,57 @@ class ExperimentConfig:
         return {"rate_hz": self.rate_hz, "plant": self.doc.get("plant", {}),
                 "disturbance": self.doc.get("disturbance", []), "robot": self.robot}
 
-    def override(self, *, controller: str | None = None, observer: str | None = None,
-                 duration_s: float | None = None, realtime: bool | None = None,
-                 rate_hz: float | None = None) -> ExperimentConfig:
-        """Command-line options win over the file; the result is validated again."""
+    def override(self, **options: Any) -> ExperimentConfig:
+        """Command-line options (``OPTIONS``; None: not given) win over the file; the result is
+        validated again as a whole (``apply_overrides``)."""
         doc = copy.deepcopy(self.doc)
-        if controller is not None:
-            schema.choice(controller, "controller", "--controller", CONTROLLER_KINDS)
-        if observer is not None:
-            schema.choice(observer, "observer", "--observer", OBSERVER_KINDS)
-        loop = doc.setdefault("loop", {})
-        if duration_s is not None:
-            loop["duration_s"] = duration_s
-        if realtime is not None:
-            loop["realtime"] = realtime
-        if rate_hz is not None:
-            loop["rate_hz"] = rate_hz
-        cfg = from_dict(doc, self.source, self.robot)
-        cfg = replace(cfg, controller_type=controller or cfg.controller_type,
-                      observer_type=observer or cfg.observer_type)
-        cfg.make_controller()
-        cfg.make_observer()
-        return cfg
+        origins = {**self.origins, **apply_overrides(doc, options)}
+        types = {"controller": options.get("controller") or self.controller_type,
+                 "observer": options.get("observer") or self.observer_type}
+        return from_dict(doc, self.source, self.robot, origins, types)
+
+    def origin(self, table: str, key: str) -> str:
+        """Where ``[table] key``'s value came from, for messages."""
+        option = self.origins.get(f"{table}.{key}")
+        return option if option is not None else f"{self.source}: [{table}] {key}"
+
+
+# the command-line overrides: option name → (table, key, the flag that sets it)
+OPTIONS = {"controller": ("controller", "type", "--controller"),
+           "observer": ("observer", "type", "--observer"),
+           "duration_s": ("loop", "duration_s", "--duration"),
+           "realtime": ("loop", "realtime", "--realtime"),
+           "rate_hz": ("loop", "rate_hz", "--rate")}
+
+
+def apply_overrides(doc: dict[str, Any], options: dict[str, Any]) -> dict[str, str]:
+    """Write the given loop ``options`` (None: not given) into ``doc`` and check the types;
+    returns the origins of all ("table.key" → "--flag value"). The controller's and observer's
+    types stay out of the document (its gains sit under the file's own type) and go to
+    ``from_dict`` as ``types``."""
+    origins = {}
+    for name, value in options.items():
+        if name not in OPTIONS:
+            raise TypeError(f"unknown override {name!r}")
+        if value is None:
+            continue
+        table, key, flag = OPTIONS[name]
+        if name == "controller":
+            schema.choice(value, "controller", flag, CONTROLLER_KINDS)
+        elif name == "observer":
+            schema.choice(value, "observer", flag, OBSERVER_KINDS)
+        if table == "loop":
+            doc[table] = {**doc.get(table, {}), key: value}
+        origins[f"{table}.{key}"] = flag if isinstance(value, bool) else f"{flag} {value}"
+    return origins
 
 
 def from_dict(doc: dict[str, Any], source: str = "<config>",
-              robot: RobotModel | None = None) -> ExperimentConfig:
-    """Validate a parsed experiment document (the same checks as ``load_config``)."""
+              robot: RobotModel | None = None, origins: dict[str, str] | None = None,
+              types: dict[str, str | None] | None = None) -> ExperimentConfig:
+    """Validate a parsed experiment document (the same checks as ``load_config``);
+    ``origins``: which values the command line set (``apply_overrides``); ``types``: the
+    controller's and observer's types where the command line chose them."""
     schema.check_keys(doc, TABLES, source)
     for name in TABLES:
         if name in doc and name != "disturbance":
@@ -128,6 +159,7 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
                                   f"{source}: [{table}]", options)
              for table, options in (("controller", CONTROLLER_KINDS),
                                     ("observer", OBSERVER_KINDS))}
+    kinds.update({table: kind for table, kind in (types or {}).items() if kind})
     check_sim_tables(robot, doc.get("plant", {}), doc.get("disturbance", []), source)
     controller_table = doc.get("controller", {})
     where = f"{source}: [controller]"
@@ -152,12 +184,14 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
         trajectory=TrajectorySpec.from_dict(doc.get("trajectory", {}), robot,
                                             f"{source}: [trajectory]"),
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
+        origins=dict(origins or {}),
     )
     explicit = doc.get("safety", {}).get("collision_threshold_nm", False) is not False
     if explicit and cfg.observer_type == "none":
-        raise ConfigError(f"{source}: [safety] collision_threshold_nm needs a disturbance "
-                          "observer (its estimate is the collision signal), but [observer] type "
-                          "is none")
+        raise ConfigError(f"{cfg.origin('safety', 'collision_threshold_nm')} needs a disturbance "
+                          "observer (its estimate is the collision signal), but the observer is "
+                          f"none ({cfg.origin('observer', 'type')}); choose an observer or set "
+                          "collision_threshold_nm = false")
     # every gain table is checked now, also those of types only a command-line option selects
     for kind in CONTROLLER_KINDS:
         if kind == cfg.controller_type or kind in doc.get("controller", {}):
@@ -168,8 +202,9 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
     return cfg
 
 
-def load_config(path: str | Path) -> ExperimentConfig:
-    """Read and validate an experiment file; errors name the file and the key (ConfigError)."""
+def load_config(path: str | Path, **overrides: Any) -> ExperimentConfig:
+    """Read and validate an experiment file with the command line's ``overrides`` (``OPTIONS``)
+    applied first; errors name the file and the key, or the option (ConfigError)."""
     path = Path(path)
     doc = schema.read_toml(path, "config file")
     for table in ("robot", "controller"):     # robot files relative to the experiment file
@@ -181,9 +216,12 @@ def load_config(path: str | Path) -> ExperimentConfig:
             model_path = Path(model)
             if not model_path.is_absolute():
                 section["model"] = str(path.parent / model_path)
-    return from_dict(doc, str(path))
+    origins = apply_overrides(doc, overrides)
+    return from_dict(doc, str(path), origins=origins,
+                     types={t: overrides.get(t) for t in ("controller", "observer")})
 
 
-def default_config() -> ExperimentConfig:
-    """The built-in default experiment: ``examples/default.toml`` as shipped in the package."""
-    return load_config(Path(__file__).parent / "examples" / "default.toml")
+def default_config(**overrides: Any) -> ExperimentConfig:
+    """The built-in default experiment: ``examples/default.toml`` as shipped in the package
+    (with ``overrides``, as ``load_config``)."""
+    return load_config(Path(__file__).parent / "examples" / "default.toml", **overrides)

@@ -70,3 +70,21 @@ def rms_torque(tau: np.ndarray) -> list[float]:
 def chattering(tau: np.ndarray, duration_s: float) -> list[float]:
     """Total variation of each joint's torque per second [N·m/s]: Σ|τ_{k+1} − τ_k| / T."""
     return [float(v) for v in np.abs(np.diff(tau, axis=0)).sum(axis=0) / duration_s]
+
+
+def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float
+                           ) -> tuple[int, float, float]:
+    """How the disturbance estimate moves where samples are missing: (gaps, the largest jump
+    of d̂ [N·m] across a gap, the 99.9th percentile of the jumps elsewhere [N·m]). t (rows,):
+    each logged period's sample time [s]; d_hat (rows, n). A gap is a sample after a period
+    that had none (its row repeats the sample's time: a lost frame) or one more than 1.5 dt
+    [s] after the previous (skipped periods); a jump is the largest |Δd̂| over the joints
+    between two successive samples. A lost frame is a longer interval, not a disturbance:
+    the jump at a gap should be no larger than the jumps elsewhere."""
+    new = np.r_[True, np.diff(t) > 0]
+    rows = np.flatnonzero(new)
+    jumps = np.max(np.abs(np.diff(d_hat[rows], axis=0)), axis=1)
+    gap = (np.diff(rows) > 1) | (np.diff(t[rows]) > 1.5 * dt)
+    away = jumps[~gap]
+    return (int(gap.sum()), float(jumps[gap].max()) if gap.any() else 0.0,
+            float(np.percentile(away, 99.9)) if away.size else 0.0)

@@ -21,9 +21,16 @@ position and velocity are in encoder increments, 0x608F × 0x6091 per joint revo
 encoder angle; a calibration maps it to joint angles, as for every backend).
 
 Time: in real time ``JointState.t`` is the host's clock when the SYNC went out (the drives
-sample on it); against emulated lock-step drives (their 0x2000 says so) it is the SYNCs sent
-times the period. The TPDOs carry no SYNC count, so a TPDO later than a whole period is taken
-for the next period's: CANopen's limit, counted nowhere; the reply timeout bounds it.
+sample on it); against emulated lock-step drives it is the SYNCs sent times the period. Emulated
+drives are told apart by their identity object's vendor ID (0x1018:1, ``EMULATOR_VENDOR_ID``):
+only then is their manufacturer object 0x2000 read (on a real drive the manufacturer area is
+the vendor's own). Every object beyond CiA 301's mandatory ones is optional: present, it is
+used; absent (SDO abort 0x06020000), a fallback (the robot file's counts per revolution for
+0x608F/0x6091; the mode's display for 0x6502) or a one-line error naming the object and what
+it is for. The arm's ID (``arm_id``, for latched stops) is the drives' vendor IDs and serial
+numbers (0x1018:1, :4), where every joint's drive reports a serial number. The TPDOs carry no
+SYNC count, so a TPDO later than a whole period is taken for the next period's: CANopen's
+limit, counted nowhere; the reply timeout bounds it.
 """
 
 from __future__ import annotations
@@ -168,11 +175,11 @@ class CanDrivesBackend(Backend):
                 raise ConfigError(f"{where}: EDS '{file}': {exc}") from None
         for node in self.nodes:
             node.nmt.state = "PRE-OPERATIONAL"
-        counts, rated, clip, lockstep = [], [], [], []
+        counts, rated, clip, lockstep, serials = [], [], [], [], []
         for k, node in enumerate(self.nodes[:self.n]):
             name = self._name(k)
             try:
-                facts = _drive_facts(node)
+                facts = _drive_facts(where, name, node, model, k)
                 _check_drive(where, name, facts, model, k)       # before changing anything
                 node.sdo[d.MODES_OF_OPERATION].raw = d.CYCLIC_SYNCHRONOUS_TORQUE
                 mode = node.sdo[d.MODES_OF_OPERATION_DISPLAY].raw
@@ -190,11 +197,14 @@ class CanDrivesBackend(Backend):
             rated.append(facts["rated_nm"])
             clip.append(facts["clip_nm"])
             lockstep.append(facts["lockstep"])
+            serials.append(facts["serial"])
         self.counts_per_rev = np.array(counts, dtype=float)
         self._rad_per_count = 2 * math.pi / self.counts_per_rev
         self.rated_nm = np.array(rated)
         self._max_permille = np.round(np.array(clip) / self.rated_nm * 1000.0)
         self.lockstep = all(lockstep)
+        if all(serials):
+            self.arm_id = "can-" + "-".join(serials)
         if self.gripper_node_id is not None:
             self._open_gripper(where, heartbeat_ms)
         if self.lockstep and self._default_timeout:
@@ -584,19 +594,56 @@ def _check_bus_load(rate_hz: float, drives: int, bitrate: int, gripper: bool,
             f"bit/s carries at most {math.floor(limit)} Hz (docs/can.md)")
 
 
-def _drive_facts(node: canopen.RemoteNode) -> dict[str, Any]:
-    """What the backend reads from a drive before using it (SDO)."""
+def _optional(node: canopen.RemoteNode, index: int, sub: int | None = None) -> int | None:
+    """An object the drive may not have: its value, or None where the drive answers that it
+    does not exist (SDO abort 0x06020000 / 0x06090011)."""
+    try:
+        entry = node.sdo[index] if sub is None else node.sdo[index][sub]
+        return int(entry.raw)
+    except SdoAbortedError as exc:
+        if exc.code in (d.OBJECT_DOES_NOT_EXIST, d.SUBINDEX_DOES_NOT_EXIST):
+            return None
+        raise
+
+
+def _drive_facts(where: str, name: str, node: canopen.RemoteNode, model: RobotModel,
+                 k: int) -> dict[str, Any]:
+    """What the backend reads from drive k before using it (SDO): the mandatory objects of
+    CiA 301 (0x1000, 0x1018:1) and those it cannot do without (rated and max torque); the rest
+    optional, with a fallback (module docstring)."""
     sdo = node.sdo
-    increments, motor_revs = sdo[d.ENCODER_RESOLUTION][1].raw, sdo[d.ENCODER_RESOLUTION][2].raw
-    gear_motor, gear_shaft = sdo[d.GEAR_RATIO][1].raw, sdo[d.GEAR_RATIO][2].raw
-    rated_mnm = sdo[d.RATED_TORQUE].raw
-    lockstep = (d.LOCKSTEP_EMULATION in node.object_dictionary
-                and bool(sdo[d.LOCKSTEP_EMULATION].raw))
-    counts = (increments * gear_motor / (motor_revs * gear_shaft)
-              if motor_revs and gear_shaft else 0.0)
-    return {"device_type": sdo[d.DEVICE_TYPE].raw, "modes": sdo[d.SUPPORTED_DRIVE_MODES].raw,
+    vendor = int(sdo[d.IDENTITY][1].raw)
+    emulated = vendor == d.EMULATOR_VENDOR_ID
+    lockstep = emulated and bool(_optional(node, d.LOCKSTEP_EMULATION))
+    serial = _optional(node, d.IDENTITY, 4)
+    rated_mnm, max_permille = _optional(node, d.RATED_TORQUE), _optional(node, d.MAX_TORQUE)
+    for value, index, what in ((rated_mnm, d.RATED_TORQUE, "rated torque"),
+                               (max_permille, d.MAX_TORQUE, "max torque")):
+        if value is None:
+            raise ConfigError(f"{where}: {name} has no object 0x{index:04X} ({what}): it is "
+                              "needed to scale the torque and check the drive's clip against "
+                              "the robot file")
+    assert rated_mnm is not None and max_permille is not None
+    resolution = (_optional(node, d.ENCODER_RESOLUTION, 1),
+                  _optional(node, d.ENCODER_RESOLUTION, 2),
+                  _optional(node, d.GEAR_RATIO, 1), _optional(node, d.GEAR_RATIO, 2))
+    file_counts = float(model.drive.encoder_counts_per_rev[k])
+    if None not in resolution:
+        increments, motor_revs, gear_motor, gear_shaft = cast(tuple[int, int, int, int],
+                                                              resolution)
+        counts = (increments * gear_motor / (motor_revs * gear_shaft)
+                  if motor_revs and gear_shaft else 0.0)
+    elif file_counts > 0:
+        counts = file_counts          # the drive does not say: the robot file's
+    else:
+        raise ConfigError(f"{where}: {name} has no 0x608F/0x6091 (encoder resolution, gear "
+                          "ratio) to give its increments per joint revolution; give "
+                          "encoder_counts_per_rev in the robot file")
+    return {"device_type": sdo[d.DEVICE_TYPE].raw,
+            "modes": _optional(node, d.SUPPORTED_DRIVE_MODES),
             "counts_per_rev": counts, "rated_nm": rated_mnm / 1000.0,
-            "clip_nm": rated_mnm * sdo[d.MAX_TORQUE].raw / 1e6, "lockstep": lockstep}
+            "clip_nm": rated_mnm * max_permille / 1e6, "lockstep": lockstep,
+            "serial": f"{vendor:08x}.{serial:08x}" if serial else None}
 
 
 def _check_drive(where: str, name: str, facts: dict[str, Any], model: RobotModel,
@@ -605,7 +652,7 @@ def _check_drive(where: str, name: str, facts: dict[str, Any], model: RobotModel
     if facts["device_type"] & 0xFFFF != d.PROFILE_402:
         raise ConfigError(f"{where}: {name} is not a CiA 402 drive (device type "
                           f"0x{facts['device_type']:08X})")
-    if not facts["modes"] & d.CST_SUPPORTED:
+    if facts["modes"] is not None and not facts["modes"] & d.CST_SUPPORTED:
         raise ConfigError(f"{where}: {name} does not offer cyclic synchronous torque (mode 10; "
                           f"supported drive modes 0x{facts['modes']:08X})")
     counts, file_counts = facts["counts_per_rev"], int(model.drive.encoder_counts_per_rev[k])

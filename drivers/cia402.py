@@ -33,7 +33,15 @@ SOFTWARE_POSITION_LIMIT = 0x607D      # the gripper's: sub 1 closed, sub 2 fully
 ENCODER_RESOLUTION = 0x608F           # sub 1 increments per sub 2 motor revolutions
 GEAR_RATIO = 0x6091                   # sub 1 motor revolutions per sub 2 shaft revolutions
 SUPPORTED_DRIVE_MODES = 0x6502
+IDENTITY = 0x1018                     # sub 1 vendor ID, 2 product code, 4 serial number
 LOCKSTEP_EMULATION = 0x2000           # manufacturer object of the emulated drives only
+# The emulated drives' 0x1018 vendor ID: "AUTR" in ASCII. CiA assigns vendor IDs in sequence
+# from small numbers, so no real drive says this by accident; only a drive that says it is
+# asked for 0x2000 (manufacturer-specific: on any other drive absent or something else)
+EMULATOR_VENDOR_ID = 0x4155_5452
+# SDO abort codes of an object a drive does not have (CiA 301)
+OBJECT_DOES_NOT_EXIST = 0x0602_0000
+SUBINDEX_DOES_NOT_EXIST = 0x0609_0011
 
 CYCLIC_SYNCHRONOUS_TORQUE = 10        # 0x6060 value; bit 9 of 0x6502
 CST_SUPPORTED = 1 << 9

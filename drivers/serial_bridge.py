@@ -19,12 +19,12 @@ that acted between them, exact however many frames were lost, and goes to the ob
 ``tau_applied``. A board without current sensing integrates its set-points instead (Identity
 says so): that echo is no measurement, so the driver limits it to the robot file's drive
 envelope at the measured speed, the torque a DC servo can give there. The gripper's opening and
-force come with every State. The board latches a sample as each Command starts: that sample is a period
-old when the loop computes the next Command from it, one period of sample-to-torque delay. With
-``sample_on_read`` (the default where the wire has room for it: at 500 Hz, not at 1 kHz) the
-first ``read`` after a ``write`` Polls instead, so the period's sample is taken as the period
-starts and the torque computed from it acts a computation and a round trip later; the
-Command's State then only checks the link.
+force come with every State. The board latches a sample as each Command starts: that sample
+is a period old when the loop computes the next Command from it, one period of sample-to-torque
+delay. With ``sample_on_read`` (the default where the wire and the board's rate have room for
+it: at 500 Hz, not at 1 kHz) the first ``read`` after a ``write`` Polls instead, so the period's
+sample is taken as the period starts and the torque computed from it acts a computation and a
+round trip later; the Command's State then only checks the link.
 """
 
 from __future__ import annotations

@@ -79,10 +79,11 @@ class BridgeBoard:
                  brake: bool = True, max_rate_hz: int | None = None,
                  uid: bytes | None = None, current_sense: bool = True) -> None:
         """``max_rate_hz`` (reported in Identity): default what a board meeting the reply
-        deadline can claim on 2 Mbaud for the arm's joint count (§3; a pty has no wire
-        limit). ``uid``: the board's 96-bit unique ID (default: a fresh random one per
-        board, as two boards never share one). ``current_sense``: State's torque from the
-        drives' currents (else the set-points', and Identity says so)."""
+        deadline can claim on 2 Mbaud for the arm's joint count (§3); in lock-step what a
+        board on a pty can, with no wire limit (5000 Hz, the deadline alone). ``uid``: the
+        board's 96-bit unique ID (default: a fresh random one per board, as two boards never
+        share one). ``current_sense``: State's torque from the drives' currents (else the
+        set-points', and Identity says so)."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
@@ -91,8 +92,10 @@ class BridgeBoard:
             self.counts_per_rev = robot.drive.encoder_counts_per_rev.copy()
         self.n = robot.nq
         self.dt = 1.0 / config.rate_hz
-        self.max_rate_hz = (p.deadline_limited_rate_hz(self.n) if max_rate_hz is None
-                            else max_rate_hz)
+        if max_rate_hz is None:       # lock-step: a pty's board, no wire, the deadline alone
+            max_rate_hz = (round(1.0 / p.REPLY_DEADLINE_S) if lockstep
+                           else p.deadline_limited_rate_hz(self.n))
+        self.max_rate_hz = max_rate_hz
         self.uid = os.urandom(p.UID_BYTES) if uid is None else uid
         if len(self.uid) != p.UID_BYTES:
             raise ValueError(f"a board's uid is {p.UID_BYTES} bytes, got {len(self.uid)}")

@@ -27,6 +27,7 @@ EMCY code, drops TPDOs, or refuses to enable.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -98,18 +99,29 @@ class EmulatedDrives:
                  node_ids: tuple[int, ...] = DEFAULT_NODE_IDS, lockstep: bool = False,
                  faults: CanFaultInjection | None = None, brake: bool = True,
                  bitrate: int | None = None,
-                 gripper_node_id: int | None = DEFAULT_GRIPPER_NODE_ID) -> None:
+                 gripper_node_id: int | None = DEFAULT_GRIPPER_NODE_ID,
+                 vendor_id: int = d.EMULATOR_VENDOR_ID,
+                 serial_numbers: tuple[int, ...] | None = None) -> None:
         """``bitrate`` [bit/s]: frames take their time on the wire (``_arrival``); None: an
-        ideal bus, every frame there as it is sent."""
+        ideal bus, every frame there as it is sent. ``vendor_id`` (0x1018:1): the emulator's
+        own, or another to stand in for a drive written from CiA 301/402 alone — then its
+        dictionary has no manufacturer object 0x2000 (an SDO read of it aborts 0x06020000) and
+        it runs on its own clock. ``serial_numbers`` (0x1018:4, one per drive): default fresh
+        random ones per process, as every drive has its own."""
         robot = config.robot
         self.plant = build_plant(robot, config.doc.get("plant"), config.doc.get("disturbance"),
                                  config.source)
         self.n = robot.nq
         self.dt = 1.0 / config.rate_hz
-        self.lockstep = lockstep
+        self.vendor_id = vendor_id
+        self.lockstep = lockstep and vendor_id == d.EMULATOR_VENDOR_ID
         self.brake = brake
         self.faults = faults or CanFaultInjection()
         self.rng = np.random.default_rng(self.plant.params.seed + 2)
+        drives = len(node_ids) + (gripper_node_id is not None)
+        self._serials = (serial_numbers if serial_numbers is not None else
+                         tuple(int.from_bytes(os.urandom(4), "little") | 1
+                               for _ in range(drives)))
         counts = self.plant.params.encoder_counts_per_rev.copy()
         self.counts_per_rev = np.where(counts > 0, counts, robot.drive.encoder_counts_per_rev)
         self.rated_mnm = np.round(self.plant.torque_limit * 1000.0).astype(int)
@@ -168,7 +180,12 @@ class EmulatedDrives:
         """Drive k's node from ``eds`` with ``facts`` ((index, sub) → value) and the lock-step
         flag in its dictionary, its live objects read and its writes handled here."""
         node = self.network.create_node(nid, eds)
-        for (index, sub), value in {**facts, (d.LOCKSTEP_EMULATION, 0): int(self.lockstep)}.items():
+        own = {(d.IDENTITY, 1): self.vendor_id, (d.IDENTITY, 4): self._serials[k]}
+        if self.vendor_id == d.EMULATOR_VENDOR_ID:
+            own[(d.LOCKSTEP_EMULATION, 0)] = int(self.lockstep)
+        else:
+            del node.object_dictionary[d.LOCKSTEP_EMULATION]
+        for (index, sub), value in {**facts, **own}.items():
             entry = node.object_dictionary[index]
             od = entry if isinstance(entry, ODVariable) else entry[sub]
             node.data_store.setdefault(index, {})[sub] = od.encode_raw(value)

@@ -28,8 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="an unbraked arm: with the outputs off it falls onto its stops "
                     "(default: holding brakes keep it still)")
     em.add_argument("--max-rate-hz", type=int, metavar="HZ",
-                    help="the highest rate the board accepts (default: the 2 Mbaud wire limit, "
-                    "2702 Hz for 5 joints)")
+                    help="the exchanges a second the board claims in Identity (default: what "
+                    "it can at 2 Mbaud with the 200 µs reply deadline, 1612 Hz for 5 joints; "
+                    "5000 with --lockstep)")
     em.add_argument("--drop-rate", type=float, default=0.0, metavar="R",
                     help="share of the host's frames lost on the way to the board")
     em.add_argument("--drop-reply-rate", type=float, default=0.0, metavar="R",

@@ -22,7 +22,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert result["pinocchio_floor_us"] > 0 and result["cli"]["sim_real_time_factor"] > 0
     assert 0 < result["cli"]["version_s"] < result["cli"]["sim_s"]
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
-    assert result["hil"]["bytes_per_cycle"] == 74            # protocol v3, 5 joints
+    assert result["hil"]["bytes_per_cycle"] == 84            # protocol v4, 5 joints
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
     for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
         live = result["dashboard_loop"][run]

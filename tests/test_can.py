@@ -351,3 +351,27 @@ def test_cia402_state_machine_and_units() -> None:
     # the gripper's TPDOs (111 + 79 bits, 145 + 103 at worst) every 10th period: 19 on average
     assert d.period_bits(5, False, True, 10) == 1411 and d.period_bits(5, True, True, 10) == 1703
     assert int(d.max_rate_hz(5, 1_000_000, True, 10)) == 587
+
+
+def test_a_drive_without_the_emulators_manufacturer_object_opens_and_runs() -> None:
+    """A CiA 402 drive written from CiA 301/402 alone (another vendor ID, no 0x2000: an SDO read
+    of it aborts 0x06020000) is opened and run on its own clock: the host never reads a
+    manufacturer object of a drive that is not the emulator's (docs/can.md)."""
+    config = default_config().override(duration_s=0.3)
+    with drives(config, vendor_id=0x0000_0195, lockstep=True) as (emulated, url):
+        assert d.LOCKSTEP_EMULATION not in emulated.drives[0].node.object_dictionary
+        with open_backend(url, robot=config.robot, rate_hz=config.rate_hz, watchdog_ms=500,
+                          reply_timeout_s=0.2) as arm:
+            assert not arm.lockstep                      # a real drive: the wall clock's time
+            summary = run_experiment(tolerant(config), arm).summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+
+
+def test_the_drives_serial_numbers_are_the_arms_id() -> None:
+    """0x1018's vendor ID and serial number of every joint's drive key a latched stop."""
+    serials = (11, 12, 13, 14, 15, 16)
+    with drives(lockstep=True, serial_numbers=serials) as (_, url), lockstep_arm(url) as arm:
+        assert arm.arm_id == "can-" + "-".join(f"{d.EMULATOR_VENDOR_ID:08x}.{s:08x}"
+                                                for s in serials[:5])
+    with drives(lockstep=True, serial_numbers=(0,) * 6) as (_, url), lockstep_arm(url) as arm:
+        assert arm.arm_id is None                        # none reported: the URL keys it

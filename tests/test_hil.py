@@ -79,13 +79,16 @@ def test_sampling_on_read_gives_the_observers_the_mean_torque_of_the_interval() 
 
 
 def test_the_reply_timeout_defaults_by_the_boards_clock() -> None:
-    """10 ms for a board on its own clock, 100 ms for a lock-step one (it stands still while
-    the host waits); as given when given, also from the command line's milliseconds."""
+    """Two periods (at most 10 ms) for a board on its own clock, and misses for 30 ms are a lost
+    link; 100 ms for a lock-step one (it stands still while the host waits); as given when
+    given, also from the command line's milliseconds."""
     with emulator() as (_, port):
         with open_backend(f"serial:{port}") as arm:
-            assert not arm.lockstep and arm.reply_timeout_s == 0.01
+            assert not arm.lockstep and arm.reply_timeout_s == 0.002 and arm.max_missed == 15
+        with open_backend(f"serial:{port}", rate_hz=100.0) as arm:
+            assert arm.reply_timeout_s == 0.01 and arm.max_missed == 3
         with open_backend(f"serial:{port}", reply_timeout_s=0.05) as arm:
-            assert arm.reply_timeout_s == 0.05
+            assert arm.reply_timeout_s == 0.05 and arm.max_missed == 3
     with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
         assert arm.lockstep and arm.reply_timeout_s == 0.1
     from autarep_hw.faces.cli import build_parser, device_options
@@ -272,14 +275,22 @@ def test_a_board_that_disagrees_with_the_robot_file_is_refused(tmp_path: Path) -
         with pytest.raises(ConfigError, match=r"joint 'waist': the bridge counts 307200 per "
                            r"revolution, the robot file 4096"):
             open_backend(f"serial:{port}", robot=str(robot))
-        with pytest.raises(ConfigError, match=r"rate_hz 3000 is above the bridge's maximum of "
-                           r"2702 Hz"):
-            open_backend(f"serial:{port}", rate_hz=3000.0)
+        with pytest.raises(ConfigError, match=r"rate_hz 6000 needs 6000 exchanges a second, "
+                           r"above the bridge's maximum of 5000 Hz"):
+            open_backend(f"serial:{port}", rate_hz=6000.0)
+    # a board on a UART: 1612 exchanges a second; a Poll and a Command a period count two
+    with emulator() as (_, port):
+        with pytest.raises(ConfigError, match=r"rate_hz 1000 \(a Poll and a Command each "
+                           r"period\) needs 2000 exchanges a second, above the bridge's maximum "
+                           r"of 1612 Hz"):
+            open_backend(f"serial:{port}", sample_on_read=True)
+        with open_backend(f"serial:{port}", rate_hz=800.0) as arm:
+            assert not arm.sample_on_read          # 1600 would fit the board, not the wire
 
 
 def test_version_mismatch_is_a_clear_error() -> None:
     with emulator("--protocol-version", "1") as (_, port):
-        with pytest.raises(ConfigError, match="protocol v1, this host speaks v3"):
+        with pytest.raises(ConfigError, match="protocol v1, this host speaks v4"):
             open_backend(f"serial:{port}")
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1"], capture_output=True,
@@ -619,6 +630,51 @@ def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None
     log = np.genfromtxt(tmp_path / "again" / "log.csv", delimiter=",", names=True)
     assert abs(log["q_elbow"][0]) > 0.1                        # where the stop left it
     assert log["q_d_elbow"][0] == pytest.approx(log["q_elbow"][0] + 0.5, abs=2e-3)
+
+
+def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> None:
+    """Protocol v4's board UID keys the latch (docs/safety.md): on one socket URL, board A's
+    collision latches A; A refuses again (also restarted: the same UID), board B on the same
+    URL runs; a board without a UID falls back to the URL and the message says so."""
+    import socket
+    import tomllib
+    doc = tomllib.loads(Path(default_config().source).read_text())
+    doc["disturbance"].append({"type": "impact", "joint": "elbow", "amplitude_nm": 12.0,
+                               "start_s": 1.0, "duration_s": 0.1})
+    path = tmp_path / "exp.toml"
+    path.write_text(toml_text(doc, {}))
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        tcp = probe.getsockname()[1]
+    url = f"serial:socket://127.0.0.1:{tcp}"
+    a, b, none = "aa" * 12, "bb" * 12, "00" * 12
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
+                              capture_output=True, text=True, timeout=60)
+
+    def run_on(uid: str, duration: str = "1.5") -> subprocess.CompletedProcess[str]:
+        board = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "emulate",
+                                  "serial", "--url", f"socket://127.0.0.1:{tcp}", "--lockstep",
+                                  "--uid", uid, "--config", str(path)],
+                                 stdout=subprocess.PIPE, text=True)
+        try:
+            assert board.stdout is not None and board.stdout.readline().startswith("LISTEN")
+            return cli("run", "--backend", url, "--config", str(path), "--duration", duration)
+        finally:
+            board.kill()
+            board.wait(timeout=5)
+
+    first = run_on(a)
+    assert first.returncode == 3 and f"latched: arm bridge-{a}" in first.stdout, first.stdout
+    again = run_on(a)                                   # the same board, a new process
+    assert again.returncode == 3 and f"arm bridge-{a}" in again.stderr, again.stderr
+    assert "a stop is latched" in again.stderr and "(collision:" in again.stderr
+    other = run_on(b, "0.5")                            # another board on the same port
+    assert other.returncode == 0, other.stdout + other.stderr
+    anonymous = run_on(none)
+    assert anonymous.returncode == 3 and "reports no unique ID" in anonymous.stdout
+    assert "reports no unique ID" in run_on(none, "0.5").stderr
 
 
 def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:

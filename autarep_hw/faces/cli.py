@@ -10,7 +10,7 @@ import sys
 import warnings
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from autarep_hw import __version__, latch
 from autarep_hw.controllers import KINDS as CONTROLLERS
@@ -108,7 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate_face.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
     reset.add_argument("--backend", required=True, metavar="URL",
-                       help="the backend of the stopped run, e.g. serial:/dev/ttyACM0")
+                       help="the backend of the stopped run, e.g. serial:/dev/ttyACM0 (opened, "
+                       "never enabled, to read the arm's ID)")
+    reset.add_argument("--config", type=Path, help="the arm's experiment file (its robot), "
+                       "when it is not the built-in one")
     rep = sub.add_parser("reproduce", help="the paper's Table 1 and Figures 3–9")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
@@ -128,9 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:
     from autarep_hw.config import default_config, load_config
-    base = load_config(args.config) if args.config else default_config()
-    return base.override(controller=args.controller, observer=args.observer,
-                         duration_s=args.duration, realtime=args.realtime)
+    overrides = {"controller": args.controller, "observer": args.observer,
+                 "duration_s": args.duration, "realtime": args.realtime}
+    return (load_config(args.config, **overrides) if args.config
+            else default_config(**overrides))
 
 
 def _print_run(result: ExperimentResult) -> None:
@@ -197,28 +201,32 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     options.update(device_options(args, url))
     if emulate:
         check_emulated(url)
-    # a real arm's latched stop outlives the process (autarep_hw/latch.py); an emulated device
-    # started for this run, and the simulated arm, start fresh
+    # a real arm's latched stop outlives the process (autarep_hw/latch.py), kept under the
+    # arm's own ID where it reports one; an emulated device started for this run, and the
+    # simulated arm, start fresh
     persistent = url != "sim" and not emulate
-    latched = latch.read_latch(url) if persistent else None
-    if latched is not None:
-        print(f"autarep: stopped: {url}: a stop is latched since {latched['since']} "
-              f"({latched['reason']}: {latched['message']}); check the arm, then run "
-              f"autarep reset --backend {url}", file=sys.stderr)
-        return 3
+    given = url
     with contextlib.ExitStack() as stack:
         if emulate:
             url, started = stack.enter_context(
                 emulated(url, config, args.config, getattr(args, "node_ids", None),
                          getattr(args, "bitrate", None), getattr(args, "gripper_node_id", None)))
             print(started)
-        with open_backend(url, calibration=calibration, **options) as backend:
-            result = run_experiment(config, backend, out_dir=args.out)
+        backend = stack.enter_context(open_backend(url, calibration=calibration, **options))
+        key = latch.latch_key(url, backend.arm_id)
+        latched = latch.read_latch(key) if persistent else None
+        if latched is not None:
+            print(f"autarep: stopped: {latch.whose(url, backend.arm_id)}: a stop is latched "
+                  f"since {latched['since']} ({latched['reason']}: {latched['message']}); "
+                  f"check the arm, then run autarep reset --backend {given}", file=sys.stderr)
+            return 3
+        result = run_experiment(config, backend, out_dir=args.out)
     _print_run(result)
     reason = result.summary["stop_reason"]
     if persistent and reason not in UNLATCHED | DEVICE_LATCHED:
-        path = latch.write_latch(url, reason, result.summary["message"])
-        print(f"latched: {path} (autarep reset --backend {url} clears it)")
+        path = latch.write_latch(key, url, reason, result.summary["message"])
+        print(f"latched: {latch.whose(url, backend.arm_id)}: {path} "
+              f"(autarep reset --backend {given} clears it)")
     return result.exit_code
 
 
@@ -258,12 +266,28 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
 
 def cmd_reset(args: argparse.Namespace) -> int:
-    cleared = latch.clear_latch(args.backend)
-    if cleared is None:
-        print(f"{args.backend}: nothing latched")
-    else:
-        print(f"{args.backend}: cleared the stop latched since {cleared['since']} "
-              f"({cleared['reason']}: {cleared['message']})")
+    """Clear the latched stop of the arm behind ``--backend``: the device is opened (never
+    enabled) to read its ID; a latch kept under the URL (a device without an ID) goes too."""
+    from autarep_hw.backend import open_backend
+    from autarep_hw.config import default_config, load_config
+    url = args.backend
+    config = load_config(args.config) if args.config else default_config()
+    options: dict[str, Any] = ({} if url == "sim"
+                                  else {"rate_hz": config.rate_hz, "robot": config.robot})
+    try:
+        with open_backend(url, **options) as backend:
+            arm_id = backend.arm_id
+    except AutarepError as exc:
+        raise ConfigError(f"autarep reset: cannot read the arm's ID from {url} ({exc}); "
+                          "connect and power the arm, then reset it") from None
+    cleared = [record for key in dict.fromkeys((latch.latch_key(url, arm_id),
+                                                latch.latch_key(url, None)))
+               if (record := latch.clear_latch(key)) is not None]
+    if not cleared:
+        print(f"{latch.whose(url, arm_id)}: nothing latched")
+    for record in cleared:
+        print(f"{latch.whose(url, arm_id)}: cleared the stop latched since {record['since']} "
+              f"({record['reason']}: {record['message']})")
     return 0
 
 

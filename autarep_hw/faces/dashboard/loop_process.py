@@ -62,8 +62,9 @@ class LoopSpec:
 def load_spec_config(spec: LoopSpec) -> Any:
     """The spec's experiment config, validated (ConfigError names the file and key)."""
     from autarep_hw.config import default_config, load_config
-    base = load_config(spec.config_path) if spec.config_path else default_config()
-    return base.override(controller=spec.controller, observer=spec.observer)
+    overrides = {"controller": spec.controller, "observer": spec.observer}
+    return (load_config(spec.config_path, **overrides) if spec.config_path
+            else default_config(**overrides))
 
 
 def serve(conn: Connection, spec: LoopSpec) -> None:
@@ -98,7 +99,8 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
         journal = (stack.enter_context(spec.journal.open("a", encoding="utf-8"))
                    if spec.journal else None)
         live = LiveLoop(backend, config, realtime=spec.realtime, journal=journal)
-        latched = latch.read_latch(spec.backend_url) if spec.persistent_latch else None
+        key = latch.latch_key(url, backend.arm_id)          # the arm's own ID where it has one
+        latched = latch.read_latch(key) if spec.persistent_latch else None
         if latched is not None:
             live.supervisor.latch(SafetyStop(latched["reason"], latched["message"]))
             live.state, live.reason = "FAULT", latched["reason"]
@@ -108,9 +110,9 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
         if spec.persistent_latch:
             if live.supervisor.latched is not None and latched is None:
                 stop = live.supervisor.latched
-                latch.write_latch(spec.backend_url, stop.reason, str(stop))
+                latch.write_latch(key, url, stop.reason, str(stop))
             elif live.supervisor.latched is None:
-                latch.clear_latch(spec.backend_url)
+                latch.clear_latch(key)
     with contextlib.suppress(OSError):
         conn.send(("bye", live.status(), live.timing()))
 

@@ -1,0 +1,135 @@
+"""What lost frames and a loaded host do to a run over the real-time bridge emulator on a pty
+(``autarep bench``; docs/safety.md, "A lost frame").
+
+A lost frame — a Command on its way to the board, or a State on its way back — is a longer
+interval between two samples, and skipped periods on a host that cannot keep time are too: the
+targets are that neither ends a run with a stop that blames the arm, that tracking stays within
+1.2× of the same run without losses, and that the disturbance estimate d̂ jumps no more across
+a gap than elsewhere (at most 1.5× the 99.9th percentile of its jumps away from gaps).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from autarep_hw.config import ExperimentConfig, default_config, load_config
+from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
+from autarep_hw.metrics import estimate_jumps_at_gaps
+
+EXAMPLES = Path(__file__).parents[1] / "examples"
+SCENARIOS = {"default": None, "sine_realtime": EXAMPLES / "sine_realtime.toml"}
+DROP_RATE = 0.01
+DIRECTIONS = {"host_to_board": "--drop-rate", "board_to_host": "--drop-reply-rate"}
+ERROR_RATIO_TARGET = 1.2
+JUMP_RATIO_TARGET = 1.5
+# stops that say the host could not keep time (or was asked to stop), not that the arm did
+# something: what a loaded host may end with
+HOST_STOPS = ("completed", "overrun")
+
+
+def scenario(name: str, controller: str, duration_s: float | None = None) -> ExperimentConfig:
+    path = SCENARIOS[name]
+    base = load_config(path) if path is not None else default_config()
+    return base.override(controller=controller, duration_s=duration_s)
+
+
+def run_over_emulator(config: ExperimentConfig, emulator_args: list[str] | None = None,
+                      **options: Any) -> ExperimentResult:
+    """One run of ``config`` over a fresh real-time bridge emulator on a pty whose arm is
+    ``config``'s file (``emulator_args``: more ``autarep emulate serial`` options;
+    ``options``: the serial backend's)."""
+    from autarep_hw.backend import open_backend
+    from sim_backend.emulate_cli import start_on_pty
+
+    path = Path(config.source)
+    child, port = start_on_pty(path if path.is_file() else None, emulator_args)
+    try:
+        with open_backend(f"serial:{port}", rate_hz=config.rate_hz, robot=config.robot,
+                          **options) as arm:
+            return run_experiment(config, arm)
+    finally:
+        child.kill()
+        child.wait()
+
+
+def figures(result: ExperimentResult) -> dict[str, Any]:
+    """A run's stop, worst max error % and d̂'s jumps at gaps against elsewhere."""
+    log, s = result.log, result.summary
+    gaps, at_gap, away = estimate_jumps_at_gaps(log.t[:log.count],
+                                                log.values["d_hat"][:log.count],
+                                                1.0 / s["rate_hz"])
+    return {"stop_reason": s["stop_reason"], "message": s["message"],
+            "max_error_pct": round(worst_error_pct(s), 4), "gaps": gaps,
+            "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
+            "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
+
+
+def drop_robustness(runs: int, duration_s: float | None = None) -> dict[str, Any]:
+    """Per scenario × law × direction: one run without losses, then ``runs`` runs with
+    DROP_RATE of the frames lost in that direction; the stops, the worst error against the
+    lossless run's, the worst jump at a gap against the p99.9 elsewhere."""
+    out: dict[str, Any] = {}
+    for name in SCENARIOS:
+        for controller in ("smc", "pbc"):
+            config = scenario(name, controller, duration_s)
+            clean = figures(run_over_emulator(config))
+            for direction, flag in DIRECTIONS.items():
+                lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE)]))
+                         for _ in range(runs)]
+                worst_error = max(r["max_error_pct"] for r in lossy)
+                jump_ratio = max(r["jump_at_gap_nm"] / max(r["jump_p999_away_nm"], 1e-9)
+                                 for r in lossy)
+                stops = Counter(r["stop_reason"] for r in lossy)
+                out[f"{name}/{controller}/{direction}"] = {
+                    "runs": runs, "stops": dict(stops),
+                    "clean_error_pct": clean["max_error_pct"],
+                    "worst_error_pct": worst_error,
+                    "error_ratio": round(worst_error / clean["max_error_pct"], 3),
+                    "worst_jump_ratio": round(jump_ratio, 3),
+                    "gaps_per_run": round(sum(r["gaps"] for r in lossy) / runs, 1),
+                    "met": (stops == Counter({"completed": runs})
+                            and worst_error <= ERROR_RATIO_TARGET * clean["max_error_pct"]
+                            and jump_ratio <= JUMP_RATIO_TARGET)}
+    return out
+
+
+@contextlib.contextmanager
+def cpu_hogs(count: int) -> Iterator[None]:
+    """``count`` CPU-bound processes (``yes > /dev/null``) for the length of the block."""
+    hogs = [subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2),
+                duration_s: float | None = None) -> dict[str, Any]:
+    """``examples/sine_realtime.toml`` (SMC and PBC with the momentum DO) with one and two
+    CPU-bound processes beside the loop: each run completes within the real-time tracking
+    bound (2 × the simulated error + 0.1 %) or stops as ``overrun``, never with a stop that
+    blames the arm."""
+    out: dict[str, Any] = {}
+    for controller in ("smc", "pbc"):
+        config = scenario("sine_realtime", controller, duration_s)
+        bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
+        for count in hogs:
+            with cpu_hogs(count):
+                results = [figures(run_over_emulator(config)) for _ in range(runs)]
+            ok = [r["stop_reason"] == "overrun" or (r["stop_reason"] == "completed"
+                                                     and r["max_error_pct"] <= bound)
+                  for r in results]
+            out[f"{controller}/{count}_busy"] = {
+                "bound_pct": round(bound, 3), "stops": dict(Counter(r["stop_reason"]
+                                                                    for r in results)),
+                "errors_pct": [r["max_error_pct"] for r in results],
+                "messages": [r["message"] for r in results if r["message"]],
+                "met": all(ok)}
+    return out
