@@ -1,7 +1,8 @@
 """The calibration file: how raw encoder angles become joint angles, and each joint's measured
-friction (TOML, versioned). ``autarep calibrate`` writes version 2; version 1 still loads.
+friction and collision bounds (TOML, versioned). ``autarep calibrate`` writes version 3;
+versions 1 and 2 still load.
 
-    version = 2
+    version = 3
     robot = "autarep"                 # informative
     backend = "sim"                   # informative: where it was measured
     date = "2026-12-14T09:40:00Z"     # informative
@@ -12,13 +13,16 @@ friction (TOML, versioned). ``autarep calibrate`` writes version 2; version 1 st
     viscous_nm_s = 0.29               #   viscous friction [N·m·s/rad]
     friction_residual_nm = 0.003      #   the fit's residual RMS [N·m]
     friction_samples = 5400           #   samples the fit used
+    collision_residual_nm = 1.5       # optional (version 3): the collision residual's bound
+                                      #   [N·m], from step "collision" (autarep_hw.collision)
     # … one table per joint, all joints of the robot
     identified_robot = "cal.robot.toml"   # optional (version 2, at the top): the identified
                                       # robot file of step "dynamics", relative to this file
 
 joint angle q = direction · (raw − encoder_offset_rad), joint velocity = direction · raw velocity
 (the inverse of the simulated plant's raw = direction · q + encoder_offset_rad).
-``autarep run --calibration FILE`` and ``open_backend(url, calibration=…)`` apply the angles.
+``autarep run --calibration FILE`` and ``open_backend(url, calibration=…)`` apply the angles;
+the run also takes the collision bounds into ``[safety] collision_residual_nm``.
 """
 
 from __future__ import annotations
@@ -33,16 +37,19 @@ from autarep_hw import schema
 from autarep_hw.atomic_file import write_atomically
 from autarep_hw.errors import ConfigError
 
-VERSION = 2
-VERSIONS = (1, 2)
+VERSION = 3
+VERSIONS = (1, 2, 3)
 FRICTION_KEYS = ("coulomb_nm", "viscous_nm_s", "friction_residual_nm", "friction_samples")
+COLLISION_KEY = "collision_residual_nm"
+# the optional per-joint keys of each version (beside the offset and direction)
+MEASURED_KEYS = {1: (), 2: FRICTION_KEYS, 3: (*FRICTION_KEYS, COLLISION_KEY)}
 
 
 @dataclass(frozen=True)
 class Calibration:
     """Per-joint encoder offset [rad] and direction (±1), arrays of shape (n,); the measured
-    friction where there is one (arrays of shape (n,), NaN on joints not measured; None when
-    no joint was)."""
+    friction and the collision residual's bound [N·m] where there are (arrays of shape (n,),
+    NaN on joints not measured; None when no joint was)."""
 
     encoder_offset_rad: np.ndarray
     direction: np.ndarray
@@ -51,6 +58,7 @@ class Calibration:
     friction_residual_nm: np.ndarray | None = None
     friction_samples: np.ndarray | None = None
     identified_robot: Path | None = None     # the identified robot file (absolute)
+    collision_residual_nm: np.ndarray | None = None
 
     def joint_angle(self, raw: np.ndarray) -> np.ndarray:
         return self.direction * (raw - self.encoder_offset_rad)
@@ -60,12 +68,13 @@ class Calibration:
 
 
 def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
-    """Read and validate a calibration file (version 1 or 2) for a robot with these joints
+    """Read and validate a calibration file (version 1, 2 or 3) for a robot with these joints
     (in order)."""
     path = Path(path)
     doc = schema.read_toml(path, "calibration file")
     schema.check_keys(doc, ("version", "robot", "backend", "date", "joint", "identified_robot")
-                      if doc.get("version") == 2 else ("version", "robot", "joint"), str(path))
+                      if doc.get("version") in (2, 3) else ("version", "robot", "joint"),
+                      str(path))
     version = doc.get("version")
     if version not in VERSIONS:
         raise ConfigError(f"{path}: key 'version' must be one of {list(VERSIONS)} (this "
@@ -73,7 +82,7 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
                           f"got {version!r}")
     joints = schema.as_table(doc.get("joint", {}), f"{path}: [joint]")
     schema.check_keys(joints, joint_names, f"{path}: [joint]")
-    keys = ("encoder_offset_rad", "direction") + (FRICTION_KEYS if version == 2 else ())
+    keys = ("encoder_offset_rad", "direction", *MEASURED_KEYS[version])
     columns: dict[str, list[float]] = {key: [] for key in keys}
     for name in joint_names:
         where = f"{path}: [joint.{name}]"
@@ -91,7 +100,8 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
         columns["encoder_offset_rad"].append(
             schema.number(table["encoder_offset_rad"], "encoder_offset_rad", where))
         for key in keys[2:]:
-            columns[key].append(schema.number(table[key], key, where, minimum=0.0)
+            columns[key].append(schema.number(table[key], key, where, minimum=0.0,
+                                              positive=key == COLLISION_KEY)
                                 if key in table else np.nan)
     friction = {key: np.array(columns[key]) for key in keys[2:]
                 if not np.all(np.isnan(columns[key]))}
@@ -106,7 +116,7 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
 
 def write_calibration(path: str | Path, calibration: Calibration, joint_names: list[str],
                       robot: str, backend: str, identified_robot: str | None = None) -> None:
-    """Write a version-2 file atomically (a temporary file, fsynced, renamed): a reader sees
+    """Write a version-3 file atomically (a temporary file, fsynced, renamed): a reader sees
     the old file or the new one, never half of one."""
     import tomli_w
     joints = {}
@@ -114,7 +124,7 @@ def write_calibration(path: str | Path, calibration: Calibration, joint_names: l
         table: dict[str, float | int] = {
             "encoder_offset_rad": round(float(calibration.encoder_offset_rad[j]), 9),
             "direction": int(calibration.direction[j])}
-        for key in FRICTION_KEYS:
+        for key in MEASURED_KEYS[VERSION]:
             values = getattr(calibration, key)
             if values is not None and np.isfinite(values[j]):
                 table[key] = (int(values[j]) if key == "friction_samples"

@@ -16,7 +16,9 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from autarep_hw import schema
 from autarep_hw.backend import check_sim_tables
@@ -28,6 +30,9 @@ from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer, observer_class
 from autarep_hw.safety import Safety
 from autarep_hw.trajectory import TrajectorySpec
+
+if TYPE_CHECKING:
+    from autarep_hw.calibration_file import Calibration
 
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
@@ -97,6 +102,31 @@ class ExperimentConfig:
         types = {"controller": options.get("controller") or self.controller_type,
                  "observer": options.get("observer") or self.observer_type}
         return from_dict(doc, self.source, self.robot, origins, types)
+
+    def with_calibration(self, calibration: Calibration | None, path: Path | str
+                         ) -> ExperimentConfig:
+        """The configuration a run with this calibration file has: its collision bounds, where
+        it has them, in ``[safety] collision_residual_nm`` (they win over the experiment
+        file's)."""
+        bound = None if calibration is None else calibration.collision_residual_nm
+        if bound is None:
+            return self
+        if not np.all(np.isfinite(bound)):
+            missing = [n for n, v in zip(self.robot.joint_names, bound, strict=True)
+                       if not np.isfinite(v)]
+            raise ConfigError(f"{path}: key 'collision_residual_nm' is missing for "
+                              f"{', '.join(missing)}; run autarep calibrate --steps collision "
+                              "again (it measures every joint)")
+        return self.with_collision_residual(bound.tolist(), f"calibration {path}")
+
+    def with_collision_residual(self, bound_nm: Any, origin: str) -> ExperimentConfig:
+        """``[safety] collision_residual_nm`` set to ``bound_nm`` [N·m] (per joint) from
+        ``origin`` (a calibration file: it wins over the experiment file), validated again."""
+        doc = copy.deepcopy(self.doc)
+        doc["safety"] = {**doc.get("safety", {}), "collision_residual_nm": bound_nm}
+        return from_dict(doc, self.source, self.robot,
+                         {**self.origins, "safety.collision_residual_nm": origin},
+                         {"controller": self.controller_type, "observer": self.observer_type})
 
     def origin(self, table: str, key: str) -> str:
         """Where ``[table] key``'s value came from, for messages."""
@@ -186,12 +216,14 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),
         origins=dict(origins or {}),
     )
+    # the collision residual has an observer of its own (autarep_hw.collision); this check
+    # is on the control observer's estimate
     explicit = doc.get("safety", {}).get("collision_threshold_nm", False) is not False
     if explicit and cfg.observer_type == "none":
-        raise ConfigError(f"{cfg.origin('safety', 'collision_threshold_nm')} needs a disturbance "
-                          "observer (its estimate is the collision signal), but the observer is "
-                          f"none ({cfg.origin('observer', 'type')}); choose an observer or set "
-                          "collision_threshold_nm = false")
+        raise ConfigError(f"{cfg.origin('safety', 'collision_threshold_nm')} needs a "
+                          "disturbance observer (its estimate is the collision signal), but the "
+                          f"observer is none ({cfg.origin('observer', 'type')}); choose an "
+                          "observer or set collision_threshold_nm = false")
     # every gain table is checked now, also those of types only a command-line option selects
     for kind in CONTROLLER_KINDS:
         if kind == cfg.controller_type or kind in doc.get("controller", {}):

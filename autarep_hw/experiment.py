@@ -131,7 +131,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                             supervisor if supervisor is not None else Supervisor(config.safety),
                             log, rate_hz=config.rate_hz, cycles=cycles, realtime=realtime,
                             on_period=on_period, stop_flag=stop_flag,
-                            friction=feedforward_friction(config, arm))
+                            friction=feedforward_friction(config, arm),
+                            known_friction=model_friction(config, arm))
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)
@@ -145,11 +146,16 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
 
 def feedforward_friction(config: ExperimentConfig,
                          backend: Backend) -> tuple[np.ndarray, np.ndarray] | None:
-    """With [controller] friction_feedforward: the friction to feed forward (Coulomb [N·m],
-    viscous [N·m·s/rad], shape (n,)) — measured, from the backend's calibration file where it
-    has one, else the control model's nominal friction; None without the option."""
-    if not config.friction_feedforward:
-        return None
+    """With [controller] friction_feedforward: the friction to feed forward (``model_friction``);
+    None without the option."""
+    return model_friction(config, backend) if config.friction_feedforward else None
+
+
+def model_friction(config: ExperimentConfig,
+                   backend: Backend) -> tuple[np.ndarray, np.ndarray]:
+    """The friction the control model knows (Coulomb [N·m], viscous [N·m·s/rad], shape (n,)):
+    measured, from the backend's calibration file where it has one, else the control model's
+    nominal friction."""
     cal = backend.calibration
     if cal is not None and cal.coulomb_nm is not None and cal.viscous_nm_s is not None:
         drive = config.control_robot.drive

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.backend import Backend, JointState
+from autarep_hw.collision import CollisionResidual
 from autarep_hw.controllers import Controller
 from autarep_hw.errors import BackendError, BackendTimeoutError, LinkLostError
 from autarep_hw.model import RobotModel
@@ -142,7 +143,8 @@ class LoopResult:
 @dataclass
 class Snapshot:
     """What a watcher (dashboard, progress) sees after each period: k the period's slot,
-    t [s] the measured time of its sample since the run's first."""
+    t [s] the measured time of its sample since the run's first; the collision residual
+    [N·m] where the run keeps one (``[safety] collision_residual_nm``), with ``armed``."""
 
     k: int
     t: float
@@ -150,6 +152,8 @@ class Snapshot:
     q_d: np.ndarray
     tau: np.ndarray
     d_hat: np.ndarray
+    residual: np.ndarray | None = None
+    armed: bool = False
 
 
 class StopFlag:
@@ -226,6 +230,10 @@ class ControlLaw:
     model then, and the observer estimates only what it leaves (else the two would cancel the
     friction twice).
 
+    With ``[safety] collision_residual_nm`` the law keeps the collision residual
+    (``autarep_hw.collision``), ``known_friction`` its friction model (Coulomb [N·m],
+    viscous [N·m·s/rad]; None: the robot file's nominal).
+
     Bumpless switching (``switch``): a new controller, observer or reference takes over between
     two periods from the measured state, and the difference between the torque it asks for and
     the torque last written is carried as an offset that decays with ``BUMPLESS_S``, so the
@@ -233,7 +241,8 @@ class ControlLaw:
 
     def __init__(self, model: RobotModel, controller: Controller, observer: Observer,
                  supervisor: Supervisor, state: JointState, dt: float,
-                 friction: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 friction: tuple[np.ndarray, np.ndarray] | None = None,
+                 known_friction: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.model, self.controller, self.observer = model, controller, observer
         self.supervisor, self.dt = supervisor, dt
         self.friction = friction                      # (Coulomb [N·m], viscous [N·m·s/rad])
@@ -241,6 +250,10 @@ class ControlLaw:
         controller.reset(state.q)
         self.terms = model.terms(state.q, state.qd)
         self.d_hat = observer.reset(self.terms)
+        self.residual: CollisionResidual | None = None
+        if supervisor.safety.collision_residual is not None:
+            self.residual = CollisionResidual(model, dt, *(known_friction or (None, None)))
+            self.residual.reset(self.terms)
         self.t_sample = state.t                       # the last sample observed [s]
         self.offset: np.ndarray | None = None         # the bumpless offset [N·m], shape (n,)
         self._take_over = False
@@ -265,9 +278,10 @@ class ControlLaw:
             self.terms = self.model.terms(state.q, state.qd)
             applied = (self.supervisor.last_command if state.tau_applied is None
                        else state.tau_applied)
-            if self.feedforward is not None:     # the observer sees the law's own torque
-                applied = applied - self.feedforward
-            self.d_hat = self.observer.update(self.terms, applied, interval)
+            seen = applied if self.feedforward is None else applied - self.feedforward
+            self.d_hat = self.observer.update(self.terms, seen, interval)  # the law's own τ
+            if self.residual is not None:
+                self.residual.update(self.terms, applied, interval)
 
     def command(self, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray,
                 interval: float) -> np.ndarray:
@@ -297,6 +311,8 @@ class ControlLaw:
             self.observe(state, interval)
         safety = self.supervisor.safety
         safety.check_collision(self.d_hat)
+        if self.residual is not None and self.residual.armed:
+            safety.check_collision_residual(self.residual.residual)
         q_d, qd_d, qdd_d = reference(state.t)
         tau = self.command(q_d, qd_d, qdd_d, interval)
         safety.check_tracking(q_d, state.q)
@@ -308,11 +324,13 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
              cycles: int, realtime: bool,
              on_period: Callable[[Snapshot], None] | None = None,
              stop_flag: StopFlag | None = None,
-             friction: tuple[np.ndarray, np.ndarray] | None = None) -> LoopResult:
+             friction: tuple[np.ndarray, np.ndarray] | None = None,
+             known_friction: tuple[np.ndarray, np.ndarray] | None = None) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
     Every exit ends with the safe stop (``stop_arm``) and every stop but the user's own latches
     ``supervisor``; a latched supervisor refuses to start. ``robot`` is the model the laws use
-    (the loop evaluates its own clone); ``friction``: a friction feed-forward (ControlLaw).
+    (the loop evaluates its own clone); ``friction``: a friction feed-forward, and
+    ``known_friction`` the friction model of the collision residual (ControlLaw).
     The first period starts from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
@@ -329,7 +347,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             safety.check_state(backend.read())
             backend.enable()
             state = backend.read()
-            law = ControlLaw(model, controller, observer, supervisor, state, dt, friction)
+            law = ControlLaw(model, controller, observer, supervisor, state, dt, friction,
+                             known_friction)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
             clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
             t_first = state.t
@@ -357,7 +376,10 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                 log.append(t, q_d, state.q, state.qd, tau, law.d_hat, backend.true_disturbance())
                 result.cycles += 1
                 if on_period is not None:
-                    on_period(Snapshot(k, t, state, q_d, tau, law.d_hat))
+                    residual = law.residual
+                    on_period(Snapshot(k, t, state, q_d, tau, law.d_hat,
+                                       None if residual is None else residual.residual,
+                                       residual is not None and residual.armed))
                 k += 1
         except SafetyStop as stop:
             result.stop_reason, result.message = stop.reason, str(stop)
@@ -396,9 +418,12 @@ def yielding_joints(reason: str, law: ControlLaw, safety: Safety) -> np.ndarray:
     n = len(law.d_hat)
     if reason == "nonfinite":
         return np.ones(n, dtype=bool)
+    hit = np.zeros(n, dtype=bool)
     if reason == "collision" and safety.collision_threshold is not None:
-        return np.abs(law.d_hat) > safety.collision_threshold
-    return np.zeros(n, dtype=bool)
+        hit |= np.abs(law.d_hat) > safety.collision_threshold
+    if reason == "collision" and law.residual is not None and safety.collision_residual is not None:
+        hit |= np.abs(law.residual.residual) > safety.collision_residual
+    return hit
 
 
 def stop_arm(backend: Backend, law: ControlLaw | None, safety: Safety, reason: str, rate_hz: float,

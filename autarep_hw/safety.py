@@ -36,6 +36,7 @@ from autarep_hw.stop_reasons import UNLATCHED
 
 KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "torque_rate_limit_nm_s", "tracking_error_limit_rad", "collision_threshold_nm",
+        "collision_residual_nm",
         "max_stall_s", "max_consecutive_overruns", "max_overrun_share", "overrun_window",
         "stop_hold_s", "stop_damping_hz")
 # a joint faster than this many times its drive's no-load speed is not being driven by its motor
@@ -127,6 +128,8 @@ class Safety:
     max_stall_s: float = DEFAULT_MAX_STALL_S     # longest tolerated real-time stall [s]
     torque_rate_limit: np.ndarray | None = None  # [N·m/s]; None: DEFAULT_TORQUE_RATE_PER_S·τmax
     collision_threshold: np.ndarray | None = None   # [N·m]; None: collision detection off
+    # the bound on the collision residual (autarep_hw.collision) [N·m]; None: not checked
+    collision_residual: np.ndarray | None = None
     max_consecutive_overruns: int = 10
     max_overrun_share: float = DEFAULT_MAX_OVERRUN_SHARE
     overrun_window: int = 1000                   # [periods]
@@ -167,6 +170,8 @@ class Safety:
                                         list(DEFAULT_TORQUE_RATE_PER_S * robot.torque_limit)),
             collision_threshold=collision_threshold(table.get("collision_threshold_nm"), robot,
                                                     where),
+            collision_residual=(None if table.get("collision_residual_nm") in (None, False)
+                                else per_joint("collision_residual_nm", None)),
             max_consecutive_overruns=schema.integer(table.get("max_consecutive_overruns", 10),
                                                     "max_consecutive_overruns", where, minimum=1),
             max_overrun_share=share,
@@ -256,6 +261,18 @@ class Safety:
             raise SafetyStop("collision", f"joint '{self.joint_names[j]}': disturbance estimate "
                              f"{d_hat[j]:+.2f} N·m beyond collision_threshold_nm = "
                              f"{self.collision_threshold[j]:g}")
+
+
+    def check_collision_residual(self, residual: np.ndarray) -> None:
+        """The collision residual r [N·m], shape (n,) (autarep_hw.collision), against
+        ``collision_residual_nm``."""
+        assert self.collision_residual is not None
+        over = np.abs(residual) > self.collision_residual
+        if over.any():
+            j = int(np.flatnonzero(over)[0])
+            raise SafetyStop("collision", f"joint '{self.joint_names[j]}': collision residual "
+                             f"{residual[j]:+.2f} N·m beyond collision_residual_nm = "
+                             f"{self.collision_residual[j]:g}")
 
 
 class Supervisor:

@@ -34,7 +34,7 @@ from autarep_hw.config import ExperimentConfig
 from autarep_hw.controllers import KINDS as CONTROLLER_KINDS
 from autarep_hw.controllers import Controller
 from autarep_hw.errors import AutarepError, BackendError, BackendTimeoutError, LinkLostError
-from autarep_hw.experiment import feedforward_friction
+from autarep_hw.experiment import feedforward_friction, model_friction
 from autarep_hw.loop import ControlLaw, PeriodClock, sample_interval, stop_action, stop_arm
 from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer
@@ -103,6 +103,7 @@ class LiveLoop:
         self.robot = config.robot
         self.model = config.control_robot.clone()
         self.friction = feedforward_friction(config, backend)
+        self.known_friction = model_friction(config, backend)
         self.supervisor = supervisor if supervisor is not None else Supervisor(config.safety)
         self.controller_type, self.observer_type = config.controller_type, config.observer_type
         self.reference_kind = config.trajectory.kind if config.trajectory.kind in \
@@ -320,7 +321,7 @@ class LiveLoop:
         self.backend.enable()
         self.sample = self.backend.read()
         self.law = ControlLaw(self.model, self._controller(), self._observer(), supervisor,
-                              self.sample, self.dt, self.friction)
+                              self.sample, self.dt, self.friction, self.known_friction)
         self.reference = self._plan(self.reference_kind, self.reference_kind, self.sample)
         self.clock = (PeriodClock(self.dt, supervisor.safety.max_stall_s, keep=1)
                       if self.realtime else None)

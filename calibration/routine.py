@@ -11,16 +11,18 @@ import numpy as np
 
 from autarep_hw.backend import Backend
 from autarep_hw.calibration_file import FRICTION_KEYS, Calibration
+from autarep_hw.config import ExperimentConfig
 from autarep_hw.errors import ConfigError
 from autarep_hw.loop import StopFlag, collector_frozen
 from autarep_hw.model import RobotModel
+from calibration.collision import CollisionEnvelope, measure_collision_envelope
 from calibration.direction import DirectionResult, find_directions
-from calibration.driver import Driver
+from calibration.driver import CalibrationAbort, Driver
 from calibration.dynamics import DynamicsResult, exciting_motions, identify, record_motions
 from calibration.friction import FrictionResult, measure_friction
 from calibration.homing import HomingResult, home_joints
 
-STEPS = ("direction", "homing", "friction", "dynamics")
+STEPS = ("direction", "homing", "friction", "dynamics", "collision")
 DEFAULT_STEPS = ("direction", "homing", "friction")
 
 # (step, the joint just done, fraction of the step done) → None
@@ -40,6 +42,7 @@ class CalibrationResult:
     homing: dict[int, HomingResult] = field(default_factory=dict)
     friction: dict[int, FrictionResult] = field(default_factory=dict)
     dynamics: DynamicsResult | None = None
+    collision: CollisionEnvelope | None = None
     timing: dict[str, tuple[float, float]] = field(default_factory=dict)
     start_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # raw angles at start
 
@@ -65,8 +68,11 @@ class CalibrationResult:
                                                   f.samples), strict=True):
                 columns[key][j] = value
         kept = {key: None if np.all(np.isnan(v)) else v for key, v in columns.items()}
+        bound = (self.collision.bound_nm if self.collision is not None
+                 else base.collision_residual_nm if base is not None else None)
         return Calibration(offset, direction, kept["coulomb_nm"], kept["viscous_nm_s"],
-                           kept["friction_residual_nm"], kept["friction_samples"])
+                           kept["friction_residual_nm"], kept["friction_samples"],
+                           collision_residual_nm=bound)
 
     def not_homed(self, base: Calibration | None) -> list[str]:
         """Joints whose offset in ``calibration(base)`` is only the start-pose assumption."""
@@ -77,14 +83,17 @@ class CalibrationResult:
 
 def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEFAULT_STEPS,
               joints: Sequence[str] | None = None, rate_hz: float | None = None,
-              progress: Progress | None = None,
-              stop: StopFlag | None = None) -> CalibrationResult:
+              progress: Progress | None = None, stop: StopFlag | None = None,
+              experiment: ExperimentConfig | None = None,
+              base: Calibration | None = None) -> CalibrationResult:
     """Run ``steps`` (of STEPS, in that order) on ``joints`` (names; default all) of the arm
     behind ``backend`` (opened without a calibration: raw angles), which starts at rest near
     the model's home pose q = 0. The direction step runs on every joint (0.3 s of pulses):
     the joints not calibrated are held where they are, and a hold needs the direction.
-    Raises CalibrationAbort (the outputs off) on a fault, a limit or a stop request;
-    ConfigError for unknown steps or joints."""
+    Step "collision" runs ``experiment`` (its law and reference) last, on joint angles from
+    the steps before or from ``base`` (an earlier file's), and measures the collision
+    residual's envelope (calibration/collision.py). Raises CalibrationAbort (the outputs off)
+    on a fault, a limit or a stop request; ConfigError for unknown steps or joints."""
     unknown = [s for s in steps if s not in STEPS]
     if unknown:
         raise ConfigError(f"--steps: unknown step(s) {', '.join(unknown)} (available: "
@@ -95,6 +104,7 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
         raise ConfigError(f"--joints: unknown joint(s) {', '.join(missing)} (the robot has "
                           f"{', '.join(robot.joint_names)})")
     ordered = tuple(s for s in STEPS if s in steps)
+    driven = tuple(s for s in ordered if s != "collision")
     if ("homing" in ordered or "friction" in ordered) and "direction" not in ordered:
         raise ConfigError("--steps: homing and friction need the direction step first")
     for later in ("friction", "dynamics"):
@@ -103,6 +113,12 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
                               "angles)")
     if "dynamics" in ordered and joints and set(joints) != set(robot.joint_names):
         raise ConfigError("--steps dynamics identifies the whole arm: leave out --joints")
+    if "collision" in ordered:
+        if experiment is None:
+            raise ConfigError("--steps collision runs an experiment: give its config")
+        if "homing" not in ordered and base is None:
+            raise ConfigError("--steps collision runs the experiment on joint angles: add the "
+                              "homing step, or update an existing --out FILE that has them")
     indices = [robot.joint_names.index(name) for name in names]
     result = CalibrationResult(robot, backend.url, indices, ordered,
                                start_raw=backend.read().q.copy())
@@ -115,7 +131,7 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
     try:
         with collector_frozen(realtime):    # no 24 ms collection pass mid-motion
             driver.start()
-            for step in ordered:
+            for step in driven:
                 t_sim, t_wall = driver.t, time.perf_counter()
                 report = (None if progress is None
                           else (lambda joint, fraction, s=step: progress(s, joint, fraction)))
@@ -130,6 +146,17 @@ def calibrate(backend: Backend, robot: RobotModel, *, steps: Sequence[str] = DEF
                 result.timing[step] = (driver.t - t_sim, time.perf_counter() - t_wall)
     finally:
         driver.finish()
+    if "collision" in ordered and experiment is not None:
+        t_wall = time.perf_counter()
+        backend.calibration = result.calibration(base)
+        try:
+            result.collision = measure_collision_envelope(backend, experiment)
+        finally:
+            backend.calibration = None
+        if result.collision.stop_reason != "completed":
+            raise CalibrationAbort(result.collision.stop_reason, "the collision step's run "
+                                   f"stopped ({result.collision.stop_reason}) before its end")
+        result.timing["collision"] = (experiment.duration_s, time.perf_counter() - t_wall)
     if recordings is not None:                 # the arm is off: take the time it takes
         measured = result.calibration()         # friction measured, else the nominal
         result.dynamics = identify(robot, recordings, measured.coulomb_nm,

@@ -27,12 +27,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cal.add_argument("--config", type=Path, help="experiment file: the robot, the rate and "
                      "(simulated arm, emulator) the true arm in [plant]")
     cal.add_argument("--out", type=Path, required=True, metavar="FILE",
-                     help="the calibration file to write (TOML, version 2); with --joints an "
-                     "existing FILE is updated on those joints only")
+                     help="the calibration file to write (TOML, version 3); with --joints an "
+                     "existing FILE is updated on those joints only, and --steps collision "
+                     "without homing takes its angles from an existing FILE")
     cal.add_argument("--joints", metavar="NAME,…", help="only these joints (default: all)")
     cal.add_argument("--steps", default="direction,homing,friction", metavar="STEP,…",
-                     help="of direction, homing, friction, dynamics (default: the first "
-                     "three; dynamics also writes FILE's stem + .robot.toml)")
+                     help="of direction, homing, friction, dynamics, collision (default: the "
+                     "first three; dynamics also writes FILE's stem + .robot.toml; collision "
+                     "runs --config's experiment and writes each joint's collision bound)")
     cal.add_argument("--watchdog-ms", type=int, metavar="MS",
                      help="with --backend serial or can: the device's watchdog (default 30)")
     cal.add_argument("--reply-timeout-ms", type=float, metavar="MS",
@@ -73,6 +75,9 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     from calibration.routine import calibrate
     steps = [s.strip() for s in args.steps.split(",") if s.strip()]
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
+    angles_from_file = "collision" in steps and "homing" not in steps
+    base = (load_calibration(args.out, config.robot.joint_names)
+            if args.out.exists() and (joints or angles_from_file) else None)
     options = ({**config.sim_options(), "disturbance": []} if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})
     options.update(device_options(args, url))
@@ -91,15 +96,14 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
             bars.update(tasks[step], completed=fraction, joint=joint, refresh=True)
         try:
             result = calibrate(backend, config.robot, steps=steps, joints=joints,
-                               rate_hz=config.rate_hz, progress=advance, stop=flag)
+                               rate_hz=config.rate_hz, progress=advance, stop=flag,
+                               experiment=config, base=base)
         except CalibrationAbort as abort:
             bars.stop()
             print(f"autarep: stopped: {abort.reason}: {abort}; the outputs are off, "
                   f"{args.out} not written", file=sys.stderr)
             return STOP_REASONS.get(abort.reason, ("", 3))[1]
     print(report(result))
-    base = (load_calibration(args.out, config.robot.joint_names)
-            if args.out.exists() and joints else None)
     identified = None
     if result.dynamics is not None:
         robot_file = args.out.with_name(args.out.stem + ".robot.toml")
@@ -142,6 +146,13 @@ def report(result: CalibrationResult) -> str:
                      "nominal: " + ", ".join(
                          f"{names[j]} {dyn.validation_rms_nm[j]:.4f} / {dyn.nominal_rms_nm[j]:.4f}"
                          for j in range(len(names))) + f"  ({dyn.improvement:.1f}× better)")
+    col = result.collision
+    if col is not None:
+        from calibration.collision import FLOOR_FRAC, MARGIN
+        lines.append(f"collision residual over the experiment ({col.samples} samples), envelope "
+                     f"→ bound (×{MARGIN:g}, at least {FLOOR_FRAC:g} τmax) [N·m]: " + ", ".join(
+                         f"{names[j]} {col.envelope_nm[j]:.3f} → {col.bound_nm[j]:.3f}"
+                         for j in range(len(names))))
     lines.append("time per step, on the arm's clock / wall: " + "; ".join(
         f"{step} {sim:.1f} s / {wall:.1f} s" for step, (sim, wall) in result.timing.items()))
     return "\n".join(lines)

@@ -195,6 +195,7 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
+    config = config.with_calibration(calibration, args.calibration or "")
     emulate = getattr(args, "emulate", False)
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})

@@ -60,11 +60,17 @@ class LoopSpec:
 
 
 def load_spec_config(spec: LoopSpec) -> Any:
-    """The spec's experiment config, validated (ConfigError names the file and key)."""
+    """The spec's experiment config with the command line's overrides and the calibration
+    file's collision bounds, validated (ConfigError names the file and key)."""
+    from autarep_hw.calibration_file import load_calibration
     from autarep_hw.config import default_config, load_config
     overrides = {"controller": spec.controller, "observer": spec.observer}
-    return (load_config(spec.config_path, **overrides) if spec.config_path
-            else default_config(**overrides))
+    config = (load_config(spec.config_path, **overrides) if spec.config_path
+              else default_config(**overrides))
+    if spec.calibration is None:
+        return config
+    return config.with_calibration(load_calibration(spec.calibration, config.robot.joint_names),
+                                   spec.calibration)
 
 
 def serve(conn: Connection, spec: LoopSpec) -> None:
