@@ -24,7 +24,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
-	$(BIN)/autarep bench --json benchmarks/results.json
+	$(BIN)/autarep bench --json benchmarks/results.json --figures docs/figures
 
 profile: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'

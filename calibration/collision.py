@@ -27,7 +27,7 @@ from autarep_hw.config import ExperimentConfig, from_dict
 from autarep_hw.experiment import run_experiment
 from autarep_hw.loop import Snapshot
 
-MARGIN = 1.5
+MARGIN = 2.0
 FLOOR_FRAC = 0.15
 
 

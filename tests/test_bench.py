@@ -24,6 +24,13 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 84            # protocol v4, 5 joints
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
+    for case in result["lost_frames"].values():     # every loss case ran (its figures: bench)
+        assert case["runs"] == 1 and case["gaps_per_run"] > 0, case
+    assert set(result["loaded_host"]) == {"smc/1_busy", "pbc/1_busy"}
+    delays = result["collision_detection"]["delays"]
+    assert set(delays) == {"sine_realtime/shoulder", "sine_realtime/elbow",
+                           "default/shoulder", "default/elbow"}
+    assert result["collision_detection"]["false_alarms"]["runs"] == 1
     for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live

@@ -305,3 +305,34 @@ def test_the_core_imports_no_backend_emulator_routine_or_face() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_overrides_are_checked_with_the_file_both_ways(tmp_path: Path) -> None:
+    """Cross-key checks run on the effective configuration (file + command line), and the
+    message says where each value came from: a file that needs --observer to be valid runs
+    with it; a file whose collision threshold --observer none would silently disable is
+    refused, naming the option (before: the first was refused, the second ran without
+    collision detection)."""
+    needs_observer = tmp_path / "none.toml"
+    needs_observer.write_text('[observer]\ntype = "none"\n[safety]\ncollision_threshold_nm = 9.0\n')
+    has_observer = tmp_path / "momentum.toml"
+    has_observer.write_text('[observer]\ntype = "momentum"\n[safety]\n'
+                            'collision_threshold_nm = 9.0\n')
+    ran = autarep("sim", "--config", str(needs_observer), "--observer", "momentum",
+                  "--duration", "0.2")
+    assert ran.returncode == 0, ran.stderr
+    refused = autarep("sim", "--config", str(has_observer), "--observer", "none",
+                      "--duration", "0.2")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert f"{has_observer}: [safety] collision_threshold_nm needs a disturbance observer" \
+        in refused.stderr and "(--observer none)" in refused.stderr
+    alone = autarep("sim", "--config", str(needs_observer), "--duration", "0.2")
+    assert alone.returncode == 2 and f"({needs_observer}: [observer] type)" in alone.stderr
+    # the same for the dashboard's --config, before any screen
+    from autarep_hw.faces.dashboard.loop_process import LoopSpec, load_spec_config
+    with pytest.raises(ConfigError, match=r"\(--observer none\)"):
+        load_spec_config(LoopSpec(config_path=has_observer, observer="none"))
+    assert load_spec_config(LoopSpec(config_path=needs_observer,
+                                     observer="momentum")).observer_type == "momentum"
+    # and the Python API's override: the file's gains stay under the file's own type
+    assert default_config().override(observer="ndob", duration_s=1.0).observer_type == "ndob"

@@ -264,3 +264,27 @@ def test_model_based_law_on_its_reference_is_inverse_dynamics(kind: str, robot_n
         tau = law.torque(robot.terms(q, qd), q, qd, qdd)
         np.testing.assert_allclose(tau, robot.inverse_dynamics(q, qd, qdd), rtol=1e-9,
                                    atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["momentum", "ndob", "paper"])
+def test_a_long_interval_does_not_make_an_observer_swing(kind) -> None:
+    """Skipped periods and lost frames make intervals of 5–45 ms (up to max_stall_s): at 40 Hz
+    K_O·Δt reaches 11, where the momentum observer's forward-Euler step overshot a constant
+    disturbance several times over and flipped its sign from one sample to the next (a loaded
+    host's run stopped as a collision). Every observer's step is exact or implicit for any Δt:
+    at rest under a constant d, each estimate moves monotonically towards d and never past it."""
+    from autarep_hw.observers import observer_class
+    robot = load_robot("autarep")
+    q = np.array([0.0, 0.3, 0.5, 0.0, 0.0])
+    terms = robot.terms(q, np.zeros(5))
+    d = np.array([0.5, -1.0, 0.4, 0.2, 0.05])
+    observer = observer_class(kind)(robot, 1e-3, {})
+    observer.reset(terms)
+    previous = np.zeros(5)
+    for dt in (0.001, 0.045, 0.02, 0.001, 0.03, 0.005):
+        # at rest the drives give g − d: the arm holds still, the model sees d
+        d_hat = observer.update(terms, terms.gravity - d, dt)
+        assert np.all(np.abs(d_hat - d) <= np.abs(previous - d) + 1e-9), (dt, d_hat)
+        assert np.all(np.sign(d_hat) == np.sign(d)), (dt, d_hat)
+        previous = d_hat
+    assert np.allclose(previous, d, rtol=0.01)

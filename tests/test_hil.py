@@ -708,3 +708,56 @@ def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:
     assert fast.tau_applied[4] < 0.5 * tau[4]
     assert held.gripper_opening_m == pytest.approx(0.025 - 8.0 / 3000, abs=0.5e-3)
     assert held.gripper_force_n == pytest.approx(8.0, rel=0.1)
+
+
+def test_a_board_without_current_sensing_is_not_taken_for_a_measurement() -> None:
+    """Protocol v4's TORQUE_MEASURED bit: a board that echoes its set-points says so, and the
+    driver limits the echo to the drive's speed envelope before the observers see it — the roll
+    at full torque near its no-load speed gets what the DC servo can give there, not the 1 N·m
+    the echo says (fed as a measurement, that gap stopped an independent board's run as a
+    collision)."""
+    config = default_config()
+    with emulator("--lockstep", "--no-current-sense") as (_, port), \
+            open_backend(f"serial:{port}") as arm:
+        assert not arm.torque_measured
+        arm.enable()
+        tau = np.zeros(5)
+        for _ in range(300):
+            tau = config.robot.gravity(arm.read().q)
+            tau[4] = 1.0
+            arm.write(tau)
+        fast = arm.read()
+    no_load = 942.0 / 60
+    assert fast.tau_applied is not None and fast.qd[4] > 0.5 * no_load
+    assert fast.tau_applied[4] == pytest.approx(1.0 - fast.qd[4] / no_load, abs=1e-6)
+
+
+@pytest.mark.parametrize("controller", ["smc", "pbc"])
+def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_collision(
+        controller: str) -> None:
+    """Issue 23's target, over the real-time emulator with a moving reference
+    (examples/sine_realtime.toml): 1 % of the frames lost host → board, then 1 % board → host.
+    Each run completes, tracks within 1.2× the same run without losses (scored away from
+    this machine's own stalls, as the other real-time tests), and the disturbance estimate
+    jumps across a gap no more than 1.5× the 99.9th percentile of its jumps elsewhere
+    (before: 1.7–10 % error and a collision stop; the momentum observer's Euler step across a
+    10 ms reply timeout swung d̂ by 3–11 N·m)."""
+    from autarep_hw.faces.lost_frames import figures, run_over_emulator, scenario
+    config = scenario("sine_realtime", controller, 3.0)
+
+    def scored(result) -> float:
+        log = result.log
+        t = log.t[:log.count]
+        rows = away_from_stalls(t)
+        err = np.abs(log.values["q_d"][:log.count] - log.values["q"][:log.count])[rows]
+        return float(err.max())
+
+    clean = run_over_emulator(config)
+    assert clean.summary["stop_reason"] == "completed", clean.summary["message"]
+    for flag in ("--drop-rate", "--drop-reply-rate"):
+        lossy = run_over_emulator(config, [flag, "0.01"])
+        seen = figures(lossy)
+        assert seen["stop_reason"] == "completed", (flag, seen["message"])
+        assert seen["timeouts"] >= 10 and seen["gaps"] >= 10, (flag, seen)
+        assert scored(lossy) <= 1.2 * scored(clean), (flag, scored(lossy), scored(clean))
+        assert seen["jump_at_gap_nm"] <= 1.5 * seen["jump_p999_away_nm"], (flag, seen)

@@ -28,6 +28,7 @@ from autarep_hw.config import ExperimentConfig, default_config
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
+from autarep_hw.faces import lost_frames
 from autarep_hw.model import RobotModel, built_in_path, load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
 from autarep_hw.observers import Observer, observer_class
@@ -582,7 +583,7 @@ def ratios(steps: dict[str, float], floor: float, own: dict[str, float],
     }
 
 
-def run(quick: bool) -> dict[str, Any]:
+def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     repeats = 2000 if quick else 20000
     timings = step_timings(repeats)
     steps, floor, own = timings["steps"], timings["floor"], timings["own"]
@@ -619,9 +620,33 @@ def run(quick: bool) -> dict[str, Any]:
     result["dashboard_loop"] = live
     result["held_torque_travel"] = held_torque_travel()
     result["stop_travel"] = stop_travel()
+    result["lost_frames"] = lost_frames.drop_robustness(1 if quick else 10,
+                                                        2.0 if quick else None)
+    result["loaded_host"] = lost_frames.loaded_host(1 if quick else 3,
+                                                    (1,) if quick else (1, 2),
+                                                    2.0 if quick else None)
+    result["collision_detection"] = collision_detection(quick, figures)
     result["machine"] = machine()
     result["quick"] = quick
     return result
+
+
+def collision_detection(quick: bool, figures: Path | None) -> dict[str, Any]:
+    """Detection delay against pulse size with the calibrated bound (and its figure in
+    ``figures``), and the false-alarm matrix (autarep_hw.faces.collision_figures)."""
+    import tempfile
+
+    from autarep_hw.faces import collision_figures as cf
+    with tempfile.TemporaryDirectory() as workdir:
+        identified = None if quick else cf.identified_model(Path(workdir))
+        delays = cf.detection(identified, (0.3,) if quick else
+                              (0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 0.9))
+    if figures is not None:
+        figures.mkdir(parents=True, exist_ok=True)
+        cf.plot(delays, figures / "collision_detection.png")
+    matrix = (cf.false_alarms(("default",), ("smc",), ("momentum",), ("dc_servo",)) if quick
+              else cf.false_alarms())
+    return {"delays": delays, "false_alarms": matrix}
 
 
 def report(result: dict[str, Any]) -> str:
@@ -682,11 +707,32 @@ def report(result: dict[str, Any]) -> str:
                           for r in live[name]["runs"]) + ")"
               for name in ("headless", "dashboard")]
     lines += [f"  {'met' if live['met'] else 'NOT met'}"]
+    lines += ["lost frames (1 % in one direction) over the real-time emulator, worst of the "
+              "runs: error / the lossless run's (target ≤ 1.2), d̂'s jump at a gap / its "
+              "p99.9 elsewhere (target ≤ 1.5), stops:"]
+    lines += [f"  {name:<34} {r['error_ratio']:.2f}  {r['worst_jump_ratio']:.2f}  "
+              f"{r['stops']}  ({'met' if r['met'] else 'NOT met'})"
+              for name, r in result["lost_frames"].items()]
+    lines += ["a loaded host (CPU-bound processes beside the loop), sine_realtime: completed "
+              "within 2× simulated + 0.1 %, or overrun; never a stop that blames the arm:"]
+    lines += [f"  {name:<14} {r['stops']} errors {r['errors_pct']} (bound {r['bound_pct']}; "
+              f"{'met' if r['met'] else 'NOT met'})" for name, r in result["loaded_host"].items()]
+    col = result["collision_detection"]
+    lines += ["collision residual, calibrated bound: detection delay [ms] per pulse size "
+              "[τmax] (- not caught):"]
+    lines += [f"  {name:<34} bound {r['bound_frac']:.3f} τmax: " + ", ".join(
+        f"{f:g} {'-' if d is None else format(d, '.0f')}"
+        for f, d in zip(r["fractions_of_tau_max"], r["delay_ms"], strict=True))
+        for name, r in col["delays"].items()]
+    matrix = col["false_alarms"]
+    lines += [f"  false alarms: {len(matrix['false_alarms'])} in {matrix['runs']} runs "
+              f"(examples × laws × observers × drives, each calibrated on itself); other "
+              f"stops: {len(matrix['other_stops'])}"]
     return "\n".join(lines)
 
 
-def main(quick: bool, json_path: Path | None) -> int:
-    result = run(quick)
+def main(quick: bool, json_path: Path | None, figures: Path | None = None) -> int:
+    result = run(quick, figures)
     print(report(result))
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

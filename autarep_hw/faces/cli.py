@@ -124,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="performance figures beside their floor and a peer")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    bench.add_argument("--figures", type=Path, metavar="DIR",
+                       help="also draw the figures that come from bench runs into DIR "
+                       "(collision_detection.png)")
     model = sub.add_parser("model", help="print a robot model and its dynamics at a pose")
     model.add_argument("robot", nargs="?", default="autarep", help="autarep, .urdf or DH .toml")
     return parser
@@ -388,7 +391,7 @@ def _run_command(args: argparse.Namespace) -> int:
             return calibrate_face.run(args)
         if args.command == "bench":
             from autarep_hw.faces import bench as bench_module
-            return bench_module.main(args.quick, args.json)
+            return bench_module.main(args.quick, args.json, args.figures)
         return cmd_model(args)
     except ConfigError as exc:
         print(f"autarep: error: {exc}", file=sys.stderr)

@@ -33,11 +33,20 @@ PULSE_JOINTS = ("shoulder", "elbow")
 DELAY_TARGET_S = 0.02
 
 
-def variant(name: str, controller: str, observer: str, drive: str) -> ExperimentConfig:
-    """An example with the given law, observer and drive ("dc_servo" or "ideal")."""
+def variant(name: str, controller: str, observer: str, drive: str,
+            model: Path | None = None) -> ExperimentConfig:
+    """An example with the given law, observer and drive ("dc_servo" or "ideal"; the ideal
+    drive with examples/ideal_drive.toml's velocity limit: a torque source outruns the robot
+    file's drives); ``model``: the laws' robot file ([controller] model), e.g. one
+    identified by ``autarep calibrate --steps …,dynamics``."""
     base = load_config(EXAMPLES / f"{name}.toml")
     doc = copy.deepcopy(base.doc)
     doc["plant"] = {**doc.get("plant", {}), "drive": drive}
+    if model is not None:
+        doc["controller"] = {**doc.get("controller", {}), "model": str(model)}
+    if drive == "ideal":
+        ideal = load_config(EXAMPLES / "ideal_drive.toml").doc["safety"]
+        doc["safety"] = {**doc.get("safety", {}), **ideal}
     return from_dict(doc, base.source, types={"controller": controller, "observer": observer})
 
 
@@ -68,16 +77,33 @@ def pulse_delay(config: ExperimentConfig, bound: np.ndarray, joint: str, amplitu
     return float(result.log.t[result.log.count - 1] - start_s)
 
 
-def detection(fractions: tuple[float, ...] = (0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 0.9),
-              scenarios: tuple[tuple[str, float], ...] = (("sine_realtime", 2.5),
-                                                          ("default", 3.3))
+def identified_model(workdir: Path) -> Path:
+    """The robot file ``autarep calibrate --backend sim --steps direction,homing,friction,
+    dynamics`` identifies from the simulated arm (its masses × 1.1 of the nominal)."""
+    import subprocess
+    import sys
+    out = workdir / "identified.toml"
+    subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "calibrate", "--backend",
+                    "sim", "--steps", "direction,homing,friction,dynamics", "--out", str(out)],
+                   check=True, capture_output=True, text=True)
+    return out.with_name(out.stem + ".robot.toml")
+
+
+def detection(identified: Path | None = None,
+              fractions: tuple[float, ...] = (0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 0.9)
               ) -> dict[str, Any]:
     """Detection delay [ms] (None: not caught) of a PULSE_S pulse of each fraction of τmax on
-    the shoulder and the elbow, SMC + momentum, per scenario (its pulse's start [s]), with
-    that scenario's calibrated bound."""
+    the shoulder and the elbow, SMC + momentum, on the moving reference of
+    examples/sine_realtime.toml (pulse at 2.5 s) and on the default scenario's step (at
+    3.3 s), with the nominal model and (given ``identified``) with the identified one, each
+    with the bound its own collision step finds."""
+    cases: list[tuple[str, str, float, Path | None]] = [
+        ("sine_realtime", "sine_realtime", 2.5, None), ("default", "default", 3.3, None)]
+    if identified is not None:
+        cases.append(("default, identified model", "default", 3.3, identified))
     out: dict[str, Any] = {}
-    for name, start_s in scenarios:
-        config = variant(name, "smc", "momentum", "dc_servo")
+    for label, name, start_s, model in cases:
+        config = variant(name, "smc", "momentum", "dc_servo", model)
         bound = calibrated_bound(config)
         limits = config.robot.torque_limit
         for joint in PULSE_JOINTS:
@@ -85,7 +111,7 @@ def detection(fractions: tuple[float, ...] = (0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.
             delays = [pulse_delay(config, bound, joint, f * float(limits[j]), start_s)
                       for f in fractions]
             at_target = delays[fractions.index(0.3)] if 0.3 in fractions else None
-            out[f"{name}/{joint}"] = {
+            out[f"{label}/{joint}"] = {
                 "fractions_of_tau_max": list(fractions),
                 "delay_ms": [None if d is None else round(d * 1e3, 1) for d in delays],
                 "bound_nm": round(float(bound[j]), 3),
@@ -126,7 +152,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 4))
-    for (name, r), colour in zip(result.items(), ("C0", "C1", "C2", "C3"), strict=False):
+    colours = [f"C{k}" for k in range(len(result))]
+    for (name, r), colour in zip(result.items(), colours, strict=True):
         fractions = np.array(r["fractions_of_tau_max"])
         delays = np.array([np.nan if d is None else d for d in r["delay_ms"]], dtype=float)
         ax.plot(fractions, delays, "o-", color=colour, label=f"{name} (bound "

@@ -1,0 +1,100 @@
+"""The collision residual (autarep_hw.collision) and step "collision" of the calibration
+(calibration/collision.py): a 0.3 τmax pulse is caught within 20 ms with the bound the step
+writes, and the examples do not stop for a collision that is not there (docs/safety.md)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autarep_hw.calibration_file import load_calibration
+from autarep_hw.collision import CollisionResidual
+from autarep_hw.experiment import run_experiment
+from autarep_hw.faces import collision_figures as cf
+from autarep_hw.model import load_robot
+from calibration.collision import FLOOR_FRAC
+
+
+def test_the_residual_is_the_change_of_an_unknown_torque_not_the_torque() -> None:
+    """At rest with no disturbance r stays ≈ 0; an external step shows at about 0.67 of its
+    size 8 ms after its onset and is gone again into the baseline 0.1 s later."""
+    robot = load_robot("autarep")
+    residual = CollisionResidual(robot, 0.001)
+    q, qd = np.zeros(5), np.zeros(5)
+    terms = robot.terms(q, qd)
+    residual.reset(terms)
+    gravity = terms.gravity                       # the drives hold the arm: τ = g
+    for _ in range(200):
+        r = residual.update(terms, gravity, 0.001)
+    assert np.abs(r).max() < 1e-9 and residual.armed
+    step = np.array([0.0, 0.0, 3.0, 0.0, 0.0])   # 3 N·m pushes the elbow; still at rest
+    trace = [residual.update(terms, gravity - step, 0.001)[2] for _ in range(120)]
+    assert max(trace) == pytest.approx(0.67 * 3.0, rel=0.05)
+    assert 6 <= int(np.argmax(trace)) <= 10 and abs(trace[-1]) < 0.02 * 3.0
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return cf.identified_model(tmp_path_factory.mktemp("identified"))
+
+
+@pytest.mark.parametrize("scenario,start_s,with_identified", [
+    ("sine_realtime", 2.5, False), ("default", 3.3, True)])
+def test_a_third_of_tau_max_for_50_ms_is_caught_within_20_ms(
+        scenario: str, start_s: float, with_identified: bool, request: pytest.FixtureRequest
+        ) -> None:
+    """On the moving reference with the nominal model, and on the default scenario's step on
+    every joint with the model calibration identified (with the nominal one, 10 % lighter
+    than the arm, that step's own residual needs a bound of 0.25–0.28 τmax on the shoulder
+    and elbow, and 0.4 τmax is the smallest pulse caught: docs/safety.md)."""
+    model = request.getfixturevalue("identified") if with_identified else None
+    config = cf.variant(scenario, "smc", "momentum", "dc_servo", model)
+    bound = cf.calibrated_bound(config)
+    limits = config.robot.torque_limit
+    assert np.all(bound >= FLOOR_FRAC * limits - 1e-12)
+    for joint in cf.PULSE_JOINTS:
+        j = config.robot.joint_names.index(joint)
+        delay = cf.pulse_delay(config, bound, joint, 0.3 * float(limits[j]), start_s)
+        assert delay is not None and delay <= cf.DELAY_TARGET_S, (joint, delay)
+    # with that bound the scenario's own test signals (a 0.1 τmax step on a 0.2 τmax sine in
+    # the default) are no collision
+    s = run_experiment(config.with_collision_residual(bound.tolist(), "calibration")).summary
+    assert s["stop_reason"] == "completed", s["message"]
+
+
+def test_no_false_alarm_over_laws_observers_and_drives() -> None:
+    """A share of the bench's matrix (autarep bench runs all of it): each calibrated on
+    itself, then run with its test signals."""
+    result = cf.false_alarms(scenarios=("default", "sine_realtime", "fig3_smc_step_waist"),
+                             observers=("paper", "momentum"), drives=("dc_servo", "ideal"))
+    assert result["runs"] == 3 * 2 * 2 * 2 and result["met"], result
+
+
+def test_calibrate_writes_the_bound_and_run_uses_it(tmp_path: Path) -> None:
+    def autarep(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
+                              capture_output=True, text=True, timeout=300)
+    cal = tmp_path / "cal.toml"
+    done = autarep("calibrate", "--backend", "sim", "--steps", "direction,homing,collision",
+                   "--out", str(cal))
+    assert done.returncode == 0, done.stderr
+    assert "collision residual over the experiment" in done.stdout
+    bound = load_calibration(cal, load_robot("autarep").joint_names).collision_residual_nm
+    assert bound is not None and np.all(bound >= 0.15 * load_robot("autarep").torque_limit
+                                        - 1e-6)
+    # the collision step alone takes its angles from the existing file
+    again = autarep("calibrate", "--backend", "sim", "--steps", "collision", "--out", str(cal))
+    assert again.returncode == 0, again.stderr
+    # a run with it checks the residual; a pulse the default threshold (0.9 τmax) lets pass
+    # stops it, and the message names the bound
+    exp = tmp_path / "push.toml"
+    exp.write_text(Path(cf.EXAMPLES / "sine_realtime.toml").read_text() +
+                   '\n[[disturbance]]\ntype = "impact"\njoint = "elbow"\namplitude_nm = 4.0\n'
+                   'start_s = 2.0\nduration_s = 0.05\n')
+    pushed = autarep("run", "--backend", "sim", "--config", str(exp), "--calibration", str(cal))
+    assert pushed.returncode == 3 and "collision residual" in pushed.stdout, pushed.stdout
+    assert "beyond collision_residual_nm" in pushed.stdout
+    unchecked = autarep("run", "--backend", "sim", "--config", str(exp))
+    assert unchecked.returncode == 0, unchecked.stdout
