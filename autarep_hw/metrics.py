@@ -80,7 +80,9 @@ def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float
     that had none (its row repeats the sample's time: a lost frame) or one more than 1.5 dt
     [s] after the previous (skipped periods); a jump is the largest |Δd̂| over the joints
     between two successive samples. A lost frame is a longer interval, not a disturbance:
-    the jump at a gap should be no larger than the jumps elsewhere."""
+    the jump at a gap should be no larger than the jumps elsewhere (an interval of 3 periods
+    honestly moves d̂ by up to 3 periods' change of the true disturbance, so not much
+    smaller either)."""
     new = np.r_[True, np.diff(t) > 0]
     rows = np.flatnonzero(new)
     jumps = np.max(np.abs(np.diff(d_hat[rows], axis=0)), axis=1)

@@ -5,7 +5,8 @@ A lost frame — a Command on its way to the board, or a State on its way back �
 interval between two samples, and skipped periods on a host that cannot keep time are too: the
 targets are that neither ends a run with a stop that blames the arm, that tracking stays within
 1.2× of the same run without losses, and that the disturbance estimate d̂ jumps no more across
-a gap than elsewhere (at most 1.5× the 99.9th percentile of its jumps away from gaps).
+a gap than elsewhere (its largest jump at a gap, over the joints, at most 1.5× the 99.9th
+percentile of its jumps away from gaps, over the joints).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ def figures(result: ExperimentResult) -> dict[str, Any]:
                                                 1.0 / s["rate_hz"])
     return {"stop_reason": s["stop_reason"], "message": s["message"],
             "max_error_pct": round(worst_error_pct(s), 4), "gaps": gaps,
+            "jump_ratio": round(float(at_gap / max(away, 1e-9)), 3),
             "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
             "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
 
@@ -82,8 +84,7 @@ def drop_robustness(runs: int, duration_s: float | None = None) -> dict[str, Any
                 lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE)]))
                          for _ in range(runs)]
                 worst_error = max(r["max_error_pct"] for r in lossy)
-                jump_ratio = max(r["jump_at_gap_nm"] / max(r["jump_p999_away_nm"], 1e-9)
-                                 for r in lossy)
+                jump_ratio = max(r["jump_ratio"] for r in lossy)
                 stops = Counter(r["stop_reason"] for r in lossy)
                 out[f"{name}/{controller}/{direction}"] = {
                     "runs": runs, "stops": dict(stops),

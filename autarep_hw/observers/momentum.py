@@ -11,10 +11,11 @@ saw, d_Δ = (p_k − p_{k−1})/Δt − τ̄ − β_{k−1} (τ̄ the mean torqu
     r_k = r_{k−1} + (1 − e^{−K_O Δt}) (d_Δ − r_{k−1})
 
 which is the integral form above with forward Euler's K_O·Δt replaced by 1 − e^{−K_O·Δt}: the
-same at a nominal period (K_O·Δt = 0.25 at 40 Hz and 1 kHz: 0.221 against 0.251), and stable for
-any Δt — a lost frame or skipped periods make a 5–20 ms interval, where K_O·Δt passes 2 and the
-Euler step swung d̂ from one sign to the other (docs/safety.md, "A lost frame").
-Parameter: bandwidth_hz [Hz] (per joint), K_O = 2π·bandwidth_hz.
+same for a short Δt, and stable for any — a lost frame or skipped periods make a 5–45 ms
+interval, where K_O·Δt passed 2 and the Euler step swung d̂ from one sign to the other
+(docs/safety.md, "A lost frame, a stalled host"). Parameter: bandwidth_hz [Hz] (per joint),
+K_O = 2π·bandwidth_hz; the default 46 Hz gives at 1 kHz the gain (0.251) the Euler step had
+with its former default of 40 Hz, so Table 1 keeps its figures.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from autarep_hw.observers import Observer
 
 class MomentumObserver(Observer):
     name = "momentum"
-    PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
+    PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 46.0}
 
     @staticmethod
     def _beta(terms: DynamicsTerms) -> np.ndarray:
