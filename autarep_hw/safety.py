@@ -255,24 +255,26 @@ class Safety:
                 break
         else:
             return                      # the common case: nothing near a collision
-        over = np.abs(d_hat) > self.collision_threshold
-        if over.any():
-            j = int(np.flatnonzero(over)[0])
-            raise SafetyStop("collision", f"joint '{self.joint_names[j]}': disturbance estimate "
-                             f"{d_hat[j]:+.2f} N·m beyond collision_threshold_nm = "
-                             f"{self.collision_threshold[j]:g}")
-
+        _stop_beyond(d_hat, self.collision_threshold, self.joint_names,
+                     "disturbance estimate", "collision_threshold_nm")
 
     def check_collision_residual(self, residual: np.ndarray) -> None:
         """The collision residual r [N·m], shape (n,) (autarep_hw.collision), against
         ``collision_residual_nm``."""
         assert self.collision_residual is not None
-        over = np.abs(residual) > self.collision_residual
-        if over.any():
-            j = int(np.flatnonzero(over)[0])
-            raise SafetyStop("collision", f"joint '{self.joint_names[j]}': collision residual "
-                             f"{residual[j]:+.2f} N·m beyond collision_residual_nm = "
-                             f"{self.collision_residual[j]:g}")
+        _stop_beyond(residual, self.collision_residual, self.joint_names, "collision residual",
+                     "collision_residual_nm")
+
+
+def _stop_beyond(value: np.ndarray, bound: np.ndarray, joints: list[str], what: str,
+                 key: str) -> None:
+    """SafetyStop("collision") naming the first joint whose |value| [N·m] is beyond its
+    bound, shape (n,) each; nothing when none is."""
+    over = np.abs(value) > bound
+    if over.any():
+        j = int(np.flatnonzero(over)[0])
+        raise SafetyStop("collision", f"joint '{joints[j]}': {what} {value[j]:+.2f} N·m beyond "
+                         f"{key} = {bound[j]:g}")
 
 
 class Supervisor:
