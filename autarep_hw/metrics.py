@@ -72,21 +72,31 @@ def chattering(tau: np.ndarray, duration_s: float) -> list[float]:
     return [float(v) for v in np.abs(np.diff(tau, axis=0)).sum(axis=0) / duration_s]
 
 
+def away_from_stalls(t: np.ndarray, start_s: float = 1.0, after_s: float = 0.3) -> np.ndarray:
+    """The rows of a run's log times ``t`` [s] from ``start_s`` on (where the max error is
+    scored) that are not within ``after_s`` after a gap of more than 10 ms in the samples: a
+    stall of this shared machine, during which the arm ran on under the held torque (what a
+    stall does is tested on its own, tests/test_hil.py's SIGSTOP test). Without a stall: every
+    row from ``start_s``."""
+    stalls = t[1:][np.diff(t) > 0.010]
+    return (t >= start_s) & ~np.any((t[:, None] >= stalls) & (t[:, None] < stalls + after_s),
+                                    axis=1)
+
+
 def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float
                            ) -> tuple[int, float, float]:
-    """How the disturbance estimate moves where samples are missing: (gaps, the largest jump
-    of d̂ [N·m] across a gap, the 99.9th percentile of the jumps elsewhere [N·m]). t (rows,):
-    each logged period's sample time [s]; d_hat (rows, n). A gap is a sample after a period
-    that had none (its row repeats the sample's time: a lost frame) or one more than 1.5 dt
-    [s] after the previous (skipped periods); a jump is the largest |Δd̂| over the joints
-    between two successive samples. A lost frame is a longer interval, not a disturbance:
-    the jump at a gap should be no larger than the jumps elsewhere (an interval of 3 periods
-    honestly moves d̂ by up to 3 periods' change of the true disturbance, so not much
-    smaller either)."""
+    """How the disturbance estimate moves across a lost frame: (lost frames, the largest jump
+    of d̂ [N·m] across one, the 99.9th percentile of the jumps between regular samples [N·m]).
+    t (rows,): each logged period's sample time [s]; d_hat (rows, n). A lost frame leaves a
+    period without a sample (its row repeats the previous sample's time); a jump is the largest
+    |Δd̂| over the joints between two successive samples. Samples more than 1.5 dt [s] apart
+    without a lost frame between them (periods a stalled host skipped: the loaded-host target's,
+    not this one's) are in neither set. A lost frame is a longer interval, not a disturbance:
+    the jump across one should be no larger than the jumps elsewhere."""
     new = np.r_[True, np.diff(t) > 0]
     rows = np.flatnonzero(new)
     jumps = np.max(np.abs(np.diff(d_hat[rows], axis=0)), axis=1)
-    gap = (np.diff(rows) > 1) | (np.diff(t[rows]) > 1.5 * dt)
-    away = jumps[~gap]
-    return (int(gap.sum()), float(jumps[gap].max()) if gap.any() else 0.0,
-            float(np.percentile(away, 99.9)) if away.size else 0.0)
+    lost = np.diff(rows) > 1
+    regular = ~lost & (np.diff(t[rows]) <= 1.5 * dt)
+    return (int(lost.sum()), float(jumps[lost].max()) if lost.any() else 0.0,
+            float(np.percentile(jumps[regular], 99.9)) if regular.any() else 0.0)

@@ -231,11 +231,14 @@ class CanDrivesBackend(Backend):
         name = self._name(k)
         sdo = node.sdo
         try:
-            device_type, modes = sdo[d.DEVICE_TYPE].raw, sdo[d.SUPPORTED_DRIVE_MODES].raw
-            if device_type & 0xFFFF != d.PROFILE_402 or not modes & d.CSP_SUPPORTED:
+            device_type = sdo[d.DEVICE_TYPE].raw
+            modes = _optional(node, d.SUPPORTED_DRIVE_MODES)   # absent: mode 8 is read back
+            if device_type & 0xFFFF != d.PROFILE_402 or (modes is not None
+                                                         and not modes & d.CSP_SUPPORTED):
+                shown = "absent" if modes is None else f"0x{modes:08X}"
                 raise ConfigError(f"{where}: {name} is not a CiA 402 drive with cyclic "
                                   f"synchronous position (device type 0x{device_type:08X}, "
-                                  f"supported drive modes 0x{modes:08X})")
+                                  f"supported drive modes {shown})")
             closed, fully_open = (sdo[d.SOFTWARE_POSITION_LIMIT][1].raw,
                                   sdo[d.SOFTWARE_POSITION_LIMIT][2].raw)
             if fully_open <= closed:

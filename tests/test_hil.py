@@ -744,22 +744,13 @@ def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_collision(
     10 ms reply timeout swung d̂ by 3–11 N·m)."""
     from autarep_hw.faces.lost_frames import figures, run_over_emulator, scenario
     config = scenario("sine_realtime", controller, 3.0)
-
-    def scored(result) -> float:
-        log = result.log
-        t = log.t[:log.count]
-        rows = away_from_stalls(t)
-        err = np.abs(log.values["q_d"][:log.count] - log.values["q"][:log.count])[rows]
-        return float(err.max())
-
-    clean = run_over_emulator(config)
-    assert clean.summary["stop_reason"] == "completed", clean.summary["message"]
+    clean = figures(run_over_emulator(config), config)
+    assert clean["stop_reason"] == "completed", clean["message"]
     for flag in ("--drop-rate", "--drop-reply-rate"):
-        lossy = run_over_emulator(config, [flag, "0.01"])
-        seen = figures(lossy)
+        seen = figures(run_over_emulator(config, [flag, "0.01"]), config)
         assert seen["stop_reason"] == "completed", (flag, seen["message"])
         assert seen["timeouts"] >= 10 and seen["gaps"] >= 10, (flag, seen)
-        assert scored(lossy) <= 1.2 * scored(clean), (flag, scored(lossy), scored(clean))
+        assert seen["max_error_pct"] <= 1.2 * clean["max_error_pct"], (flag, seen, clean)
         # the bench's target is 1.5 over ten runs (met); one run's largest of ~40 jumps at a
         # gap against the p99.9 of ~4000 elsewhere is noisy (0.6–1.6 seen), where the old
         # observer's were 2–3× and its errors 7–40×

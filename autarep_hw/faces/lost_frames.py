@@ -18,9 +18,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from autarep_hw import metrics
 from autarep_hw.config import ExperimentConfig, default_config, load_config
 from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
-from autarep_hw.metrics import estimate_jumps_at_gaps
+from autarep_hw.metrics import away_from_stalls, estimate_jumps_at_gaps
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 SCENARIOS = {"default": None, "sine_realtime": EXAMPLES / "sine_realtime.toml"}
@@ -58,14 +59,24 @@ def run_over_emulator(config: ExperimentConfig, emulator_args: list[str] | None 
         child.wait()
 
 
-def figures(result: ExperimentResult) -> dict[str, Any]:
-    """A run's stop, worst max error % and d̂'s jumps at gaps against elsewhere."""
+def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any]:
+    """A run's stop, worst max error % — scored away from this machine's own stalls
+    (``metrics.away_from_stalls``, as the real-time tests do: a stall holds the torque for
+    10–20 ms whether frames are lost or not) — and d̂'s jumps across lost frames against
+    elsewhere."""
     log, s = result.log, result.summary
-    gaps, at_gap, away = estimate_jumps_at_gaps(log.t[:log.count],
-                                                log.values["d_hat"][:log.count],
+    t = log.t[:log.count]
+    gaps, at_gap, away = estimate_jumps_at_gaps(t, log.values["d_hat"][:log.count],
                                                 1.0 / s["rate_hz"])
+    spec = config.trajectory
+    rows = away_from_stalls(t, start_s=spec.start_s + metrics.WINDOW_AFTER_START_S)
+    pct, _ = metrics.tracking(t[rows], log.values["q_d"][:log.count][rows],
+                              log.values["q"][:log.count][rows],
+                              spec.reference_amplitude(config.duration_s), spec.start_s)
+    scored = metrics.worst(pct)
     return {"stop_reason": s["stop_reason"], "message": s["message"],
-            "max_error_pct": round(worst_error_pct(s), 4), "gaps": gaps,
+            "max_error_pct": round(scored, 4), "summary_error_pct": round(worst_error_pct(s), 4),
+            "gaps": gaps,
             "jump_ratio": round(float(at_gap / max(away, 1e-9)), 3),
             "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
             "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
@@ -79,9 +90,9 @@ def drop_robustness(runs: int, duration_s: float | None = None) -> dict[str, Any
     for name in SCENARIOS:
         for controller in ("smc", "pbc"):
             config = scenario(name, controller, duration_s)
-            clean = figures(run_over_emulator(config))
+            clean = figures(run_over_emulator(config), config)
             for direction, flag in DIRECTIONS.items():
-                lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE)]))
+                lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE)]), config)
                          for _ in range(runs)]
                 worst_error = max(r["max_error_pct"] for r in lossy)
                 jump_ratio = max(r["jump_ratio"] for r in lossy)
@@ -123,7 +134,7 @@ def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2),
         bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
         for count in hogs:
             with cpu_hogs(count):
-                results = [figures(run_over_emulator(config)) for _ in range(runs)]
+                results = [figures(run_over_emulator(config), config) for _ in range(runs)]
             ok = [r["stop_reason"] == "overrun" or (r["stop_reason"] == "completed"
                                                      and r["max_error_pct"] <= bound)
                   for r in results]
