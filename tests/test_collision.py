@@ -47,7 +47,7 @@ def test_a_third_of_tau_max_for_50_ms_is_caught_within_20_ms(
         ) -> None:
     """On the moving reference with the nominal model, and on the default scenario's step on
     every joint with the model calibration identified (with the nominal one, 10 % lighter
-    than the arm, that step's own residual needs a bound of 0.25–0.28 τmax on the shoulder
+    than the arm, that step's own residual needs a bound of 0.23–0.25 τmax on the shoulder
     and elbow, and 0.4 τmax is the smallest pulse caught: docs/safety.md)."""
     model = request.getfixturevalue("identified") if with_identified else None
     config = cf.variant(scenario, "smc", "momentum", "dc_servo", model)
