@@ -122,10 +122,17 @@ class ExperimentConfig:
     def with_collision_residual(self, bound_nm: Any, origin: str) -> ExperimentConfig:
         """``[safety] collision_residual_nm`` set to ``bound_nm`` [N·m] (per joint) from
         ``origin`` (a calibration file: it wins over the experiment file), validated again."""
-        doc = copy.deepcopy(self.doc)
-        doc["safety"] = {**doc.get("safety", {}), "collision_residual_nm": bound_nm}
-        return from_dict(doc, self.source, self.robot,
-                         {**self.origins, "safety.collision_residual_nm": origin},
+        return self.with_tables(
+            {"safety.collision_residual_nm": origin},
+            safety={**self.doc.get("safety", {}), "collision_residual_nm": bound_nm})
+
+    def with_tables(self, origins: dict[str, str] | None = None,
+                    **tables: Any) -> ExperimentConfig:
+        """This configuration with whole tables replaced (``disturbance=[]``, ``safety={…}``),
+        validated again; the controller and observer types and the origins stay, ``origins``
+        adds where the new values came from."""
+        doc = {**copy.deepcopy(self.doc), **tables}
+        return from_dict(doc, self.source, self.robot, {**self.origins, **(origins or {})},
                          {"controller": self.controller_type, "observer": self.observer_type})
 
     def origin(self, table: str, key: str) -> str:

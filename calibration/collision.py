@@ -17,13 +17,12 @@ disturbance observer, which compensates it (the examples' test disturbances are 
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from autarep_hw.backend import Backend
-from autarep_hw.config import ExperimentConfig, from_dict
+from autarep_hw.config import ExperimentConfig
 from autarep_hw.experiment import run_experiment
 from autarep_hw.loop import Snapshot
 
@@ -44,11 +43,9 @@ class CollisionEnvelope:
 def measuring_only(config: ExperimentConfig) -> ExperimentConfig:
     """``config`` with the check of d̂ off and the residual's bound +inf: the residual is kept
     and reported each period, and never stops the run (its envelope is what is measured)."""
-    doc = copy.deepcopy(config.doc)
-    doc["safety"] = {**doc.get("safety", {}), "collision_threshold_nm": False,
-                     "collision_residual_nm": False}
-    quiet = from_dict(doc, config.source, config.robot, config.origins,
-                      {"controller": config.controller_type, "observer": config.observer_type})
+    quiet = config.with_tables(safety={**config.doc.get("safety", {}),
+                                       "collision_threshold_nm": False,
+                                       "collision_residual_nm": False})
     unbounded = np.full(config.robot.nq, np.inf)
     return replace(quiet, safety=replace(quiet.safety, collision_residual=unbounded))
 

@@ -411,8 +411,8 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
         child.kill()
         child.wait()
     # a pty has no wire limit: the emulator is told to accept the rates tried
-    highest = highest_rate(rates, rate_run_s, lambda config: run_on_emulator(
-        config, None, ["--max-rate-hz", str(int(max(rates)))]))
+    highest = highest_rate(rates, rate_run_s, lambda config: lost_frames.run_over_emulator(
+        config, ["--max-rate-hz", str(int(max(rates)))]).summary)
     frame_bytes = p.cycle_bytes(5)
     return {"round_trip": rtt, "max_rate_hz": highest["max_rate_hz"], "rates": highest["rates"],
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
@@ -513,23 +513,6 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
             "max_rate_at_1Mbit_hz": math.floor(cia402.max_rate_hz(5, 1_000_000, True, every))}
 
 
-def run_on_emulator(config: ExperimentConfig, emulator_config: Path | None,
-                    emulator_args: list[str] | None = None) -> dict[str, Any]:
-    """The summary of one run of ``config`` over a fresh real-time bridge emulator on a pty
-    (its arm from ``emulator_config``, default: the built-in scenario; ``emulator_args``: more
-    ``autarep emulate serial`` options)."""
-    from autarep_hw.backend import open_backend
-    from sim_backend.emulate_cli import start_on_pty
-
-    child, port = start_on_pty(emulator_config, emulator_args)
-    try:
-        with open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
-            return run_experiment(config, arm).summary
-    finally:
-        child.kill()
-        child.wait()
-
-
 def realtime_tracking(duration_s: float) -> dict[str, Any]:
     """Max error % of the moving-reference example (examples/sine_realtime.toml) on the
     simulated arm and over the real-time bridge emulator on a pty, side by side: SMC and PBC
@@ -544,7 +527,7 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
             config = load_config(path).override(controller=controller, rate_hz=rate,
                                                 duration_s=duration_s)
             simulated = worst_error_pct(run_experiment(config).summary)
-            s = run_on_emulator(config, path)
+            s = lost_frames.run_over_emulator(config).summary
             hil_pct = worst_error_pct(s)
             out[f"{controller}+momentum@{int(rate)}"] = {
                 "simulated_pct": round(simulated, 3),

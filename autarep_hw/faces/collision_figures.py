@@ -50,16 +50,10 @@ def variant(name: str, controller: str, observer: str, drive: str,
     return from_dict(doc, base.source, types={"controller": controller, "observer": observer})
 
 
-def with_doc(config: ExperimentConfig, **tables: Any) -> ExperimentConfig:
-    doc = {**copy.deepcopy(config.doc), **tables}
-    return from_dict(doc, config.source, config.robot, config.origins,
-                     {"controller": config.controller_type, "observer": config.observer_type})
-
-
 def calibrated_bound(config: ExperimentConfig) -> np.ndarray:
     """The bound [N·m], shape (n,), the collision step finds for ``config`` on the simulated
     arm without the experiment's test signals."""
-    quiet = with_doc(config, disturbance=[])
+    quiet = config.with_tables(disturbance=[])
     with open_backend("sim", **quiet.sim_options()) as arm:
         return measure_collision_envelope(arm, quiet).bound_nm
 
@@ -70,7 +64,7 @@ def pulse_delay(config: ExperimentConfig, bound: np.ndarray, joint: str, amplitu
     collision [s]; None: not caught."""
     pulse = {"type": "impact", "joint": joint, "amplitude_nm": amplitude_nm,
              "start_s": start_s, "duration_s": PULSE_S}
-    run = with_doc(config, disturbance=[*config.doc.get("disturbance", []), pulse])
+    run = config.with_tables(disturbance=[*config.doc.get("disturbance", []), pulse])
     result = run_experiment(run.with_collision_residual(bound.tolist(), "calibration"))
     if result.summary["stop_reason"] != "collision":
         return None
