@@ -49,14 +49,14 @@ SMOOTHING_RAD_S = 0.02  # ε of the friction and gear-loss model (as the simulat
 class CollisionResidual:
     """r = d̂_c − k̂ − b per joint [N·m], shape (n,), updated at every new sample."""
 
-    def __init__(self, robot: RobotModel, dt: float, coulomb_nm: np.ndarray | None = None,
-                 viscous_nm_s: np.ndarray | None = None) -> None:
-        """dt [s]: the nominal period; the friction [N·m], [N·m·s/rad], shape (n,): measured
-        (the calibration's; NaN: not measured) or None — the robot file's nominal where not
-        measured."""
+    def __init__(self, robot: RobotModel, dt: float,
+                 friction: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """dt [s]: the nominal period; ``friction``: (Coulomb [N·m], viscous [N·m·s/rad]),
+        shape (n,) each, as ``experiment.model_friction`` gives it (the calibration's where
+        measured); None: the robot file's nominal."""
         drive = robot.drive
-        self.coulomb = _measured_or(coulomb_nm, drive.coulomb_nm)
-        self.viscous = _measured_or(viscous_nm_s, drive.viscous_nm_s)
+        self.coulomb, self.viscous = (friction if friction is not None
+                                      else (drive.coulomb_nm, drive.viscous_nm_s))
         self.loss = 1.0 - drive.efficiency()
         self.observer = MomentumObserver(robot, dt, {"bandwidth_hz": BANDWIDTH_HZ})
         self.k_o = 2 * math.pi * BANDWIDTH_HZ
@@ -93,9 +93,3 @@ class CollisionResidual:
     @property
     def armed(self) -> bool:
         return self.age_s >= ARM_S
-
-
-def _measured_or(measured: np.ndarray | None, nominal: np.ndarray) -> np.ndarray:
-    if measured is None:
-        return nominal.copy()
-    return np.where(np.isfinite(measured), measured, nominal)

@@ -252,7 +252,7 @@ class ControlLaw:
         self.d_hat = observer.reset(self.terms)
         self.residual: CollisionResidual | None = None
         if supervisor.safety.collision_residual is not None:
-            self.residual = CollisionResidual(model, dt, *(known_friction or (None, None)))
+            self.residual = CollisionResidual(model, dt, known_friction)
             self.residual.reset(self.terms)
         self.t_sample = state.t                       # the last sample observed [s]
         self.offset: np.ndarray | None = None         # the bumpless offset [N·m], shape (n,)
