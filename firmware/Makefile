@@ -1,0 +1,49 @@
+# The bridge board's firmware (docs/firmware.md). The core (core/) is the same source on every
+# target; only the HAL (hal/<target>/) differs.
+#
+#   make host      build/host/libbridge.so (the core in the loop with the simulated arm, via
+#                  sim_backend/c_board.py) and build/host/bench_exchange
+#   make sanitize  the same library and the test tools with AddressSanitizer and UBSan
+#   make stub      the core linked against the header-only stub HAL (what a new target starts from)
+#   make check     all of these, the spec's vectors and the fuzzer's million frames
+CC ?= cc
+WARNINGS := -std=c11 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow \
+            -Wstrict-prototypes -Wmissing-prototypes -Wdouble-promotion -pedantic
+CORE := core/crc32.c core/cobs.c core/protocol.c core/board.c
+HEADERS := $(wildcard core/*.h hal/host/*.h hal/stub/*.h)
+HOST := $(CORE) hal/host/hal_host.c
+SANITIZE := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+B := build
+
+.PHONY: all host sanitize stub check clean
+all: host sanitize stub
+host: $(B)/host/libbridge.so $(B)/host/bench_exchange
+sanitize: $(B)/sanitize/libbridge.so $(B)/sanitize/vectors $(B)/sanitize/fuzz_decoder
+stub: $(B)/stub/stub_main
+
+$(B)/host/libbridge.so: $(HOST) $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) -O2 -fPIC -shared -o $@ $(HOST)
+
+$(B)/host/bench_exchange: test/bench_exchange.c $(HOST) $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) -O2 -o $@ test/bench_exchange.c $(HOST)
+
+$(B)/sanitize/libbridge.so: $(HOST) $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) $(SANITIZE) -fPIC -shared -o $@ $(HOST)
+
+$(B)/sanitize/%: test/%.c $(HOST) $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) $(SANITIZE) -o $@ $< $(HOST)
+
+$(B)/stub/stub_main: hal/stub/stub_main.c $(CORE) $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) -Os -o $@ hal/stub/stub_main.c $(CORE)
+
+check: all
+	$(B)/stub/stub_main
+	$(B)/sanitize/fuzz_decoder 1000000
+
+clean:
+	rm -rf $(B)
