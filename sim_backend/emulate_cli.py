@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from autarep_hw.errors import ConfigError
+
+BOARDS = ("python", "c")
 
 if TYPE_CHECKING:
     from sim_backend.bridge_emulator import FaultInjection
@@ -22,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "prints 'PTY /dev/pts/N' first")
     where.add_argument("--url", metavar="socket://HOST:PORT", help="serve TCP for pyserial")
     em.add_argument("--config", type=Path, help="the arm: [plant], [[disturbance]], [loop]")
+    em.add_argument("--board", choices=BOARDS, default="python",
+                    help="whose logic answers: 'python' (sim_backend.bridge_emulator) or 'c' "
+                    "(the firmware's C core, firmware/, built on first use)")
     em.add_argument("--lockstep", action="store_true",
                     help="advance one period per Command instead of on the wall clock")
     em.add_argument("--no-brake", action="store_true",
@@ -94,16 +100,16 @@ def uid_from(text: str | None) -> bytes | None:
 
 def run(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
-    from sim_backend.bridge_emulator import BridgeBoard, serve_pty, serve_socket
+    from sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
     config = load_config(args.config) if args.config else default_config()
     if args.glitch_joint not in config.robot.joint_names:
         raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
                           f"got {args.glitch_joint!r}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
         raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
-    board = BridgeBoard(config, lockstep=args.lockstep, faults=faults_from(args),
-                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz,
-                        uid=uid_from(args.uid), current_sense=not args.no_current_sense)
+    board = make_board(args.board, config, lockstep=args.lockstep, faults=faults_from(args),
+                       brake=not args.no_brake, max_rate_hz=args.max_rate_hz,
+                       uid=uid_from(args.uid), current_sense=not args.no_current_sense)
     try:
         if args.pty:
             serve_pty(board)
@@ -120,12 +126,24 @@ def run(args: argparse.Namespace) -> int:
 
 def start_on_pty(config_path: Path | None = None,
                  extra: list[str] | None = None) -> tuple[subprocess.Popen[str], str]:
-    """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path."""
+    """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path.
+    A C board (``--board c`` in ``extra``) is built first, here, so that a compiler's absence
+    is this process's one-line error; with AUTAREP_FIRMWARE_SANITIZE=1 it runs the sanitizer
+    build (``sim_backend.c_board.sanitizer_env``)."""
+    extra = extra or []
+    env = None
+    if "--board" in extra and extra[extra.index("--board") + 1:][:1] == ["c"]:
+        from sim_backend import c_board
+        sanitize = os.environ.get(c_board.SANITIZE_ENV) == "1"
+        c_board.build_firmware("sanitize" if sanitize else "host")
+        if sanitize:
+            env = {**os.environ, **c_board.sanitizer_env()}
     cmd = [sys.executable, "-m", "autarep_hw.faces.cli", "emulate", "serial", "--pty",
-           *(["--config", str(config_path)] if config_path else []), *(extra or [])]
+           *(["--config", str(config_path)] if config_path else []), *extra]
     # its own session: a Ctrl-C in the terminal stops the host's loop (which then kills the
     # emulator), not the emulator first — the run ends "interrupted", not "link_lost"
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True,
+                             env=env)
     assert child.stdout is not None
     line = child.stdout.readline().strip()
     if not line.startswith("PTY "):

@@ -30,21 +30,23 @@ def check_emulated(url: str) -> None:
 @contextlib.contextmanager
 def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None,
              node_ids: tuple[int, ...] | None = None, bitrate: int | None = None,
-             gripper_node_id: int | None = None) -> Iterator[tuple[str, str]]:
+             gripper_node_id: int | None = None, board: str = "python"
+             ) -> Iterator[tuple[str, str]]:
     """Yield (the URL to open, what was started): for ``serial`` the bridge board as a child
     process on a new pty (its arm from ``config_path``, the built-in one without it); for
     ``can:<interface>:<channel>`` CiA 402 drives on that bus in this process (python-can's
     ``virtual`` bus only connects buses of one process), their arm from ``config``, with
     ``node_ids`` (default 1–5) and the gripper's drive at ``gripper_node_id`` (default 6; 0:
-    none), their frames taking their wire time at ``bitrate`` (None: an ideal bus). Stopped on
+    none), their frames taking their wire time at ``bitrate`` (None: an ideal bus). ``board``:
+    the serial board's logic, "python" or "c" (``autarep emulate serial --board``). Stopped on
     exit."""
     check_emulated(url)
     scheme, _, address = url.partition(":")
     if scheme == "serial":
         from sim_backend.emulate_cli import start_on_pty
-        child, port = start_on_pty(config_path)
+        child, port = start_on_pty(config_path, ["--board", board])
         try:
-            yield f"serial:{port}", f"bridge emulator on {port} (pid {child.pid})"
+            yield f"serial:{port}", f"bridge emulator ({board} board) on {port} (pid {child.pid})"
         finally:
             child.kill()
             child.wait()

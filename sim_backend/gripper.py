@@ -78,6 +78,9 @@ class Gripper:
         self.force_n = 0.0                       # the motor's closing force (from its current)
         self.target_m = self.opening_m
         self.force_limit_n = params.force_n
+        # the closing force [N] a board's own position loop asks (the C board's, sampled at
+        # its tick); None: this model runs the loop (kp, kd, force_limit_n) every sub-step
+        self.board_force_n: float | None = None
         self._contact_damping = 2 * CONTACT_DAMPING_RATIO * math.sqrt(
             params.object_stiffness_n_m * params.moving_mass_kg)
 
@@ -98,10 +101,14 @@ class Gripper:
                    - self._contact_damping * self.rate_m_s, 0.0)
 
     def _motor_force(self) -> float:
-        """The closing force [N] the board's loop asks and the motor can give."""
+        """The closing force [N] the board's loop asks (``board_force_n`` where a board runs
+        the loop itself, else this model's loop) and the motor can give."""
         p = self.params
-        wanted = p.kp_n_m * (self.opening_m - self.target_m) + p.kd_n_s_m * self.rate_m_s
-        limit = self.force_limit_n
+        if self.board_force_n is None:
+            wanted = p.kp_n_m * (self.opening_m - self.target_m) + p.kd_n_s_m * self.rate_m_s
+            limit = self.force_limit_n
+        else:
+            wanted, limit = self.board_force_n, p.stall_force_n
         share = max(1.0 - abs(self.rate_m_s) / p.no_load_speed_m_s, 0.0)
         closing_limit = limit * share if self.rate_m_s < 0 else limit    # closing: ẇ < 0
         opening_limit = limit * share if self.rate_m_s > 0 else limit

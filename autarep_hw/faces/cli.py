@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--emulate", action="store_true",
                      help="with --backend serial: start the bridge emulator on a pty and use "
                      "it; with --backend can:…: emulated CiA 402 drives on that bus")
+    run.add_argument("--board", choices=emulate_cli.BOARDS, default="python",
+                     help="with --backend serial --emulate: the emulated board's logic, "
+                     "'python' or 'c' (the firmware's C core, built on first use)")
     run.add_argument("--watchdog-ms", type=int, metavar="MS",
                      help="with --backend serial: the board's watchdog (10 … 1000; default 30, "
                      "docs/protocol.md §6); with can: the drives' deadline for the next RPDO")
@@ -205,6 +208,10 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     options.update(device_options(args, url))
     if emulate:
         check_emulated(url)
+    board = getattr(args, "board", "python")
+    if board != "python" and not (emulate and url.startswith("serial")):
+        raise ConfigError(f"--board {board}: only with --backend serial --emulate (the board "
+                          "an emulator runs)")
     # a real arm's latched stop outlives the process (autarep_hw/latch.py), kept under the
     # arm's own ID where it reports one; an emulated device started for this run, and the
     # simulated arm, start fresh
@@ -214,7 +221,8 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         if emulate:
             url, started = stack.enter_context(
                 emulated(url, config, args.config, getattr(args, "node_ids", None),
-                         getattr(args, "bitrate", None), getattr(args, "gripper_node_id", None)))
+                         getattr(args, "bitrate", None), getattr(args, "gripper_node_id", None),
+                         board=board))
             print(started)
         backend = stack.enter_context(open_backend(url, calibration=calibration, **options))
         key = latch.latch_key(url, backend.arm_id)

@@ -6,7 +6,11 @@ uint32_t hal_now_us(bridge_hal_t *hal) { return hal->now_us; }
 
 void hal_read_encoders(bridge_hal_t *hal, int32_t *counts, uint8_t n)
 {
-    memcpy(counts, hal->counts, (size_t)n * sizeof *counts);
+    if (hal->read_encoders != NULL) {
+        hal->read_encoders(counts, n);
+    } else {
+        memcpy(counts, hal->counts, (size_t)n * sizeof *counts);
+    }
 }
 
 void hal_read_torque_unm(bridge_hal_t *hal, int32_t *torque_unm, uint8_t n)

@@ -15,7 +15,7 @@
 struct bridge_hal {
     /* inputs: the emulator sets these before it calls the core */
     uint32_t now_us;
-    int32_t counts[BP_MAX_JOINTS];
+    int32_t counts[BP_MAX_JOINTS];             /* unless read_encoders is set */
     int32_t torque_unm[BP_MAX_JOINTS];         /* mean since the previous tick */
     int32_t gripper_opening_um;
     int32_t gripper_force_mn;
@@ -30,7 +30,10 @@ struct bridge_hal {
     uint32_t tx_len;
     uint32_t tx_overflow;                      /* bytes that did not fit (a bug if not 0) */
     uint8_t tx[HOST_TX_CAPACITY];
-    /* BP_CAP_LOCKSTEP: called to advance the emulated arm one period */
+    /* called, where set: to latch the counters at the moment the core samples them (an
+     * emulated encoder's noise and faults are drawn per sample) … */
+    void (*read_encoders)(int32_t *counts, uint8_t n);
+    /* … and, with BP_CAP_LOCKSTEP, to advance the emulated arm one period */
     void (*lockstep_period)(void);
 };
 
