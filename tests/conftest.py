@@ -1,3 +1,4 @@
+import os
 from pathlib import Path
 
 import numpy as np
@@ -6,6 +7,9 @@ import pytest
 from autarep_hw import RobotModel, load_robot
 
 DATA = Path(__file__).parent / "data"
+
+# emulators of the C board started by the tests run its ASan + UBSan build (sim_backend/c_board)
+os.environ["AUTAREP_FIRMWARE_SANITIZE"] = "1"
 
 
 @pytest.fixture

@@ -18,8 +18,17 @@ from autarep_hw.config import default_config, from_dict, load_config
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from drivers import protocol as p
+from tests import hil
 from tests.backend_contract import check_lifecycle
 from tests.hil import away_from_stalls, emulator
+
+
+@pytest.fixture(autouse=True, params=hil.BOARDS)
+def board(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test here runs against both boards: the Python emulator and the firmware's C
+    core (its sanitizer build)."""
+    monkeypatch.setattr(hil, "BOARD", request.param)
+    return request.param
 
 
 def test_serial_backend_passes_the_contract() -> None:
@@ -326,7 +335,8 @@ def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
     this machine once stalled the host past the default 30 ms and the board rightly tripped
     (the watchdog and the link's bound have their own tests)."""
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
-                          "serial", "--emulate", "--watchdog-ms", "200", "--reply-timeout-ms",
+                          "serial", "--emulate", *hil.board_args(), "--watchdog-ms", "200",
+                          "--reply-timeout-ms",
                           "200", "--duration", "1.5",
                           "--controller", "pbc", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
@@ -337,9 +347,8 @@ def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
 
 
 def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
-    child = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "emulate", "serial",
-                              "--url", "socket://127.0.0.1:0", "--lockstep"],
-                             stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(hil.emulate_command("--url", "socket://127.0.0.1:0", "--lockstep"),
+                             stdout=subprocess.PIPE, text=True, env=hil.child_env())
     try:
         assert child.stdout is not None
         line = child.stdout.readline().strip()
@@ -654,10 +663,10 @@ def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> 
                               capture_output=True, text=True, timeout=60)
 
     def run_on(uid: str, duration: str = "1.5") -> subprocess.CompletedProcess[str]:
-        board = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "emulate",
-                                  "serial", "--url", f"socket://127.0.0.1:{tcp}", "--lockstep",
-                                  "--uid", uid, "--config", str(path)],
-                                 stdout=subprocess.PIPE, text=True)
+        board = subprocess.Popen(hil.emulate_command("--url", f"socket://127.0.0.1:{tcp}",
+                                                     "--lockstep", "--uid", uid,
+                                                     "--config", str(path)),
+                                 stdout=subprocess.PIPE, text=True, env=hil.child_env())
         try:
             assert board.stdout is not None and board.stdout.readline().startswith("LISTEN")
             return cli("run", "--backend", url, "--config", str(path), "--duration", duration)
