@@ -1,22 +1,32 @@
-"""The board's rules of docs/protocol.md (§2, §3, §6), one by one, on the emulator's logic with
-an explicit clock (no pty, no scheduler: each rule is checked at exact times)."""
+"""The board's rules of docs/protocol.md (§2, §3, §6), one by one, on both boards' logic (the
+Python emulator and the firmware's C core) with an explicit clock (no pty, no scheduler: each
+rule is checked at exact times)."""
 
 import numpy as np
 import pytest
 
 from autarep_hw.config import default_config
 from drivers import protocol as p
-from sim_backend.bridge_emulator import BridgeBoard, FaultInjection
+from sim_backend.bridge_emulator import EmulatedBoard, FaultInjection, make_board
+from sim_backend.emulate_cli import BOARDS
 
 N = 5
+KIND = "python"            # set per test by the ``kind`` fixture
 
 
-def board(**kw) -> BridgeBoard:
+@pytest.fixture(autouse=True, params=BOARDS)
+def kind(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every rule here is checked on both boards."""
+    monkeypatch.setitem(globals(), "KIND", request.param)
+    return request.param
+
+
+def board(**kw) -> EmulatedBoard:
     """The real-time board (its watchdog runs on the clock) on an explicit clock from t = 0."""
-    return BridgeBoard(default_config(), start=0.0, **kw)
+    return make_board(KIND, default_config(), start=0.0, **kw)
 
 
-def ask(b: BridgeBoard, message: p.Message | bytes, now: float) -> p.Message:
+def ask(b: EmulatedBoard, message: p.Message | bytes, now: float) -> p.Message:
     frame = message if isinstance(message, bytes) else p.encode(message)
     (reply,) = b.receive(frame, now)
     decoded = p.decode_frame(reply[:-1])
@@ -28,7 +38,7 @@ def command(seq: int, torque: tuple[int, ...] = (0,) * N) -> p.Command:
     return p.Command(seq, torque)
 
 
-def enabled_board(now: float = 0.0, **kw) -> BridgeBoard:
+def enabled_board(now: float = 0.0, **kw) -> EmulatedBoard:
     b = board(**kw)
     assert ask(b, p.SetWatchdog(50), now).result == p.ACK_OK
     assert ask(b, p.Enable(), now).result == p.ACK_OK
@@ -78,16 +88,23 @@ def test_the_impulse_is_the_torque_that_acted_across_a_lost_state() -> None:
 
 
 def test_the_gripper_keeps_its_opening_on_enable_disable_and_a_fault() -> None:
-    """§3: the gripper's set-point becomes its present opening, never 0 (closed)."""
-    b = board()
-    opening = b.plant.gripper.opening_m
-    for request, now in ((p.Enable(), 0.0), (p.Disable(), 0.01), (p.Enable(), 0.02)):
-        ask(b, request, now)
-        assert b.plant.gripper.target_m == pytest.approx(opening)
-    ask(b, p.Command(1, (0,) * N, 32768), 0.021)               # half open: it starts to close
-    b.tick(0.2)
-    assert b.fault_bits & p.WATCHDOG                            # the host went silent
-    assert b.plant.gripper.target_m == pytest.approx(b.plant.gripper.opening_m)
+    """§3: the gripper's set-point becomes its present opening, never 0 (closed): after Enable,
+    and after a fault and a re-Enable, the fingers stay where they are."""
+    b = enabled_board()
+    gripper = b.plant.gripper
+    opening = gripper.opening_m
+    b.tick(0.030)
+    assert gripper.opening_m == pytest.approx(opening, abs=1e-5)
+    ask(b, p.Command(1, (0,) * N, 32768), 0.030)               # half open: it starts to close
+    for now in np.arange(0.031, 0.2, 0.001):                    # ticks a period apart
+        b.tick(float(now))
+    assert b.status() & p.WATCHDOG                              # the host went silent at 80 ms
+    assert gripper.opening_m < opening - 5e-4
+    held = gripper.opening_m
+    assert ask(b, p.ClearFault(), 0.2).result == p.ACK_OK
+    assert ask(b, p.Enable(), 0.2).result == p.ACK_OK
+    b.tick(0.240)
+    assert gripper.opening_m == pytest.approx(held, abs=1e-5)
 
 
 def test_disable_with_a_fault_latched_is_acked_ok_and_keeps_the_fault() -> None:
@@ -104,7 +121,7 @@ def test_a_watchdog_shorter_than_the_time_elapsed_trips_at_the_next_tick() -> No
     ack = ask(b, p.SetWatchdog(10), 0.030)                       # 29 ms since the Command
     assert ack.result == p.ACK_OK and not ack.status & p.FAULT_LATCHED
     b.tick(0.0301)
-    assert b.fault_bits & p.WATCHDOG
+    assert b.status() & p.WATCHDOG
 
 
 def test_clearfault_clears_what_has_gone_and_keeps_what_persists() -> None:
@@ -113,7 +130,7 @@ def test_clearfault_clears_what_has_gone_and_keeps_what_persists() -> None:
     b = enabled_board(faults=FaultInjection(fault_after_s=0.1, fault_persists=True))
     b.tick(0.06)                                                 # watchdog (50 ms)
     b.tick(0.11)                                                 # then the driver fault
-    assert b.fault_bits & p.WATCHDOG and b.fault_bits & p.DRIVER_FAULT
+    assert b.status() & p.WATCHDOG and b.status() & p.DRIVER_FAULT
     ack = ask(b, p.ClearFault(), 0.12)
     assert ack.result == p.ACK_REFUSED
     assert ack.status & (p.DRIVER_FAULT | p.FAULT_LATCHED) == p.DRIVER_FAULT | p.FAULT_LATCHED
@@ -157,7 +174,7 @@ def test_only_an_applied_command_feeds_the_watchdog() -> None:
         ask(b, p.Command(1, (0, 0, 0)), t)          # Nak'd: does not feed it
         ask(b, p.Poll(), t)                          # nor does a Poll
     b.tick(0.051)
-    assert b.fault_bits & p.WATCHDOG and not b.enabled
+    assert b.status() & p.WATCHDOG and not b.status() & p.ENABLED
 
 
 def test_setwatchdog_while_enabled_does_not_restart_the_timer() -> None:
@@ -165,32 +182,35 @@ def test_setwatchdog_while_enabled_does_not_restart_the_timer() -> None:
     ask(b, command(1), 0.010)                        # last applied Command at t = 10 ms
     ask(b, p.SetWatchdog(100), 0.055)                # 45 ms later: the new timeout applies …
     b.tick(0.105)
-    assert not b.fault_bits                          # … counted from 10 ms: 95 ms < 100 ms
+    assert not b.status() & p.FAULT_LATCHED          # … counted from 10 ms: 95 ms < 100 ms
     b.tick(0.111)
-    assert b.fault_bits & p.WATCHDOG                 # 101 ms after the last Command
+    assert b.status() & p.WATCHDOG                   # 101 ms after the last Command
 
 
 def test_enable_while_enabled_zeroes_the_set_points_and_restarts_the_watchdog() -> None:
     b = enabled_board()
     ask(b, command(1, (3000, 0, 0, 0, 0)), 0.010)
     assert ask(b, p.Enable(), 0.040).result == p.ACK_OK
-    assert not b.setpoint.any()
+    assert not b.joint_outputs_nm().any()
     b.tick(0.089)                                    # 49 ms after the second Enable
-    assert b.enabled and not b.fault_bits
+    assert b.status() & (p.ENABLED | p.FAULT_LATCHED) == p.ENABLED
 
 
 def test_clearfault_hello_and_disable_leave_what_they_do_not_own() -> None:
     b = enabled_board()
     ask(b, command(1), 0.001)
-    assert ask(b, p.ClearFault(), 0.002).result == p.ACK_OK and b.enabled   # nothing latched
+    ack = ask(b, p.ClearFault(), 0.002)
+    assert ack.result == p.ACK_OK and ack.status & p.ENABLED        # nothing latched
     assert isinstance(ask(b, p.Hello(p.PROTOCOL_VERSION), 0.003), p.Identity)
-    assert b.enabled and b.watchdog_s == 0.05        # Hello resets nothing
-    b.tick(0.060)                                    # watchdog trips
-    latched = b.fault_bits
+    b.tick(0.045)                                    # Hello resets nothing: still 50 ms, …
+    assert b.status() & (p.ENABLED | p.FAULT_LATCHED) == p.ENABLED
+    b.tick(0.060)                                    # … so it trips 50 ms after the Command
+    latched = b.status() & ~p.ENABLED
     assert latched & p.WATCHDOG
     assert ask(b, p.Disable(), 0.061).status & latched == latched     # Disable keeps faults
     assert ask(b, p.Enable(), 0.062).result == p.ACK_REFUSED
-    assert ask(b, p.ClearFault(), 0.063).result == p.ACK_OK and not b.enabled
+    ack = ask(b, p.ClearFault(), 0.063)
+    assert ack.result == p.ACK_OK and not ack.status & p.ENABLED
 
 
 def test_a_fault_whose_cause_persists_stays_latched_after_clearfault() -> None:
@@ -204,24 +224,9 @@ def test_a_fault_whose_cause_persists_stays_latched_after_clearfault() -> None:
 def test_torque_clipped_reflects_the_latest_command() -> None:
     b = enabled_board()
     over = ask(b, command(1, (12000, 0, 0, 0, 0)), 0.001)       # waist limit 10 N·m
-    assert over.status & p.TORQUE_CLIPPED and b.setpoint[0] == pytest.approx(10.0)
+    assert over.status & p.TORQUE_CLIPPED and b.joint_outputs_nm()[0] == pytest.approx(10.0)
     assert ask(b, p.Poll(), 0.002).status & p.TORQUE_CLIPPED      # until the next Command
     assert not ask(b, command(2), 0.003).status & p.TORQUE_CLIPPED
-
-
-@pytest.mark.parametrize("chunk", [1, 7, 64, 256, 4096])
-def test_an_over_long_run_is_one_rx_error_however_it_arrives(chunk: int) -> None:
-    """600 bytes without a delimiter, then a delimiter and a valid frame: one framing error
-    (one rx_error in the board's State), whatever the reads' sizes."""
-    garbage = bytes(np.random.default_rng(1).integers(1, 256, 600, dtype=np.uint8))
-    stream = garbage + b"\x00" + p.encode(p.Ping(9))
-    decoder = p.Decoder()
-    out = []
-    for i in range(0, len(stream), chunk):
-        out += decoder.feed(stream[i: i + chunk])
-    assert out == [p.Ping(9)]
-    assert decoder.stats.framing_errors == 1 and decoder.stats.crc_errors == 0
-    assert decoder.stats.bytes_discarded == 600
 
 
 def test_rx_errors_count_discarded_frames_not_nakd_ones() -> None:

@@ -5,6 +5,8 @@ import struct
 import zlib
 from pathlib import Path
 
+import numpy as np
+import pytest
 from cobs import cobs
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -186,3 +188,18 @@ def test_the_rate_a_board_may_claim_includes_the_reply_deadline() -> None:
     assert p.cycle_bytes(5) == 84 and p.poll_bytes(5) == 69
     assert p.wire_limited_rate_hz(5) == 2380 and p.deadline_limited_rate_hz(5) == 1612
     assert "**1612 Hz**" in SPEC and "**2380 Hz**" in SPEC and "**62 bytes**" in SPEC
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 64, 256, 4096])
+def test_an_over_long_run_is_one_rx_error_however_it_arrives(chunk: int) -> None:
+    """600 bytes without a delimiter, then a delimiter and a valid frame: one framing error
+    (one rx_error in the board's State), whatever the reads' sizes."""
+    garbage = bytes(np.random.default_rng(1).integers(1, 256, 600, dtype=np.uint8))
+    stream = garbage + b"\x00" + p.encode(p.Ping(9))
+    decoder = p.Decoder()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += decoder.feed(stream[i: i + chunk])
+    assert out == [p.Ping(9)]
+    assert decoder.stats.framing_errors == 1 and decoder.stats.crc_errors == 0
+    assert decoder.stats.bytes_discarded == 600
