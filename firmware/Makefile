@@ -5,6 +5,7 @@
 #                  sim_backend/c_board.py) and build/host/bench_exchange
 #   make sanitize  the same library and the test tools with AddressSanitizer and UBSan
 #   make stub      the core linked against the header-only stub HAL (what a new target starts from)
+#   make objects   the core's objects alone (-Os), whose sections `autarep bench` reports
 #   make check     all of these, the spec's vectors and the fuzzer's million frames
 CC ?= cc
 WARNINGS := -std=c11 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow \
@@ -15,8 +16,11 @@ HOST := $(CORE) hal/host/hal_host.c
 SANITIZE := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 B := build
 
-.PHONY: all host sanitize stub check clean
-all: host sanitize stub
+OBJECTS := $(patsubst core/%.c,$(B)/objects/%.o,$(CORE))
+
+.PHONY: all host sanitize stub objects check clean
+all: host sanitize stub objects
+objects: $(OBJECTS)
 host: $(B)/host/libbridge.so $(B)/host/bench_exchange
 sanitize: $(B)/sanitize/libbridge.so $(B)/sanitize/vectors $(B)/sanitize/fuzz_decoder
 stub: $(B)/stub/stub_main
@@ -40,6 +44,10 @@ $(B)/sanitize/%: test/%.c $(HOST) $(HEADERS)
 $(B)/stub/stub_main: hal/stub/stub_main.c $(CORE) $(HEADERS)
 	@mkdir -p $(@D)
 	$(CC) $(WARNINGS) -Os -o $@ hal/stub/stub_main.c $(CORE)
+
+$(B)/objects/%.o: core/%.c $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) -Os -c -o $@ $<
 
 check: all
 	$(B)/stub/stub_main

@@ -31,6 +31,13 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert set(delays) == {"sine_realtime/shoulder", "sine_realtime/elbow",
                            "default/shoulder", "default/elbow"}
     assert result["collision_detection"]["false_alarms"]["runs"] == 1
+    firmware = result["firmware"]                  # the C core ran (how fast: the bench)
+    assert firmware["core_exchange"]["exchanges"] == 20000
+    assert firmware["memory"]["flash_bytes"] > 0 and firmware["memory"]["board_state_bytes"] > 0
+    assert set(firmware["board_exchange"]) == {"python", "c"}
+    assert result["hil"]["round_trip_c_board"]["p50_us"] > 0
+    for case in result["realtime_tracking"].values():
+        assert case["c_board_stop_reason"] == "completed", case
     for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live

@@ -28,7 +28,7 @@ from autarep_hw.config import ExperimentConfig, default_config
 from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
-from autarep_hw.faces import lost_frames
+from autarep_hw.faces import firmware_figures, lost_frames
 from autarep_hw.model import RobotModel, built_in_path, load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
 from autarep_hw.observers import Observer, observer_class
@@ -397,24 +397,28 @@ def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
 
 
 def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, Any]:
-    """Round trip Command → State over a pty to the real-time emulator, and the highest loop
-    rate with < 1 % overruns (a fresh emulator per rate, each from the same start)."""
+    """Round trip Command → State over a pty to the real-time emulator (the Python board and
+    the C core), and the highest loop rate with < 1 % overruns (a fresh Python board per
+    rate, each from the same start)."""
     from autarep_hw.backend import open_backend
     from drivers import protocol as p
     from sim_backend.emulate_cli import start_on_pty
 
-    child, port = start_on_pty()
-    try:
-        with open_backend(f"serial:{port}") as arm:
-            rtt = timed_exchanges(arm, round_trips)
-    finally:
-        child.kill()
-        child.wait()
+    rtt = {}
+    for board in ("python", "c"):
+        child, port = start_on_pty(None, ["--board", board])
+        try:
+            with open_backend(f"serial:{port}") as arm:
+                rtt[board] = timed_exchanges(arm, round_trips)
+        finally:
+            child.kill()
+            child.wait()
     # a pty has no wire limit: the emulator is told to accept the rates tried
     highest = highest_rate(rates, rate_run_s, lambda config: lost_frames.run_over_emulator(
         config, ["--max-rate-hz", str(int(max(rates)))]).summary)
     frame_bytes = p.cycle_bytes(5)
-    return {"round_trip": rtt, "max_rate_hz": highest["max_rate_hz"], "rates": highest["rates"],
+    return {"round_trip": rtt["python"], "round_trip_c_board": rtt["c"],
+            "max_rate_hz": highest["max_rate_hz"], "rates": highest["rates"],
             "bytes_per_cycle": frame_bytes, "wire_time_at_1Mbaud_us": frame_bytes * 10}
 
 
@@ -516,7 +520,8 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
 def realtime_tracking(duration_s: float) -> dict[str, Any]:
     """Max error % of the moving-reference example (examples/sine_realtime.toml) on the
     simulated arm and over the real-time bridge emulator on a pty, side by side: SMC and PBC
-    with the momentum DO at 1 kHz and 500 Hz. Target: HIL ≤ 2 × simulated + 0.1."""
+    with the momentum DO at 1 kHz and 500 Hz. Targets: HIL ≤ 2 × simulated + 0.1; the C
+    core's board, run right after, ≤ 1.2 × the Python board's."""
     from autarep_hw.config import load_config
     from autarep_hw.experiment import worst_error_pct
 
@@ -529,6 +534,8 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
             simulated = worst_error_pct(run_experiment(config).summary)
             s = lost_frames.run_over_emulator(config).summary
             hil_pct = worst_error_pct(s)
+            c = lost_frames.run_over_emulator(config, ["--board", "c"]).summary
+            c_pct = worst_error_pct(c)
             out[f"{controller}+momentum@{int(rate)}"] = {
                 "simulated_pct": round(simulated, 3),
                 # a run that stopped early has no error over the window (NaN: not JSON)
@@ -536,7 +543,12 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
                 "bound_pct": round(2 * simulated + 0.1, 3),
                 "met": s["stop_reason"] == "completed" and hil_pct <= 2 * simulated + 0.1,
                 "stop_reason": s["stop_reason"], "skipped_periods": s["skipped_periods"],
-                "longest_stall_ms": s["longest_stall_ms"]}
+                "longest_stall_ms": s["longest_stall_ms"],
+                # the firmware's C core as the board, right after: within 1.2× of the above
+                "c_board_pct": round(c_pct, 3) if math.isfinite(c_pct) else None,
+                "c_board_stop_reason": c["stop_reason"],
+                "c_board_met": (c["stop_reason"] == "completed" and math.isfinite(hil_pct)
+                                and c_pct <= 1.2 * hil_pct)}
     return out
 
 
@@ -597,6 +609,10 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["can_max_rate_hz"] = can_result["max_rate_hz"]
     result["can"] = can_result
     result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
+    result["firmware"] = {
+        "core_exchange": firmware_figures.core_exchange(20000 if quick else 200000),
+        "board_exchange": firmware_figures.board_exchanges(500 if quick else 5000),
+        "memory": firmware_figures.static_memory()}
     live = dashboard_loop_timing(3.0 if quick else 5.0, 1 if quick else 3)
     result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
     result["dashboard_loop_jitter_p99_us"] = live["dashboard"]["jitter_p99_us"]
@@ -679,8 +695,20 @@ def report(result: dict[str, Any]) -> str:
     lines += [f"  {name:<20} {r['simulated_pct']:.3f} → "
               f"{'-' if r['hil_pct'] is None else format(r['hil_pct'], '.3f')}  "
               f"({'met' if r['met'] else 'NOT met'}; {r['skipped_periods']} periods skipped, "
-              f"{r['stop_reason']})"
+              f"{r['stop_reason']}); C board "
+              f"{'-' if r['c_board_pct'] is None else format(r['c_board_pct'], '.3f')} "
+              f"(≤ 1.2× the Python board's: {'met' if r['c_board_met'] else 'NOT met'})"
               for name, r in result["realtime_tracking"].items()]
+    fw = result["firmware"]
+    lines += [f"firmware C core: a Command exchange {fw['core_exchange']['p50_us']:.2f} µs p50 / "
+              f"{fw['core_exchange']['p99_us']:.2f} µs p99 alone (-O2, this machine); as an "
+              f"emulated board's receive, C {fw['board_exchange']['c']['p50_us']:.1f} / "
+              f"{fw['board_exchange']['c']['p99_us']:.1f} µs against Python "
+              f"{fw['board_exchange']['python']['p50_us']:.1f} / "
+              f"{fw['board_exchange']['python']['p99_us']:.1f} µs; HIL round trip p99 C "
+              f"{result['hil']['round_trip_c_board']['p99_us']:.0f} µs; memory (-Os): flash "
+              f"{fw['memory']['flash_bytes']} B, static RAM {fw['memory']['static_ram_bytes']} B "
+              f"+ the board's state {fw['memory']['board_state_bytes']} B"]
     live = result["dashboard_loop"]
     lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods, "
               "runs interleaved (target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
