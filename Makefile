@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench profile clean
+.PHONY: run test bench profile firmware-host clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -30,5 +30,9 @@ profile: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m pyinstrument -m autarep_hw.faces.cli sim --duration 6
 
+# the bridge board's firmware for this machine (docs/firmware.md); --board c builds it on first use
+firmware-host:
+	$(MAKE) -C firmware all
+
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache firmware/build

@@ -148,14 +148,17 @@ class EmulatedBoard:
     def __init__(self, config: ExperimentConfig, *, lockstep: bool = False,
                  faults: FaultInjection | None = None, start: float | None = None,
                  brake: bool = True, max_rate_hz: int | None = None,
-                 uid: bytes | None = None, current_sense: bool = True) -> None:
+                 uid: bytes | None = None, current_sense: bool = True,
+                 clock_start_us: int = 0) -> None:
         """``max_rate_hz`` (reported in Identity): default what a board meeting the reply
         deadline can claim on 2 Mbaud for the arm's joint count (§3); in lock-step what a
         board on a pty can, with no wire limit (5000 Hz, the deadline alone). ``uid``: the
         board's 96-bit unique ID (default: a fresh random one per board, as two boards never
         share one). ``current_sense``: State's torque from the drives' currents (else the
-        set-points', and Identity says so)."""
+        set-points', and Identity says so). ``clock_start_us``: the board's clock at power-up
+        (its epoch is arbitrary, §6: a board near its clock's wrap)."""
         self.faults = faults or FaultInjection()
+        self.clock_start_us = clock_start_us
         self.arm = BoardArm(config, self.faults, brake)
         self.plant = self.arm.plant
         self.n = self.arm.n
@@ -175,6 +178,10 @@ class EmulatedBoard:
         self._fault_fired = False
         self._last_spike = self.start
         self._request_bytes = bytearray()      # a request's bytes until its delimiter
+
+    def wire_time_us(self) -> int:
+        """The board's clock now as State's ``time_us`` (u32, wrapping)."""
+        return (self.arm.clock_us() + self.clock_start_us) % 2**32
 
     def capabilities(self) -> int:
         return (p.CAP_TORQUE | p.CAP_GRIPPER | (p.CAP_LOCKSTEP if self.lockstep else 0)
@@ -341,7 +348,7 @@ class BridgeBoard(EmulatedBoard):
         return self.setpoint.copy() if self._outputs_on() else np.zeros(self.n)
 
     def _state(self, seq: int) -> p.State:
-        return p.State(seq, self.arm.clock_us() % 2**32,
+        return p.State(seq, self.wire_time_us(),
                        tuple(int(c) for c in self.arm.sample_counts()), self.impulse.wire(),
                        self.arm.gripper_opening_10um(), self.arm.gripper_force_cn(),
                        self.status(),

@@ -205,7 +205,7 @@ class CBridgeBoard(EmulatedBoard):
     def _refresh_inputs(self) -> None:
         """The HAL's inputs from the arm as it is now."""
         hal, plant = self.hal, self.plant
-        hal.now_us = self.arm.clock_us() % 2**32
+        hal.now_us = self.wire_time_us()
         hal.torque_unm[:self.n] = np.round(plant.tau_applied * 1e6).astype(np.int64).tolist()
         hal.gripper_opening_um = round(plant.gripper.opening_m * 1e6)
         hal.gripper_force_mn = round(plant.gripper.force_n * 1000)

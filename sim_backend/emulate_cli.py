@@ -44,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "acted on the request)")
     em.add_argument("--uid", metavar="HEX", help="the board's 96-bit unique ID, 24 hex digits "
                     "(default: a fresh random one per process, as every board has its own)")
+    em.add_argument("--clock-start-us", type=int, default=0, metavar="US",
+                    help="the board's clock at power-up, 0 … 4294967295 µs (default 0): a "
+                    "board whose clock wraps mid-run")
     em.add_argument("--no-current-sense", action="store_true",
                     help="a board without current sensing: State's torque integrates the "
                     "set-points, and Identity says so")
@@ -105,11 +108,14 @@ def run(args: argparse.Namespace) -> int:
     if args.glitch_joint not in config.robot.joint_names:
         raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
                           f"got {args.glitch_joint!r}")
+    if not 0 <= args.clock_start_us < 2**32:
+        raise ConfigError(f"--clock-start-us must be in 0 … 4294967295, got {args.clock_start_us}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
         raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
     board = make_board(args.board, config, lockstep=args.lockstep, faults=faults_from(args),
                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz,
-                       uid=uid_from(args.uid), current_sense=not args.no_current_sense)
+                       uid=uid_from(args.uid), current_sense=not args.no_current_sense,
+                       clock_start_us=args.clock_start_us)
     try:
         if args.pty:
             serve_pty(board)

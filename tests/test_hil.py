@@ -764,3 +764,22 @@ def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_collision(
         # gap against the p99.9 of ~4000 elsewhere is noisy (0.6–1.6 seen), where the old
         # observer's were 2–3× and its errors 7–40×
         assert seen["jump_ratio"] <= 2.0, (flag, seen)
+
+
+def test_the_boards_clock_wrapping_mid_run_changes_nothing(tmp_path: Path) -> None:
+    """time_us wraps at 2³² µs (71.6 min after power-up, §6). A board whose clock wraps 1.5 s
+    into the run: in lock-step the log is the one without a wrap, bit for bit; in real time
+    the run completes (the watchdog and the gripper's spans compare times across the wrap)."""
+    config = default_config().override(duration_s=3.0)
+    near_wrap = str(2**32 - 1_500_000)
+    logs = []
+    for start in ("0", near_wrap):
+        with emulator("--lockstep", "--clock-start-us", start) as (_, port), \
+                open_backend(f"serial:{port}") as arm:
+            run_experiment(config, arm, out_dir=tmp_path / start)
+        logs.append((tmp_path / start / "log.csv").read_text())
+    assert logs[0] == logs[1]
+    with emulator("--clock-start-us", str(2**32 - 1_000_000)) as (_, port), \
+            open_backend(f"serial:{port}", watchdog_ms=200, reply_timeout_s=0.2) as arm:
+        summary = run_experiment(config.override(duration_s=2.0), arm).summary
+    assert summary["stop_reason"] == "completed", summary["message"]

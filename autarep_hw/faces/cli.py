@@ -35,6 +35,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {text}")
+    return value
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="experiment file (TOML); default: the built-in "
                    "Table 1 scenario")
@@ -124,6 +134,25 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seeds", type=int, default=1, metavar="N", help="plant seeds per point")
     sw.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
+    tune = sub.add_parser("tune", help="find gains: tracking error against chattering (Optuna)")
+    tune.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
+    tune.add_argument("--out", type=Path, required=True, metavar="DIR",
+                      help="pareto.csv, pareto.png, tuned.toml and the study (study.db)")
+    tune.add_argument("--trials", type=_positive_int, default=200, metavar="N",
+                      help="trials in all (default 200; a resumed study's count)")
+    tune.add_argument("--vary", action="append", default=[], metavar="GAIN=LO:HI",
+                      help="a gain's range, e.g. controller.smc.lambda=5:120 (repeatable; "
+                      "default ÷8 … ×8 of the law's built-in value, for every gain)")
+    tune.add_argument("--scenarios", type=Path, nargs="+", default=[], metavar="FILE",
+                      help="more experiment files each trial runs (worst one counts)")
+    tune.add_argument("--model", type=Path, metavar="FILE",
+                      help="an identified robot file (autarep calibrate): tune on the arm it "
+                      "describes; tuned.toml then controls with it")
+    tune.add_argument("--pick", choices=("knee", "error", "chattering"), default="knee",
+                      help="the front's point tuned.toml gets (default: the knee)")
+    tune.add_argument("--resume", action="store_true", help="continue DIR's study")
+    tune.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
+    tune.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
     bench = sub.add_parser("bench", help="performance figures beside their floor and a peer")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
@@ -347,6 +376,59 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from autarep_hw.config import default_config, load_config
+    from autarep_hw.faces import tune
+    from autarep_hw.faces.jobs import dask_client
+    config = load_config(args.config) if args.config else default_config()
+    scenarios = [config, *(load_config(path) for path in args.scenarios)]
+    if args.model is not None:
+        if not args.model.is_file():
+            raise ConfigError(f"--model {args.model}: no such file")
+        scenarios = [tune.on_model(s, args.model) for s in scenarios]
+    defaults = tune.default_gains(config)
+    varied = {g.name: g for g in (tune.Gain.parse(v, defaults) for v in args.vary)}
+    gains = [varied.get(g.name, g) for g in defaults]
+    start = {name: min(max(v, g.low), g.high) for g, (name, v) in
+             zip(gains, tune.own_values(config, gains).items(), strict=True)}
+    if args.resume and not (args.out / "study.db").is_file():
+        raise ConfigError(f"--resume: no study in {args.out} (study.db)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.dask:
+        client = dask_client(args.dask)
+        executor, batch = client.get_executor(), max(sum(client.nthreads().values()), 1)
+    else:
+        executor, batch = tune.local_executor()
+    columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
+               MofNCompleteColumn(), TextColumn("{task.fields[best]}"))
+    interrupted = False
+    with Progress(*columns, transient=False) as bar:
+        task = bar.add_task("trials", total=args.trials, best="")
+
+        def show(done: int, total: int, best: tune.Trial | None) -> None:
+            text = "" if best is None else (f"lowest error {best.error_pct:.4f} % "
+                                            f"(chattering {best.chattering:.0f} N·m/s)")
+            bar.update(task, completed=done, best=text)
+
+        try:
+            study = tune.search(scenarios, gains, start, args.trials, args.out, executor,
+                                batch, args.resume, args.seed, show)
+        except KeyboardInterrupt:
+            interrupted = True
+            import optuna
+            study = optuna.load_study(study_name=tune.STUDY,
+                                      storage=f"sqlite:///{args.out / 'study.db'}")
+    done = tune.completed_trials(study, gains)
+    chosen = tune.write_outputs(config, gains, done, args.pick, args.out, args.model)
+    failed = len(study.trials) - len(done)
+    print(f"{len(done)} trials completed, {failed} failed or unfinished; picked ({args.pick}) "
+          f"trial {chosen.number}: max error {chosen.error_pct:.4f} %, chattering "
+          f"{chosen.chattering:.1f} N·m/s; wrote {args.out}/pareto.csv, pareto.png, tuned.toml")
+    return 130 if interrupted else 0
+
+
 def cmd_model(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -393,6 +475,8 @@ def _run_command(args: argparse.Namespace) -> int:
             return cmd_reset(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "tune":
+            return cmd_tune(args)
         if args.command == "emulate":
             return emulate_cli.run(args)
         if args.command == "calibrate":

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.config import from_dict
+from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment
 
 
@@ -46,3 +47,17 @@ def run_jobs(jobs: Sequence[Job], executor: Executor | None = None) -> list[JobR
         return list(executor.map(run_job, jobs))
     with ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, len(jobs) or 1)) as pool:
         return list(pool.map(run_job, jobs))
+
+
+def dask_client(address: str) -> Any:
+    """A client of the Dask distributed scheduler at ``address`` (the ``dask`` extra);
+    ConfigError when it is not installed or not reachable."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--dask needs the optional extra: pip install 'autarep-hw[dask]'") \
+            from None
+    try:
+        return Client(address, timeout=10)
+    except OSError as exc:
+        raise ConfigError(f"--dask {address}: cannot reach the scheduler: {exc}") from None

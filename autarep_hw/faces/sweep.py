@@ -24,7 +24,7 @@ import numpy as np
 from autarep_hw import metrics
 from autarep_hw.config import ExperimentConfig, from_dict
 from autarep_hw.errors import ConfigError
-from autarep_hw.faces.jobs import Job, JobResult, run_jobs
+from autarep_hw.faces.jobs import Job, JobResult, dask_client, run_jobs
 
 
 def _value(token: str) -> int | float:
@@ -148,12 +148,4 @@ def sweep(config: ExperimentConfig, variations: Sequence[Variation], seeds: int,
 
 def dask_executor(address: str) -> Any:
     """A concurrent.futures executor on a Dask distributed scheduler (the ``dask`` extra)."""
-    try:
-        from distributed import Client
-    except ImportError:
-        raise ConfigError("--dask needs the optional extra: pip install 'autarep-hw[dask]'") \
-            from None
-    try:
-        return Client(address, timeout=10).get_executor()
-    except OSError as exc:
-        raise ConfigError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
+    return dask_client(address).get_executor()

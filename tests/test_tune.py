@@ -1,0 +1,116 @@
+"""``autarep tune``: the search end to end on a small budget (local processes and Dask), its
+outputs, failed trials, resume, and bad input."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autarep_hw.config import default_config, load_config
+from autarep_hw.experiment import run_experiment, worst_error_pct
+from autarep_hw.faces import tune
+from autarep_hw.faces.cli import main
+
+
+def short_scenario(tmp_path: Path, duration_s: float = 1.5) -> Path:
+    """The default scenario, shorter (a small budget's trials)."""
+    import tomli_w
+    doc = default_config().doc
+    doc["loop"]["duration_s"] = duration_s
+    path = tmp_path / "short.toml"
+    path.write_text(tomli_w.dumps(doc))
+    return path
+
+
+def test_front_and_pick_on_known_points() -> None:
+    points = np.array([[1.0, 9.0], [2.0, 4.0], [3.0, 3.0], [2.5, 5.0], [6.0, 1.0]])
+    assert tune.front(points).tolist() == [True, True, True, False, True]
+    on_front = points[tune.front(points)]
+    assert tune.pick(on_front, "error") == 0 and tune.pick(on_front, "chattering") == 3
+    assert tune.pick(on_front, "knee") in (1, 2)          # the corner, not an end
+
+
+def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> None:
+    config_path = short_scenario(tmp_path)
+    out = tmp_path / "tuned"
+    assert main(["tune", "--config", str(config_path), "--out", str(out), "--trials", "6",
+                 "--vary", "controller.smc.phi=0.05:0.8"]) == 0
+    rows = list(csv.DictReader((out / "pareto.csv").open()))
+    assert rows and set(rows[0]) >= {"trial", "max_error_pct", "chattering_nm_per_s",
+                                     "controller.smc.lambda", "observer.momentum.bandwidth_hz"}
+    assert all(0.05 <= float(r["controller.smc.phi"]) <= 0.8 for r in rows)
+    assert (out / "pareto.png").stat().st_size > 10_000 and (out / "study.db").is_file()
+    tuned = load_config(out / "tuned.toml")
+    picked = next(r for r in rows if tuned.make_controller().describe()["lambda"][0]
+                  == pytest.approx(float(r["controller.smc.lambda"]), rel=1e-5))
+    summary = run_experiment(tuned).summary
+    assert summary["stop_reason"] == "completed"
+    assert worst_error_pct(summary) == pytest.approx(float(picked["max_error_pct"]), rel=1e-3)
+    # the first trial is the configuration's own gains
+    import optuna
+    study = optuna.load_study(study_name=tune.STUDY, storage=f"sqlite:///{out / 'study.db'}")
+    assert study.trials[0].params["controller.smc.lambda"] == pytest.approx(40.0)
+    # --resume continues the same study to the new total
+    assert main(["tune", "--config", str(config_path), "--out", str(out), "--trials", "8",
+                 "--resume", "--vary", "controller.smc.phi=0.05:0.8"]) == 0
+    study = optuna.load_study(study_name=tune.STUDY, storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 8
+
+
+def test_a_trial_whose_run_stops_is_failed_never_best(tmp_path: Path) -> None:
+    """Gains so low the arm cannot follow its step: the runs stop (the tracking limit) and
+    every trial fails; the command says so, exit 2."""
+    import tomli_w
+    doc = load_config(short_scenario(tmp_path)).doc
+    doc.setdefault("safety", {})["max_tracking_error_rad"] = 0.05
+    path = tmp_path / "strict.toml"
+    path.write_text(tomli_w.dumps(doc))
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--config",
+                          str(path), "--out", str(tmp_path / "t"), "--trials", "2",
+                          "--vary", "controller.pbc.kd=0.1:0.2",
+                          "--vary", "controller.pbc.lambda=0.1:0.2", "--vary",
+                          "observer.momentum.bandwidth_hz=40:50"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "GAIN one of controller.smc" in out.stderr     # the config is SMC: pbc is refused
+    ok = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--config",
+                         str(path), "--out", str(tmp_path / "t"), "--trials", "2",
+                         "--vary", "controller.smc.lambda=0.1:0.2",
+                         "--vary", "controller.smc.k=0.1:0.2",
+                         "--vary", "controller.smc.integral=0.1:0.2",
+                         "--vary", "controller.smc.zeta=0.1:0.2"],
+                        capture_output=True, text=True, timeout=300)
+    # trial 0 (the file's own gains) completes; the other, with gains a hundredth of them, stops
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "1 trials completed, 1 failed" in ok.stdout
+    rows = list(csv.DictReader((tmp_path / "t" / "pareto.csv").open()))
+    assert [r["trial"] for r in rows] == ["0"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--vary", "controller.smc.nope=1:2"], "GAIN one of"),
+    (["--vary", "controller.smc.lambda=5"], "expected LO:HI"),
+    (["--vary", "controller.smc.lambda=9:5"], "0 < LO < HI"),
+    (["--resume"], "no study in"),
+    (["--model", "no-such.robot.toml"], "no such file"),
+])
+def test_bad_tune_input_is_one_line_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--out",
+                          str(tmp_path / "t"), "--trials", "2", *args],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and message in out.stderr, out.stderr
+    assert out.stderr.strip().count("\n") == 0
+
+
+def test_tune_on_a_dask_cluster_gives_a_front(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        out = tmp_path / "dask"
+        assert main(["tune", "--config", str(short_scenario(tmp_path, 1.0)), "--out", str(out),
+                     "--trials", "4", "--dask", cluster.scheduler_address]) == 0
+    rows = list(csv.DictReader((out / "pareto.csv").open()))
+    assert rows and all(float(r["max_error_pct"]) > 0 for r in rows)
