@@ -11,7 +11,7 @@ CC ?= cc
 WARNINGS := -std=c11 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow \
             -Wstrict-prototypes -Wmissing-prototypes -Wdouble-promotion -pedantic
 CORE := core/crc32.c core/cobs.c core/protocol.c core/board.c
-HEADERS := $(wildcard core/*.h hal/host/*.h hal/stub/*.h)
+HEADERS := $(wildcard core/*.h hal/host/*.h hal/stub/*.h test/*.h)
 HOST := $(CORE) hal/host/hal_host.c
 SANITIZE := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 B := build

@@ -144,6 +144,15 @@ static int32_t tenths(int32_t v)
     return v >= 0 ? (v + 5) / 10 : (v - 5) / 10;
 }
 
+/* A message of this type, every field zero. */
+static bp_message_t message_of(uint8_t type)
+{
+    bp_message_t m;
+    memset(&m, 0, sizeof m);
+    m.type = type;
+    return m;
+}
+
 static void send(bridge_t *b, const bp_message_t *reply)
 {
     size_t len = bp_encode(reply, b->frame);
@@ -153,9 +162,7 @@ static void send(bridge_t *b, const bp_message_t *reply)
 /* State: the counts latched now, the impulse of the last tick, the gripper, the status. */
 static void send_state(bridge_t *b, uint16_t seq)
 {
-    bp_message_t m;
-    memset(&m, 0, sizeof m);
-    m.type = BP_STATE;
+    bp_message_t m = message_of(BP_STATE);
     bp_state_t *s = &m.u.state;
     s->seq = seq;
     s->n = b->cfg.n;
@@ -173,30 +180,21 @@ static void send_state(bridge_t *b, uint16_t seq)
 
 static void send_ack(bridge_t *b, uint8_t request, uint8_t result)
 {
-    bp_message_t m;
-    memset(&m, 0, sizeof m);
-    m.type = BP_ACK;
-    m.u.ack.request = request;
-    m.u.ack.result = result;
-    m.u.ack.status = bridge_status(b);
+    bp_message_t m = message_of(BP_ACK);
+    m.u.ack = (bp_ack_t){.request = request, .result = result, .status = bridge_status(b)};
     send(b, &m);
 }
 
 static void send_nak(bridge_t *b, uint8_t request, uint8_t reason)
 {
-    bp_message_t m;
-    memset(&m, 0, sizeof m);
-    m.type = BP_NAK;
-    m.u.nak.request = request;
-    m.u.nak.reason = reason;
+    bp_message_t m = message_of(BP_NAK);
+    m.u.nak = (bp_nak_t){.request = request, .reason = reason};
     send(b, &m);
 }
 
 static void send_identity(bridge_t *b)
 {
-    bp_message_t m;
-    memset(&m, 0, sizeof m);
-    m.type = BP_IDENTITY;
+    bp_message_t m = message_of(BP_IDENTITY);
     bp_identity_t *id = &m.u.identity;
     const bridge_config_t *c = &b->cfg;
     id->version = c->identity_version;
@@ -305,9 +303,7 @@ static void on_message(bridge_t *b, const bp_message_t *m)
         send_ack(b, BP_SET_GRIPPER_FORCE, BP_ACK_OK);
         return;
     case BP_PING: {
-        bp_message_t pong;
-        memset(&pong, 0, sizeof pong);
-        pong.type = BP_PONG;
+        bp_message_t pong = message_of(BP_PONG);
         pong.u.token = m->u.token;
         send(b, &pong);
         return;

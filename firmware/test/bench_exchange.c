@@ -11,6 +11,7 @@
 
 #include "../core/board.h"
 #include "../hal/host/hal_host.h"
+#include "autarep_board.h"
 
 static bridge_hal_t hal;
 static bridge_t board;
@@ -31,16 +32,8 @@ static double now_s(void)
 int main(int argc, char **argv)
 {
     long count = argc > 1 ? atol(argv[1]) : 200000L;
-    bridge_config_t cfg = {.n = 5,
-                           .capabilities = BP_CAP_TORQUE | BP_CAP_GRIPPER | BP_CAP_TORQUE_MEASURED,
-                           .max_rate_hz = 1612, .identity_version = BP_VERSION,
-                           .counts_per_rev = {307200, 614400, 409600, 204800, 122880},
-                           .torque_limit_mnm = {10000, 20000, 10000, 4000, 1000},
-                           .gripper_full_opening_10um = 6000, .gripper_force_limit_cn = 3000,
-                           .gripper_force_cn = 2000, .gripper_kp_n_per_m = 3000.0f,
-                           .gripper_kd_n_s_per_m = 60.0f};
     double *times = malloc((size_t)count * sizeof *times);
-    if (times == NULL || count < 1 || !bridge_init(&board, &cfg, &hal)) {
+    if (times == NULL || count < 1 || !bridge_init(&board, &AUTAREP_BOARD, &hal)) {
         return 2;
     }
     bp_message_t enable = {.type = BP_ENABLE};

@@ -12,6 +12,7 @@
 
 #include "../core/board.h"
 #include "../hal/host/hal_host.h"
+#include "autarep_board.h"
 
 static uint64_t rng_state;
 
@@ -90,14 +91,7 @@ int main(int argc, char **argv)
 {
     long frames = argc > 1 ? atol(argv[1]) : 1000000L;
     rng_state = argc > 2 ? strtoull(argv[2], NULL, 0) : 0x5EEDull;
-    bridge_config_t cfg = {.n = 5, .capabilities = BP_CAP_TORQUE | BP_CAP_GRIPPER,
-                           .max_rate_hz = 1612, .identity_version = BP_VERSION,
-                           .counts_per_rev = {307200, 614400, 409600, 204800, 122880},
-                           .torque_limit_mnm = {10000, 20000, 10000, 4000, 1000},
-                           .gripper_full_opening_10um = 6000, .gripper_force_limit_cn = 3000,
-                           .gripper_force_cn = 2000, .gripper_kp_n_per_m = 3000.0f,
-                           .gripper_kd_n_s_per_m = 60.0f};
-    if (!bridge_init(&board, &cfg, &hal)) {
+    if (!bridge_init(&board, &AUTAREP_BOARD, &hal)) {
         return 2;
     }
     bp_receiver_t rx;
