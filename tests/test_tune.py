@@ -2,6 +2,7 @@
 outputs, failed trials, resume, and bad input."""
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -60,34 +61,42 @@ def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> Non
     assert len(study.trials) == 8
 
 
-def test_a_trial_whose_run_stops_is_failed_never_best(tmp_path: Path) -> None:
-    """Gains so low the arm cannot follow its step: the runs stop (the tracking limit) and
-    every trial fails; the command says so, exit 2."""
+def strict_scenario(tmp_path: Path, velocity_limit_rad_s: float) -> Path:
+    """The short scenario with a joint speed limit: gains that chase the 0.5 rad step hard
+    (the shipped ones reach 5 rad/s) stop the run as velocity_limit."""
     import tomli_w
     doc = load_config(short_scenario(tmp_path)).doc
-    doc.setdefault("safety", {})["max_tracking_error_rad"] = 0.05
-    path = tmp_path / "strict.toml"
+    doc.setdefault("safety", {})["velocity_limit_rad_s"] = velocity_limit_rad_s
+    path = tmp_path / f"strict_{velocity_limit_rad_s}.toml"
     path.write_text(tomli_w.dumps(doc))
-    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--config",
-                          str(path), "--out", str(tmp_path / "t"), "--trials", "2",
-                          "--vary", "controller.pbc.kd=0.1:0.2",
-                          "--vary", "controller.pbc.lambda=0.1:0.2", "--vary",
-                          "observer.momentum.bandwidth_hz=40:50"],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 2, out.stdout + out.stderr
-    assert "GAIN one of controller.smc" in out.stderr     # the config is SMC: pbc is refused
-    ok = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--config",
-                         str(path), "--out", str(tmp_path / "t"), "--trials", "2",
-                         "--vary", "controller.smc.lambda=0.1:0.2",
-                         "--vary", "controller.smc.k=0.1:0.2",
-                         "--vary", "controller.smc.integral=0.1:0.2",
-                         "--vary", "controller.smc.zeta=0.1:0.2"],
-                        capture_output=True, text=True, timeout=300)
-    # trial 0 (the file's own gains) completes; the other, with gains a hundredth of them, stops
-    assert ok.returncode == 0, ok.stdout + ok.stderr
-    assert "1 trials completed, 1 failed" in ok.stdout
+    return path
+
+
+def tune_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_a_trial_whose_run_stops_is_failed_never_best(tmp_path: Path) -> None:
+    """With a 3 rad/s speed limit the file's own gains (trial 0, outside the ranges searched)
+    stop the run: a failed trial, not on the front; the softer ones complete and make it."""
+    out = tune_cli("--config", str(strict_scenario(tmp_path, 3.0)), "--out", str(tmp_path / "t"),
+                   "--trials", "6", "--vary", "controller.smc.lambda=0.5:8",
+                   "--vary", "controller.smc.k=0.5:8", "--vary", "controller.smc.zeta=0.4:6",
+                   "--vary", "controller.smc.integral=5:80")
+    assert out.returncode == 0, out.stdout + out.stderr
+    done, failed = (int(w) for w in re.findall(r"(\d+) trials completed, (\d+) failed",
+                                                out.stdout)[0])
+    assert done >= 1 and failed >= 1 and done + failed == 6
     rows = list(csv.DictReader((tmp_path / "t" / "pareto.csv").open()))
-    assert [r["trial"] for r in rows] == ["0"]
+    assert rows and "0" not in [r["trial"] for r in rows]
+
+
+def test_when_every_trial_stops_there_is_no_front_and_a_one_line_error(tmp_path: Path) -> None:
+    out = tune_cli("--config", str(strict_scenario(tmp_path, 0.2)), "--out", str(tmp_path / "t"),
+                   "--trials", "2")
+    assert out.returncode == 2 and "no trial completed" in out.stderr, out.stdout + out.stderr
+    assert out.stderr.strip().count("\n") == 0
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -96,6 +105,7 @@ def test_a_trial_whose_run_stops_is_failed_never_best(tmp_path: Path) -> None:
     (["--vary", "controller.smc.lambda=9:5"], "0 < LO < HI"),
     (["--resume"], "no study in"),
     (["--model", "no-such.robot.toml"], "no such file"),
+    (["--vary", "controller.pbc.kd=1:2"], "GAIN one of controller.smc.lambda"),
 ])
 def test_bad_tune_input_is_one_line_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--out",
@@ -110,7 +120,7 @@ def test_tune_on_a_dask_cluster_gives_a_front(tmp_path: Path) -> None:
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
         out = tmp_path / "dask"
-        assert main(["tune", "--config", str(short_scenario(tmp_path, 1.0)), "--out", str(out),
+        assert main(["tune", "--config", str(short_scenario(tmp_path)), "--out", str(out),
                      "--trials", "4", "--dask", cluster.scheduler_address]) == 0
     rows = list(csv.DictReader((out / "pareto.csv").open()))
     assert rows and all(float(r["max_error_pct"]) > 0 for r in rows)

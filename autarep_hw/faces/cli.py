@@ -391,8 +391,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     defaults = tune.default_gains(config)
     varied = {g.name: g for g in (tune.Gain.parse(v, defaults) for v in args.vary)}
     gains = [varied.get(g.name, g) for g in defaults]
-    start = {name: min(max(v, g.low), g.high) for g, (name, v) in
-             zip(gains, tune.own_values(config, gains).items(), strict=True)}
+    start = tune.own_values(config, gains)        # trial 0, inside the ranges or not
     if args.resume and not (args.out / "study.db").is_file():
         raise ConfigError(f"--resume: no study in {args.out} (study.db)")
     args.out.mkdir(parents=True, exist_ok=True)

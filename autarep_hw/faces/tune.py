@@ -25,6 +25,7 @@ import copy
 import csv
 import math
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -192,11 +193,14 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
                                 directions=["minimize", "minimize"],
                                 sampler=optuna.samplers.NSGAIISampler(seed=seed))
     if not study.trials:
-        study.enqueue_trial(start)              # the configuration's own gains first
-    distributions = {g.name: optuna.distributions.FloatDistribution(g.low, g.high, log=True)
-                     for g in gains}
+        study.enqueue_trial(start)   # the configuration's own gains first (even outside ranges)
+    distributions: dict[str, optuna.distributions.BaseDistribution] = {
+        g.name: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in gains}
     while len(study.trials) < trials:
-        asked = [study.ask(distributions) for _ in range(min(batch, trials - len(study.trials)))]
+        with warnings.catch_warnings():     # trial 0 may lie outside the ranges: it is kept
+            warnings.filterwarnings("ignore", "Fixed parameter", UserWarning)
+            asked = [study.ask(distributions)
+                     for _ in range(min(batch, trials - len(study.trials)))]
         jobs = [job for t in asked
                 for job in trial_jobs(scenarios, gains, t.params, {"trial": t.number})]
         results = run_jobs(jobs, executor)
