@@ -124,3 +124,30 @@ def test_tune_on_a_dask_cluster_gives_a_front(tmp_path: Path) -> None:
                      "--trials", "4", "--dask", cluster.scheduler_address]) == 0
     rows = list(csv.DictReader((out / "pareto.csv").open()))
     assert rows and all(float(r["max_error_pct"]) > 0 for r in rows)
+
+
+def test_the_tuned_file_runs_over_the_real_time_emulator_within_the_bound(tmp_path: Path) -> None:
+    """What tune writes is an experiment file for the bench: over the real-time bridge
+    emulator on a pty it tracks within the real-time bound (2 × simulated + 0.1 %)."""
+    from sim_backend.emulated import emulated
+    sine = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
+    out = tmp_path / "tuned"
+    assert main(["tune", "--config", str(sine), "--out", str(out), "--trials", "4"]) == 0
+    tuned = load_config(out / "tuned.toml")
+    simulated = worst_error_pct(run_experiment(tuned).summary)
+    from autarep_hw import open_backend
+    with emulated("serial", tuned, out / "tuned.toml") as (url, _), \
+            open_backend(url, rate_hz=tuned.rate_hz, robot=tuned.robot) as arm:
+        summary = run_experiment(tuned, arm).summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    assert worst_error_pct(summary) <= 2 * simulated + 0.1
+
+
+def test_a_law_chosen_on_the_command_line_is_the_law_every_trial_runs() -> None:
+    from autarep_hw.config import from_dict
+    config = default_config(controller="pbc")
+    gains = tune.default_gains(config)
+    assert {g.name for g in gains} == {"controller.pbc.lambda", "controller.pbc.kd",
+                                       "observer.momentum.bandwidth_hz"}
+    doc = tune.with_gains(config.doc, gains, tune.own_values(config, gains))
+    assert from_dict(doc, "trial").controller_type == "pbc"

@@ -138,6 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
     tune.add_argument("--out", type=Path, required=True, metavar="DIR",
                       help="pareto.csv, pareto.png, tuned.toml and the study (study.db)")
+    tune.add_argument("--controller", choices=CONTROLLERS, help="the law to tune (default: "
+                      "the file's)")
+    tune.add_argument("--observer", choices=OBSERVERS, help="the observer to tune with "
+                      "(default: the file's)")
     tune.add_argument("--trials", type=_positive_int, default=200, metavar="N",
                       help="trials in all (default 200; a resumed study's count)")
     tune.add_argument("--vary", action="append", default=[], metavar="GAIN=LO:HI",
@@ -382,8 +386,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
     from autarep_hw.faces import tune
     from autarep_hw.faces.jobs import dask_client
-    config = load_config(args.config) if args.config else default_config()
-    scenarios = [config, *(load_config(path) for path in args.scenarios)]
+    kinds = {"controller": args.controller, "observer": args.observer}
+    config = load_config(args.config, **kinds) if args.config else default_config(**kinds)
+    scenarios = [config, *(load_config(path, **kinds) for path in args.scenarios)]
     if args.model is not None:
         if not args.model.is_file():
             raise ConfigError(f"--model {args.model}: no such file")

@@ -109,10 +109,13 @@ def builtin_values(gains: Sequence[Gain]) -> dict[str, float]:
 
 def with_gains(doc: dict[str, Any], gains: Sequence[Gain], values: dict[str, float]
                ) -> dict[str, Any]:
-    """A copy of an experiment document with ``values`` in ``[table.kind] key``."""
+    """A copy of an experiment document with ``values`` in ``[table.kind] key`` and each
+    table's ``type`` the tuned kind (a command line's --controller is not in the document)."""
     doc = copy.deepcopy(doc)
     for g in gains:
-        doc.setdefault(g.table, {}).setdefault(g.kind, {})[g.key] = values[g.name]
+        table = doc.setdefault(g.table, {})
+        table["type"] = g.kind
+        table.setdefault(g.kind, {})[g.key] = values[g.name]
     return doc
 
 
@@ -152,15 +155,16 @@ def front(points: np.ndarray) -> np.ndarray:
 
 
 def pick(points: np.ndarray, how: str) -> int:
-    """The row of the front ``points`` (rows, 2) to keep: the lowest error, the lowest
-    chattering, or the knee — closest to the ideal corner with both objectives scaled to
-    [0, 1] over the front."""
+    """The row of the front ``points`` (rows, 2, both > 0) to keep: the lowest error, the
+    lowest chattering, or the knee — closest to the ideal corner with the logarithm of each
+    objective scaled to [0, 1] over the front (fronts span decades: pareto.png's axes)."""
     if how == "error":
         return int(np.argmin(points[:, 0]))
     if how == "chattering":
         return int(np.argmin(points[:, 1]))
-    span = np.ptp(points, axis=0)
-    scaled = (points - points.min(axis=0)) / np.where(span > 0, span, 1.0)
+    logs = np.log10(points)
+    span = np.ptp(logs, axis=0)
+    scaled = (logs - logs.min(axis=0)) / np.where(span > 0, span, 1.0)
     return int(np.argmin(np.hypot(scaled[:, 0], scaled[:, 1])))
 
 
