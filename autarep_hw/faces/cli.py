@@ -23,6 +23,7 @@ from sim_backend import emulate_cli
 if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
     from autarep_hw.config import ExperimentConfig
     from autarep_hw.experiment import ExperimentResult
+    from autarep_hw.faces.tune import Gain
 
 
 def _positive(text: str) -> float:
@@ -381,8 +382,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from autarep_hw.config import default_config, load_config
     from autarep_hw.faces import tune
     from autarep_hw.faces.jobs import dask_client
@@ -396,15 +395,27 @@ def cmd_tune(args: argparse.Namespace) -> int:
     defaults = tune.default_gains(config)
     varied = {g.name: g for g in (tune.Gain.parse(v, defaults) for v in args.vary)}
     gains = [varied.get(g.name, g) for g in defaults]
-    start = tune.own_values(config, gains)        # trial 0, inside the ranges or not
     if args.resume and not (args.out / "study.db").is_file():
         raise ConfigError(f"--resume: no study in {args.out} (study.db)")
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.dask:
-        client = dask_client(args.dask)
-        executor, batch = client.get_executor(), max(sum(client.nthreads().values()), 1)
-    else:
-        executor, batch = tune.local_executor()
+    with contextlib.ExitStack() as stack:
+        if args.dask:
+            client = stack.enter_context(dask_client(args.dask))
+            executor, batch = client.get_executor(), max(sum(client.nthreads().values()), 1)
+        else:
+            executor, batch = tune.local_executor()
+            stack.enter_context(executor)
+        return _tune_with(args, config, scenarios, gains, executor, batch)
+
+
+def _tune_with(args: argparse.Namespace, config: ExperimentConfig,
+               scenarios: list[ExperimentConfig], gains: list[Gain], executor: Any,
+               batch: int) -> int:
+    """``autarep tune``'s search, progress bar and outputs on an open executor."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from autarep_hw.faces import tune
+    start = tune.own_values(config, gains)        # trial 0, inside the ranges or not
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
                MofNCompleteColumn(), TextColumn("{task.fields[best]}"))
     interrupted = False
