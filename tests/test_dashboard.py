@@ -34,11 +34,14 @@ from sim_backend import emulate_cli
 TIMEOUT_S = 20.0      # generous: the loop process is spawned and the machine may be loaded
 
 
-async def until(pilot: Pilot[Any], condition: Callable[[], bool], what: str) -> None:
+async def until(pilot: Pilot[Any], condition: Callable[[], bool], what: str,
+                detail: Callable[[], str] = lambda: "") -> None:
+    """Wait for condition; a timeout names what was awaited and ``detail()`` (what the app
+    was doing instead)."""
     deadline = time.monotonic() + TIMEOUT_S
     while not condition():
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
+            raise AssertionError(f"timed out waiting for {what} {detail()}")
         await pilot.pause(0.05)
 
 
@@ -243,7 +246,10 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
         async def drive() -> None:
             async with app.run_test(size=(140, 45)) as pilot:
                 await until(pilot, lambda: state(app) == "RUNNING"
-                            and app.status["periods"] > 500, "RUNNING over the pty")
+                            and app.status["periods"] > 500, "RUNNING over the pty",
+                            lambda: f"(state {state(app)}, {app.status.get('periods')} "
+                                    f"periods, {app.status.get('reason')}: "
+                                    f"{app.status.get('message')})")
                 assert app.hello["backend"] == f"serial:{port}"
                 assert app.status["counters"]["frames_sent"] > 500
                 assert "frames_sent" in str(app.header_text())
