@@ -32,16 +32,23 @@ from autarep_hw.session import LiveLoop
 from sim_backend import emulate_cli
 
 TIMEOUT_S = 20.0      # generous: the loop process is spawned and the machine may be loaded
+# the UI here is the test process, which a loaded machine starves of the CPU for more than the
+# default 0.5 s now and then: the loop then rightly stops as ui_lost. Tests of everything else
+# give it this long; the ui_lost rule has its own test (0.3 s, below)
+UI_TIMEOUT_S = 5.0
 
 
-async def until(pilot: Pilot[Any], condition: Callable[[], bool], what: str,
-                detail: Callable[[], str] = lambda: "") -> None:
-    """Wait for condition; a timeout names what was awaited and ``detail()`` (what the app
-    was doing instead)."""
+async def until(pilot: Pilot[Any], condition: Callable[[], bool], what: str) -> None:
+    """Wait for condition; a timeout names what was awaited and what the app was doing
+    instead (its state, periods, and the stop's reason and message)."""
     deadline = time.monotonic() + TIMEOUT_S
     while not condition():
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what} {detail()}")
+            app = pilot.app
+            status = getattr(app, "status", {}) or {}
+            raise AssertionError(
+                f"timed out waiting for {what} (state {state(app)}, {status.get('periods')} "
+                f"periods, {status.get('reason')}: {status.get('message')})")
         await pilot.pause(0.05)
 
 
@@ -52,7 +59,7 @@ def state(app: Dashboard) -> str:
 def test_every_key_drives_the_loop_process() -> None:
     """Each key's effect is asserted on what the loop process reports (its state, law,
     reference, gripper, disturbance), not on the screen."""
-    link = LoopProcess(LoopSpec())
+    link = LoopProcess(LoopSpec(ui_timeout_s=UI_TIMEOUT_S))
     hello = link.wait_hello()
     app = Dashboard(link, hello)
 
@@ -113,7 +120,7 @@ def test_every_key_drives_the_loop_process() -> None:
 
 
 def test_a_dead_loop_process_shows_fault_and_the_screen_keeps_working() -> None:
-    link = LoopProcess(LoopSpec())
+    link = LoopProcess(LoopSpec(ui_timeout_s=UI_TIMEOUT_S))
     app = Dashboard(link, link.wait_hello())
 
     async def drive() -> None:
@@ -239,6 +246,7 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
     emulator, port = emulate_cli.start_on_pty(config)
     try:
         link = LoopProcess(LoopSpec(backend_url=f"serial:{port}", config_path=config,
+                                    ui_timeout_s=UI_TIMEOUT_S,
                                     backend_options=(("watchdog_ms", 500),
                                                      ("reply_timeout_s", 0.2))))
         app = Dashboard(link, link.wait_hello())
@@ -246,10 +254,7 @@ def test_the_dashboard_over_the_serial_emulator(tmp_path: Path) -> None:
         async def drive() -> None:
             async with app.run_test(size=(140, 45)) as pilot:
                 await until(pilot, lambda: state(app) == "RUNNING"
-                            and app.status["periods"] > 500, "RUNNING over the pty",
-                            lambda: f"(state {state(app)}, {app.status.get('periods')} "
-                                    f"periods, {app.status.get('reason')}: "
-                                    f"{app.status.get('message')})")
+                            and app.status["periods"] > 500, "RUNNING over the pty")
                 assert app.hello["backend"] == f"serial:{port}"
                 assert app.status["counters"]["frames_sent"] > 500
                 assert "frames_sent" in str(app.header_text())
@@ -279,6 +284,7 @@ def test_the_dashboard_on_emulated_can_drives(tmp_path: Path) -> None:
     config = tmp_path / "tolerant.toml"
     config.write_text(TOLERANT)
     link = LoopProcess(LoopSpec(backend_url="can:virtual:dash", config_path=config,
+                                ui_timeout_s=UI_TIMEOUT_S,
                                 emulate=True, backend_options=(("watchdog_ms", 500),
                                                                ("reply_timeout_s", 0.2))))
     app = Dashboard(link, link.wait_hello())
