@@ -6,19 +6,31 @@
 #   make sanitize  the same library and the test tools with AddressSanitizer and UBSan
 #   make stub      the core linked against the header-only stub HAL (what a new target starts from)
 #   make objects   the core's objects alone (-Os), whose sections `autarep bench` reports
+#   make stm32     build/stm32/bridge.elf and .bin for the NUCLEO-F446RE (arm-none-eabi-gcc), sizes
+#   make qemu      build/qemu/bridge.elf: the same sources for QEMU's netduinoplus2 (STM32F405)
 #   make check     all of these, the spec's vectors and the fuzzer's million frames
 CC ?= cc
 WARNINGS := -std=c11 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow \
             -Wstrict-prototypes -Wmissing-prototypes -Wdouble-promotion -pedantic
 CORE := core/crc32.c core/cobs.c core/protocol.c core/board.c
-HEADERS := $(wildcard core/*.h hal/host/*.h hal/stub/*.h test/*.h)
+HEADERS := $(wildcard core/*.h hal/host/*.h hal/stub/*.h boards/*.h)
 HOST := $(CORE) hal/host/hal_host.c
 SANITIZE := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 B := build
 
 OBJECTS := $(patsubst core/%.c,$(B)/objects/%.o,$(CORE))
 
-.PHONY: all host sanitize stub objects check clean
+ARM_CC ?= arm-none-eabi-gcc
+ARM_OBJCOPY ?= arm-none-eabi-objcopy
+ARM_SIZE ?= arm-none-eabi-size
+ARM := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os -ffunction-sections \
+       -fdata-sections
+ARM_LINK := -nostartfiles --specs=nano.specs -Wl,--gc-sections -Wl,--fatal-warnings \
+            -Wl,--no-warn-rwx-segments -Lhal/stm32
+STM32 := $(CORE) hal/stm32/hal_stm32.c hal/stm32/startup.c hal/stm32/main.c
+STM32_HEADERS := $(HEADERS) $(wildcard hal/stm32/*.h hal/stm32/*.ld)
+
+.PHONY: all host sanitize stub objects stm32 qemu check clean
 all: host sanitize stub objects
 objects: $(OBJECTS)
 host: $(B)/host/libbridge.so $(B)/host/bench_exchange
@@ -48,6 +60,23 @@ $(B)/stub/stub_main: hal/stub/stub_main.c $(CORE) $(HEADERS)
 $(B)/objects/%.o: core/%.c $(HEADERS)
 	@mkdir -p $(@D)
 	$(CC) $(WARNINGS) -Os -c -o $@ $<
+
+stm32: $(B)/stm32/bridge.bin
+qemu: $(B)/qemu/bridge.elf
+
+$(B)/stm32/bridge.elf: $(STM32) $(STM32_HEADERS)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(WARNINGS) $(ARM) $(ARM_LINK) -Thal/stm32/stm32f446re.ld -o $@ $(STM32)
+	$(ARM_SIZE) $@
+
+$(B)/stm32/bridge.bin: $(B)/stm32/bridge.elf
+	$(ARM_OBJCOPY) -O binary $< $@
+
+$(B)/qemu/bridge.elf: $(STM32) $(STM32_HEADERS)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(WARNINGS) $(ARM) -DBRIDGE_TARGET_QEMU $(ARM_LINK) -Thal/stm32/stm32f405rg.ld \
+	    -o $@ $(STM32)
+	$(ARM_SIZE) $@
 
 check: all
 	$(B)/stub/stub_main

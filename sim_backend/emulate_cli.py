@@ -11,7 +11,13 @@ from typing import TYPE_CHECKING
 
 from autarep_hw.errors import ConfigError
 
-BOARDS = ("python", "c")
+BOARDS = ("python", "c")                 # the boards on the simulated arm
+CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU (no arm yet)
+# the options of the boards on the simulated arm (all false-y by default)
+SIM_ONLY = ("config", "lockstep", "no_brake", "max_rate_hz", "drop_rate", "drop_reply_rate",
+            "uid", "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms",
+            "stop_after", "fault_after", "fault_persists", "glitch_at", "freeze_encoder_at",
+            "delay_spike_ms", "delay_spike_every", "protocol_version")
 
 if TYPE_CHECKING:
     from sim_backend.bridge_emulator import FaultInjection
@@ -25,9 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "prints 'PTY /dev/pts/N' first")
     where.add_argument("--url", metavar="socket://HOST:PORT", help="serve TCP for pyserial")
     em.add_argument("--config", type=Path, help="the arm: [plant], [[disturbance]], [loop]")
-    em.add_argument("--board", choices=BOARDS, default="python",
-                    help="whose logic answers: 'python' (sim_backend.bridge_emulator) or 'c' "
-                    "(the firmware's C core, firmware/, built on first use)")
+    em.add_argument("--board", choices=CLI_BOARDS, default="python",
+                    help="whose logic answers: 'python' (sim_backend.bridge_emulator), 'c' "
+                    "(the firmware's C core, firmware/, built on first use) or 'qemu' (the "
+                    "STM32 binary in QEMU; --pty only, no arm yet)")
     em.add_argument("--lockstep", action="store_true",
                     help="advance one period per Command instead of on the wall clock")
     em.add_argument("--no-brake", action="store_true",
@@ -102,6 +109,15 @@ def uid_from(text: str | None) -> bytes | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.board == "qemu":
+        if not args.pty:
+            raise ConfigError("--board qemu: serves on a pty only (--pty)")
+        given = [name for name in SIM_ONLY if getattr(args, name)]
+        if given:
+            raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is the simulated "
+                              "arm's; the ARM binary has none yet (boards python and c take it)")
+        from sim_backend import qemu_board
+        return qemu_board.serve()
     from autarep_hw.config import default_config, load_config
     from sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
     config = load_config(args.config) if args.config else default_config()

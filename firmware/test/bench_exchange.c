@@ -11,7 +11,7 @@
 
 #include "../core/board.h"
 #include "../hal/host/hal_host.h"
-#include "autarep_board.h"
+#include "../boards/autarep.h"
 
 static bridge_hal_t hal;
 static bridge_t board;

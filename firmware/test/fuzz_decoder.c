@@ -12,7 +12,7 @@
 
 #include "../core/board.h"
 #include "../hal/host/hal_host.h"
-#include "autarep_board.h"
+#include "../boards/autarep.h"
 
 static uint64_t rng_state;
 

@@ -1,0 +1,108 @@
+"""The firmware's ARM binary in QEMU as the board (``autarep emulate serial --pty --board qemu``).
+
+``make -C firmware qemu`` builds the STM32 target's sources for QEMU's ``netduinoplus2``
+(STM32F405, Cortex-M4F); QEMU runs that binary with its USART2 on a new pseudo-terminal, which
+a host opens like any board's. The binary has no arm yet (issue 25: the plant link): its
+encoders read 0 and its outputs drive nothing, so what this proves is the firmware's protocol
+— handshake, every request, the watchdog, faults — executed as ARM code.
+
+Needs Debian's ``gcc-arm-none-eabi``, ``libnewlib-arm-none-eabi`` and ``qemu-system-arm``; a
+missing one is a one-line error naming its package.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import select
+import shutil
+import signal
+import subprocess
+import time
+import tty
+
+from autarep_hw.errors import ConfigError
+from drivers import protocol as p
+from sim_backend.c_board import FIRMWARE_DIR, build_firmware
+
+ELF = FIRMWARE_DIR / "build" / "qemu" / "bridge.elf"
+PACKAGES = {"arm-none-eabi-gcc": "gcc-arm-none-eabi libnewlib-arm-none-eabi",
+            "qemu-system-arm": "qemu-system-arm"}
+PTY_LINE = re.compile(r"char device redirected to (/dev/pts/\d+) \(label serial1\)")
+PROBE_TOKEN = 0x51454D55                 # "QEMU"
+PROBE_S = 10.0
+
+
+def missing_tools() -> list[str]:
+    """The Debian packages whose programs are not on PATH (empty: all there)."""
+    return [package for program, package in PACKAGES.items() if shutil.which(program) is None]
+
+
+def check_tools() -> None:
+    missing = missing_tools()
+    if missing:
+        raise ConfigError(f"--board qemu needs {' and '.join(missing)} (Debian: apt install "
+                          f"{' '.join(missing)})")
+
+
+def _die_with_parent() -> None:
+    """In QEMU's process before it starts: killed when this process dies, however it dies (a
+    test kills the emulator with SIGKILL)."""
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+
+def start_qemu() -> tuple[subprocess.Popen[str], str]:
+    """Build the binary (if needed) and start QEMU with it; returns QEMU and the pty of the
+    board's USART2 (QEMU's second serial port; the first, USART1, goes nowhere)."""
+    check_tools()
+    build_firmware("qemu")
+    qemu = subprocess.Popen(["qemu-system-arm", "-M", "netduinoplus2", "-nographic",
+                             "-monitor", "none", "-kernel", str(ELF),
+                             "-serial", "null", "-serial", "pty"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_die_with_parent)
+    assert qemu.stdout is not None
+    for line in qemu.stdout:          # QEMU names the pty on its standard output
+        found = PTY_LINE.search(line)
+        if found:
+            return qemu, found.group(1)
+    qemu.wait()
+    raise ConfigError(f"--board qemu: QEMU ended (exit {qemu.returncode}) before it gave a pty")
+
+
+def hold_and_probe(path: str) -> int:
+    """Open the pty's terminal side and keep it open (QEMU drops what arrives on a pty it has
+    not yet seen opened — its check runs once a second — so a host opening the port later
+    would lose its first frames), then Ping the binary until it answers. Returns the open
+    descriptor."""
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    tty.setraw(fd)
+    decoder = p.Decoder()
+    deadline = time.monotonic() + PROBE_S
+    while time.monotonic() < deadline:
+        # again each 0.5 s: what is written before QEMU sees the pty opened is dropped
+        os.write(fd, b"\x00" + p.encode(p.Ping(PROBE_TOKEN)))
+        ready, _, _ = select.select([fd], [], [], 0.5)
+        if ready and p.Pong(PROBE_TOKEN) in decoder.feed(os.read(fd, 4096)):
+            while select.select([fd], [], [], 0.3)[0]:     # the later probes' answers
+                os.read(fd, 4096)
+            return fd
+    os.close(fd)
+    raise ConfigError(f"--board qemu: the ARM binary did not answer a Ping on {path} in "
+                      f"{PROBE_S:g} s")
+
+
+def serve() -> int:
+    """``autarep emulate serial --pty --board qemu``: print ``PTY <path>`` once the binary
+    answers, then wait until QEMU ends or this process is stopped (which stops QEMU)."""
+    qemu, path = start_qemu()
+    try:
+        hold_and_probe(path)
+        print(f"PTY {path}", flush=True)
+        return qemu.wait()
+    finally:
+        if qemu.poll() is None:
+            qemu.kill()
+            qemu.wait()

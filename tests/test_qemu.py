@@ -1,0 +1,113 @@
+"""The STM32 target: both binaries build without a warning, and the ARM binary, run by QEMU
+(netduinoplus2, STM32F405), speaks the protocol to the real host driver over a pty.
+
+Needs Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (.ci/run installs
+them). Without them these tests are skipped, saying which packages to install — unless
+AUTAREP_REQUIRE_FIRMWARE_TOOLS=1 (CI sets it), which makes that a failure: CI never passes by
+skipping."""
+
+import os
+import subprocess
+import time
+from collections.abc import Iterator
+
+import pytest
+import serial
+
+from autarep_hw import open_backend
+from drivers import protocol as p
+from sim_backend import qemu_board
+from sim_backend.c_board import FIRMWARE_DIR, build_firmware
+from sim_backend.emulate_cli import start_on_pty
+from tests.test_bridge_board import spec_exchanges
+
+
+@pytest.fixture(autouse=True)
+def arm_tools() -> None:
+    missing = qemu_board.missing_tools()
+    if missing:
+        message = f"the STM32/QEMU firmware tests need: apt install {' '.join(missing)}"
+        if os.environ.get("AUTAREP_REQUIRE_FIRMWARE_TOOLS") == "1":
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+@pytest.fixture
+def qemu_port() -> Iterator[str]:
+    child, port = start_on_pty(None, ["--board", "qemu"])
+    try:
+        yield port
+    finally:
+        child.kill()
+        child.wait(timeout=5)
+
+
+def test_the_stm32_and_qemu_binaries_build_without_a_warning_and_fit() -> None:
+    for target in ("stm32", "qemu"):
+        build_firmware(target)
+    elf = FIRMWARE_DIR / "build" / "stm32" / "bridge.elf"
+    assert (FIRMWARE_DIR / "build" / "stm32" / "bridge.bin").stat().st_size > 1000
+    text, data, bss = (int(v) for v in subprocess.run(
+        ["arm-none-eabi-size", str(elf)], capture_output=True, text=True,
+        check=True).stdout.splitlines()[1].split()[:3])
+    assert text + data < 512 * 1024 and data + bss < 128 * 1024     # the F446RE's flash, RAM
+
+
+class Link:
+    """Raw frames to the board over pyserial."""
+
+    def __init__(self, port: str) -> None:
+        self.port = serial.Serial(port, timeout=0.5)
+        self.decoder = p.Decoder()
+        self.port.write(b"\x00")
+
+    def ask(self, request: p.Message | bytes) -> p.Message:
+        self.port.write(request if isinstance(request, bytes) else p.encode(request))
+        return self.reply()
+
+    def reply(self) -> p.Message:
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            for message in self.decoder.feed(self.port.read(self.port.in_waiting or 1)):
+                assert isinstance(message, p.Message)
+                return message
+        raise AssertionError("no reply from the ARM binary")
+
+
+def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) -> None:
+    link = Link(qemu_port)
+    identity = link.ask(p.Hello(p.PROTOCOL_VERSION))
+    assert isinstance(identity, p.Identity) and identity.version == 4
+    assert identity.firmware == 0x01000000 and identity.uid == bytes(12)       # QEMU: no UID
+    assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
+    assert not identity.capabilities & p.CAP_TORQUE_MEASURED      # no current sensing yet
+    for request, reply in spec_exchanges():
+        link.port.write(request)
+        assert link.port.read(len(reply)) == reply
+    assert link.ask(p.SetWatchdog(20)) == p.Ack(p.SetWatchdog.TYPE, p.ACK_OK, 0)
+    assert link.ask(p.Enable()).result == p.ACK_OK
+    state = link.ask(p.Command(5, (100, 0, 0, 0, 25000)))
+    assert isinstance(state, p.State) and state.seq == 5 and state.status & p.ENABLED
+    assert state.status & p.TORQUE_CLIPPED                        # 25 N·m on a 1 N·m joint
+    time.sleep(0.1)                                               # the host goes quiet
+    tripped = link.ask(p.Poll())
+    assert isinstance(tripped, p.State) and tripped.time_us > state.time_us + 80_000
+    assert tripped.status & (p.WATCHDOG | p.FAULT_LATCHED) == p.WATCHDOG | p.FAULT_LATCHED
+    assert link.ask(p.Enable()).result == p.ACK_REFUSED
+    assert link.ask(p.ClearFault()).result == p.ACK_OK
+    assert link.ask(p.Ping(0xDEADBEEF)) == p.Pong(0xDEADBEEF)
+
+
+def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> None:
+    """The serial backend's handshake checks Identity against the robot file (counts, limits,
+    rate) and accepts the binary; enable, a second of periods, disable. A board without a UID
+    is keyed by its URL (and its ID says so)."""
+    with open_backend(f"serial:{qemu_port}", watchdog_ms=200, reply_timeout_s=0.1) as arm:
+        assert arm.arm_id is None
+        arm.enable()
+        for _ in range(1000):
+            arm.write([0.0] * 5)
+            state = arm.read()
+        arm.disable()
+        assert arm.counters()["timeouts"] <= 10
+    assert list(state.q) == [0.0] * 5                              # no arm behind it yet
