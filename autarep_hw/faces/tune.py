@@ -200,11 +200,14 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
         study.enqueue_trial(start)   # the configuration's own gains first (even outside ranges)
     distributions: dict[str, optuna.distributions.BaseDistribution] = {
         g.name: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in gains}
-    while len(study.trials) < trials:
+    def started() -> int:                   # an enqueued trial waits until it is asked
+        return sum(t.state != optuna.trial.TrialState.WAITING
+                   for t in study.get_trials(deepcopy=False))
+
+    while started() < trials:
         with warnings.catch_warnings():     # trial 0 may lie outside the ranges: it is kept
             warnings.filterwarnings("ignore", "Fixed parameter", UserWarning)
-            asked = [study.ask(distributions)
-                     for _ in range(min(batch, trials - len(study.trials)))]
+            asked = [study.ask(distributions) for _ in range(min(batch, trials - started()))]
         jobs = [job for t in asked
                 for job in trial_jobs(scenarios, gains, t.params, {"trial": t.number})]
         results = run_jobs(jobs, executor)
@@ -217,7 +220,7 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
         if progress is not None:
             done = completed_trials(study, gains)
             best = min(done, key=lambda d: d.error_pct) if done else None
-            progress(len(study.trials), trials, best)
+            progress(started(), trials, best)
     return study
 
 
