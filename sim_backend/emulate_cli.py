@@ -146,20 +146,25 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def emulator_env(board: str) -> dict[str, str] | None:
+    """For an emulator process of ``board``: a C board is built here first (a compiler's
+    absence is this process's one-line error); with AUTAREP_FIRMWARE_SANITIZE=1 it runs the
+    sanitizer build, whose runtimes the returned environment preloads. None: this process's."""
+    if board != "c":
+        return None
+    from sim_backend import c_board
+    sanitize = os.environ.get(c_board.SANITIZE_ENV) == "1"
+    c_board.build_firmware("sanitize" if sanitize else "host")
+    return {**os.environ, **c_board.sanitizer_env()} if sanitize else None
+
+
 def start_on_pty(config_path: Path | None = None,
                  extra: list[str] | None = None) -> tuple[subprocess.Popen[str], str]:
     """Start ``autarep emulate serial --pty`` as a child process; returns it and the pty path.
-    A C board (``--board c`` in ``extra``) is built first, here, so that a compiler's absence
-    is this process's one-line error; with AUTAREP_FIRMWARE_SANITIZE=1 it runs the sanitizer
-    build (``sim_backend.c_board.sanitizer_env``)."""
+    A C board (``--board c`` in ``extra``) is prepared by ``emulator_env``."""
     extra = extra or []
-    env = None
-    if "--board" in extra and extra[extra.index("--board") + 1:][:1] == ["c"]:
-        from sim_backend import c_board
-        sanitize = os.environ.get(c_board.SANITIZE_ENV) == "1"
-        c_board.build_firmware("sanitize" if sanitize else "host")
-        if sanitize:
-            env = {**os.environ, **c_board.sanitizer_env()}
+    board = extra[extra.index("--board") + 1] if "--board" in extra[:-1] else "python"
+    env = emulator_env(board)
     cmd = [sys.executable, "-m", "autarep_hw.faces.cli", "emulate", "serial", "--pty",
            *(["--config", str(config_path)] if config_path else []), *extra]
     # its own session: a Ctrl-C in the terminal stops the host's loop (which then kills the

@@ -3,14 +3,13 @@ with the board the ``board`` fixture of the HIL tests chose (``BOARD``: "python"
 firmware's C core; its ASan + UBSan build, as AUTAREP_FIRMWARE_SANITIZE=1 of conftest asks)."""
 
 import contextlib
-import os
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 from autarep_hw.metrics import away_from_stalls
-from sim_backend.emulate_cli import BOARDS, start_on_pty
+from sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
 
 __all__ = ["BOARDS", "away_from_stalls", "board_args", "child_env", "emulate_command",
            "emulator"]
@@ -24,13 +23,9 @@ def board_args() -> list[str]:
 
 
 def child_env() -> dict[str, str] | None:
-    """The environment of an emulator process started without ``start_on_pty`` (a TCP one):
-    the sanitizer runtimes for the C board's sanitizer build; None: this process's."""
-    if BOARD != "c" or os.environ.get("AUTAREP_FIRMWARE_SANITIZE") != "1":
-        return None
-    from sim_backend.c_board import build_firmware, sanitizer_env
-    build_firmware("sanitize")
-    return {**os.environ, **sanitizer_env()}
+    """The environment of an emulator process started without ``start_on_pty`` (a TCP one),
+    as ``start_on_pty`` gives its own (``emulator_env``)."""
+    return emulator_env(BOARD)
 
 
 def emulate_command(*extra: str) -> list[str]:
