@@ -28,6 +28,8 @@ ARM := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os -ffunction
 ARM_LINK := -nostartfiles --specs=nano.specs -Wl,--gc-sections -Wl,--fatal-warnings \
             -Wl,--no-warn-rwx-segments -Lhal/stm32
 STM32 := $(CORE) hal/stm32/hal_stm32.c hal/stm32/startup.c hal/stm32/main.c
+NUCLEO := $(STM32) hal/stm32/joints_nucleo.c
+QEMU := $(STM32) hal/stm32/joints_plant_link.c
 STM32_HEADERS := $(HEADERS) $(wildcard hal/stm32/*.h hal/stm32/*.ld)
 
 .PHONY: all host sanitize stub objects stm32 qemu check clean
@@ -64,18 +66,18 @@ $(B)/objects/%.o: core/%.c $(HEADERS)
 stm32: $(B)/stm32/bridge.bin
 qemu: $(B)/qemu/bridge.elf
 
-$(B)/stm32/bridge.elf: $(STM32) $(STM32_HEADERS)
+$(B)/stm32/bridge.elf: $(NUCLEO) $(STM32_HEADERS)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(WARNINGS) $(ARM) $(ARM_LINK) -Thal/stm32/stm32f446re.ld -o $@ $(STM32)
+	$(ARM_CC) $(WARNINGS) $(ARM) $(ARM_LINK) -Thal/stm32/stm32f446re.ld -o $@ $(NUCLEO)
 	$(ARM_SIZE) $@
 
 $(B)/stm32/bridge.bin: $(B)/stm32/bridge.elf
 	$(ARM_OBJCOPY) -O binary $< $@
 
-$(B)/qemu/bridge.elf: $(STM32) $(STM32_HEADERS)
+$(B)/qemu/bridge.elf: $(QEMU) $(STM32_HEADERS)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(WARNINGS) $(ARM) -DBRIDGE_TARGET_QEMU $(ARM_LINK) -Thal/stm32/stm32f405rg.ld \
-	    -o $@ $(STM32)
+	    -o $@ $(QEMU)
 	$(ARM_SIZE) $@
 
 check: all

@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING
 from autarep_hw.errors import ConfigError
 
 BOARDS = ("python", "c")                 # the boards on the simulated arm
-CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU (no arm yet)
-# the options of the boards on the simulated arm (all false-y by default)
-SIM_ONLY = ("config", "lockstep", "no_brake", "max_rate_hz", "drop_rate", "drop_reply_rate",
+CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the arm on its plant link
+# the options of the emulated boards' link and arm faults (all false-y by default)
+SIM_ONLY = ("lockstep", "no_brake", "max_rate_hz", "drop_rate", "drop_reply_rate",
             "uid", "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms",
             "stop_after", "fault_after", "fault_persists", "glitch_at", "freeze_encoder_at",
             "delay_spike_ms", "delay_spike_every", "protocol_version")
@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--board", choices=CLI_BOARDS, default="python",
                     help="whose logic answers: 'python' (sim_backend.bridge_emulator), 'c' "
                     "(the firmware's C core, firmware/, built on first use) or 'qemu' (the "
-                    "STM32 binary in QEMU; --pty only, no arm yet)")
+                    "STM32 binary in QEMU, the arm on its plant link; --pty only)")
     em.add_argument("--lockstep", action="store_true",
                     help="advance one period per Command instead of on the wall clock")
     em.add_argument("--no-brake", action="store_true",
@@ -109,18 +109,19 @@ def uid_from(text: str | None) -> bytes | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from autarep_hw.config import default_config, load_config
+    config = load_config(args.config) if args.config else default_config()
     if args.board == "qemu":
         if not args.pty:
             raise ConfigError("--board qemu: serves on a pty only (--pty)")
         given = [name for name in SIM_ONLY if getattr(args, name)]
         if given:
-            raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is the simulated "
-                              "arm's; the ARM binary has none yet (boards python and c take it)")
+            raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is an emulated "
+                              "board's; the ARM binary is the firmware itself (boards python "
+                              "and c take it)")
         from sim_backend import qemu_board
-        return qemu_board.serve()
-    from autarep_hw.config import default_config, load_config
+        return qemu_board.serve(config)
     from sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
-    config = load_config(args.config) if args.config else default_config()
     if args.glitch_joint not in config.robot.joint_names:
         raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
                           f"got {args.glitch_joint!r}")

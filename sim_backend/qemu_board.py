@@ -2,9 +2,13 @@
 
 ``make -C firmware qemu`` builds the STM32 target's sources for QEMU's ``netduinoplus2``
 (STM32F405, Cortex-M4F); QEMU runs that binary with its USART2 on a new pseudo-terminal, which
-a host opens like any board's. The binary has no arm yet (issue 25: the plant link): its
-encoders read 0 and its outputs drive nothing, so what this proves is the firmware's protocol
-— handshake, every request, the watchdog, faults — executed as ARM code.
+a host opens like any board's; this process's simulated arm (of the experiment file) answers
+the binary's plant link (``plant_link``, two named pipes the binary opens through semihosting):
+the encoder counts, currents and fault lines a NUCLEO reads from its pins, the outputs it
+drives.
+What this proves is the firmware — protocol, watchdog, faults, sampling, its timing against the
+host — executed as ARM code in a closed loop; QEMU's clock is the host's, not the chip's, so the
+MCU's own cycle budget is the bench's to measure (docs/firmware.md).
 
 Needs Debian's ``gcc-arm-none-eabi``, ``libnewlib-arm-none-eabi`` and ``qemu-system-arm``; a
 missing one is a one-line error naming its package.
@@ -19,11 +23,16 @@ import select
 import shutil
 import signal
 import subprocess
+import tempfile
+import threading
 import time
 import tty
+from pathlib import Path
 
+from autarep_hw.config import ExperimentConfig
 from autarep_hw.errors import ConfigError
 from drivers import protocol as p
+from sim_backend import plant_link
 from sim_backend.c_board import FIRMWARE_DIR, build_firmware
 
 ELF = FIRMWARE_DIR / "build" / "qemu" / "bridge.elf"
@@ -32,6 +41,7 @@ PACKAGES = {"arm-none-eabi-gcc": "gcc-arm-none-eabi libnewlib-arm-none-eabi",
 PTY_LINE = re.compile(r"char device redirected to (/dev/pts/\d+) \(label serial1\)")
 PROBE_TOKEN = 0x51454D55                 # "QEMU"
 PROBE_S = 10.0
+FIRMWARE_JOINTS = 5                       # firmware/boards/autarep.h: what the binary drives
 
 
 def missing_tools() -> list[str]:
@@ -53,14 +63,17 @@ def _die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
 
-def start_qemu() -> tuple[subprocess.Popen[str], str]:
+def start_qemu(plant_folder: Path) -> tuple[subprocess.Popen[str], str]:
     """Build the binary (if needed) and start QEMU with it; returns QEMU and the pty of the
-    board's USART2 (QEMU's second serial port; the first, USART1, goes nowhere)."""
+    board's USART2 (QEMU's second serial port; the first, USART1, goes nowhere). The plant
+    link's pipes are in ``plant_folder`` (the binary's semihosting command line)."""
     check_tools()
     build_firmware("qemu")
     qemu = subprocess.Popen(["qemu-system-arm", "-M", "netduinoplus2", "-nographic",
                              "-monitor", "none", "-kernel", str(ELF),
-                             "-serial", "null", "-serial", "pty"],
+                             "-serial", "null", "-serial", "pty",
+                             "-semihosting-config",
+                             f"enable=on,target=native,arg={plant_folder}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             preexec_fn=_die_with_parent)
     assert qemu.stdout is not None
@@ -94,15 +107,25 @@ def hold_and_probe(path: str) -> int:
                       f"{PROBE_S:g} s")
 
 
-def serve() -> int:
-    """``autarep emulate serial --pty --board qemu``: print ``PTY <path>`` once the binary
-    answers, then wait until QEMU ends or this process is stopped (which stops QEMU)."""
-    qemu, path = start_qemu()
-    try:
-        hold_and_probe(path)
-        print(f"PTY {path}", flush=True)
-        return qemu.wait()
-    finally:
-        if qemu.poll() is None:
-            qemu.kill()
-            qemu.wait()
+def serve(config: ExperimentConfig) -> int:
+    """``autarep emulate serial --pty --board qemu``: QEMU with the binary, the arm of
+    ``config`` on its plant link; print ``PTY <path>`` once the binary answers, then wait
+    until QEMU ends or this process is stopped (which stops QEMU)."""
+    if config.robot.nq != FIRMWARE_JOINTS:
+        raise ConfigError(f"--board qemu: the binary drives {FIRMWARE_JOINTS} joints "
+                          f"(firmware/boards/autarep.h), {config.source}'s arm has "
+                          f"{config.robot.nq}")
+    arm = plant_link.PlantLinkArm(config)
+    with tempfile.TemporaryDirectory(prefix="autarep-qemu-") as name:
+        folder = Path(name)
+        plant_link.make_pipes(folder)
+        qemu, pty = start_qemu(folder)
+        try:
+            threading.Thread(target=plant_link.serve, args=(arm, folder), daemon=True).start()
+            hold_and_probe(pty)
+            print(f"PTY {pty}", flush=True)
+            return qemu.wait()
+        finally:
+            if qemu.poll() is None:
+                qemu.kill()
+                qemu.wait()

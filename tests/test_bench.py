@@ -6,6 +6,7 @@ from pathlib import Path
 
 from autarep_hw.faces.bench import ratios
 from autarep_hw.faces.cli import main
+from autarep_hw.faces.lost_frames import HOST_STOPS
 
 
 def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
@@ -25,7 +26,10 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert result["hil"]["bytes_per_cycle"] == 84            # protocol v4, 5 joints
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
     for case in result["lost_frames"].values():     # every loss case ran (its figures: bench)
-        assert case["runs"] == 1 and case["gaps_per_run"] > 0, case
+        # a machine too slow for 1 kHz over the emulator ends the run as "overrun", maybe
+        # before the first lost frame (seen on CI: the Pinocchio floor at 2× this machine's)
+        assert case["runs"] == 1 and set(case["stops"]) <= set(HOST_STOPS), case
+        assert case["gaps_per_run"] > 0 or "overrun" in case["stops"], case
     assert set(result["loaded_host"]) == {"smc/1_busy", "pbc/1_busy"}
     delays = result["collision_detection"]["delays"]
     assert set(delays) == {"sine_realtime/shoulder", "sine_realtime/elbow",

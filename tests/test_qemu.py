@@ -11,10 +11,12 @@ import subprocess
 import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import serial
 
 from autarep_hw import open_backend
+from autarep_hw.errors import ConfigError
 from drivers import protocol as p
 from sim_backend import qemu_board
 from sim_backend.c_board import FIRMWARE_DIR, build_firmware
@@ -80,7 +82,8 @@ def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) 
     assert isinstance(identity, p.Identity) and identity.version == 4
     assert identity.firmware == 0x01000000 and identity.uid == bytes(12)       # QEMU: no UID
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
-    assert not identity.capabilities & p.CAP_TORQUE_MEASURED      # no current sensing yet
+    assert identity.capabilities & p.CAP_TORQUE_MEASURED   # the plant link's currents
+    assert identity.max_rate_hz == 200                      # what QEMU's USART carries
     for request, reply in spec_exchanges():
         link.port.write(request)
         assert link.port.read(len(reply)) == reply
@@ -100,14 +103,22 @@ def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) 
 
 def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> None:
     """The serial backend's handshake checks Identity against the robot file (counts, limits,
-    rate) and accepts the binary; enable, a second of periods, disable. A board without a UID
-    is keyed by its URL (and its ID says so)."""
-    with open_backend(f"serial:{qemu_port}", watchdog_ms=200, reply_timeout_s=0.1) as arm:
-        assert arm.arm_id is None
+    rate) and accepts the binary at the 200 Hz it claims, refusing 1 kHz by name. Enabled with
+    zero torque, the simulated arm behind the plant link sags under gravity: the shoulder and
+    the elbow move, the State's torque (from the arm's currents) is the ~0 commanded. A board
+    without a UID is keyed by its URL (its ID says so)."""
+    with pytest.raises(ConfigError, match="above the bridge's maximum of 200 Hz"):
+        open_backend(f"serial:{qemu_port}", rate_hz=1000.0)
+    with open_backend(f"serial:{qemu_port}", rate_hz=200.0, watchdog_ms=200,
+                      reply_timeout_s=0.1) as arm:
+        assert arm.arm_id is None and arm.torque_measured
+        start = arm.read()
         arm.enable()
-        for _ in range(1000):
+        for _ in range(100):
             arm.write([0.0] * 5)
             state = arm.read()
         arm.disable()
-        assert arm.counters()["timeouts"] <= 10
-    assert list(state.q) == [0.0] * 5                              # no arm behind it yet
+        assert arm.counters()["timeouts"] <= 5
+    moved = np.abs(np.asarray(state.q) - np.asarray(start.q))
+    assert moved[1] > 1e-3 and moved[2] > 1e-3, moved            # shoulder, elbow [rad]
+    assert state.tau_applied is not None and np.abs(state.tau_applied).max() < 0.05

@@ -73,9 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--emulate", action="store_true",
                      help="with --backend serial: start the bridge emulator on a pty and use "
                      "it; with --backend can:…: emulated CiA 402 drives on that bus")
-    run.add_argument("--board", choices=emulate_cli.BOARDS, default="python",
-                     help="with --backend serial --emulate: the emulated board's logic, "
-                     "'python' or 'c' (the firmware's C core, built on first use)")
+    run.add_argument("--board", choices=emulate_cli.CLI_BOARDS, default="python",
+                     help="with --backend serial --emulate: the board, 'python' or 'c' (the "
+                     "firmware's C core, built on first use) on the simulated arm, or 'qemu' "
+                     "(the STM32 binary in QEMU, the simulated arm on its plant link)")
     run.add_argument("--watchdog-ms", type=int, metavar="MS",
                      help="with --backend serial: the board's watchdog (10 … 1000; default 30, "
                      "docs/protocol.md §6); with can: the drives' deadline for the next RPDO")

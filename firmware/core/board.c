@@ -101,11 +101,23 @@ static void gripper_loop(bridge_t *b, uint32_t now_us)
     hal_set_gripper_output(b->hal, true, round_to_i32(force_n * 1000.0f));
 }
 
+/* The impulse brought up to now: the torque since the last integration over the time since.
+ * A clock read earlier than the last (the HAL's contract says never; a HAL bug, or a µs clock
+ * racing its millisecond interrupt) adds nothing, rather than 2³² µs of torque. */
+static void integrate_to(bridge_t *b, uint32_t now)
+{
+    uint32_t dt_us = now - b->last_tick_us;
+    if (dt_us > 0x7FFFFFFFu) {
+        return;
+    }
+    integrate_torque(b, dt_us);
+    b->last_tick_us = now;
+}
+
 void bridge_tick(bridge_t *b, bool run_watchdog)
 {
     uint32_t now = hal_now_us(b->hal);
-    integrate_torque(b, now - b->last_tick_us);
-    b->last_tick_us = now;
+    integrate_to(b, now);
     uint16_t causes = (uint16_t)(hal_fault_inputs(b->hal) & FAULT_CAUSES);
     if (causes != 0u) {
         latch(b, causes);
@@ -159,7 +171,9 @@ static void send(bridge_t *b, const bp_message_t *reply)
     hal_uart_write(b->hal, b->frame, len);
 }
 
-/* State: the counts latched now, the impulse of the last tick, the gripper, the status. */
+/* State: the counts latched now, the impulse up to now (§3: to this State's sample, not to the
+ * last tick: between ticks a real board's sample is up to a tick later), the gripper, the
+ * status. */
 static void send_state(bridge_t *b, uint16_t seq)
 {
     bp_message_t m = message_of(BP_STATE);
@@ -168,6 +182,7 @@ static void send_state(bridge_t *b, uint16_t seq)
     s->n = b->cfg.n;
     hal_read_encoders(b->hal, s->counts, b->cfg.n);
     s->time_us = hal_now_us(b->hal);
+    integrate_to(b, s->time_us);
     for (size_t i = 0; i < b->cfg.n; i++) {
         s->impulse_unms[i] = impulse_wire(b->impulse_unm_us[i]);
     }

@@ -20,8 +20,9 @@ uint32_t hal_now_us(bridge_hal_t *hal);
 void hal_read_encoders(bridge_hal_t *hal, int32_t *counts, uint8_t n);
 
 /* Each joint's motor torque [µN·m, joint side] from its current (current × torque constant ×
- * gear ratio), the mean since the previous call. Called once per tick; a board without
- * current sensing (no BP_CAP_TORQUE_MEASURED) is never asked. */
+ * gear ratio): the mean over the latest tick (or since the previous call). Called at each tick
+ * and at each sample (a State's impulse runs to its sample); a board without current sensing
+ * (no BP_CAP_TORQUE_MEASURED) is never asked. */
 void hal_read_torque_unm(bridge_hal_t *hal, int32_t *torque_unm, uint8_t n);
 
 /* The joints' H-bridges: on, each at its torque [mN·m, joint side, already clipped]; off, the

@@ -1,15 +1,13 @@
-/* The HAL on an STM32F4: the clock from SysTick, the UART (USART2: the NUCLEO's ST-LINK virtual
- * COM port) with an interrupt-fed receive ring, the unique ID, the independent watchdog.
+/* The HAL on an STM32F4, the parts every build shares: the clock tree, SysTick's 1 kHz tick and
+ * µs clock, the host link (USART2: the NUCLEO's ST-LINK virtual COM port) with an
+ * interrupt-fed receive ring, the unique ID, the independent watchdog. The joints' side is
+ * joints_nucleo.c (the NUCLEO-F446RE's timers, ADC and pins) or joints_plant_link.c (QEMU).
  *
  * Built twice from these sources (docs/firmware.md): for the NUCLEO-F446RE, and with
  * BRIDGE_TARGET_QEMU for QEMU's netduinoplus2 (STM32F405), which differs only where QEMU models
- * nothing or models differently: no RCC (the clock is QEMU's 168 MHz; a wait on a ready bit would
- * hang), no GPIO, no IWDG, no UID region (reading it would fault: the board reports no UID), and
- * a USART whose TXE never comes back (the QEMU build writes without waiting for it).
- *
- * Not here yet (issue 25): the encoder timers, the PWM outputs, the current-sense ADC, the
- * brakes and the E-stop input; until then the joints' functions report zeros and drive nothing,
- * and Identity does not claim measured torque. */
+ * nothing or models differently: no RCC (QEMU's clock is already 168 MHz; a wait on a ready bit
+ * would hang), no GPIO, no IWDG, no UID region (reading it would fault: the board reports no
+ * UID), and a USART whose TXE never comes back (the QEMU build writes without waiting for it). */
 #include <string.h>
 
 #include "../../core/hal.h"
@@ -22,20 +20,10 @@ struct bridge_hal {
 };
 
 bridge_hal_t stm32_hal;
-
-#ifdef BRIDGE_TARGET_QEMU
-#define CORE_HZ 168000000u               /* QEMU's netduinoplus2 SYSCLK */
-#else
-#define CORE_HZ 16000000u                /* the HSI after reset (the PLL: to come) */
-#endif
-#define TICK_HZ 1000u
-#define RX_RING 512u                     /* a power of two */
+stm32_rx_ring_t stm32_host_rx;
 
 static volatile uint32_t tick_ms;
 static volatile uint32_t ticks_pending;
-static volatile uint8_t rx_ring[RX_RING];
-static volatile uint32_t rx_head;        /* written by the USART interrupt */
-static uint32_t rx_tail;                 /* read by the main loop */
 
 void SysTick_Handler(void)
 {
@@ -45,29 +33,59 @@ void SysTick_Handler(void)
 
 void USART2_IRQHandler(void)
 {
-    while (USART_SR(USART2_BASE) & (USART_SR_RXNE | USART_SR_ORE)) {
-        uint8_t byte = (uint8_t)USART_DR(USART2_BASE);     /* reading DR clears RXNE, ORE */
-        if (rx_head - rx_tail < RX_RING) {
-            rx_ring[rx_head % RX_RING] = byte;
-            rx_head++;
+    stm32_usart_receive(USART2_BASE, &stm32_host_rx);
+}
+
+void stm32_usart_receive(uint32_t base, stm32_rx_ring_t *ring)
+{
+    while (USART_SR(base) & (USART_SR_RXNE | USART_SR_ORE)) {
+        uint8_t byte = (uint8_t)USART_DR(base);        /* reading DR clears RXNE, ORE */
+        if (ring->head - ring->tail < STM32_RX_RING) {
+            ring->bytes[ring->head % STM32_RX_RING] = byte;
+            ring->head++;
         }
     }
 }
 
+/* HSI 16 MHz → PLL (M 8, N 168, P 2) → SYSCLK 168 MHz (the F446's ceiling without over-drive);
+ * AHB 168, APB1 42 (its timers 84), APB2 84 MHz (its timers 168); flash 5 wait states. */
+static void clock_init(void)
+{
+#ifndef BRIDGE_TARGET_QEMU
+    RCC_APB1ENR |= RCC_APB1ENR_PWREN;
+    PWR_CR |= PWR_CR_VOS_SCALE1;
+    /* M 8 (2 MHz into the VCO), N 168 (336 MHz), P ÷2 (168 MHz), source HSI, Q 7, R 2 */
+    RCC_PLLCFGR = 8u | (168u << 6) | (0u << 16) | (7u << 24) | (2u << 28);
+    RCC_CR |= RCC_CR_PLLON;
+    while (!(RCC_CR & RCC_CR_PLLRDY)) {
+    }
+    FLASH_ACR = FLASH_ACR_LATENCY_5WS | FLASH_ACR_PRFTEN | FLASH_ACR_ICEN | FLASH_ACR_DCEN;
+    RCC_CFGR = RCC_CFGR_PPRE1_DIV4 | RCC_CFGR_PPRE2_DIV2 | RCC_CFGR_SW_PLL;
+    while ((RCC_CFGR & RCC_CFGR_SWS_MASK) != RCC_CFGR_SWS_PLL) {
+    }
+#endif
+}
+
+void stm32_usart_init(uint32_t base, uint32_t irq)
+{
+    /* 2 Mbaud with 8× oversampling: USARTDIV = f_APB / (8 × 2 Mbaud); USART2/3 sit on APB1,
+     * 42 MHz: 2.625 = mantissa 2, fraction 0.625 × 8 = 5 (exact) */
+    USART_BRR(base) = (2u << 4) | 5u;
+    USART_CR1(base) = USART_CR1_UE | USART_CR1_OVER8 | USART_CR1_TE | USART_CR1_RE |
+                      USART_CR1_RXNEIE;
+    NVIC_ISER(irq / 32u) = 1u << (irq % 32u);
+}
+
 void stm32_init(void)
 {
+    clock_init();
 #ifndef BRIDGE_TARGET_QEMU
     RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN;
     RCC_APB1ENR |= RCC_APB1ENR_USART2EN;
-    /* PA2, PA3: alternate function 7 (USART2) */
-    GPIO_MODER(GPIOA_BASE) = (GPIO_MODER(GPIOA_BASE) & ~(0xFu << 4)) | (0xAu << 4);
-    GPIO_AFRL(GPIOA_BASE) = (GPIO_AFRL(GPIOA_BASE) & ~(0xFFu << 8)) | (0x77u << 8);
+    gpio_alternate(GPIOA_BASE, 2u, 7u);  /* PA2 TX, PA3 RX: AF7 (USART2) */
+    gpio_alternate(GPIOA_BASE, 3u, 7u);
 #endif
-    /* 2 Mbaud from 16 MHz with 8× oversampling: USARTDIV = 16 MHz / (8 × 2 Mbaud) = 1.0 */
-    USART_BRR(USART2_BASE) = 1u << 4;
-    USART_CR1(USART2_BASE) = USART_CR1_UE | USART_CR1_OVER8 | USART_CR1_TE | USART_CR1_RE |
-                             USART_CR1_RXNEIE;
-    NVIC_ISER(USART2_IRQ / 32u) = 1u << (USART2_IRQ % 32u);
+    stm32_usart_init(USART2_BASE, USART2_IRQ);
     SYST_RVR = CORE_HZ / TICK_HZ - 1u;
     SYST_CVR = 0u;
     SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_TICKINT | SYST_CSR_CLKSOURCE;
@@ -77,6 +95,11 @@ void stm32_init(void)
     IWDG_RLR = 8u * 50u;                 /* 50 ms without a tick: reset, outputs off */
     IWDG_KR = 0xCCCCu;                   /* start */
 #endif
+}
+
+uint32_t stm32_ms_since(uint32_t ms)
+{
+    return tick_ms - ms;
 }
 
 bool stm32_take_tick(void)
@@ -90,14 +113,25 @@ bool stm32_take_tick(void)
     return true;
 }
 
-bool stm32_take_byte(uint8_t *byte)
+bool stm32_take_byte(stm32_rx_ring_t *ring, uint8_t *byte)
 {
-    if (rx_tail == rx_head) {
+    if (ring->tail == ring->head) {
         return false;
     }
-    *byte = rx_ring[rx_tail % RX_RING];
-    rx_tail++;
+    *byte = ring->bytes[ring->tail % STM32_RX_RING];
+    ring->tail++;
     return true;
+}
+
+void stm32_wait_for_interrupt(const stm32_rx_ring_t *ring)
+{
+    /* with interrupts masked, an interrupt that comes between the check and the wfi stays
+     * pending and ends the wfi at once; unmasked again, it runs */
+    __asm__ volatile("cpsid i" ::: "memory");
+    if (ring->tail == ring->head) {
+        __asm__ volatile("dsb\n\twfi" ::: "memory");
+    }
+    __asm__ volatile("cpsie i" ::: "memory");
 }
 
 void stm32_kick_watchdog(void)
@@ -107,45 +141,40 @@ void stm32_kick_watchdog(void)
 #endif
 }
 
-/* ---- core/hal.h ------------------------------------------------------------------------ */
+void stm32_usart_write(uint32_t base, const uint8_t *data, size_t len)
+{
+    for (size_t i = 0; i < len; i++) {
+#ifndef BRIDGE_TARGET_QEMU
+        /* QEMU 7.2's USART writes synchronously, clears TXE on a write and sets it again only
+         * when DR is read: waiting for it there would hang after the first byte */
+        while (!(USART_SR(base) & USART_SR_TXE)) {
+        }
+#endif
+        USART_DR(base) = data[i];
+    }
+}
+
+/* ---- core/hal.h: the clock, the UID, the host link ------------------------------------- */
 
 uint32_t hal_now_us(bridge_hal_t *hal)
 {
     (void)hal;
     uint32_t ms, down;
-    do {                                  /* a SysTick between the two reads: read again */
+    bool pending;
+    do {                                  /* a SysTick between the reads: read again */
         ms = tick_ms;
         down = SYST_CVR;
+        pending = (SCB_ICSR & SCB_ICSR_PENDSTSET) != 0u;
     } while (ms != tick_ms);
+    /* the counter reloaded but its interrupt has not run yet (interrupts masked; in QEMU, the
+     * CPU held in a semihosting call): that millisecond is not in tick_ms. A counter still near
+     * the end of its count was read before that reload. Without this the clock stepped back by
+     * a millisecond, the tick's interval wrapped and the torque impulse jumped (seen in QEMU). */
+    if (pending && down > SYST_RVR / 2u) {
+        ms++;
+    }
     return ms * 1000u + (SYST_RVR - down) / (CORE_HZ / 1000000u);
 }
-
-void hal_read_encoders(bridge_hal_t *hal, int32_t *counts, uint8_t n)
-{
-    (void)hal;
-    memset(counts, 0, (size_t)n * sizeof *counts);
-}
-
-void hal_read_torque_unm(bridge_hal_t *hal, int32_t *torque_unm, uint8_t n)
-{
-    (void)hal;
-    memset(torque_unm, 0, (size_t)n * sizeof *torque_unm);
-}
-
-void hal_set_joint_outputs(bridge_hal_t *hal, bool on, const int16_t *torque_mnm, uint8_t n)
-{
-    (void)hal; (void)on; (void)torque_mnm; (void)n;
-}
-
-int32_t hal_gripper_opening_um(bridge_hal_t *hal) { (void)hal; return 0; }
-int32_t hal_gripper_force_mn(bridge_hal_t *hal) { (void)hal; return 0; }
-
-void hal_set_gripper_output(bridge_hal_t *hal, bool on, int32_t force_mn)
-{
-    (void)hal; (void)on; (void)force_mn;
-}
-
-uint16_t hal_fault_inputs(bridge_hal_t *hal) { (void)hal; return 0u; }
 
 void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
 {
@@ -160,15 +189,7 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal;
-    for (size_t i = 0; i < len; i++) {
-#ifndef BRIDGE_TARGET_QEMU
-        /* QEMU 7.2's USART writes synchronously, clears TXE on a write and sets it again only
-         * when DR is read: waiting for it there would hang after the first byte */
-        while (!(USART_SR(USART2_BASE) & USART_SR_TXE)) {
-        }
-#endif
-        USART_DR(USART2_BASE) = data[i];
-    }
+    stm32_usart_write(USART2_BASE, data, len);
 }
 
 void hal_lockstep_period(bridge_hal_t *hal) { (void)hal; }

@@ -10,6 +10,10 @@ int main(void);
 void Reset_Handler(void);
 void Default_Handler(void);
 
+/* A handler a build does not define (the QEMU build has no TIM12 interrupt) is the default
+ * one: an interrupt nobody enabled never comes. */
+void TIM8_BRK_TIM12_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
+
 void Default_Handler(void)
 {
     for (;;) {
@@ -34,9 +38,9 @@ void Reset_Handler(void)
 
 typedef void (*vector_t)(void);
 
-/* 16 system exceptions, then the IRQs up to USART2 (38). */
+/* 16 system exceptions, then the IRQs up to TIM8_BRK_TIM12 (43). */
 __attribute__((section(".isr_vector"), used))
-static const vector_t VECTORS[16 + USART2_IRQ + 1] = {
+static const vector_t VECTORS[16 + TIM8_BRK_TIM12_IRQ + 1] = {
     [0] = (vector_t)(uintptr_t)&_estack,
     [1] = Reset_Handler,
     [2] = Default_Handler,                   /* NMI */
@@ -48,4 +52,5 @@ static const vector_t VECTORS[16 + USART2_IRQ + 1] = {
     [14] = Default_Handler,                  /* PendSV */
     [15] = SysTick_Handler,
     [16 + USART2_IRQ] = USART2_IRQHandler,
+    [16 + TIM8_BRK_TIM12_IRQ] = TIM8_BRK_TIM12_IRQHandler,
 };

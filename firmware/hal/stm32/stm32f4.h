@@ -3,6 +3,7 @@
 #ifndef BRIDGE_STM32F4_H
 #define BRIDGE_STM32F4_H
 
+#include <stdbool.h>
 #include <stdint.h>
 
 #define REG32(addr) (*(volatile uint32_t *)(uintptr_t)(addr))
@@ -16,25 +17,104 @@
 #define SYST_CSR_CLKSOURCE 0x4u              /* the processor clock */
 #define SYST_CSR_COUNTFLAG 0x10000u
 #define NVIC_ISER(n) REG32(0xE000E100u + 4u * (n))
+#define SCB_ICSR REG32(0xE000ED04u)          /* interrupt control and state */
+#define SCB_ICSR_PENDSTSET (1u << 26)        /* SysTick's exception is pending */
 #define SCB_CPACR REG32(0xE000ED88u)         /* coprocessor access: the FPU (CP10, CP11) */
 #define DWT_CTRL REG32(0xE0001000u)
 #define DWT_CYCCNT REG32(0xE0001004u)
 #define DEMCR REG32(0xE000EDFCu)
 
-/* RCC (RM0390 §6.3) */
+/* The clock every build runs at (QEMU's netduinoplus2 has it from reset; the NUCLEO's PLL) */
+#define CORE_HZ 168000000u
+#define TICK_HZ 1000u
+
+/* RCC (RM0390 §6.3), PWR (§5.4), FLASH (§3.8) */
 #define RCC_BASE 0x40023800u
+#define RCC_CR REG32(RCC_BASE + 0x00u)
+#define RCC_PLLCFGR REG32(RCC_BASE + 0x04u)
+#define RCC_CFGR REG32(RCC_BASE + 0x08u)
 #define RCC_AHB1ENR REG32(RCC_BASE + 0x30u)
 #define RCC_APB1ENR REG32(RCC_BASE + 0x40u)
 #define RCC_APB2ENR REG32(RCC_BASE + 0x44u)
-#define RCC_AHB1ENR_GPIOAEN 0x1u
+#define RCC_CR_PLLON (1u << 24)
+#define RCC_CR_PLLRDY (1u << 25)
+#define RCC_CFGR_SW_PLL 0x2u
+#define RCC_CFGR_SWS_MASK 0xCu
+#define RCC_CFGR_SWS_PLL 0x8u
+#define RCC_CFGR_PPRE1_DIV4 (5u << 10)
+#define RCC_CFGR_PPRE2_DIV2 (4u << 13)
+#define RCC_AHB1ENR_GPIOAEN (1u << 0)
+#define RCC_AHB1ENR_GPIOBEN (1u << 1)
+#define RCC_AHB1ENR_GPIOCEN (1u << 2)
+#define RCC_AHB1ENR_GPIODEN (1u << 3)
+#define RCC_APB1ENR_TIM2EN (1u << 0)
+#define RCC_APB1ENR_TIM3EN (1u << 1)
+#define RCC_APB1ENR_TIM4EN (1u << 2)
+#define RCC_APB1ENR_TIM5EN (1u << 3)
+#define RCC_APB1ENR_TIM12EN (1u << 6)
+#define RCC_APB1ENR_TIM13EN (1u << 7)
+#define RCC_APB1ENR_TIM14EN (1u << 8)
 #define RCC_APB1ENR_USART2EN (1u << 17)
+#define RCC_APB1ENR_USART3EN (1u << 18)
+#define RCC_APB1ENR_PWREN (1u << 28)
+#define RCC_APB2ENR_TIM1EN (1u << 0)
+#define RCC_APB2ENR_TIM8EN (1u << 1)
+#define RCC_APB2ENR_ADC1EN (1u << 8)
+#define RCC_APB2ENR_ADC2EN (1u << 9)
+#define RCC_APB2ENR_TIM10EN (1u << 17)
+#define RCC_APB2ENR_TIM11EN (1u << 18)
+#define PWR_CR REG32(0x40007000u)
+#define PWR_CR_VOS_SCALE1 (3u << 14)
+#define FLASH_ACR REG32(0x40023C00u)
+#define FLASH_ACR_LATENCY_5WS 5u
+#define FLASH_ACR_PRFTEN (1u << 8)
+#define FLASH_ACR_ICEN (1u << 9)
+#define FLASH_ACR_DCEN (1u << 10)
 
 /* GPIO (RM0390 §7.4) */
 #define GPIOA_BASE 0x40020000u
+#define GPIOB_BASE 0x40020400u
+#define GPIOC_BASE 0x40020800u
+#define GPIOD_BASE 0x40020C00u
 #define GPIO_MODER(base) REG32((base) + 0x00u)
-#define GPIO_AFRL(base) REG32((base) + 0x20u)
+#define GPIO_PUPDR(base) REG32((base) + 0x0Cu)
+#define GPIO_IDR(base) REG32((base) + 0x10u)
+#define GPIO_BSRR(base) REG32((base) + 0x18u)
+#define GPIO_AFR(base, pin) REG32((base) + 0x20u + 4u * ((pin) / 8u))
+#define GPIO_MODE_INPUT 0u
+#define GPIO_MODE_OUTPUT 1u
+#define GPIO_MODE_ALTERNATE 2u
+#define GPIO_MODE_ANALOG 3u
 
-/* USART2 (RM0390 §25.6): the NUCLEO's ST-LINK virtual COM port on PA2 (TX) / PA3 (RX), AF7 */
+static inline void gpio_mode(uint32_t base, uint32_t pin, uint32_t mode)
+{
+    GPIO_MODER(base) = (GPIO_MODER(base) & ~(3u << (2u * pin))) | (mode << (2u * pin));
+}
+
+static inline void gpio_alternate(uint32_t base, uint32_t pin, uint32_t af)
+{
+    uint32_t shift = 4u * (pin % 8u);
+    GPIO_AFR(base, pin) = (GPIO_AFR(base, pin) & ~(0xFu << shift)) | (af << shift);
+    gpio_mode(base, pin, GPIO_MODE_ALTERNATE);
+}
+
+static inline void gpio_pull_up(uint32_t base, uint32_t pin)
+{
+    GPIO_PUPDR(base) = (GPIO_PUPDR(base) & ~(3u << (2u * pin))) | (1u << (2u * pin));
+}
+
+static inline void gpio_write(uint32_t base, uint32_t pin, bool high)
+{
+    GPIO_BSRR(base) = high ? 1u << pin : 1u << (pin + 16u);    /* atomic set / reset */
+}
+
+static inline bool gpio_read(uint32_t base, uint32_t pin)
+{
+    return (GPIO_IDR(base) >> pin) & 1u;
+}
+
+/* USART2 (RM0390 §25.6): the NUCLEO's ST-LINK virtual COM port on PA2 (TX) / PA3 (RX), AF7;
+ */
 #define USART2_BASE 0x40004400u
 #define USART_SR(base) REG32((base) + 0x00u)
 #define USART_DR(base) REG32((base) + 0x04u)
@@ -49,6 +129,54 @@
 #define USART_CR1_TE (1u << 3)
 #define USART_CR1_RE (1u << 2)
 #define USART2_IRQ 38u
+
+/* Timers (RM0390 §16–19): the encoders' TIM1/2/3/4/5/8, the PWM's TIM10/11/12/13/14 */
+#define TIM1_BASE 0x40010000u
+#define TIM2_BASE 0x40000000u
+#define TIM3_BASE 0x40000400u
+#define TIM4_BASE 0x40000800u
+#define TIM5_BASE 0x40000C00u
+#define TIM8_BASE 0x40010400u
+#define TIM10_BASE 0x40014400u
+#define TIM11_BASE 0x40014800u
+#define TIM12_BASE 0x40001800u
+#define TIM13_BASE 0x40001C00u
+#define TIM14_BASE 0x40002000u
+#define TIM_CR1(base) REG32((base) + 0x00u)
+#define TIM_SMCR(base) REG32((base) + 0x08u)
+#define TIM_DIER(base) REG32((base) + 0x0Cu)
+#define TIM_SR(base) REG32((base) + 0x10u)
+#define TIM_EGR(base) REG32((base) + 0x14u)
+#define TIM_CCMR1(base) REG32((base) + 0x18u)
+#define TIM_CCER(base) REG32((base) + 0x20u)
+#define TIM_CNT(base) REG32((base) + 0x24u)
+#define TIM_PSC(base) REG32((base) + 0x28u)
+#define TIM_ARR(base) REG32((base) + 0x2Cu)
+#define TIM_CCR(base, ch) REG32((base) + 0x30u + 4u * (ch))    /* ch 1 … 4 */
+#define TIM_CR1_CEN (1u << 0)
+#define TIM_CR1_ARPE (1u << 7)
+#define TIM_SMCR_SMS_ENCODER3 3u             /* count on both edges of TI1 and TI2: ×4 */
+#define TIM_DIER_UIE (1u << 0)
+#define TIM_SR_UIF (1u << 0)
+#define TIM_EGR_UG (1u << 0)
+#define TIM8_BRK_TIM12_IRQ 43u
+
+/* ADC (RM0390 §13.13): the current-sense inputs, converted as injected groups */
+#define ADC1_BASE 0x40012000u
+#define ADC2_BASE 0x40012100u
+#define ADC_CCR REG32(0x40012304u)
+#define ADC_SR(base) REG32((base) + 0x00u)
+#define ADC_CR1(base) REG32((base) + 0x04u)
+#define ADC_CR2(base) REG32((base) + 0x08u)
+#define ADC_SMPR1(base) REG32((base) + 0x0Cu)
+#define ADC_SMPR2(base) REG32((base) + 0x10u)
+#define ADC_JSQR(base) REG32((base) + 0x38u)
+#define ADC_JDR(base, k) REG32((base) + 0x3Cu + 4u * ((k) - 1u))   /* k 1 … 4 */
+#define ADC_SR_JEOC (1u << 2)
+#define ADC_CR1_SCAN (1u << 8)
+#define ADC_CR2_ADON (1u << 0)
+#define ADC_CR2_JSWSTART (1u << 22)
+#define ADC_CCR_ADCPRE_DIV4 (1u << 16)
 
 /* IWDG (RM0390 §19.4): the independent watchdog, the second line behind the protocol's */
 #define IWDG_KR REG32(0x40003000u)

@@ -1,0 +1,247 @@
+/* The QEMU build's joints: the simulated arm (sim_backend/plant_link.py) over the plant link
+ * (docs/firmware.md, "The plant link"). QEMU has no motors and its timers no encoder mode,
+ * so where the NUCLEO reads timers and an ADC and drives PWM, this build asks the simulated arm:
+ * every exchange sends the outputs as they are now with the board's µs clock, the arm advances
+ * to that time under the outputs it had and takes the new ones, and answers with what the board
+ * reads. An exchange runs when the core samples the encoders (a Command, a Poll) and at a tick
+ * with none since the last, so the arm's time is the firmware's clock and every sample is the
+ * arm at that moment.
+ *
+ * The link is a pair of named pipes opened through ARM semihosting (QEMU's
+ * -semihosting-config target=native; the folder comes as the command line), not a second
+ * USART: QEMU's USART takes one byte per round trip between its I/O thread and the CPU
+ * (~60 µs each, measured), so an Inputs frame took 4 ms; a semihosting read takes a whole frame.
+ *
+ * Frames as on the host link (COBS, payload ‖ CRC-32 LE, 0x00), little-endian payloads:
+ *   Outputs  board → arm  0x01 ‖ time_us u32 ‖ flags u8 (1 joints on, 2 gripper on)
+ *                         ‖ n u8 ‖ n × torque i16 [mN·m] ‖ gripper force i32 [mN]
+ *   Inputs   arm → board  0x81 ‖ time_us u32 (the Outputs' it answers) ‖ n × count i32
+ *                         ‖ n × torque i32 [µN·m] ‖ opening i32 [µm] ‖ force i32 [mN]
+ *                         ‖ fault bits u16
+ * A link that ends or answers wrongly is the drivers' fault line: BP_DRIVER_FAULT until an
+ * exchange succeeds. */
+#include <string.h>
+
+#include "../../core/cobs.h"
+#include "../../core/crc32.h"
+#include "../../core/hal.h"
+#include "../../core/protocol.h"
+#include "hal_stm32.h"
+
+#define PLANT_OUTPUTS 0x01u
+#define PLANT_INPUTS 0x81u
+#define INPUTS_LEN(n) (1u + 4u + 8u * (n) + 4u + 4u + 2u)
+#define CHUNK_MAX COBS_ENCODED_MAX(INPUTS_LEN(BP_MAX_JOINTS) + 4u)
+
+#define SYS_OPEN 0x01
+#define SYS_WRITE 0x05
+#define SYS_READ 0x06
+#define SYS_GET_CMDLINE 0x15
+#define OPEN_READ 0                      /* the modes of SYS_OPEN: "rb", "wb" */
+#define OPEN_WRITE 4
+
+static struct {
+    bool joints_on, gripper_on;
+    uint8_t n;
+    int16_t torque_mnm[BP_MAX_JOINTS];
+    int32_t gripper_force_cmd_mn;
+    int32_t counts[BP_MAX_JOINTS];
+    int32_t torque_unm[BP_MAX_JOINTS];
+    int32_t opening_um, force_mn;
+    uint16_t faults;
+    bool lost;                           /* the latest exchange failed */
+    bool exchanged;                      /* since the last tick */
+    int to_arm, from_arm;                /* semihosting handles */
+} arm;
+static uint8_t chunk[CHUNK_MAX];
+static size_t chunk_len;
+
+/* One semihosting call (ARM's semihosting spec: BKPT 0xAB on M-profile, op in r0, the block of
+ * arguments at r1, the result in r0). */
+static int32_t semihost(int32_t op, const void *args)
+{
+    register int32_t r0 __asm__("r0") = op;
+    register const void *r1 __asm__("r1") = args;
+    __asm__ volatile("bkpt 0xab" : "+r"(r0) : "r"(r1) : "memory");
+    return r0;
+}
+
+static int open_pipe(const char *folder, size_t folder_len, const char *name, int32_t mode)
+{
+    static char path[160];
+    size_t name_len = strlen(name);
+    if (folder_len + 1u + name_len >= sizeof path) {
+        return -1;
+    }
+    memcpy(path, folder, folder_len);
+    path[folder_len] = '/';
+    memcpy(&path[folder_len + 1u], name, name_len + 1u);
+    uint32_t args[3] = {(uint32_t)(uintptr_t)path, (uint32_t)mode,
+                        (uint32_t)(folder_len + 1u + name_len)};
+    return (int)semihost(SYS_OPEN, args);
+}
+
+static void put_u32(uint8_t *p, uint32_t v)
+{
+    for (unsigned i = 0; i < 4u; i++) {
+        p[i] = (uint8_t)(v >> (8u * i));
+    }
+}
+
+static uint32_t get_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+
+static void send_outputs(uint32_t now_us)
+{
+    uint8_t payload[1u + 4u + 1u + 1u + 2u * BP_MAX_JOINTS + 4u + 4u];
+    size_t len = 0;
+    payload[len++] = PLANT_OUTPUTS;
+    put_u32(&payload[len], now_us);
+    len += 4u;
+    payload[len++] = (uint8_t)((arm.joints_on ? 1u : 0u) | (arm.gripper_on ? 2u : 0u));
+    payload[len++] = arm.n;
+    for (size_t i = 0; i < arm.n; i++) {
+        uint16_t t = (uint16_t)arm.torque_mnm[i];
+        payload[len++] = (uint8_t)t;
+        payload[len++] = (uint8_t)(t >> 8);
+    }
+    put_u32(&payload[len], (uint32_t)arm.gripper_force_cmd_mn);
+    len += 4u;
+    put_u32(&payload[len], crc32(payload, len));
+    len += 4u;
+    uint8_t frame[COBS_ENCODED_MAX(sizeof payload) + 1u];
+    size_t framed = cobs_encode(payload, len, frame);
+    frame[framed++] = 0u;
+    uint32_t args[3] = {(uint32_t)arm.to_arm, (uint32_t)(uintptr_t)frame, (uint32_t)framed};
+    if (semihost(SYS_WRITE, args) != 0) {
+        arm.lost = true;
+    }
+}
+
+/* A complete chunk: true when it is the Inputs answering now_us (stored). */
+static bool take_inputs(uint32_t now_us)
+{
+    uint8_t raw[CHUNK_MAX];
+    size_t len;
+    if (!cobs_decode(chunk, chunk_len, raw, &len) || len != INPUTS_LEN(arm.n) + 4u ||
+        crc32(raw, len - 4u) != get_u32(&raw[len - 4u]) || raw[0] != PLANT_INPUTS ||
+        get_u32(&raw[1]) != now_us) {
+        return false;
+    }
+    const uint8_t *p = &raw[5];
+    for (size_t i = 0; i < arm.n; i++, p += 4) {
+        arm.counts[i] = (int32_t)get_u32(p);
+    }
+    for (size_t i = 0; i < arm.n; i++, p += 4) {
+        arm.torque_unm[i] = (int32_t)get_u32(p);
+    }
+    arm.opening_um = (int32_t)get_u32(p);
+    arm.force_mn = (int32_t)get_u32(p + 4);
+    arm.faults = (uint16_t)(p[8] | p[9] << 8);
+    return true;
+}
+
+/* Send the outputs, read until the answer (the pipe's read returns what the arm wrote: the
+ * whole frame, or its first part). */
+static void exchange(void)
+{
+    uint32_t now_us = hal_now_us(&stm32_hal);
+    arm.exchanged = true;
+    arm.lost = false;
+    send_outputs(now_us);
+    uint8_t got[CHUNK_MAX];
+    while (!arm.lost) {
+        uint32_t args[3] = {(uint32_t)arm.from_arm, (uint32_t)(uintptr_t)got, sizeof got};
+        int32_t unread = semihost(SYS_READ, args);
+        if (unread < 0 || (size_t)unread >= sizeof got) {
+            arm.lost = true;              /* an error, or the end: the arm's process ended */
+            break;
+        }
+        for (size_t i = 0; i < sizeof got - (size_t)unread; i++) {
+            if (got[i] != 0u) {
+                if (chunk_len < sizeof chunk) {
+                    chunk[chunk_len] = got[i];
+                }
+                chunk_len++;              /* an over-long chunk fails to decode */
+                continue;
+            }
+            bool answered = chunk_len <= sizeof chunk && take_inputs(now_us);
+            chunk_len = 0;
+            if (answered) {
+                return;
+            }
+        }
+    }
+}
+
+/* The link's folder is the command line (QEMU's -semihosting-config arg=FOLDER); the board
+ * powers up once the arm's end of both pipes is open. */
+void stm32_joints_init(uint8_t n)
+{
+    static char folder[128];
+    arm.n = n;
+    uint32_t args[2] = {(uint32_t)(uintptr_t)folder, sizeof folder};
+    if (semihost(SYS_GET_CMDLINE, args) != 0) {
+        arm.lost = true;
+        return;
+    }
+    size_t len = strlen(folder);
+    arm.to_arm = open_pipe(folder, len, "to_arm", OPEN_WRITE);
+    arm.from_arm = open_pipe(folder, len, "from_arm", OPEN_READ);
+    if (arm.to_arm < 0 || arm.from_arm < 0) {
+        arm.lost = true;
+        return;
+    }
+    exchange();
+}
+
+/* At a tick with no exchange since the last (a Command's sample is one): the arm brought to
+ * now, so the tick's reads (currents, the gripper, the fault lines) are of now. */
+void stm32_joints_tick(void)
+{
+    if (!arm.exchanged) {
+        exchange();
+    }
+    arm.exchanged = false;
+}
+
+/* ---- core/hal.h: the joints, the gripper, the fault inputs ------------------------------ */
+
+void hal_read_encoders(bridge_hal_t *hal, int32_t *counts, uint8_t n)
+{
+    (void)hal;
+    (void)n;                              /* the board's, as given to stm32_joints_init */
+    exchange();
+    memcpy(counts, arm.counts, (size_t)n * sizeof *counts);
+}
+
+void hal_read_torque_unm(bridge_hal_t *hal, int32_t *torque_unm, uint8_t n)
+{
+    (void)hal;
+    memcpy(torque_unm, arm.torque_unm, (size_t)n * sizeof *torque_unm);
+}
+
+void hal_set_joint_outputs(bridge_hal_t *hal, bool on, const int16_t *torque_mnm, uint8_t n)
+{
+    (void)hal;
+    arm.joints_on = on;
+    memcpy(arm.torque_mnm, torque_mnm, (size_t)n * sizeof *torque_mnm);
+}
+
+int32_t hal_gripper_opening_um(bridge_hal_t *hal) { (void)hal; return arm.opening_um; }
+int32_t hal_gripper_force_mn(bridge_hal_t *hal) { (void)hal; return arm.force_mn; }
+
+void hal_set_gripper_output(bridge_hal_t *hal, bool on, int32_t force_mn)
+{
+    (void)hal;
+    arm.gripper_on = on;
+    arm.gripper_force_cmd_mn = force_mn;
+}
+
+uint16_t hal_fault_inputs(bridge_hal_t *hal)
+{
+    (void)hal;
+    return (uint16_t)(arm.faults | (arm.lost ? BP_DRIVER_FAULT : 0u));
+}
