@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench profile firmware-host clean
+.PHONY: run test bench profile firmware-host firmware flash clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -33,6 +33,17 @@ profile: $(STAMP)
 # the bridge board's firmware for this machine (docs/firmware.md); --board c builds it on first use
 firmware-host:
 	$(MAKE) -C firmware all
+
+# the board's binary for the NUCLEO-F446RE and for QEMU (Debian: gcc-arm-none-eabi
+# libnewlib-arm-none-eabi; warnings are errors), with its flash and RAM use against the chip's
+firmware:
+	$(MAKE) -C firmware stm32 qemu size
+
+# write it to a NUCLEO on USB through its ST-LINK (Debian: stlink-tools), then reset it;
+# docs/firmware.md, "Flashing", has the openocd equivalent
+flash: firmware
+	@command -v st-flash >/dev/null || { echo "make flash: st-flash not found (Debian: apt install stlink-tools; or openocd -f board/st_nucleo_f4.cfg -c 'program firmware/build/stm32/bridge.elf verify reset exit')"; exit 2; }
+	st-flash --reset write firmware/build/stm32/bridge.bin 0x08000000
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache firmware/build

@@ -8,6 +8,7 @@
 #   make objects   the core's objects alone (-Os), whose sections `autarep bench` reports
 #   make stm32     build/stm32/bridge.elf and .bin for the NUCLEO-F446RE (arm-none-eabi-gcc), sizes
 #   make qemu      build/qemu/bridge.elf: the same sources for QEMU's netduinoplus2 (STM32F405)
+#   make size      the NUCLEO binary's flash and RAM use against the STM32F446RE's 512 KiB, 128 KiB
 #   make check     all of these, the spec's vectors and the fuzzer's million frames
 CC ?= cc
 WARNINGS := -std=c11 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow \
@@ -32,7 +33,7 @@ NUCLEO := $(STM32) hal/stm32/joints_nucleo.c
 QEMU := $(STM32) hal/stm32/joints_plant_link.c
 STM32_HEADERS := $(HEADERS) $(wildcard hal/stm32/*.h hal/stm32/*.ld)
 
-.PHONY: all host sanitize stub objects stm32 qemu check clean
+.PHONY: all host sanitize stub objects stm32 qemu size check clean
 all: host sanitize stub objects
 objects: $(OBJECTS)
 host: $(B)/host/libbridge.so $(B)/host/bench_exchange
@@ -79,6 +80,12 @@ $(B)/qemu/bridge.elf: $(QEMU) $(STM32_HEADERS)
 	$(ARM_CC) $(WARNINGS) $(ARM) -DBRIDGE_TARGET_QEMU $(ARM_LINK) -Thal/stm32/stm32f405rg.ld \
 	    -o $@ $(QEMU)
 	$(ARM_SIZE) $@
+
+FLASH_BYTES := 524288
+RAM_BYTES := 131072
+size: $(B)/stm32/bridge.elf
+	@$(ARM_SIZE) $< | awk 'NR == 2 { printf "STM32F446RE: flash %d of %d bytes (%.1f %%), RAM %d of %d bytes (%.1f %%, static)\n", \
+	    $$1 + $$2, $(FLASH_BYTES), 100 * ($$1 + $$2) / $(FLASH_BYTES), $$2 + $$3, $(RAM_BYTES), 100 * ($$2 + $$3) / $(RAM_BYTES) }'
 
 check: all
 	$(B)/stub/stub_main

@@ -169,11 +169,12 @@ def test_garbage_on_the_line_then_a_normal_run() -> None:
 def tolerant(config):
     """The same experiment file riding out stalls up to 0.5 s and any number of late periods:
     for tests of something else than real-time bounds, so that this shared machine (a 69 ms stall
-    was seen once; with a core busy, runs of late periods) does not end them as "overrun" (the
-    bounds have their own tests), and without collision detection (a stall's d̂ spike is no
-    collision: with a core busy a real-time sine run stopped on −21.5 N·m on the elbow; the
-    collision stop has its own tests). Rebuilt from the file's document, so apply
-    command-line overrides (controller, observer) after it."""
+    was seen once; with a core busy, runs of late periods; its slow phases end a 1 kHz run as
+    "overrun" now and then) does not end them as "overrun" (the bounds have their own tests),
+    and without collision detection (a stall's d̂ spike is no collision: with a core busy a
+    real-time sine run stopped on −21.5 N·m on the elbow; the collision stop has its own tests).
+    Rebuilt from the file's document, so apply command-line overrides (controller, observer)
+    after it."""
     return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}),
                                                "collision_threshold_nm": False,
                                                "max_stall_s": 0.5,
@@ -742,31 +743,43 @@ def test_a_board_without_current_sensing_is_not_taken_for_a_measurement() -> Non
 
 
 @pytest.mark.parametrize("controller", ["smc", "pbc"])
-def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_collision(
+def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_disturbance(
         controller: str) -> None:
-    """Issue 23's target, over the real-time emulator with a moving reference
-    (examples/sine_realtime.toml): 1 % of the frames lost host → board, then 1 % board → host.
-    Each run completes, tracks within 1.5× the same run without losses (scored away from
-    this machine's own stalls, as the other real-time tests), and the disturbance estimate
-    jumps across a gap little more than elsewhere
-    (before: 1.7–10 % error and a collision stop; the momentum observer's Euler step across a
-    10 ms reply timeout swung d̂ by 3–11 N·m)."""
-    from autarep_hw.faces.lost_frames import figures, run_over_emulator, scenario
+    """Issue 23's targets where time cannot blur them: the lock-step emulator, a moving
+    reference (examples/sine_realtime.toml), 1 % of the frames lost host → board, then 1 %
+    board → host (the board's seeded draws: the same frames each run). Each run completes with
+    collision detection on, tracks within 1.2× the lossless run, and d̂'s largest jump across
+    a gap is at most 1.5× the 99.9th percentile of its jumps elsewhere (measured: error ratios
+    0.99–1.00, jump ratios 0.61–0.87; before the observer took the interval from the board's
+    clock, a 10 ms reply timeout swung d̂ by 3–11 N·m and ended such runs as collisions)."""
+    from autarep_hw.faces.lost_frames import (ERROR_RATIO_TARGET, JUMP_RATIO_TARGET, figures,
+                                              run_over_emulator, scenario)
     config = scenario("sine_realtime", controller, 3.0)
-    clean = figures(run_over_emulator(config), config)
+    # a reply lost in lock-step waits out the timeout: 20 ms, not the lock-step default
+    clean = figures(run_over_emulator(config, ["--lockstep"], reply_timeout_s=0.02), config)
     assert clean["stop_reason"] == "completed", clean["message"]
     for flag in ("--drop-rate", "--drop-reply-rate"):
-        seen = figures(run_over_emulator(config, [flag, "0.01"]), config)
+        seen = figures(run_over_emulator(config, ["--lockstep", flag, "0.01"],
+                                         reply_timeout_s=0.02), config)
         assert seen["stop_reason"] == "completed", (flag, seen["message"])
         assert seen["timeouts"] >= 10 and seen["gaps"] >= 10, (flag, seen)
-        # the bench's target is 1.2 (ERROR_RATIO_TARGET); one run on a shared machine is
-        # noisier (1.215 seen on CI, a machine at half this one's pace), where the old
-        # observer's errors were 3–20× the lossless run's
-        assert seen["max_error_pct"] <= 1.5 * clean["max_error_pct"], (flag, seen, clean)
-        # the bench's target is 1.5 over ten runs (met); one run's largest of ~40 jumps at a
-        # gap against the p99.9 of ~4000 elsewhere is noisy (0.6–1.6 seen), where the old
-        # observer's were 2–3× and its errors 7–40×
-        assert seen["jump_ratio"] <= 2.0, (flag, seen)
+        assert seen["max_error_pct"] <= ERROR_RATIO_TARGET * clean["max_error_pct"], \
+            (flag, seen, clean)
+        assert seen["jump_ratio"] <= JUMP_RATIO_TARGET, (flag, seen)
+
+
+@pytest.mark.parametrize("direction", ["--drop-rate", "--drop-reply-rate"])
+def test_lost_frames_over_the_real_time_emulator_end_no_run(direction: str) -> None:
+    """The same losses in real time: the run completes, every loss counted as a timeout and
+    seen as a gap. Late periods are ridden out and collision detection is off: on this shared
+    machine a slow phase ends a 1 kHz run as "overrun" (the host's own stop) or spikes d̂ at a
+    stall whether frames are lost or not; how well real-time runs track across losses is the
+    bench's figure (``autarep bench``, "lost frames"), over several runs."""
+    from autarep_hw.faces.lost_frames import figures, run_over_emulator, scenario
+    config = tolerant(scenario("sine_realtime", "smc", 3.0))
+    seen = figures(run_over_emulator(config, [direction, "0.01"]), config)
+    assert seen["stop_reason"] == "completed", seen["message"]
+    assert seen["timeouts"] >= 10 and seen["gaps"] >= 10, seen
 
 
 def test_the_boards_clock_wrapping_mid_run_changes_nothing(tmp_path: Path) -> None:
