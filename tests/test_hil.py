@@ -752,8 +752,13 @@ def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_disturbance(
     a gap is at most 1.5× the 99.9th percentile of its jumps elsewhere (measured: error ratios
     0.99–1.00, jump ratios 0.61–0.87; before the observer took the interval from the board's
     clock, a 10 ms reply timeout swung d̂ by 3–11 N·m and ended such runs as collisions)."""
-    from autarep_hw.faces.lost_frames import (ERROR_RATIO_TARGET, JUMP_RATIO_TARGET, figures,
-                                              run_over_emulator, scenario)
+    from autarep_hw.faces.lost_frames import (
+        ERROR_RATIO_TARGET,
+        JUMP_RATIO_TARGET,
+        figures,
+        run_over_emulator,
+        scenario,
+    )
     config = scenario("sine_realtime", controller, 3.0)
     # a reply lost in lock-step waits out the timeout: 20 ms, not the lock-step default
     clean = figures(run_over_emulator(config, ["--lockstep"], reply_timeout_s=0.02), config)
