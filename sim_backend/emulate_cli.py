@@ -6,8 +6,9 @@ import argparse
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import IO, TYPE_CHECKING
 
 from autarep_hw.errors import ConfigError
 
@@ -170,11 +171,29 @@ def start_on_pty(config_path: Path | None = None,
            *(["--config", str(config_path)] if config_path else []), *extra]
     # its own session: a Ctrl-C in the terminal stops the host's loop (which then kills the
     # emulator), not the emulator first — the run ends "interrupted", not "link_lost"
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True,
-                             env=env)
-    assert child.stdout is not None
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True, env=env)
+    assert child.stdout is not None and child.stderr is not None
+    said: list[str] = []
+    threading.Thread(target=_relay, args=(child.stderr, said), daemon=True).start()
     line = child.stdout.readline().strip()
     if not line.startswith("PTY "):
-        child.kill()
-        raise ConfigError(f"the bridge emulator did not start (said {line!r})")
+        try:
+            child.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            child.kill()
+        child.stderr.close()
+        why = said[-1].removeprefix("autarep: error: ") if said else f"said {line!r}"
+        raise ConfigError(f"the bridge emulator did not start: {why}")
     return child, line[4:]
+
+
+def _relay(stream: IO[str], said: list[str]) -> None:
+    """Copy the emulator's standard error to this process's, keeping its lines (the reason a
+    child that did not start gives)."""
+    try:
+        for line in stream:
+            said.append(line.rstrip("\n"))
+            sys.stderr.write(line)
+    except ValueError:                    # closed by start_on_pty: the child has ended
+        pass

@@ -42,6 +42,8 @@ PTY_LINE = re.compile(r"char device redirected to (/dev/pts/\d+) \(label serial1
 PROBE_TOKEN = 0x51454D55                 # "QEMU"
 PROBE_S = 10.0
 FIRMWARE_JOINTS = 5                       # firmware/boards/autarep.h: what the binary drives
+MAX_RATE_HZ = 200                         # firmware/hal/stm32/main.c: what the QEMU build claims
+EXAMPLE = "examples/qemu_200hz.toml"      # the default experiment at that rate
 
 
 def missing_tools() -> list[str]:
@@ -105,6 +107,16 @@ def hold_and_probe(path: str) -> int:
     os.close(fd)
     raise ConfigError(f"--board qemu: the ARM binary did not answer a Ping on {path} in "
                       f"{PROBE_S:g} s")
+
+
+def check_rate(config: ExperimentConfig) -> None:
+    """``autarep run --board qemu``: a loop faster than the binary in QEMU carries is refused
+    before QEMU starts (the handshake would refuse it too, less helpfully)."""
+    if config.rate_hz > MAX_RATE_HZ:
+        raise ConfigError(f"--board qemu: the ARM binary in QEMU carries {MAX_RATE_HZ} Hz "
+                          f"(QEMU's USART), {config.source}'s [loop] rate_hz is "
+                          f"{config.rate_hz:g}; {EXAMPLE} is the default experiment at "
+                          f"{MAX_RATE_HZ} Hz")
 
 
 def serve(config: ExperimentConfig) -> int:

@@ -40,6 +40,10 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert firmware["memory"]["flash_bytes"] > 0 and firmware["memory"]["board_state_bytes"] > 0
     assert set(firmware["board_exchange"]) == {"python", "c"}
     assert result["hil"]["round_trip_c_board"]["p50_us"] > 0
+    loop = firmware["closed_loop"]                 # each board closed the loop (how well: bench)
+    assert loop["simulated_pct"] > 0 and set(loop) >= {"python", "c", "qemu"}
+    for board in ("python", "c", "qemu"):
+        assert loop[board].get("stop_reason") in (*HOST_STOPS, None), loop
     for case in result["realtime_tracking"].values():
         assert case["c_board_stop_reason"] == "completed", case
     for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)

@@ -16,7 +16,10 @@ import pytest
 import serial
 
 from autarep_hw import open_backend
+from autarep_hw.config import from_dict, load_config
 from autarep_hw.errors import ConfigError
+from autarep_hw.experiment import run_experiment, worst_error_pct
+from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
 from drivers import protocol as p
 from sim_backend import qemu_board
 from sim_backend.c_board import FIRMWARE_DIR, build_firmware
@@ -83,7 +86,7 @@ def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) 
     assert identity.firmware == 0x01000000 and identity.uid == bytes(12)       # QEMU: no UID
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
     assert identity.capabilities & p.CAP_TORQUE_MEASURED   # the plant link's currents
-    assert identity.max_rate_hz == 200                      # what QEMU's USART carries
+    assert identity.max_rate_hz == qemu_board.MAX_RATE_HZ   # what QEMU's USART carries
     for request, reply in spec_exchanges():
         link.port.write(request)
         assert link.port.read(len(reply)) == reply
@@ -122,3 +125,21 @@ def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> No
     moved = np.abs(np.asarray(state.q) - np.asarray(start.q))
     assert moved[1] > 1e-3 and moved[2] > 1e-3, moved            # shoulder, elbow [rad]
     assert state.tau_applied is not None and np.abs(state.tau_applied).max() < 0.05
+
+
+def test_the_default_experiment_closes_the_loop_through_the_arm_binary() -> None:
+    """``autarep run --backend serial --emulate --board qemu --config examples/qemu_200hz.toml
+    --duration 2``: SMC + momentum DO against the ARM binary, the simulated arm on its plant
+    link, completes and tracks within the real-time tests' bound (5 × simulated + 0.5 %;
+    measured 1.6–1.8 % against 0.52 simulated and 0.95–1.07 on the Python and C boards — the
+    transport's 1–1.7 ms per exchange is QEMU's USART, not the firmware). Stalls of this shared
+    machine are ridden out (the real-time bounds have their own tests)."""
+    config = load_config(EXAMPLES / "qemu_200hz.toml").override(duration_s=2.0)
+    simulated = worst_error_pct(run_experiment(config).summary)
+    riding = from_dict({**config.doc, "safety": {**config.doc["safety"], "max_stall_s": 0.5,
+                                                 "max_consecutive_overruns": 1_000_000,
+                                                 "max_overrun_share": 1.0}}, config.source)
+    summary = run_over_emulator(riding, ["--board", "qemu"]).summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    assert summary["counters"]["frames_received"] >= 0.9 * 400
+    assert worst_error_pct(summary) <= 5 * simulated + 0.5, (worst_error_pct(summary), simulated)

@@ -612,7 +612,8 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["firmware"] = {
         "core_exchange": firmware_figures.core_exchange(20000 if quick else 200000),
         "board_exchange": firmware_figures.board_exchanges(500 if quick else 5000),
-        "memory": firmware_figures.static_memory()}
+        "memory": firmware_figures.static_memory(),
+        "closed_loop": firmware_figures.closed_loop_boards(2.0)}
     live = dashboard_loop_timing(3.0 if quick else 5.0, 1 if quick else 3)
     result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
     result["dashboard_loop_jitter_p99_us"] = live["dashboard"]["jitter_p99_us"]
@@ -709,6 +710,13 @@ def report(result: dict[str, Any]) -> str:
               f"{result['hil']['round_trip_c_board']['p99_us']:.0f} µs; memory (-Os): flash "
               f"{fw['memory']['flash_bytes']} B, static RAM {fw['memory']['static_ram_bytes']} B "
               f"+ the board's state {fw['memory']['board_state_bytes']} B"]
+    loop = fw["closed_loop"]
+    lines += [f"closed loop, {loop['example']} for {loop['duration_s']:g} s, max error %: "
+              f"simulated {loop['simulated_pct']:.3f}; " + "; ".join(
+                  f"{board} board " + (loop[board]["skipped"] if "skipped" in loop[board] else
+                                       f"{loop[board]['max_error_pct']} "
+                                       f"({loop[board]['stop_reason']})")
+                  for board in ("python", "c", "qemu"))]
     live = result["dashboard_loop"]
     lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods, "
               "runs interleaved (target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]

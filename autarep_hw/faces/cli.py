@@ -247,6 +247,9 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     if board != "python" and not (emulate and url.startswith("serial")):
         raise ConfigError(f"--board {board}: only with --backend serial --emulate (the board "
                           "an emulator runs)")
+    if board == "qemu":
+        from sim_backend import qemu_board
+        qemu_board.check_rate(config)
     # a real arm's latched stop outlives the process (autarep_hw/latch.py), kept under the
     # arm's own ID where it reports one; an emulated device started for this run, and the
     # simulated arm, start fresh

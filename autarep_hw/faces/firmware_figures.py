@@ -1,6 +1,6 @@
-"""`autarep bench`'s figures of the firmware's C core (firmware/): its time per Command exchange
-alone and as an emulated board beside the Python board, and its memory from the compiled
-objects."""
+"""`autarep bench`'s figures of the firmware (firmware/): the C core's time per Command exchange
+alone and as an emulated board beside the Python board, its memory from the compiled objects,
+and the closed loop against the ARM binary in QEMU beside the other two boards."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw.config import default_config
+from autarep_hw.config import default_config, load_config
+from autarep_hw.experiment import run_experiment, worst_error_pct
 from drivers import protocol as p
 
 
@@ -69,3 +70,30 @@ def static_memory() -> dict[str, int]:
     state = core_exchange(1)["board_state_bytes"]
     return {"flash_bytes": flash, "static_ram_bytes": ram, "board_state_bytes": state,
             "ram_total_bytes": ram + state}
+
+
+QEMU_EXAMPLE = "qemu_200hz.toml"
+
+
+def closed_loop_boards(duration_s: float) -> dict[str, Any]:
+    """examples/qemu_200hz.toml (the default experiment at the 200 Hz the ARM binary claims)
+    for ``duration_s`` over the real-time emulator on each board in turn — the Python board,
+    the C core, the ARM binary in QEMU with the simulated arm on its plant link — and simulated:
+    each run's stop and worst max error % (the summary's). Without the ARM toolchain or QEMU
+    the QEMU entry names the missing packages."""
+    from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
+    from sim_backend import qemu_board
+    config = load_config(EXAMPLES / QEMU_EXAMPLE).override(duration_s=duration_s)
+    simulated = worst_error_pct(run_experiment(config).summary)
+    out: dict[str, Any] = {"example": QEMU_EXAMPLE, "duration_s": duration_s,
+                           "simulated_pct": round(simulated, 4)}
+    for board in ("python", "c", "qemu"):
+        missing = qemu_board.missing_tools() if board == "qemu" else []
+        if missing:
+            out[board] = {"skipped": f"needs apt install {' '.join(missing)}"}
+            continue
+        summary = run_over_emulator(config, ["--board", board]).summary
+        out[board] = {"stop_reason": summary["stop_reason"],
+                      "max_error_pct": round(worst_error_pct(summary), 4)
+                      if summary["stop_reason"] == "completed" else None}
+    return out
