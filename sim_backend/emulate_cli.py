@@ -14,11 +14,13 @@ from autarep_hw.errors import ConfigError
 
 BOARDS = ("python", "c")                 # the boards on the simulated arm
 CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the arm on its plant link
-# the options of the emulated boards' link and arm faults (all false-y by default)
-SIM_ONLY = ("lockstep", "no_brake", "max_rate_hz", "drop_rate", "drop_reply_rate",
-            "uid", "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms",
-            "stop_after", "fault_after", "fault_persists", "glitch_at", "freeze_encoder_at",
-            "delay_spike_ms", "delay_spike_every", "protocol_version")
+# the options of the emulated boards themselves — their link's faults, lock-step, what their
+# Identity claims (all false-y by default); the ARM binary in QEMU is the firmware itself and
+# takes none. The arm's faults (an encoder glitch or freeze, the drivers' fault line, no
+# brakes) are the arm's, on every board.
+BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "uid",
+              "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms", "stop_after",
+              "delay_spike_ms", "delay_spike_every", "protocol_version")
 
 if TYPE_CHECKING:
     from sim_backend.bridge_emulator import FaultInjection
@@ -112,20 +114,20 @@ def uid_from(text: str | None) -> bytes | None:
 def run(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
     config = load_config(args.config) if args.config else default_config()
+    if args.glitch_joint not in config.robot.joint_names:
+        raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
+                          f"got {args.glitch_joint!r}")
     if args.board == "qemu":
         if not args.pty:
             raise ConfigError("--board qemu: serves on a pty only (--pty)")
-        given = [name for name in SIM_ONLY if getattr(args, name)]
+        given = [name for name in BOARD_ONLY if getattr(args, name)]
         if given:
             raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is an emulated "
                               "board's; the ARM binary is the firmware itself (boards python "
                               "and c take it)")
         from sim_backend import qemu_board
-        return qemu_board.serve(config)
+        return qemu_board.serve(config, faults_from(args), brake=not args.no_brake)
     from sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
-    if args.glitch_joint not in config.robot.joint_names:
-        raise ConfigError(f"--glitch-joint must be one of {', '.join(config.robot.joint_names)}, "
-                          f"got {args.glitch_joint!r}")
     if not 0 <= args.clock_start_us < 2**32:
         raise ConfigError(f"--clock-start-us must be in 0 … 4294967295, got {args.clock_start_us}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:

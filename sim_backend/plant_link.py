@@ -72,11 +72,17 @@ def unframe(chunk: bytes) -> bytes:
 
 
 class PlantLinkArm:
-    """The simulated arm of ``config`` behind the plant link (holding brakes, no injected
-    faults: QEMU's board is the firmware under test, not the link)."""
+    """The simulated arm of ``config`` behind the plant link, with the arm's injected
+    ``faults`` (the encoders' glitch and freeze, the drivers' fault line at ``fault_after_s``
+    of the arm's time: for one exchange, or from then on with ``fault_persists``) and holding
+    ``brake``s or none; the link's own faults are not here (QEMU's board is the firmware under
+    test)."""
 
-    def __init__(self, config: ExperimentConfig) -> None:
-        self.arm = BoardArm(config, FaultInjection(), brake=True)
+    def __init__(self, config: ExperimentConfig, faults: FaultInjection | None = None,
+                 brake: bool = True) -> None:
+        self.faults = faults or FaultInjection()
+        self.arm = BoardArm(config, self.faults, brake)
+        self._fault_fired = False
         self.plant = self.arm.plant
         self.n = self.arm.n
         self.plant.gripper.board_force_n = 0.0
@@ -110,8 +116,16 @@ class PlantLinkArm:
         torque_unm = np.round(plant.tau_applied * 1e6).astype(np.int64).tolist()
         body = struct.pack(f"<BI{self.n}i{self.n}iiiH", INPUTS, time_us, *counts, *torque_unm,
                            round(plant.gripper.opening_m * 1e6),
-                           round(plant.gripper.force_n * 1000), 0)
+                           round(plant.gripper.force_n * 1000), self._fault_lines())
         return p.encode_payload(body)
+
+    def _fault_lines(self) -> int:
+        """The drivers' fault line: once at ``fault_after_s``, or from then on."""
+        at = self.faults.fault_after_s
+        if at is None or self.plant.t < at:
+            return 0
+        first, self._fault_fired = not self._fault_fired, True
+        return p.DRIVER_FAULT if first or self.faults.fault_persists else 0
 
 
 def make_pipes(folder: Path) -> None:

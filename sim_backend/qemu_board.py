@@ -33,6 +33,7 @@ from autarep_hw.config import ExperimentConfig
 from autarep_hw.errors import ConfigError
 from drivers import protocol as p
 from sim_backend import plant_link
+from sim_backend.bridge_emulator import FaultInjection
 from sim_backend.c_board import FIRMWARE_DIR, build_firmware
 
 ELF = FIRMWARE_DIR / "build" / "qemu" / "bridge.elf"
@@ -119,15 +120,16 @@ def check_rate(config: ExperimentConfig) -> None:
                           f"{MAX_RATE_HZ} Hz")
 
 
-def serve(config: ExperimentConfig) -> int:
+def serve(config: ExperimentConfig, faults: FaultInjection, brake: bool = True) -> int:
     """``autarep emulate serial --pty --board qemu``: QEMU with the binary, the arm of
-    ``config`` on its plant link; print ``PTY <path>`` once the binary answers, then wait
-    until QEMU ends or this process is stopped (which stops QEMU)."""
+    ``config`` on its plant link (with the arm's injected ``faults``: the encoders', the
+    drivers' fault line); print ``PTY <path>`` once the binary answers, then wait until QEMU
+    ends or this process is stopped (which stops QEMU)."""
     if config.robot.nq != FIRMWARE_JOINTS:
         raise ConfigError(f"--board qemu: the binary drives {FIRMWARE_JOINTS} joints "
                           f"(firmware/boards/autarep.h), {config.source}'s arm has "
                           f"{config.robot.nq}")
-    arm = plant_link.PlantLinkArm(config)
+    arm = plant_link.PlantLinkArm(config, faults, brake)
     with tempfile.TemporaryDirectory(prefix="autarep-qemu-") as name:
         folder = Path(name)
         plant_link.make_pipes(folder)

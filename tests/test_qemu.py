@@ -143,3 +143,35 @@ def test_the_default_experiment_closes_the_loop_through_the_arm_binary() -> None
     assert summary["stop_reason"] == "completed", summary["message"]
     assert summary["counters"]["frames_received"] >= 0.9 * 400
     assert worst_error_pct(summary) <= 5 * simulated + 0.5, (worst_error_pct(summary), simulated)
+
+
+@pytest.mark.parametrize("persists", [False, True])
+def test_a_drivers_fault_on_the_arm_latches_in_the_binary(persists: bool) -> None:
+    """``--fault-after 1.5``: the simulated arm's drivers pull their fault line (for one
+    exchange, or from then on with ``--fault-persists``); the ARM binary reads it through its
+    HAL, latches DRIVER_FAULT with the outputs off, and Enable is refused. ClearFault clears a
+    fault whose cause has gone (Enable then succeeds) and re-latches one that persists."""
+    extra = ["--board", "qemu", "--fault-after", "1.5", *(["--fault-persists"] * persists)]
+    child, port = start_on_pty(None, extra)
+    try:
+        link = Link(port)
+        assert isinstance(link.ask(p.Hello(p.PROTOCOL_VERSION)), p.Identity)
+        assert link.ask(p.SetWatchdog(1000)).result == p.ACK_OK
+        assert link.ask(p.Enable()).result == p.ACK_OK
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            state = link.ask(p.Poll())
+            assert isinstance(state, p.State)
+            if state.status & p.FAULT_LATCHED:
+                break
+            time.sleep(0.05)
+        assert state.status & (p.DRIVER_FAULT | p.FAULT_LATCHED | p.ENABLED) == \
+            p.DRIVER_FAULT | p.FAULT_LATCHED, state
+        assert state.time_us >= 1_500_000
+        assert link.ask(p.Enable()).result == p.ACK_REFUSED
+        link.ask(p.ClearFault())
+        time.sleep(0.01)                                     # a tick reads the line again
+        assert link.ask(p.Enable()).result == (p.ACK_REFUSED if persists else p.ACK_OK)
+    finally:
+        child.kill()
+        child.wait(timeout=5)
