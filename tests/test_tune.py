@@ -1,6 +1,7 @@
 """``autarep tune``: the search end to end on a small budget (local processes and Dask), its
 outputs, failed trials, resume, and bad input."""
 
+import contextlib
 import csv
 import re
 import subprocess
@@ -175,29 +176,37 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
     """SIGINT mid-study: exit 130 with the outputs of the trials done; --resume goes on from
     there to the new total."""
     import signal
+    import sqlite3
 
     import optuna
     scenario, out = str(short_scenario(tmp_path)), tmp_path / "t"
+    # far more trials than the test waits for: a Ctrl-C that went unheard fails as a timeout
     tune_proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "tune",
-                                  "--config", scenario, "--out", str(out), "--trials", "200"],
+                                  "--config", scenario, "--out", str(out), "--trials", "5000"],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     storage = f"sqlite:///{out / 'study.db'}"
+
+    def completed() -> int:
+        """Finished trials, read from the study's SQLite file as it grows (read-only)."""
+        try:
+            with contextlib.closing(sqlite3.connect(f"file:{out / 'study.db'}?mode=ro",
+                                                    uri=True, timeout=1.0)) as db:
+                return db.execute("SELECT COUNT(*) FROM trials WHERE state = 'COMPLETE'"
+                                  ).fetchone()[0]
+        except sqlite3.OperationalError:             # not created yet, or busy
+            return 0
+
     deadline = time.monotonic() + 120
-    done = 0
-    while done < 4 and time.monotonic() < deadline:
+    while completed() < 4:
+        assert time.monotonic() < deadline and tune_proc.poll() is None, \
+            f"4 trials not done in 120 s (exit {tune_proc.poll()})"
         time.sleep(0.5)
-        if (out / "study.db").is_file():
-            try:
-                study = optuna.load_study(study_name=tune.STUDY, storage=storage)
-                done = len(tune.completed_trials(study, tune.default_gains(default_config())))
-            except (KeyError, ValueError, RuntimeError):
-                continue                                 # the study is being created
     tune_proc.send_signal(signal.SIGINT)
     stdout, stderr = tune_proc.communicate(timeout=120)
     assert tune_proc.returncode == 130, stdout + stderr
     assert (out / "pareto.csv").is_file() and (out / "tuned.toml").is_file()
     before = len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials)
-    assert 4 <= before < 200
+    assert 4 <= before < 5000
     assert main(["tune", "--config", scenario, "--out", str(out), "--trials",
                  str(before + 2), "--resume"]) == 0
     assert len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials) == before + 2
