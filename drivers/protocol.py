@@ -329,9 +329,9 @@ class FrameError(Exception):
         self.kind = kind
 
 
-def decode_frame(chunk: bytes) -> Message | Unusable:
-    """Decode one COBS chunk (no delimiter). Raises FrameError("cobs"|"crc"|"length") for a
-    frame that is damaged; returns Unusable for an intact frame of unknown type or length."""
+def unframe(chunk: bytes) -> bytes:
+    """One COBS chunk (no delimiter) → its payload (type ‖ body), the CRC checked. Raises
+    FrameError("cobs"|"crc"|"length") for a frame that is damaged."""
     try:
         raw = cobs.decode(chunk)
     except cobs.DecodeError:
@@ -341,6 +341,13 @@ def decode_frame(chunk: bytes) -> Message | Unusable:
     payload, (crc,) = raw[:-4], struct.unpack("<I", raw[-4:])
     if crc32(payload) != crc:
         raise FrameError("crc")
+    return payload
+
+
+def decode_frame(chunk: bytes) -> Message | Unusable:
+    """Decode one COBS chunk (no delimiter). Raises FrameError("cobs"|"crc"|"length") for a
+    frame that is damaged; returns Unusable for an intact frame of unknown type or length."""
+    payload = unframe(chunk)
     cls = MESSAGES.get(payload[0])
     if cls is None:
         return Unusable(payload[0], NAK_UNKNOWN_TYPE)

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from cobs import cobs
 
 from autarep_hw.config import ExperimentConfig
 from drivers import protocol as p
@@ -58,17 +57,6 @@ def unpack_outputs(payload: bytes) -> Outputs:
     *torque, force = struct.unpack_from(f"<{n}hi", payload, 7)
     return Outputs(time_us, bool(flags & JOINTS_ON), bool(flags & GRIPPER_ON), tuple(torque),
                    force)
-
-
-def unframe(chunk: bytes) -> bytes:
-    """A chunk between delimiters → its payload; ValueError when COBS or the CRC fail."""
-    try:
-        raw = cobs.decode(chunk)
-    except cobs.DecodeError as exc:
-        raise ValueError(f"not COBS: {exc}") from None
-    if len(raw) < 5 or p.crc32(raw[:-4]) != struct.unpack("<I", raw[-4:])[0]:
-        raise ValueError("CRC mismatch")
-    return raw[:-4]
 
 
 class PlantLinkArm:
@@ -148,7 +136,7 @@ def serve(arm: PlantLinkArm, folder: Path) -> None:
                 if not chunk:
                     continue
                 try:
-                    reply = arm.answer(unpack_outputs(unframe(chunk)))
-                except ValueError:
+                    reply = arm.answer(unpack_outputs(p.unframe(chunk)))
+                except (p.FrameError, ValueError):
                     continue
                 board_in.write(reply)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from autarep_hw.config import default_config
-from sim_backend.plant_link import INPUTS, Outputs, PlantLinkArm, unframe, unpack_outputs
+from drivers.protocol import FrameError, unframe
+from sim_backend.plant_link import INPUTS, Outputs, PlantLinkArm, unpack_outputs
 
 
 def test_outputs_frames_round_trip_and_damage_is_refused() -> None:
@@ -15,7 +16,7 @@ def test_outputs_frames_round_trip_and_damage_is_refused() -> None:
     assert unpack_outputs(unframe(frame[:-1])) == sent
     damaged = bytearray(frame[:-1])
     damaged[3] ^= 0x40
-    with pytest.raises(ValueError):
+    with pytest.raises(FrameError):
         unpack_outputs(unframe(bytes(damaged)))
     with pytest.raises(ValueError, match="for 5 joints"):
         unpack_outputs(unframe(frame[:-1])[:-2])
