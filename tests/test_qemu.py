@@ -159,8 +159,10 @@ def test_a_drivers_fault_on_the_arm_latches_in_the_binary(persists: bool) -> Non
         assert link.ask(p.SetWatchdog(1000)).result == p.ACK_OK
         assert link.ask(p.Enable()).result == p.ACK_OK
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            state = link.ask(p.Poll())
+        seq = 0
+        while time.monotonic() < deadline:      # zero-torque Commands: they feed the watchdog
+            seq += 1
+            state = link.ask(p.Command(seq, (0,) * 5))
             assert isinstance(state, p.State)
             if state.status & p.FAULT_LATCHED:
                 break

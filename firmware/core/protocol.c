@@ -7,9 +7,9 @@
 
 /* ---- little-endian fields ------------------------------------------------------------- */
 
-static uint16_t get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+uint16_t bp_get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
 
-static uint32_t get_u32(const uint8_t *p)
+uint32_t bp_get_u32(const uint8_t *p)
 {
     return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
            ((uint32_t)p[3] << 24);
@@ -32,14 +32,14 @@ static uint8_t *put_u8(uint8_t *p, uint8_t v)
     return p + 1;
 }
 
-static uint8_t *put_u16(uint8_t *p, uint16_t v)
+uint8_t *bp_put_u16(uint8_t *p, uint16_t v)
 {
     p[0] = (uint8_t)v;
     p[1] = (uint8_t)(v >> 8);
     return p + 2;
 }
 
-static uint8_t *put_u32(uint8_t *p, uint32_t v)
+uint8_t *bp_put_u32(uint8_t *p, uint32_t v)
 {
     p[0] = (uint8_t)v;
     p[1] = (uint8_t)(v >> 8);
@@ -76,15 +76,15 @@ static bool decode_command(const uint8_t *b, size_t len, bp_command_t *c)
     if (len < 3u) {
         return false;
     }
-    c->seq = get_u16(b);
+    c->seq = bp_get_u16(b);
     c->n = b[2];
     if (c->n > BP_MAX_JOINTS || len != 5u + 2u * c->n) {
         return false;
     }
     for (size_t i = 0; i < c->n; i++) {
-        c->torque_mnm[i] = as_i16(get_u16(b + 3 + 2 * i));
+        c->torque_mnm[i] = as_i16(bp_get_u16(b + 3 + 2 * i));
     }
-    c->gripper = get_u16(b + 3 + 2u * c->n);
+    c->gripper = bp_get_u16(b + 3 + 2u * c->n);
     return true;
 }
 
@@ -94,7 +94,7 @@ static bool decode_identity(const uint8_t *b, size_t len, bp_identity_t *id)
         return false;
     }
     memset(id, 0, sizeof *id);
-    id->version = get_u16(b);
+    id->version = bp_get_u16(b);
     if (id->version != BP_VERSION) {
         return true;       /* another version: its version only, so a host names it (§7) */
     }
@@ -106,14 +106,14 @@ static bool decode_identity(const uint8_t *b, size_t len, bp_identity_t *id)
         return false;
     }
     id->capabilities = b[3];
-    id->max_rate_hz = get_u16(b + 4);
-    id->firmware = get_u32(b + 6);
+    id->max_rate_hz = bp_get_u16(b + 4);
+    id->firmware = bp_get_u32(b + 6);
     memcpy(id->uid, b + 10, BP_UID_BYTES);
-    id->gripper_full_opening_10um = get_u16(b + 22);
-    id->gripper_force_limit_cn = get_u16(b + 24);
+    id->gripper_full_opening_10um = bp_get_u16(b + 22);
+    id->gripper_force_limit_cn = bp_get_u16(b + 24);
     for (size_t i = 0; i < id->n; i++) {
-        id->counts_per_rev[i] = get_u32(b + 26 + 4 * i);
-        id->torque_limit_mnm[i] = get_u16(b + 26 + 4u * id->n + 2 * i);
+        id->counts_per_rev[i] = bp_get_u32(b + 26 + 4 * i);
+        id->torque_limit_mnm[i] = bp_get_u16(b + 26 + 4u * id->n + 2 * i);
     }
     return true;
 }
@@ -123,21 +123,21 @@ static bool decode_state(const uint8_t *b, size_t len, bp_state_t *s)
     if (len < 7u) {
         return false;
     }
-    s->seq = get_u16(b);
-    s->time_us = get_u32(b + 2);
+    s->seq = bp_get_u16(b);
+    s->time_us = bp_get_u32(b + 2);
     s->n = b[6];
     if (s->n > BP_MAX_JOINTS || len != 15u + 8u * s->n) {
         return false;
     }
     for (size_t i = 0; i < s->n; i++) {
-        s->counts[i] = as_i32(get_u32(b + 7 + 4 * i));
-        s->impulse_unms[i] = as_i32(get_u32(b + 7 + 4u * s->n + 4 * i));
+        s->counts[i] = as_i32(bp_get_u32(b + 7 + 4 * i));
+        s->impulse_unms[i] = as_i32(bp_get_u32(b + 7 + 4u * s->n + 4 * i));
     }
     const uint8_t *tail = b + 7 + 8u * s->n;
-    s->gripper_opening_10um = get_u16(tail);
-    s->gripper_force_cn = as_i16(get_u16(tail + 2));
-    s->status = get_u16(tail + 4);
-    s->rx_errors = get_u16(tail + 6);
+    s->gripper_opening_10um = bp_get_u16(tail);
+    s->gripper_force_cn = as_i16(bp_get_u16(tail + 2));
+    s->status = bp_get_u16(tail + 4);
+    s->rx_errors = bp_get_u16(tail + 6);
     return true;
 }
 
@@ -149,14 +149,14 @@ static bool decode_body(uint8_t type, const uint8_t *b, size_t len, bp_message_t
         return false;
     }
     switch (type) {
-    case BP_HELLO: msg->u.version = get_u16(b); return true;
-    case BP_SET_WATCHDOG: msg->u.timeout_ms = get_u16(b); return true;
-    case BP_SET_GRIPPER_FORCE: msg->u.force_cn = get_u16(b); return true;
-    case BP_PING: case BP_PONG: msg->u.token = get_u32(b); return true;
+    case BP_HELLO: msg->u.version = bp_get_u16(b); return true;
+    case BP_SET_WATCHDOG: msg->u.timeout_ms = bp_get_u16(b); return true;
+    case BP_SET_GRIPPER_FORCE: msg->u.force_cn = bp_get_u16(b); return true;
+    case BP_PING: case BP_PONG: msg->u.token = bp_get_u32(b); return true;
     case BP_ACK:
         msg->u.ack.request = b[0];
         msg->u.ack.result = b[1];
-        msg->u.ack.status = get_u16(b + 2);
+        msg->u.ack.status = bp_get_u16(b + 2);
         return true;
     case BP_NAK:
         msg->u.nak.request = b[0];
@@ -169,19 +169,30 @@ static bool decode_body(uint8_t type, const uint8_t *b, size_t len, bp_message_t
     }
 }
 
-bp_frame_result_t bp_decode_chunk(const uint8_t *chunk, size_t len, bp_message_t *msg)
+bp_frame_result_t bp_unframe(const uint8_t *chunk, size_t len, uint8_t *payload,
+                             size_t *payload_len)
 {
-    uint8_t raw[BP_MAX_CHUNK];
     size_t raw_len = 0;
-    if (len > BP_MAX_CHUNK || !cobs_decode(chunk, len, raw, &raw_len)) {
+    if (len > BP_MAX_CHUNK || !cobs_decode(chunk, len, payload, &raw_len)) {
         return BP_FRAME_BAD_COBS;
     }
     if (raw_len < 5u) {
         return BP_FRAME_TOO_SHORT;
     }
-    size_t payload_len = raw_len - 4u;
-    if (crc32(raw, payload_len) != get_u32(raw + payload_len)) {
+    *payload_len = raw_len - 4u;
+    if (crc32(payload, *payload_len) != bp_get_u32(payload + *payload_len)) {
         return BP_FRAME_BAD_CRC;
+    }
+    return BP_FRAME_MESSAGE;
+}
+
+bp_frame_result_t bp_decode_chunk(const uint8_t *chunk, size_t len, bp_message_t *msg)
+{
+    uint8_t raw[BP_MAX_CHUNK];
+    size_t payload_len = 0;
+    bp_frame_result_t framing = bp_unframe(chunk, len, raw, &payload_len);
+    if (framing != BP_FRAME_MESSAGE) {
+        return framing;
     }
     uint8_t type = raw[0];
     memset(msg, 0, sizeof *msg);
@@ -204,14 +215,14 @@ static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
     switch (msg->type) {
     case BP_ENABLE: case BP_DISABLE: case BP_CLEAR_FAULT: case BP_POLL:
         return p;
-    case BP_HELLO: return put_u16(p, msg->u.version);
-    case BP_SET_WATCHDOG: return put_u16(p, msg->u.timeout_ms);
-    case BP_SET_GRIPPER_FORCE: return put_u16(p, msg->u.force_cn);
-    case BP_PING: case BP_PONG: return put_u32(p, msg->u.token);
+    case BP_HELLO: return bp_put_u16(p, msg->u.version);
+    case BP_SET_WATCHDOG: return bp_put_u16(p, msg->u.timeout_ms);
+    case BP_SET_GRIPPER_FORCE: return bp_put_u16(p, msg->u.force_cn);
+    case BP_PING: case BP_PONG: return bp_put_u32(p, msg->u.token);
     case BP_ACK:
         p = put_u8(p, msg->u.ack.request);
         p = put_u8(p, msg->u.ack.result);
-        return put_u16(p, msg->u.ack.status);
+        return bp_put_u16(p, msg->u.ack.status);
     case BP_NAK:
         p = put_u8(p, msg->u.nak.request);
         return put_u8(p, msg->u.nak.reason);
@@ -220,32 +231,32 @@ static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
         if (c->n > BP_MAX_JOINTS) {
             return NULL;
         }
-        p = put_u16(p, c->seq);
+        p = bp_put_u16(p, c->seq);
         p = put_u8(p, c->n);
         for (size_t i = 0; i < c->n; i++) {
-            p = put_u16(p, (uint16_t)c->torque_mnm[i]);
+            p = bp_put_u16(p, (uint16_t)c->torque_mnm[i]);
         }
-        return put_u16(p, c->gripper);
+        return bp_put_u16(p, c->gripper);
     }
     case BP_IDENTITY: {
         const bp_identity_t *id = &msg->u.identity;
         if (id->n > BP_MAX_JOINTS) {
             return NULL;
         }
-        p = put_u16(p, id->version);
+        p = bp_put_u16(p, id->version);
         p = put_u8(p, id->n);
         p = put_u8(p, id->capabilities);
-        p = put_u16(p, id->max_rate_hz);
-        p = put_u32(p, id->firmware);
+        p = bp_put_u16(p, id->max_rate_hz);
+        p = bp_put_u32(p, id->firmware);
         memcpy(p, id->uid, BP_UID_BYTES);
         p += BP_UID_BYTES;
-        p = put_u16(p, id->gripper_full_opening_10um);
-        p = put_u16(p, id->gripper_force_limit_cn);
+        p = bp_put_u16(p, id->gripper_full_opening_10um);
+        p = bp_put_u16(p, id->gripper_force_limit_cn);
         for (size_t i = 0; i < id->n; i++) {
-            p = put_u32(p, id->counts_per_rev[i]);
+            p = bp_put_u32(p, id->counts_per_rev[i]);
         }
         for (size_t i = 0; i < id->n; i++) {
-            p = put_u16(p, id->torque_limit_mnm[i]);
+            p = bp_put_u16(p, id->torque_limit_mnm[i]);
         }
         return p;
     }
@@ -254,19 +265,19 @@ static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
         if (s->n > BP_MAX_JOINTS) {
             return NULL;
         }
-        p = put_u16(p, s->seq);
-        p = put_u32(p, s->time_us);
+        p = bp_put_u16(p, s->seq);
+        p = bp_put_u32(p, s->time_us);
         p = put_u8(p, s->n);
         for (size_t i = 0; i < s->n; i++) {
-            p = put_u32(p, (uint32_t)s->counts[i]);
+            p = bp_put_u32(p, (uint32_t)s->counts[i]);
         }
         for (size_t i = 0; i < s->n; i++) {
-            p = put_u32(p, (uint32_t)s->impulse_unms[i]);
+            p = bp_put_u32(p, (uint32_t)s->impulse_unms[i]);
         }
-        p = put_u16(p, s->gripper_opening_10um);
-        p = put_u16(p, (uint16_t)s->gripper_force_cn);
-        p = put_u16(p, s->status);
-        return put_u16(p, s->rx_errors);
+        p = bp_put_u16(p, s->gripper_opening_10um);
+        p = bp_put_u16(p, (uint16_t)s->gripper_force_cn);
+        p = bp_put_u16(p, s->status);
+        return bp_put_u16(p, s->rx_errors);
     }
     default:
         return NULL;
@@ -281,8 +292,12 @@ size_t bp_encode(const bp_message_t *msg, uint8_t frame[BP_MAX_FRAME])
     if (end == NULL) {
         return 0;
     }
-    size_t payload_len = (size_t)(end - raw);
-    put_u32(end, crc32(raw, payload_len));
+    return bp_frame(raw, (size_t)(end - raw), frame);
+}
+
+size_t bp_frame(uint8_t *raw, size_t payload_len, uint8_t *frame)
+{
+    bp_put_u32(raw + payload_len, crc32(raw, payload_len));
     size_t len = cobs_encode(raw, payload_len + 4u, frame);
     frame[len] = 0u;
     return len + 1u;

@@ -116,6 +116,22 @@ bp_frame_result_t bp_decode_chunk(const uint8_t *chunk, size_t len, bp_message_t
  * unknown type). */
 size_t bp_encode(const bp_message_t *msg, uint8_t frame[BP_MAX_FRAME]);
 
+/* The framing of §2 for any payload (type ‖ body), such as the QEMU build's plant link's. */
+/* raw holds payload_len bytes and room for 4 more (its CRC is appended there); frame has room
+ * for COBS_ENCODED_MAX(payload_len + 4) + 1 bytes. Returns the frame's length, delimiter
+ * included. */
+size_t bp_frame(uint8_t *raw, size_t payload_len, uint8_t *frame);
+/* One chunk (no delimiter, at most BP_MAX_CHUNK bytes) → its payload, the CRC checked, into
+ * payload (room for len bytes): BP_FRAME_MESSAGE, or why it is damaged. */
+bp_frame_result_t bp_unframe(const uint8_t *chunk, size_t len, uint8_t *payload,
+                             size_t *payload_len);
+
+/* Little-endian fields. */
+uint16_t bp_get_u16(const uint8_t *p);
+uint32_t bp_get_u32(const uint8_t *p);
+uint8_t *bp_put_u16(uint8_t *p, uint16_t v);
+uint8_t *bp_put_u32(uint8_t *p, uint32_t v);
+
 /* The receiver's framing (§2): bytes in, one chunk's result out at each delimiter. */
 typedef struct {
     uint8_t chunk[BP_MAX_CHUNK];

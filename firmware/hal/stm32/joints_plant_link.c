@@ -23,7 +23,6 @@
 #include <string.h>
 
 #include "../../core/cobs.h"
-#include "../../core/crc32.h"
 #include "../../core/hal.h"
 #include "../../core/protocol.h"
 #include "hal_stm32.h"
@@ -81,39 +80,20 @@ static int open_pipe(const char *folder, size_t folder_len, const char *name, in
     return (int)semihost(SYS_OPEN, args);
 }
 
-static void put_u32(uint8_t *p, uint32_t v)
-{
-    for (unsigned i = 0; i < 4u; i++) {
-        p[i] = (uint8_t)(v >> (8u * i));
-    }
-}
-
-static uint32_t get_u32(const uint8_t *p)
-{
-    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
-}
-
 static void send_outputs(uint32_t now_us)
 {
-    uint8_t payload[1u + 4u + 1u + 1u + 2u * BP_MAX_JOINTS + 4u + 4u];
-    size_t len = 0;
-    payload[len++] = PLANT_OUTPUTS;
-    put_u32(&payload[len], now_us);
-    len += 4u;
-    payload[len++] = (uint8_t)((arm.joints_on ? 1u : 0u) | (arm.gripper_on ? 2u : 0u));
-    payload[len++] = arm.n;
+    uint8_t raw[1u + 4u + 1u + 1u + 2u * BP_MAX_JOINTS + 4u + 4u];
+    uint8_t *p = raw;
+    *p++ = PLANT_OUTPUTS;
+    p = bp_put_u32(p, now_us);
+    *p++ = (uint8_t)((arm.joints_on ? 1u : 0u) | (arm.gripper_on ? 2u : 0u));
+    *p++ = arm.n;
     for (size_t i = 0; i < arm.n; i++) {
-        uint16_t t = (uint16_t)arm.torque_mnm[i];
-        payload[len++] = (uint8_t)t;
-        payload[len++] = (uint8_t)(t >> 8);
+        p = bp_put_u16(p, (uint16_t)arm.torque_mnm[i]);
     }
-    put_u32(&payload[len], (uint32_t)arm.gripper_force_cmd_mn);
-    len += 4u;
-    put_u32(&payload[len], crc32(payload, len));
-    len += 4u;
-    uint8_t frame[COBS_ENCODED_MAX(sizeof payload) + 1u];
-    size_t framed = cobs_encode(payload, len, frame);
-    frame[framed++] = 0u;
+    p = bp_put_u32(p, (uint32_t)arm.gripper_force_cmd_mn);
+    uint8_t frame[COBS_ENCODED_MAX(sizeof raw) + 1u];
+    size_t framed = bp_frame(raw, (size_t)(p - raw), frame);       /* the CRC goes after p */
     uint32_t args[3] = {(uint32_t)arm.to_arm, (uint32_t)(uintptr_t)frame, (uint32_t)framed};
     if (semihost(SYS_WRITE, args) != 0) {
         arm.lost = true;
@@ -125,21 +105,20 @@ static bool take_inputs(uint32_t now_us)
 {
     uint8_t raw[CHUNK_MAX];
     size_t len;
-    if (!cobs_decode(chunk, chunk_len, raw, &len) || len != INPUTS_LEN(arm.n) + 4u ||
-        crc32(raw, len - 4u) != get_u32(&raw[len - 4u]) || raw[0] != PLANT_INPUTS ||
-        get_u32(&raw[1]) != now_us) {
+    if (bp_unframe(chunk, chunk_len, raw, &len) != BP_FRAME_MESSAGE ||
+        len != INPUTS_LEN(arm.n) || raw[0] != PLANT_INPUTS || bp_get_u32(&raw[1]) != now_us) {
         return false;
     }
     const uint8_t *p = &raw[5];
     for (size_t i = 0; i < arm.n; i++, p += 4) {
-        arm.counts[i] = (int32_t)get_u32(p);
+        arm.counts[i] = (int32_t)bp_get_u32(p);
     }
     for (size_t i = 0; i < arm.n; i++, p += 4) {
-        arm.torque_unm[i] = (int32_t)get_u32(p);
+        arm.torque_unm[i] = (int32_t)bp_get_u32(p);
     }
-    arm.opening_um = (int32_t)get_u32(p);
-    arm.force_mn = (int32_t)get_u32(p + 4);
-    arm.faults = (uint16_t)(p[8] | p[9] << 8);
+    arm.opening_um = (int32_t)bp_get_u32(p);
+    arm.force_mn = (int32_t)bp_get_u32(p + 4);
+    arm.faults = bp_get_u16(p + 8);
     return true;
 }
 
