@@ -55,7 +55,6 @@
 #define RCC_APB1ENR_TIM13EN (1u << 7)
 #define RCC_APB1ENR_TIM14EN (1u << 8)
 #define RCC_APB1ENR_USART2EN (1u << 17)
-#define RCC_APB1ENR_USART3EN (1u << 18)
 #define RCC_APB1ENR_PWREN (1u << 28)
 #define RCC_APB2ENR_TIM1EN (1u << 0)
 #define RCC_APB2ENR_TIM8EN (1u << 1)
