@@ -16,7 +16,7 @@ import pytest
 import serial
 
 from autarep_hw import open_backend
-from autarep_hw.config import from_dict, load_config
+from autarep_hw.config import load_config
 from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment, worst_error_pct
 from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
@@ -25,6 +25,7 @@ from sim_backend import qemu_board
 from sim_backend.c_board import FIRMWARE_DIR, build_firmware
 from sim_backend.emulate_cli import start_on_pty
 from tests.test_bridge_board import spec_exchanges
+from tests.test_hil import tolerant
 
 
 @pytest.fixture(autouse=True)
@@ -138,9 +139,7 @@ def test_the_default_experiment_closes_the_loop_through_the_arm_binary() -> None
     runs: link_lost; the link's bounds have their own tests on the other boards)."""
     config = load_config(EXAMPLES / "qemu_200hz.toml").override(duration_s=2.0)
     simulated = worst_error_pct(run_experiment(config).summary)
-    riding = from_dict({**config.doc, "safety": {**config.doc["safety"], "max_stall_s": 0.5,
-                                                 "max_consecutive_overruns": 1_000_000,
-                                                 "max_overrun_share": 1.0}}, config.source)
+    riding = tolerant(config)                    # the example's collision bound is off too
     summary = run_over_emulator(riding, ["--board", "qemu"], reply_timeout_s=0.05).summary
     assert summary["stop_reason"] == "completed", summary["message"]
     assert summary["counters"]["frames_received"] >= 0.9 * 400

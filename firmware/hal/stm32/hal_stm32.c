@@ -20,7 +20,11 @@ struct bridge_hal {
 };
 
 bridge_hal_t stm32_hal;
-stm32_rx_ring_t stm32_host_rx;
+
+#define RX_RING 512u                     /* a power of two */
+static volatile uint8_t rx_ring[RX_RING];
+static volatile uint32_t rx_head;        /* written by the USART interrupt */
+static uint32_t rx_tail;                 /* read by the main loop */
 
 static volatile uint32_t tick_ms;
 static volatile uint32_t ticks_pending;
@@ -33,16 +37,11 @@ void SysTick_Handler(void)
 
 void USART2_IRQHandler(void)
 {
-    stm32_usart_receive(USART2_BASE, &stm32_host_rx);
-}
-
-void stm32_usart_receive(uint32_t base, stm32_rx_ring_t *ring)
-{
-    while (USART_SR(base) & (USART_SR_RXNE | USART_SR_ORE)) {
-        uint8_t byte = (uint8_t)USART_DR(base);        /* reading DR clears RXNE, ORE */
-        if (ring->head - ring->tail < STM32_RX_RING) {
-            ring->bytes[ring->head % STM32_RX_RING] = byte;
-            ring->head++;
+    while (USART_SR(USART2_BASE) & (USART_SR_RXNE | USART_SR_ORE)) {
+        uint8_t byte = (uint8_t)USART_DR(USART2_BASE);     /* reading DR clears RXNE, ORE */
+        if (rx_head - rx_tail < RX_RING) {
+            rx_ring[rx_head % RX_RING] = byte;
+            rx_head++;
         }
     }
 }
@@ -66,16 +65,6 @@ static void clock_init(void)
 #endif
 }
 
-void stm32_usart_init(uint32_t base, uint32_t irq)
-{
-    /* 2 Mbaud with 8× oversampling: USARTDIV = f_APB / (8 × 2 Mbaud); USART2/3 sit on APB1,
-     * 42 MHz: 2.625 = mantissa 2, fraction 0.625 × 8 = 5 (exact) */
-    USART_BRR(base) = (2u << 4) | 5u;
-    USART_CR1(base) = USART_CR1_UE | USART_CR1_OVER8 | USART_CR1_TE | USART_CR1_RE |
-                      USART_CR1_RXNEIE;
-    NVIC_ISER(irq / 32u) = 1u << (irq % 32u);
-}
-
 void stm32_init(void)
 {
     clock_init();
@@ -85,7 +74,12 @@ void stm32_init(void)
     gpio_alternate(GPIOA_BASE, 2u, 7u);  /* PA2 TX, PA3 RX: AF7 (USART2) */
     gpio_alternate(GPIOA_BASE, 3u, 7u);
 #endif
-    stm32_usart_init(USART2_BASE, USART2_IRQ);
+    /* 2 Mbaud with 8× oversampling: USARTDIV = 42 MHz (APB1) / (8 × 2 Mbaud) = 2.625 =
+     * mantissa 2, fraction 0.625 × 8 = 5 (exact) */
+    USART_BRR(USART2_BASE) = (2u << 4) | 5u;
+    USART_CR1(USART2_BASE) = USART_CR1_UE | USART_CR1_OVER8 | USART_CR1_TE | USART_CR1_RE |
+                             USART_CR1_RXNEIE;
+    NVIC_ISER(USART2_IRQ / 32u) = 1u << (USART2_IRQ % 32u);
     SYST_RVR = CORE_HZ / TICK_HZ - 1u;
     SYST_CVR = 0u;
     SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_TICKINT | SYST_CSR_CLKSOURCE;
@@ -95,11 +89,6 @@ void stm32_init(void)
     IWDG_RLR = 8u * 50u;                 /* 50 ms without a tick: reset, outputs off */
     IWDG_KR = 0xCCCCu;                   /* start */
 #endif
-}
-
-uint32_t stm32_ms_since(uint32_t ms)
-{
-    return tick_ms - ms;
 }
 
 bool stm32_take_tick(void)
@@ -113,22 +102,22 @@ bool stm32_take_tick(void)
     return true;
 }
 
-bool stm32_take_byte(stm32_rx_ring_t *ring, uint8_t *byte)
+bool stm32_take_byte(uint8_t *byte)
 {
-    if (ring->tail == ring->head) {
+    if (rx_tail == rx_head) {
         return false;
     }
-    *byte = ring->bytes[ring->tail % STM32_RX_RING];
-    ring->tail++;
+    *byte = rx_ring[rx_tail % RX_RING];
+    rx_tail++;
     return true;
 }
 
-void stm32_wait_for_interrupt(const stm32_rx_ring_t *ring)
+void stm32_wait_for_interrupt(void)
 {
     /* with interrupts masked, an interrupt that comes between the check and the wfi stays
      * pending and ends the wfi at once; unmasked again, it runs */
     __asm__ volatile("cpsid i" ::: "memory");
-    if (ring->tail == ring->head) {
+    if (rx_tail == rx_head) {
         __asm__ volatile("dsb\n\twfi" ::: "memory");
     }
     __asm__ volatile("cpsie i" ::: "memory");
@@ -139,19 +128,6 @@ void stm32_kick_watchdog(void)
 #ifndef BRIDGE_TARGET_QEMU
     IWDG_KR = 0xAAAAu;
 #endif
-}
-
-void stm32_usart_write(uint32_t base, const uint8_t *data, size_t len)
-{
-    for (size_t i = 0; i < len; i++) {
-#ifndef BRIDGE_TARGET_QEMU
-        /* QEMU 7.2's USART writes synchronously, clears TXE on a write and sets it again only
-         * when DR is read: waiting for it there would hang after the first byte */
-        while (!(USART_SR(base) & USART_SR_TXE)) {
-        }
-#endif
-        USART_DR(base) = data[i];
-    }
 }
 
 /* ---- core/hal.h: the clock, the UID, the host link ------------------------------------- */
@@ -189,7 +165,15 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal;
-    stm32_usart_write(USART2_BASE, data, len);
+    for (size_t i = 0; i < len; i++) {
+#ifndef BRIDGE_TARGET_QEMU
+        /* QEMU 7.2's USART writes synchronously, clears TXE on a write and sets it again only
+         * when DR is read: waiting for it there would hang after the first byte */
+        while (!(USART_SR(USART2_BASE) & USART_SR_TXE)) {
+        }
+#endif
+        USART_DR(USART2_BASE) = data[i];
+    }
 }
 
 void hal_lockstep_period(bridge_hal_t *hal) { (void)hal; }

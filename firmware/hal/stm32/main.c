@@ -25,7 +25,7 @@ int main(void)
     }
     for (;;) {
         uint8_t byte;
-        while (stm32_take_byte(&stm32_host_rx, &byte)) {
+        while (stm32_take_byte(&byte)) {
             bridge_receive(&board, &byte, 1u);
         }
         if (stm32_take_tick()) {
@@ -33,7 +33,7 @@ int main(void)
             bridge_tick(&board, true);
             stm32_kick_watchdog();
         } else {
-            stm32_wait_for_interrupt(&stm32_host_rx);      /* a byte or the next tick */
+            stm32_wait_for_interrupt();      /* a byte or the next tick */
         }
     }
 }
