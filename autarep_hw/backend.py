@@ -207,15 +207,15 @@ class Backend(ABC):
 
 # scheme → (module, class); imported only when asked for
 BACKENDS: dict[str, tuple[str, str]] = {
-    "sim": ("sim_backend.backend", "SimBackend"),
-    "serial": ("drivers.serial_bridge", "SerialBridgeBackend"),
-    "can": ("drivers.can_backend", "CanDrivesBackend"),
+    "sim": ("autarep_hw.sim_backend.backend", "SimBackend"),
+    "serial": ("autarep_hw.drivers.serial_bridge", "SerialBridgeBackend"),
+    "can": ("autarep_hw.drivers.can_backend", "CanDrivesBackend"),
 }
 
 
 # the simulated arm's own tables of an experiment file ([plant], [[disturbance]]): validated by
 # the simulated arm, found like a backend, so the core imports nothing from sim_backend
-SIM_TABLES = ("sim_backend.plant", "plant_tables")
+SIM_TABLES = ("autarep_hw.sim_backend.plant", "plant_tables")
 
 
 def check_sim_tables(robot: RobotModel, plant: Any, disturbance: Any, where: str) -> None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.driver import Driver, each_joint
+from autarep_hw.calibration.driver import Driver, each_joint
 
 PULSE_SHARE = 0.15
 PULSE_S = 0.04

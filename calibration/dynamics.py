@@ -35,10 +35,10 @@ import numpy as np
 import pinocchio as pin
 
 from autarep_hw.atomic_file import write_atomically
+from autarep_hw.calibration.driver import Driver, link_torque
 from autarep_hw.dh import link_frame
 from autarep_hw.errors import ConfigError
 from autarep_hw.model import RobotModel
-from calibration.driver import Driver, link_torque
 
 BASE_HZ = 0.1
 HARMONICS = 3

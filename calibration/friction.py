@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.driver import Driver, each_joint, link_torque
+from autarep_hw.calibration.driver import Driver, each_joint, link_torque
 
 SPEEDS_RAD_S = (0.3, 0.6, 1.0)
 WINDOW_RAD = 0.5

@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from calibration.driver import CalibrationAbort, Driver, each_joint
+from autarep_hw.calibration.driver import CalibrationAbort, Driver, each_joint
 
 FAST_RAD_S = 1.2
 SLOW_RAD_S = 0.15

@@ -10,17 +10,22 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autarep_hw.backend import Backend
+from autarep_hw.calibration.collision import CollisionEnvelope, measure_collision_envelope
+from autarep_hw.calibration.direction import DirectionResult, find_directions
+from autarep_hw.calibration.driver import CalibrationAbort, Driver
+from autarep_hw.calibration.dynamics import (
+    DynamicsResult,
+    exciting_motions,
+    identify,
+    record_motions,
+)
+from autarep_hw.calibration.friction import FrictionResult, measure_friction
+from autarep_hw.calibration.homing import HomingResult, home_joints
 from autarep_hw.calibration_file import FRICTION_KEYS, Calibration
 from autarep_hw.config import ExperimentConfig
 from autarep_hw.errors import ConfigError
 from autarep_hw.loop import StopFlag, collector_frozen
 from autarep_hw.model import RobotModel
-from calibration.collision import CollisionEnvelope, measure_collision_envelope
-from calibration.direction import DirectionResult, find_directions
-from calibration.driver import CalibrationAbort, Driver
-from calibration.dynamics import DynamicsResult, exciting_motions, identify, record_motions
-from calibration.friction import FrictionResult, measure_friction
-from calibration.homing import HomingResult, home_joints
 
 STEPS = ("direction", "homing", "friction", "dynamics", "collision")
 DEFAULT_STEPS = ("direction", "homing", "friction")

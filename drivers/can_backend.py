@@ -57,9 +57,9 @@ from autarep_hw.backend import (
     JointState,
     Status,
 )
+from autarep_hw.drivers import cia402 as d
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
-from drivers import cia402 as d
 
 # canopen also logs what it raises (an SDO timeout, an abort); without a handler configured
 # Python would print that to stderr beside the one-line error this backend gives instead

@@ -12,8 +12,9 @@ import struct
 from importlib import resources
 from typing import Any
 
-EDS_FILE = str(resources.files("drivers") / "cia402_servo.eds")   # one joint drive's dictionary
-GRIPPER_EDS_FILE = str(resources.files("drivers") / "cia402_gripper.eds")   # the gripper's
+# one joint drive's dictionary, and the gripper's
+EDS_FILE = str(resources.files("autarep_hw.drivers") / "cia402_servo.eds")
+GRIPPER_EDS_FILE = str(resources.files("autarep_hw.drivers") / "cia402_gripper.eds")
 
 # -- objects (CiA 301 communication, CiA 402 drive profile) --------------------------------------
 DEVICE_TYPE = 0x1000                  # low 16 bits: the profile number, 402

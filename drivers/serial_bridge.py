@@ -45,10 +45,10 @@ from autarep_hw.backend import (
     Status,
 )
 from autarep_hw.dh import drive_envelope
+from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
-from drivers import protocol as p
 
 BAUDRATE = p.BAUDRATE
 # no reply for this long [s] and the board is lost (link_lost): the board's default watchdog, so

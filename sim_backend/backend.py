@@ -17,8 +17,8 @@ import numpy as np
 from autarep_hw import schema
 from autarep_hw.backend import Backend, JointState, Status
 from autarep_hw.model import RobotModel, load_robot
+from autarep_hw.sim_backend.plant import build_plant
 from autarep_hw.velocity import DEFAULT_CUTOFF_HZ, VelocityEstimator
-from sim_backend.plant import build_plant
 
 # the simulated arm has no faults: one (immutable) Status per enable state, shared by readings
 STATUS = {True: Status(enabled=True), False: Status(enabled=False)}

@@ -1,19 +1,18 @@
 """An emulator of the servo-bridge board on top of the simulated arm (docs/protocol.md).
 
-A board knows no transport: bytes in, reply frames out, plus a ``tick`` that advances the arm
-on the board's own clock and runs the watchdog. ``EmulatedBoard`` is what every emulated board
-shares: the arm on its pins (``BoardArm``: plant, encoders, brakes, gripper) and the link's
-injected faults. Two implementations of the board's logic sit on it: ``BridgeBoard``, in
-Python, and ``sim_backend.c_board.CBridgeBoard``, the firmware's C core (firmware/) on the host
-HAL; ``make_board`` picks one (``autarep emulate serial --board python|c``). ``serve_fd`` runs
-either on a pseudo-terminal or a TCP connection. In real time (the default) the arm advances
-at ``rate_hz`` on the wall clock with the last set-point held; with ``lockstep`` every Command
-advances it exactly one period (fast, deterministic tests): the board's time is then the host's
-Commands, so a silent host stops time and the watchdog never trips (it is a wall-clock rule,
-tested on the real-time board). Whenever the outputs are off
-(disabled or faulted) the joints' holding brakes are engaged and the arm stays where it is;
-``brake=False`` emulates an unbraked arm that falls onto its stops under gravity instead.
-Faults can be injected on request.
+A board knows no transport: bytes in, reply frames out, plus a ``tick`` that advances the arm on
+the board's own clock and runs the watchdog. ``EmulatedBoard`` is what every emulated board shares:
+the arm on its pins (``BoardArm``: plant, encoders, brakes, gripper) and the link's injected
+faults. Two implementations of the board's logic sit on it: ``BridgeBoard``, in Python, and
+``autarep_hw.sim_backend.c_board.CBridgeBoard``, the firmware's C core (firmware/) on the host HAL;
+``make_board`` picks one (``autarep emulate serial --board python|c``). ``serve_fd`` runs either on
+a pseudo-terminal or a TCP connection. In real time (the default) the arm advances at ``rate_hz``
+on the wall clock with the last set-point held; with ``lockstep`` every Command advances it exactly
+one period (fast, deterministic tests): the board's time is then the host's Commands, so a silent
+host stops time and the watchdog never trips (it is a wall-clock rule, tested on the real-time
+board). Whenever the outputs are off (disabled or faulted) the joints' holding brakes are engaged
+and the arm stays where it is; ``brake=False`` emulates an unbraked arm that falls onto its stops
+under gravity instead. Faults can be injected on request.
 """
 from __future__ import annotations
 
@@ -30,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.config import ExperimentConfig
-from drivers import protocol as p
-from sim_backend.plant import build_plant
+from autarep_hw.drivers import protocol as p
+from autarep_hw.sim_backend.plant import build_plant
 
 FIRMWARE = 0x0001_0000          # emulator "firmware" 1.0.0
 
@@ -284,7 +283,7 @@ class EmulatedBoard:
 
 class BridgeBoard(EmulatedBoard):
     """The board's logic in Python (``--board python``): the reference the C core
-    (``sim_backend.c_board``) is tested against."""
+    (``autarep_hw.sim_backend.c_board``) is tested against."""
 
     def __init__(self, config: ExperimentConfig, **kwargs: Any) -> None:
         super().__init__(config, **kwargs)
@@ -420,9 +419,10 @@ class BridgeBoard(EmulatedBoard):
 
 def make_board(kind: str, config: ExperimentConfig, **kwargs: Any) -> EmulatedBoard:
     """The emulated board ``kind`` names: "python" (``BridgeBoard``) or "c" (the firmware's
-    core, ``sim_backend.c_board.CBridgeBoard``); keyword arguments as ``EmulatedBoard``'s."""
+    core, ``autarep_hw.sim_backend.c_board.CBridgeBoard``); keyword arguments as
+    ``EmulatedBoard``'s."""
     if kind == "c":
-        from sim_backend.c_board import CBridgeBoard
+        from autarep_hw.sim_backend.c_board import CBridgeBoard
         return CBridgeBoard(config, **kwargs)
     return BridgeBoard(config, **kwargs)
 

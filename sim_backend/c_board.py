@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.config import ExperimentConfig
+from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError
-from drivers import protocol as p
-from sim_backend.bridge_emulator import EmulatedBoard
+from autarep_hw.sim_backend.bridge_emulator import EmulatedBoard
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware"
 SANITIZE_ENV = "AUTAREP_FIRMWARE_SANITIZE"

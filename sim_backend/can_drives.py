@@ -42,9 +42,9 @@ from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError
 
 from autarep_hw.config import ExperimentConfig
-from drivers import cia402 as d
-from drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS, maps_of
-from sim_backend.plant import AppliedTorqueMean, build_plant
+from autarep_hw.drivers import cia402 as d
+from autarep_hw.drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS, maps_of
+from autarep_hw.sim_backend.plant import AppliedTorqueMean, build_plant
 
 WATCH_PERIOD_S = 0.005            # how often a real-time drive checks its RPDO deadline
 ABORT_VALUE_RANGE = 0x06090030    # SDO abort: value range of parameter exceeded

@@ -23,7 +23,7 @@ BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "uid",
               "delay_spike_ms", "delay_spike_every", "protocol_version")
 
 if TYPE_CHECKING:
-    from sim_backend.bridge_emulator import FaultInjection
+    from autarep_hw.sim_backend.bridge_emulator import FaultInjection
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -79,7 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def faults_from(args: argparse.Namespace) -> FaultInjection:
-    from sim_backend.bridge_emulator import FaultInjection
+    from autarep_hw.sim_backend.bridge_emulator import FaultInjection
     for name in ("drop_rate", "drop_reply_rate", "corrupt_rate"):
         value = getattr(args, name)
         if not 0.0 <= value <= 1.0:
@@ -125,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is an emulated "
                               "board's; the ARM binary is the firmware itself (boards python "
                               "and c take it)")
-        from sim_backend import qemu_board
+        from autarep_hw.sim_backend import qemu_board
         return qemu_board.serve(config, faults_from(args), brake=not args.no_brake)
-    from sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
+    from autarep_hw.sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
     if not 0 <= args.clock_start_us < 2**32:
         raise ConfigError(f"--clock-start-us must be in 0 … 4294967295, got {args.clock_start_us}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
@@ -156,7 +156,7 @@ def emulator_env(board: str) -> dict[str, str] | None:
     sanitizer build, whose runtimes the returned environment preloads. None: this process's."""
     if board != "c":
         return None
-    from sim_backend import c_board
+    from autarep_hw.sim_backend import c_board
     sanitize = os.environ.get(c_board.SANITIZE_ENV) == "1"
     c_board.build_firmware("sanitize" if sanitize else "host")
     return {**os.environ, **c_board.sanitizer_env()} if sanitize else None

@@ -43,7 +43,7 @@ def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None
     check_emulated(url)
     scheme, _, address = url.partition(":")
     if scheme == "serial":
-        from sim_backend.emulate_cli import start_on_pty
+        from autarep_hw.sim_backend.emulate_cli import start_on_pty
         child, port = start_on_pty(config_path, ["--board", board])
         try:
             yield f"serial:{port}", f"bridge emulator ({board} board) on {port} (pid {child.pid})"
@@ -51,8 +51,8 @@ def emulated(url: str, config: ExperimentConfig, config_path: Path | None = None
             child.kill()
             child.wait()
         return
-    from drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS
-    from sim_backend.can_drives import EmulatedDrives
+    from autarep_hw.drivers.can_backend import DEFAULT_GRIPPER_NODE_ID, DEFAULT_NODE_IDS
+    from autarep_hw.sim_backend.can_drives import EmulatedDrives
     interface, _, channel = address.partition(":")
     try:
         drives = EmulatedDrives(

@@ -14,7 +14,7 @@
   travels the gap under its own torque and nothing reaches the link until it meets the other
   flank (a plastic impact). The rotor's inertia stays lumped with the link meanwhile (a few ms).
   The encoder sits on the motor shaft: it reads q + the rotor's place in the gap.
-- The gripper (``sim_backend.gripper``): its own motor, position loop and object contact.
+- The gripper (``autarep_hw.sim_backend.gripper``): its own motor, position loop and object contact.
 - Integration: one explicit midpoint (RK2) step on Pinocchio's ABA per control period, τ and
   τ_dist held (zero-order hold, like a PWM amplifier updated once per period). Measured on the
   frictionless arm at 1 kHz: relative energy drift 8e-8 over a 0.5 s fall at up to 7 rad/s and
@@ -40,8 +40,8 @@ import pinocchio as pin
 from autarep_hw import schema
 from autarep_hw.dh import drive_envelope
 from autarep_hw.model import RobotModel
-from sim_backend.disturbance import Disturbance, total
-from sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
+from autarep_hw.sim_backend.disturbance import Disturbance, total
+from autarep_hw.sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
 
 FRICTION_SMOOTHING_RAD_S = 0.02
 STOP_FREQUENCY_HZ = 40.0

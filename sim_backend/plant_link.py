@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from autarep_hw.config import ExperimentConfig
-from drivers import protocol as p
-from sim_backend.bridge_emulator import BoardArm, FaultInjection
+from autarep_hw.drivers import protocol as p
+from autarep_hw.sim_backend.bridge_emulator import BoardArm, FaultInjection
 
 OUTPUTS = 0x01
 INPUTS = 0x81

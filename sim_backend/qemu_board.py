@@ -30,11 +30,11 @@ import tty
 from pathlib import Path
 
 from autarep_hw.config import ExperimentConfig
+from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError
-from drivers import protocol as p
-from sim_backend import plant_link
-from sim_backend.bridge_emulator import FaultInjection
-from sim_backend.c_board import FIRMWARE_DIR, build_firmware
+from autarep_hw.sim_backend import plant_link
+from autarep_hw.sim_backend.bridge_emulator import FaultInjection
+from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
 
 ELF = FIRMWARE_DIR / "build" / "qemu" / "bridge.elf"
 PACKAGES = {"arm-none-eabi-gcc": "gcc-arm-none-eabi libnewlib-arm-none-eabi",

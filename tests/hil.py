@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from autarep_hw.metrics import away_from_stalls
-from sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
+from autarep_hw.sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
 
 __all__ = ["BOARDS", "away_from_stalls", "board_args", "child_env", "emulate_command",
            "emulator"]

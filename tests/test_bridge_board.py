@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from autarep_hw.config import default_config
-from drivers import protocol as p
-from sim_backend.bridge_emulator import EmulatedBoard, FaultInjection, make_board
-from sim_backend.emulate_cli import BOARDS
+from autarep_hw.drivers import protocol as p
+from autarep_hw.sim_backend.bridge_emulator import EmulatedBoard, FaultInjection, make_board
+from autarep_hw.sim_backend.emulate_cli import BOARDS
 
 N = 5
 KIND = "python"            # set per test by the ``kind`` fixture

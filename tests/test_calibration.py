@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from autarep_hw.backend import open_backend
+from autarep_hw.calibration.driver import CalibrationAbort
+from autarep_hw.calibration.routine import calibrate
 from autarep_hw.calibration_file import load_calibration
 from autarep_hw.config import from_dict
 from autarep_hw.loop import StopFlag
-from calibration.driver import CalibrationAbort
-from calibration.routine import calibrate
-from sim_backend import emulate_cli
+from autarep_hw.sim_backend import emulate_cli
 
 JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 # two arms unlike the model's defaults: large offsets, reversed encoders, other friction and
@@ -213,8 +213,8 @@ def test_identification_on_a_heavier_arm(tmp_path: Path) -> None:
     assert dyn is not None and dyn.rank < dyn.columns
     assert np.sqrt(np.mean(dyn.validation_rms_nm ** 2)) \
         <= np.sqrt(np.mean(dyn.nominal_rms_nm ** 2)) / 3, dyn
+    from autarep_hw.calibration.dynamics import PER_LINK, _regressor, write_robot_file
     from autarep_hw.model import load_robot
-    from calibration.dynamics import PER_LINK, _regressor, write_robot_file
     robot_file = tmp_path / "cal.robot.toml"
     write_robot_file(robot_file, dyn, config.robot, "identified in a test")
     identified = load_robot(robot_file)

@@ -17,10 +17,10 @@ import pytest
 
 from autarep_hw import open_backend, run_experiment
 from autarep_hw.config import default_config, from_dict
+from autarep_hw.drivers import cia402 as d
 from autarep_hw.errors import ConfigError, DeviceFaultError
 from autarep_hw.experiment import worst_error_pct
-from drivers import cia402 as d
-from sim_backend.can_drives import CanFaultInjection, EmulatedDrives
+from autarep_hw.sim_backend.can_drives import CanFaultInjection, EmulatedDrives
 from tests.backend_contract import check_lifecycle
 from tests.hil import away_from_stalls
 from tests.test_hil import tolerant

@@ -164,9 +164,10 @@ def test_gain_tables_of_other_types_are_checked_at_load(tmp_path: Path) -> None:
     assert cfg.make_controller().describe()["kd"] == [90.0] * 5
 
 
-@pytest.mark.parametrize("module", ["sim_backend.plant", "sim_backend.bridge_emulator",
-                                    "drivers.serial_bridge", "autarep_hw.calibration_file",
-                                    "autarep_hw.loop"])
+@pytest.mark.parametrize("module", ["autarep_hw.sim_backend.plant",
+                                    "autarep_hw.sim_backend.bridge_emulator",
+                                    "autarep_hw.drivers.serial_bridge",
+                                    "autarep_hw.calibration_file", "autarep_hw.loop"])
 def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -> None:
     out = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
                          text=True, timeout=60)
@@ -287,10 +288,11 @@ def test_the_core_imports_no_backend_emulator_routine_or_face() -> None:
     backend)."""
     import ast
     core = Path(__file__).resolve().parents[1] / "autarep_hw"
-    forbidden = ("sim_backend", "drivers", "calibration", "autarep_hw.faces")
+    outside = ("sim_backend", "drivers", "calibration", "faces")
+    forbidden = tuple(f"autarep_hw.{name}" for name in outside)
     wrong = []
     for path in core.rglob("*.py"):
-        if "faces" in path.relative_to(core).parts:
+        if path.relative_to(core).parts[0] in outside:
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)
@@ -300,8 +302,8 @@ def test_the_core_imports_no_backend_emulator_routine_or_face() -> None:
     assert wrong == []
     code = ("import sys; import autarep_hw.config, autarep_hw.experiment, autarep_hw.loop, "
             "autarep_hw.session, autarep_hw.safety, autarep_hw.calibration_file; "
-            "print(sorted({m for m in sys.modules if m.split('.')[0] in "
-            "{'sim_backend', 'drivers', 'calibration'} or m.startswith('autarep_hw.faces')}))")
+            "print(sorted({m for m in sys.modules if m.split('.')[:2] in "
+            "[['autarep_hw', p] for p in ('sim_backend', 'drivers', 'calibration', 'faces')]}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autarep_hw.calibration.collision import FLOOR_FRAC
 from autarep_hw.calibration_file import load_calibration
 from autarep_hw.collision import CollisionResidual
 from autarep_hw.experiment import run_experiment
 from autarep_hw.faces import collision_figures as cf
 from autarep_hw.model import load_robot
-from calibration.collision import FLOOR_FRAC
 
 
 def test_the_residual_is_the_change_of_an_unknown_torque_not_the_torque() -> None:

@@ -216,7 +216,7 @@ def test_observers_integrate_the_measured_interval(kind) -> None:
     under a constant disturbance: given the measured intervals, each observer recovers it; given
     the nominal period instead, it does not (so the test can tell the two apart)."""
     from autarep_hw.observers import observer_class
-    from sim_backend.plant import build_plant
+    from autarep_hw.sim_backend.plant import build_plant
     robot = load_robot("autarep")
     d = np.array([0.5, -1.0, 0.4, 0.2, 0.05])
     rng = np.random.default_rng(3)

@@ -29,7 +29,7 @@ from autarep_hw.config import default_config
 from autarep_hw.faces.dashboard.app import Dashboard, position_bar
 from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
 from autarep_hw.session import LiveLoop
-from sim_backend import emulate_cli
+from autarep_hw.sim_backend import emulate_cli
 
 TIMEOUT_S = 20.0      # generous: the loop process is spawned and the machine may be loaded
 # the UI here is the test process, which a loaded machine starves of the CPU for more than the

@@ -9,7 +9,7 @@ import pytest
 from autarep_hw.config import from_dict
 from autarep_hw.errors import ConfigError
 from autarep_hw.model import load_robot
-from sim_backend.plant import build_plant
+from autarep_hw.sim_backend.plant import build_plant
 
 ROLL = 4          # the wrist roll: no gravity on it at q = 0
 LOSSLESS = {"coulomb_nm": 0.0, "viscous_nm_s": 0.0, "encoder_counts_per_rev": 0}
@@ -187,7 +187,7 @@ def test_the_gripper_closes_on_an_object_and_reports_the_set_force() -> None:
     """A 30 mm object, a 12 N grasp: the fingers stop at it (squeezing it by 12 N / 3 kN/m =
     4 mm), and the force from the motor current, in JointState, is within 10 % of the set one,
     as is the object's true push."""
-    from sim_backend.backend import SimBackend
+    from autarep_hw.sim_backend.backend import SimBackend
     with SimBackend(plant={"gripper_object_width_m": 0.03}) as arm:
         arm.enable()
         first = arm.read()

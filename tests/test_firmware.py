@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 
 from autarep_hw import open_backend, run_experiment
 from autarep_hw.config import default_config
-from drivers import protocol as p
-from sim_backend.bridge_emulator import make_board
-from sim_backend.c_board import FIRMWARE_DIR, build_firmware
-from sim_backend.emulate_cli import start_on_pty
+from autarep_hw.drivers import protocol as p
+from autarep_hw.sim_backend.bridge_emulator import make_board
+from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
+from autarep_hw.sim_backend.emulate_cli import start_on_pty
 from tests.test_protocol import spec_vectors
 
 BUILD = FIRMWARE_DIR / "build"

@@ -15,9 +15,9 @@ import serial
 
 from autarep_hw import load_robot, open_backend, run_experiment
 from autarep_hw.config import default_config, from_dict, load_config
+from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
-from drivers import protocol as p
 from tests import hil
 from tests.backend_contract import check_lifecycle
 from tests.hil import away_from_stalls, emulator
@@ -51,7 +51,7 @@ def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockste
     """``sample_on_read``: a Poll per period takes the sample as the period starts, the Command's
     State only checks the link; on by default where the wire has room (500 Hz, not 1 kHz). In
     lock-step nothing moves between the two, so the run is the simulation's."""
-    from drivers.serial_bridge import sample_on_read_fits
+    from autarep_hw.drivers.serial_bridge import sample_on_read_fits
     assert sample_on_read_fits(5, 500.0) and not sample_on_read_fits(5, 1000.0)
     config = default_config().override(duration_s=2.0)
     pure = worst_error_pct(run_experiment(config).summary)

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from autarep_hw.config import default_config
-from drivers.protocol import FrameError, unframe
-from sim_backend.plant_link import INPUTS, Outputs, PlantLinkArm, unpack_outputs
+from autarep_hw.drivers.protocol import FrameError, unframe
+from autarep_hw.sim_backend.plant_link import INPUTS, Outputs, PlantLinkArm, unpack_outputs
 
 
 def test_outputs_frames_round_trip_and_damage_is_refused() -> None:

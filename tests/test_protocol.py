@@ -11,7 +11,7 @@ from cobs import cobs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers import protocol as p
+from autarep_hw.drivers import protocol as p
 
 SPEC = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
 

@@ -17,13 +17,13 @@ import serial
 
 from autarep_hw import open_backend
 from autarep_hw.config import load_config
+from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment, worst_error_pct
 from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
-from drivers import protocol as p
-from sim_backend import qemu_board
-from sim_backend.c_board import FIRMWARE_DIR, build_firmware
-from sim_backend.emulate_cli import start_on_pty
+from autarep_hw.sim_backend import qemu_board
+from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
+from autarep_hw.sim_backend.emulate_cli import start_on_pty
 from tests.test_bridge_board import spec_exchanges
 from tests.test_hil import tolerant
 

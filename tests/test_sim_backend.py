@@ -126,7 +126,7 @@ JOINTS = ["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"]
 
 
 def test_disturbance_shapes() -> None:
-    from sim_backend.disturbance import Disturbance
+    from autarep_hw.sim_backend.disturbance import Disturbance
     rng = np.random.default_rng(0)
     sine = Disturbance.from_dict({"type": "sine", "amplitude_nm": 2.0, "frequency_hz": 1.0,
                                   "start_s": 1.0}, JOINTS, "d")
@@ -173,7 +173,7 @@ def test_joint_torque_is_friction_plus_a_stop_that_only_pushes_out() -> None:
     """The per-joint torque loop against the formula of sim_backend/plant.py written in
     NumPy: f = coulomb·tanh(q̇/0.02) + viscous·q̇; outside a stop a spring-damper, clipped so it
     never pulls the joint further in."""
-    from sim_backend.plant import FRICTION_SMOOTHING_RAD_S, joint_torque
+    from autarep_hw.sim_backend.plant import FRICTION_SMOOTHING_RAD_S, joint_torque
     rng = np.random.default_rng(3)
     n = 5
     coulomb, viscous = rng.uniform(0, 1, n), rng.uniform(0, 0.5, n)

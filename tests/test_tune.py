@@ -144,7 +144,7 @@ def test_the_tuned_file_runs_over_the_real_time_emulator(tmp_path: Path) -> None
     measured on a quiet machine (README "Gain tuning": within 2 × + 0.1)."""
     from autarep_hw import open_backend
     from autarep_hw.metrics import away_from_stalls
-    from sim_backend.emulated import emulated
+    from autarep_hw.sim_backend.emulated import emulated
     sine = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
     out = tmp_path / "tuned"
     assert main(["tune", "--config", str(sine), "--out", str(out), "--trials", "1"]) == 0

@@ -182,7 +182,7 @@ def plant_period(repeats: int) -> dict[str, float]:
     """Plant time of one 1 kHz period on the default scenario's arm (friction, two disturbance
     entries, quantised encoders), held by gravity compensation so it stays off its stops:
     the plant step alone, and the whole ``write`` (step + encoder + velocity estimate)."""
-    from sim_backend.backend import SimBackend
+    from autarep_hw.sim_backend.backend import SimBackend
 
     config = default_config()
     arm = SimBackend(**config.sim_options())
@@ -244,7 +244,7 @@ def held_torque_travel(hold_ms: tuple[int, ...] = (10, 20, 30, 50, 100)) -> dict
     the last torque until its watchdog trips: every joint at ± its torque limit from rest, at
     home and at a bent pose (nominal friction). The figure the default watchdog is chosen by."""
     from autarep_hw.backend import open_backend
-    from sim_backend.backend import SimBackend
+    from autarep_hw.sim_backend.backend import SimBackend
 
     robot = default_config().robot
     travel = {}
@@ -278,7 +278,7 @@ def stop_travel() -> dict[str, Any]:
     once on an arm without brakes (the plant run on with zero torque for as long)."""
     from autarep_hw.backend import open_backend
     from autarep_hw.config import from_dict
-    from sim_backend.backend import SimBackend
+    from autarep_hw.sim_backend.backend import SimBackend
 
     base = default_config().doc
     out: dict[str, Any] = {}
@@ -401,8 +401,8 @@ def hil(round_trips: int, rates: list[float], rate_run_s: float) -> dict[str, An
     the C core), and the highest loop rate with < 1 % overruns (a fresh Python board per
     rate, each from the same start)."""
     from autarep_hw.backend import open_backend
-    from drivers import protocol as p
-    from sim_backend.emulate_cli import start_on_pty
+    from autarep_hw.drivers import protocol as p
+    from autarep_hw.sim_backend.emulate_cli import start_on_pty
 
     rtt = {}
     for board in ("python", "c"):
@@ -460,7 +460,7 @@ def run_on_can_drives(config: ExperimentConfig, bitrate: int | None) -> dict[str
     """The summary of one run of ``config`` over fresh emulated real-time CAN drives; their
     frames on an ideal bus, or taking their wire time at ``bitrate``."""
     from autarep_hw.backend import open_backend
-    from sim_backend.can_drives import EmulatedDrives
+    from autarep_hw.sim_backend.can_drives import EmulatedDrives
 
     channel = f"bench-{int(config.rate_hz)}-{bitrate}"
     with EmulatedDrives(config, channel, bitrate=bitrate), \
@@ -481,9 +481,9 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
     import can
 
     from autarep_hw.backend import open_backend
-    from drivers import cia402
-    from drivers.can_backend import GRIPPER_SYNC_EVERY
-    from sim_backend.can_drives import EmulatedDrives
+    from autarep_hw.drivers import cia402
+    from autarep_hw.drivers.can_backend import GRIPPER_SYNC_EVERY
+    from autarep_hw.sim_backend.can_drives import EmulatedDrives
 
     config = default_config()
     with EmulatedDrives(config, "bench-exchange"), \

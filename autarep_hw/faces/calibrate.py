@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 from autarep_hw.stop_reasons import STOP_REASONS
 
 if TYPE_CHECKING:
+    from autarep_hw.calibration.routine import CalibrationResult
     from autarep_hw.config import ExperimentConfig
-    from calibration.routine import CalibrationResult
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     import tomli_w
 
     from autarep_hw.config import default_config, from_dict, load_config
-    from sim_backend.emulated import emulated
+    from autarep_hw.sim_backend.emulated import emulated
     config = load_config(args.config) if args.config else default_config()
     if not args.emulate:
         return _calibrate(args, config, args.backend)
@@ -67,12 +67,12 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from autarep_hw.backend import open_backend
+    from autarep_hw.calibration.driver import CalibrationAbort
+    from autarep_hw.calibration.dynamics import write_robot_file
+    from autarep_hw.calibration.routine import calibrate
     from autarep_hw.calibration_file import load_calibration, write_calibration
     from autarep_hw.faces.cli import device_options
     from autarep_hw.loop import StopFlag, signals_as_stop
-    from calibration.driver import CalibrationAbort
-    from calibration.dynamics import write_robot_file
-    from calibration.routine import calibrate
     steps = [s.strip() for s in args.steps.split(",") if s.strip()]
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
     angles_from_file = "collision" in steps and "homing" not in steps
@@ -148,7 +148,7 @@ def report(result: CalibrationResult) -> str:
                          for j in range(len(names))) + f"  ({dyn.improvement:.1f}× better)")
     col = result.collision
     if col is not None:
-        from calibration.collision import FLOOR_FRAC, MARGIN
+        from autarep_hw.calibration.collision import FLOOR_FRAC, MARGIN
         lines.append(f"collision residual over the experiment ({col.samples} samples), envelope "
                      f"→ bound (×{MARGIN:g}, at least {FLOOR_FRAC:g} τmax) [N·m]: " + ", ".join(
                          f"{names[j]} {col.envelope_nm[j]:.3f} → {col.bound_nm[j]:.3f}"

@@ -17,8 +17,8 @@ from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.errors import AutarepError, ConfigError
 from autarep_hw.faces import calibrate as calibrate_face
 from autarep_hw.observers import KINDS as OBSERVERS
+from autarep_hw.sim_backend import emulate_cli
 from autarep_hw.stop_reasons import DEVICE_LATCHED, UNLATCHED
-from sim_backend import emulate_cli
 
 if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
     from autarep_hw.config import ExperimentConfig
@@ -232,7 +232,7 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.experiment import run_experiment
-    from sim_backend.emulated import check_emulated, emulated
+    from autarep_hw.sim_backend.emulated import check_emulated, emulated
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
@@ -248,7 +248,7 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
         raise ConfigError(f"--board {board}: only with --backend serial --emulate (the board "
                           "an emulator runs)")
     if board == "qemu":
-        from sim_backend import qemu_board
+        from autarep_hw.sim_backend import qemu_board
         qemu_board.check_rate(config)
     # a real arm's latched stop outlives the process (autarep_hw/latch.py), kept under the
     # arm's own ID where it reports one; an emulated device started for this run, and the
@@ -296,7 +296,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
                     journal=args.journal)
     load_spec_config(spec)                     # bad input: one line and exit 2, before any UI
     if args.emulate:
-        from sim_backend.emulated import check_emulated
+        from autarep_hw.sim_backend.emulated import check_emulated
         check_emulated(url)
     # the emulated device starts in the loop's process (a virtual CAN bus is one process's)
     spec = replace(spec, emulate=args.emulate, autostart=url == "sim" or args.emulate,

@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.backend import open_backend
+from autarep_hw.calibration.collision import measure_collision_envelope
 from autarep_hw.config import ExperimentConfig, from_dict, load_config
 from autarep_hw.experiment import run_experiment
-from calibration.collision import measure_collision_envelope
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 # the false-alarm matrix's scenarios: every example the paper's figures and Table 1 use

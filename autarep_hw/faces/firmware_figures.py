@@ -11,15 +11,15 @@ from typing import Any
 import numpy as np
 
 from autarep_hw.config import default_config, load_config
+from autarep_hw.drivers import protocol as p
 from autarep_hw.experiment import run_experiment, worst_error_pct
-from drivers import protocol as p
 
 
 def core_exchange(exchanges: int) -> dict[str, Any]:
     """The core alone (firmware/test/bench_exchange.c, -O2 on this machine): the time of
     ``bridge_receive`` for one Command frame up to its State queued, p50 / p99 [µs]; and
     sizeof(bridge_t), the board's state a target allocates statically [bytes]."""
-    from sim_backend.c_board import FIRMWARE_DIR, build_firmware
+    from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
     build_firmware("host")
     out = subprocess.run([str(FIRMWARE_DIR / "build" / "host" / "bench_exchange"),
                           str(exchanges)], capture_output=True, text=True, check=True)
@@ -32,7 +32,7 @@ def board_exchanges(exchanges: int) -> dict[str, Any]:
     """Each emulated board's ``receive`` of one Command frame, enabled, at a fixed time (no
     plant step: the board's logic, its sample of the encoders and the codec), interleaved
     run by run, p50 / p99 [µs]: the Python board's and the C core's through ctypes."""
-    from sim_backend.bridge_emulator import make_board
+    from autarep_hw.sim_backend.bridge_emulator import make_board
     boards = {kind: make_board(kind, default_config(), start=0.0, uid=bytes(12))
               for kind in ("python", "c")}
     times: dict[str, list[float]] = {kind: [] for kind in boards}
@@ -53,7 +53,7 @@ def static_memory() -> dict[str, int]:
     """The core's memory from its -Os objects (firmware/build/objects, ``size -A``): flash
     (.text + .rodata*), static RAM (.data + .bss, the core's own) and, with the board's state
     (sizeof(bridge_t), allocated by the target), the RAM a target gives it [bytes]."""
-    from sim_backend.c_board import FIRMWARE_DIR, build_firmware
+    from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
     build_firmware("objects")
     objects = sorted((FIRMWARE_DIR / "build" / "objects").glob("*.o"))
     out = subprocess.run(["size", "-A", *map(str, objects)], capture_output=True, text=True,
@@ -82,7 +82,7 @@ def closed_loop_boards(duration_s: float) -> dict[str, Any]:
     each run's stop and worst max error % (the summary's). Without the ARM toolchain or QEMU
     the QEMU entry names the missing packages."""
     from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
-    from sim_backend import qemu_board
+    from autarep_hw.sim_backend import qemu_board
     config = load_config(EXAMPLES / QEMU_EXAMPLE).override(duration_s=duration_s)
     simulated = worst_error_pct(run_experiment(config).summary)
     out: dict[str, Any] = {"example": QEMU_EXAMPLE, "duration_s": duration_s,

@@ -46,7 +46,7 @@ def run_over_emulator(config: ExperimentConfig, emulator_args: list[str] | None 
     ``config``'s file (``emulator_args``: more ``autarep emulate serial`` options;
     ``options``: the serial backend's)."""
     from autarep_hw.backend import open_backend
-    from sim_backend.emulate_cli import start_on_pty
+    from autarep_hw.sim_backend.emulate_cli import start_on_pty
 
     path = Path(config.source)
     child, port = start_on_pty(path if path.is_file() else None, emulator_args)

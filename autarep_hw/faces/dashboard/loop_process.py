@@ -43,7 +43,7 @@ class LoopSpec:
     UI starts the arm at once (the simulated arm and an emulated device), whether its
     latched stops outlive the process (a real arm: autarep_hw/latch.py), the file the
     events are journalled to (appended), and whether the loop's process starts the emulated
-    device behind the URL first (``sim_backend.emulated``)."""
+    device behind the URL first (``autarep_hw.sim_backend.emulated``)."""
 
     backend_url: str = "sim"
     config_path: Path | None = None
@@ -84,7 +84,7 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.safety import SafetyStop
     from autarep_hw.session import LiveLoop
-    from sim_backend.emulated import emulated
+    from autarep_hw.sim_backend.emulated import emulated
     device = contextlib.ExitStack()
     try:
         config = load_spec_config(spec)
