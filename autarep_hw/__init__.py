@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from autarep_hw.experiment import run_experiment
     from autarep_hw.model import RobotModel, load_robot
 
-__version__ = "0.1.0"
+__version__ = "0.4.0"              # CHANGELOG.md
 
 __all__ = ["RobotModel", "__version__", "load_config", "load_robot", "open_backend",
            "run_experiment"]

@@ -34,6 +34,13 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return built
 
 
+def test_the_wheel_carries_the_version_the_changelog_releases(wheel: Path) -> None:
+    import autarep_hw
+    assert wheel.name.startswith(f"autarep_hw-{autarep_hw.__version__}-")
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    assert f"## [{autarep_hw.__version__}] — " in changelog
+
+
 def test_the_wheel_installs_one_namespace_with_its_data(wheel: Path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     top = {name.split("/")[0] for name in names if ".dist-info/" not in name}
