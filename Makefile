@@ -5,7 +5,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench profile firmware-host firmware flash clean
+.PHONY: run test docs bench profile firmware-host firmware flash clean
+
+# the Markdown files whose figures are generated from the committed outputs (cog blocks)
+GENERATED = $(shell grep -l "\[\[\[cog" README.md docs/*.md)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -20,11 +23,18 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=10
+
+# regenerate the figures the docs quote from the committed outputs, then build the site into
+# out/site (warnings are errors: a broken link, anchor or API reference fails)
+docs: $(STAMP)
+	$(BIN)/cog -r $(GENERATED)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/autarep bench --json benchmarks/results.json --figures docs/figures
+	$(BIN)/cog -r $(GENERATED)
 
 profile: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'

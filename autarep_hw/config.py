@@ -1,9 +1,10 @@
 """Experiment files (TOML, DESIGN.md) → a validated ``ExperimentConfig``.
 
-Tables: [robot] [controller] [observer] [trajectory] [[disturbance]] [plant] [loop] [safety].
-Gains sit directly in [controller] / [observer] (for the ``type`` named there) or in a sub-table
-per type, e.g. [controller.pbc], so that a command-line ``--controller pbc`` finds its own gains.
-Unknown keys, wrong types, NaN and negative gains are errors that name the file and the key.
+Tables: ``[robot] [controller] [observer] [trajectory] [[disturbance]] [plant] [loop]
+[safety]``. Gains sit directly in ``[controller]`` / ``[observer]`` (for the ``type`` named
+there) or in a sub-table per type, e.g. ``[controller.pbc]``, so that a command-line
+``--controller pbc`` finds its own gains. Unknown keys, wrong types, NaN and negative gains are
+errors that name the file and the key.
 
 Command-line overrides (``--controller``, ``--observer``, ``--duration``, ``--realtime``, the
 rate) are written into the document before it is validated, so every check — the ones across

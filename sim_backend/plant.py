@@ -59,7 +59,7 @@ def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
 
     A plain loop over floats: at n = 5 it costs about two NumPy calls (2 µs), where the friction
     and stop terms in NumPy would take a dozen; a compiled loop (numba) saved 1.5 µs a call but
-    cost 0.28 s of start-up in every process (BENCHMARKS.md).
+    cost 0.28 s of start-up in every process (docs/benchmarks.md).
     """
     out = []
     for qi, vi, tau, (coulomb, viscous, lower, upper, k, c) in zip(

@@ -175,7 +175,7 @@ def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -
 
 
 def test_help_and_version_import_no_dynamics() -> None:
-    """The start-up budget of `--help`/`--version` (BENCHMARKS.md) rests on importing neither
+    """The start-up budget of `--help`/`--version` (docs/benchmarks.md) rests on importing neither
     Pinocchio nor the loop; a module-level import that pulls them in fails here."""
     code = ("import sys; from autarep_hw.faces.cli import build_parser; build_parser(); "
             "print(sorted(m for m in ('pinocchio', 'autarep_hw.loop', 'serial', 'matplotlib') "
@@ -204,12 +204,15 @@ def test_per_joint_lists_follow_the_listed_joints() -> None:
         from_dict(doc)
 
 
-def test_readme_python_api_example_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("page", ["README.md", "docs/api.md"])
+def test_the_python_api_examples_run(page: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first Python block of the README's API section and of the API page, as written."""
     root = Path(__file__).parents[1]
-    readme = (root / "README.md").read_text()
-    block = readme.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    text = (root / page).read_text()
+    block = text.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "run_experiment" in block
     monkeypatch.chdir(root)
-    exec(compile(block, "README.md", "exec"), {})
+    exec(compile(block, page, "exec"), {})
 
 
 def start_realtime_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:

@@ -424,7 +424,7 @@ def error_pct(log: np.ndarray, names: tuple[str, ...], amplitude: float) -> np.n
 def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate_hz) -> None:
     """A moving reference over the real-time board: the loop's clock is the board's, so the
     reference never lags the arm. Target 2x the simulation + 0.1 % (met in `autarep bench`,
-    BENCHMARKS.md); asserted with room for a loaded CI machine (the bug this guards against
+    docs/benchmarks.md); asserted with room for a loaded CI machine (the bug this guards against
     gave 3–8 %). Scored away from this machine's stalls (``away_from_stalls``): under the full
     suite one run had 8.3 % against 0.2 % simulated, the arm running on under a held torque;
     in a run without a stall that is every row from 1 s, as worst_error_pct scores it."""

@@ -56,7 +56,8 @@ def synthetic_result(controller: str, observer: str, worst_pct: float) -> JobRes
     summary = {"controller": controller, "observer": observer,
                "max_error_pct": [worst_pct / 2, worst_pct, None, 0.0, worst_pct / 4],
                "rms_error_rad": [0.001, 0.003, None, 0.0, 0.002],
-               "observer_rms_error_nm": None if observer == "none" else [0.2, 0.5, 0.1, 0, 0],
+               # a simulated arm's: with d̂ = 0 without an observer
+               "observer_rms_error_nm": [0.2, 0.5, 0.1, 0, 0],
                "stop_reason": "completed", "gains": {}}
     job = Job({}, "synthetic", (), {"controller": controller, "observer": observer})
     return JobResult(job, summary, {"t": t, "q_d": q_d, "q": q, "tau": tau})
@@ -84,6 +85,7 @@ def test_table_columns_by_hand() -> None:
     assert row["chattering_nm_per_s"] == pytest.approx(5 * 3 / 6.0)
     none_row = next(r for r in table["rows"] if r["observer"] == "none")
     assert none_row["observer_rms_error_nm"] is None
+    assert none_row["estimate_rms_error_nm"] == row["estimate_rms_error_nm"] == 0.5
 
 
 def test_chirp_phase_at_a_point_where_the_half_shows() -> None:

@@ -3,6 +3,7 @@ outputs, failed trials, resume, and bad input."""
 
 import contextlib
 import csv
+import os
 import re
 import subprocess
 import sys
@@ -180,10 +181,13 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
 
     import optuna
     scenario, out = str(short_scenario(tmp_path)), tmp_path / "t"
-    # far more trials than the test waits for: a Ctrl-C that went unheard fails as a timeout
+    # far more trials than the test waits for: a Ctrl-C that went unheard fails as a timeout;
+    # a session of its own, so the Ctrl-C reaches its process group as a terminal's does (the
+    # pool's workers too) and a failing test leaves no study running
     tune_proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "tune",
                                   "--config", scenario, "--out", str(out), "--trials", "5000"],
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                 start_new_session=True)
     storage = f"sqlite:///{out / 'study.db'}"
 
     def completed() -> int:
@@ -196,13 +200,17 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
         except sqlite3.OperationalError:             # not created yet, or busy
             return 0
 
-    deadline = time.monotonic() + 120
-    while completed() < 4:
-        assert time.monotonic() < deadline and tune_proc.poll() is None, \
-            f"4 trials not done in 120 s (exit {tune_proc.poll()})"
-        time.sleep(0.5)
-    tune_proc.send_signal(signal.SIGINT)
-    stdout, stderr = tune_proc.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 120
+        while completed() < 4:
+            assert time.monotonic() < deadline and tune_proc.poll() is None, \
+                f"4 trials not done in 120 s (exit {tune_proc.poll()})"
+            time.sleep(0.5)
+        os.killpg(tune_proc.pid, signal.SIGINT)
+        stdout, stderr = tune_proc.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(tune_proc.pid, signal.SIGKILL)
     assert tune_proc.returncode == 130, stdout + stderr
     assert (out / "pareto.csv").is_file() and (out / "tuned.toml").is_file()
     before = len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials)

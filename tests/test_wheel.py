@@ -56,8 +56,9 @@ def test_the_wheel_installs_one_namespace_with_its_data(wheel: Path) -> None:
 def test_the_installed_wheel_runs_from_a_fresh_environment(wheel: Path, tmp_path: Path) -> None:
     """A new venv with the wheel installed into it (``--no-deps``: its dependencies are this
     environment's, reached through .pth files, so the test needs no download — all but this
-    environment's editable install of the checkout, so nothing of the checkout is on its path). From a folder outside the checkout: ``import autarep_hw`` comes
-    from the venv, the EDS files load through the package, and the CLI runs."""
+    environment's editable install of the checkout, so nothing of the checkout is on its path).
+    From a folder outside the checkout: ``import autarep_hw`` comes from the venv, the EDS files
+    load through the package, and the CLI runs."""
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     bin_dir = venv / "bin"

@@ -1,7 +1,7 @@
 """``autarep bench``: performance figures, each beside its floor or its peer, measured in one run.
 
 Timings are medians of individually timed calls after a warm-up; ratios are formed from figures
-of the same run. See BENCHMARKS.md for what limits each figure.
+of the same run. See docs/benchmarks.md for what limits each figure.
 """
 
 from __future__ import annotations

@@ -343,26 +343,9 @@ def cmd_reset(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
-    from autarep_hw.experiment import run_experiment, worst_error_pct
+    from autarep_hw.faces import demo
     base = load_config(args.config) if args.config else default_config()
-    name = base.source if args.config else "built-in examples/default.toml"
-    print(f"scenario: {name} ({base.duration_s:g} s at {base.rate_hz:g} Hz, "
-          f"{len(base.doc.get('disturbance', []))} disturbance entries)")
-    print(f"{'controller':<11}{'observer':<10}{'max error %':>12}{'obs. RMS N·m':>14}  stop")
-    code = 0
-    for controller in ("smc", "pbc"):
-        for observer in ("none", "paper", "ndob", "momentum"):
-            cfg = base.override(controller=controller, observer=observer)
-            out = args.out / f"{controller}_{observer}" if args.out else None
-            result = run_experiment(cfg, out_dir=out)
-            s = result.summary
-            obs = s["observer_rms_error_nm"]
-            obs_text = f"{max(obs):.3f}" if obs else "-"
-            print(f"{controller:<11}{observer:<10}{worst_error_pct(s):>12.3f}{obs_text:>14}  "
-                  f"{s['stop_reason']}")
-            code = max(code, result.exit_code)
-    print("max error % = max over joints and over t ≥ 1 s of |q_d − q| / step size × 100")
-    return code
+    return demo.run(base, base.source if args.config else demo.BUILT_IN, args.out)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -418,12 +401,14 @@ def _tune_with(args: argparse.Namespace, config: ExperimentConfig,
     """``autarep tune``'s search, progress bar and outputs on an open executor."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from autarep_hw.experiment import EXIT_CODES
     from autarep_hw.faces import tune
+    from autarep_hw.loop import StopFlag, signals_as_stop
     start = tune.own_values(config, gains)        # trial 0, inside the ranges or not
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
                MofNCompleteColumn(), TextColumn("{task.fields[best]}"))
-    interrupted = False
-    with Progress(*columns, transient=False) as bar:
+    flag = StopFlag()          # Ctrl-C, SIGTERM, SIGHUP: stop after the trials running now
+    with Progress(*columns, transient=False) as bar, signals_as_stop(flag):
         task = bar.add_task("trials", total=args.trials, best="")
 
         def show(done: int, total: int, best: tune.Trial | None) -> None:
@@ -431,21 +416,19 @@ def _tune_with(args: argparse.Namespace, config: ExperimentConfig,
                                             f"(chattering {best.chattering:.0f} N·m/s)")
             bar.update(task, completed=done, best=text)
 
-        try:
-            study = tune.search(scenarios, gains, start, args.trials, args.out, executor,
-                                batch, args.resume, args.seed, show)
-        except KeyboardInterrupt:
-            interrupted = True
-            import optuna
-            study = optuna.load_study(study_name=tune.STUDY,
-                                      storage=f"sqlite:///{args.out / 'study.db'}")
+        study = tune.search(scenarios, gains, start, args.trials, args.out, executor, batch,
+                            args.resume, args.seed, show, stop=lambda: flag.pending() is not None)
     done = tune.completed_trials(study, gains)
     chosen = tune.write_outputs(config, gains, done, args.pick, args.out, args.model)
     failed = len(study.trials) - len(done)
     print(f"{len(done)} trials completed, {failed} failed or unfinished; picked ({args.pick}) "
           f"trial {chosen.number}: max error {chosen.error_pct:.4f} %, chattering "
           f"{chosen.chattering:.1f} N·m/s; wrote {args.out}/pareto.csv, pareto.png, tuned.toml")
-    return 130 if interrupted else 0
+    stopped = flag.pending()
+    if stopped is None:
+        return 0
+    print(f"autarep tune: {stopped[1]}; --resume continues the study", file=sys.stderr)
+    return EXIT_CODES[stopped[0]]
 
 
 def cmd_model(args: argparse.Namespace) -> int:

@@ -80,6 +80,9 @@ def row(result: JobResult, config: ExperimentConfig) -> dict[str, Any]:
         "rms_torque_nm": round(float(np.sqrt(np.mean(c["tau"] ** 2))), 4),
         "chattering_nm_per_s": round(sum(metrics.chattering(c["tau"], config.duration_s)), 2),
         "observer_rms_error_nm": None if s["observer"] == "none" else round(max(obs), 6),
+        # the demo table's column: the same, with d̂ = 0 without an observer (the RMS of the
+        # disturbance itself); None on hardware
+        "estimate_rms_error_nm": None if obs is None else round(max(obs), 6),
         "stop_reason": s["stop_reason"],
     }
 

@@ -25,6 +25,7 @@ import copy
 import csv
 import math
 import os
+import signal
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -185,9 +186,11 @@ def completed_trials(study: Any, gains: Sequence[Gain]) -> list[Trial]:
 def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
            start: dict[str, float], trials: int, out_dir: Path, executor: Executor,
            batch: int, resume: bool, seed: int = 0,
-           progress: Callable[[int, int, Trial | None], None] | None = None) -> Any:
+           progress: Callable[[int, int, Trial | None], None] | None = None,
+           stop: Callable[[], bool] | None = None) -> Any:
     """Run the study to ``trials`` trials in all (those of a resumed study count), ``batch``
-    at a time on ``executor``; returns the Optuna study."""
+    at a time on ``executor``, or until ``stop()`` says so between two batches (Ctrl-C: the
+    trials running finish and are kept); returns the Optuna study."""
     import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = f"sqlite:///{out_dir / 'study.db'}"
@@ -204,7 +207,7 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
         return sum(t.state != optuna.trial.TrialState.WAITING
                    for t in study.get_trials(deepcopy=False))
 
-    while started() < trials:
+    while started() < trials and not (stop is not None and stop()):
         with warnings.catch_warnings():     # trial 0 may lie outside the ranges: it is kept
             warnings.filterwarnings("ignore", "Fixed parameter", UserWarning)
             asked = [study.ask(distributions) for _ in range(min(batch, trials - started()))]
@@ -287,6 +290,12 @@ def write_tuned(config: ExperimentConfig, gains: Sequence[Gain], chosen: Trial, 
 
 
 def local_executor() -> tuple[Executor, int]:
-    """Local processes, one a core, and how many."""
+    """Local processes, one a core, and how many. The workers ignore SIGINT: a Ctrl-C at the
+    terminal reaches the whole process group, and it is the study's to act on (between two
+    batches), not a job's to die of mid-run."""
     workers = os.cpu_count() or 1
-    return ProcessPoolExecutor(max_workers=workers), workers
+    return ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint), workers
+
+
+def ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

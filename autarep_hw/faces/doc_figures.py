@@ -1,0 +1,210 @@
+"""The figures the README and docs/ quote, rendered from the committed outputs of the commands
+that produce them: ``docs/figures/table1.json`` and ``delay_margin.json`` (``autarep
+reproduce --out docs/figures``) and ``benchmarks/results.json`` (``autarep bench --json``).
+
+The Markdown files call these functions from cog blocks (``<!-- [[[cog … ]]] -->`` …
+``<!-- [[[end]]] -->``): ``make docs`` (and ``autarep bench --markdown FILE``) regenerates the
+text between the markers, and tests/test_docs.py fails when a file differs from what its
+blocks generate — a number a command produces is never typed by hand. Paths are relative to
+the repository's root (cog runs there).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+TABLE1 = "docs/figures/table1.json"
+DELAY_MARGIN = "docs/figures/delay_margin.json"
+RESULTS = "benchmarks/results.json"
+
+
+def load(path: str | Path) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads(Path(path).read_text())
+    return data
+
+
+def demo_table(path: str = TABLE1) -> str:
+    """What ``autarep demo`` (and ``make run`` without a terminal) prints, as a fenced block,
+    from the Table 1 runs (the same eight runs)."""
+    from autarep_hw.config import default_config
+    from autarep_hw.faces import demo
+    rows = {(r["controller"], r["observer"]): r for r in load(path)["rows"]}
+    lines = [demo.scenario_line(default_config(), demo.BUILT_IN), demo.HEADER]
+    for key in demo.RUNS:
+        r = rows[key]
+        lines.append(demo.row_line(*key, r["max_error_pct"], r["estimate_rms_error_nm"],
+                                   r["stop_reason"]))
+    return "```\n" + "\n".join([*lines, demo.FOOTER]) + "\n```\n"
+
+
+def table1(path: str = TABLE1) -> str:
+    """Table 1 as ``autarep reproduce`` writes it (table1.md), from table1.json."""
+    from autarep_hw.faces.reproduce import markdown
+    return markdown(load(path))
+
+
+def improvement(controller: str, path: str = TABLE1) -> str:
+    """'3.273 % → 0.048 % (67.8×)': the controller's max error without and with the DO."""
+    t = load(path)[controller]
+    return f"{t['without_do']:.3f} % → {t['with_do']:.3f} % ({t['improvement']}×)"
+
+
+def delay_margin(path: str = DELAY_MARGIN) -> str:
+    """The delay margin's findings, from delay_margin.json: each DO run at one period of delay
+    against zero, and the worst DO run at the sweep's end."""
+    d = load(path)
+    periods = d["delay_periods"]
+    one, last = periods.index(1.0), len(periods) - 1
+    runs = {k: v for k, v in d["runs"].items() if not k.endswith("+none")}
+    stable = all(all(d["stable"][k]) for k in runs)
+    worst_ratio = max(d["ratio_at_one_period"][k] for k in runs)
+    worst_end = max(runs, key=lambda k: runs[k][last])
+
+    def change(key: str, at: int) -> str:
+        return f"{key} {runs[key][0]:.3f} → {runs[key][at]:.3f} %"
+
+    return (f"At one period of delay every DO run "
+            f"{'stays stable' if stable else 'is NOT stable everywhere'} and within "
+            f"{worst_ratio:.2f}× of its zero-delay error ({change('smc+momentum', one)}, "
+            f"{change('pbc+momentum', one)}); at the sweep's end, {periods[last]:g} periods, "
+            f"the worst run with a DO is {worst_end} at {runs[worst_end][last]:.3f} % "
+            f"(smc+momentum {runs['smc+momentum'][last]:.3f} %). The zero-delay end is "
+            f"Table 1 exactly.\n")
+
+
+def _pct(x: float) -> str:
+    return f"{x:.3f}"
+
+
+def realtime_tracking(path: str = RESULTS) -> str:
+    """The real-time HIL tracking table: simulated, Python board, C board, bound."""
+    r = load(path)["realtime_tracking"]
+    lines = ["| law @ rate | simulated | real-time HIL, Python board | real-time HIL, C board "
+             "| bound (2× + 0.1) | met |", "|---|---:|---:|---:|---:|---|"]
+    for key, c in r.items():
+        law, rate = key.split("@")
+        met = "yes" if c["met"] and c.get("c_board_met", True) else "**no**"
+        lines.append(f"| {law}, {rate} Hz | {_pct(c['simulated_pct'])} | "
+                     f"{_na(c['hil_pct'], _pct)} | {_na(c.get('c_board_pct'), _pct)} | "
+                     f"{_pct(c['bound_pct'])} | {met} |")
+    return "\n".join(lines) + "\n"
+
+
+def _na(value: Any, fmt: Callable[[Any], str]) -> str:
+    return "—" if value is None else fmt(value)
+
+
+def cli_speed(path: str = RESULTS) -> str:
+    """'`autarep --version` 0.21 s; `autarep sim` (6 s) 1.52 s, 6.4× real time' (medians)."""
+    c = load(path)["cli"]
+    return (f"`autarep --version` takes {c['version_s']:.2f} s and the default 6 s "
+            f"simulation {c['sim_s']:.2f} s of wall time ({c['sim_real_time_factor']:.1f}× "
+            f"real time; medians of {c['runs']} whole processes, `autarep bench`)")
+
+
+def machine(path: str = RESULTS) -> str:
+    m = load(path)["machine"]
+    return (f"{m['cores']} cores, {m['cpu']}, Python {m['python']}, NumPy {m['numpy']}, "
+            f"Pinocchio {m['pinocchio']}")
+
+
+def lost_frames(path: str = RESULTS) -> str:
+    """Each lost-frame cell: stops, error lossless → worst lossy, jump ratio, gaps, met."""
+    lines = ["| scenario / law / direction | completed | max error %, lossless → worst lossy "
+             "| jump ratio, worst | lost frames a run | met |", "|---|---:|---:|---:|---:|---|"]
+    for key, c in load(path)["lost_frames"].items():
+        done = c["stops"].get("completed", 0)
+        lines.append(f"| {key} | {done} / {c['runs']} | {c['clean_error_pct']:.4f} → "
+                     f"{c['worst_error_pct']:.4f} ({c['error_ratio']:.2f}×) | "
+                     f"{c['worst_jump_ratio']:.2f} | {c['gaps_per_run']:.0f} | "
+                     f"{'yes' if c['met'] else '**no**'} |")
+    return "\n".join(lines) + "\n"
+
+
+def loaded_host(path: str = RESULTS) -> str:
+    """Each loaded-host cell: stops, max error % per run, the bound, met."""
+    lines = ["| law / CPU-bound processes beside the loop | stops | max error % per run "
+             "| bound % | met |", "|---|---|---|---:|---|"]
+    for key, c in load(path)["loaded_host"].items():
+        stops = ", ".join(f"{reason} {n}" for reason, n in c["stops"].items())
+        errors = ", ".join(f"{e:.3f}" for e in c["errors_pct"])
+        lines.append(f"| {key} | {stops} | {errors} | {c['bound_pct']:.3f} | "
+                     f"{'yes' if c['met'] else '**no**'} |")
+    return "\n".join(lines) + "\n"
+
+
+def collision_delays(path: str = RESULTS) -> str:
+    """The collision residual's detection delay [ms] per pulse size (– not caught in time)."""
+    d = load(path)["collision_detection"]
+    cases = d["delays"]
+    sizes = next(iter(cases.values()))["fractions_of_tau_max"]
+    lines = ["| case / joint | bound [τmax] | " + " | ".join(f"{s:g}" for s in sizes) + " |",
+             "|---|---:|" + "---:|" * len(sizes)]
+    for key, c in cases.items():
+        delays = " | ".join("–" if ms is None else f"{ms:.0f}" for ms in c["delay_ms"])
+        lines.append(f"| {key} | {c['bound_frac']:.3f} | {delays} |")
+    alarms = d["false_alarms"]
+    lines += ["", f"False alarms: {len(alarms['false_alarms'])} in {alarms['runs']} healthy "
+              f"runs; other stops: {len(alarms['other_stops'])}."]
+    return "\n".join(lines) + "\n"
+
+
+def can_rates(path: str = RESULTS) -> str:
+    """The CAN backend's exchange time and overruns per rate, ideal bus and wire-timed."""
+    c = load(path)["can"]
+
+    def shares(rates: dict[str, Any]) -> str:
+        return " / ".join(f"{rate} Hz {100 * r['overrun_share']:.1f} %"
+                          + (f" ({r['stop_reason']})" if r["stop_reason"] != "completed" else "")
+                          for rate, r in rates.items())
+
+    ex = c["exchange"]
+    return "\n".join([
+        "| | ideal bus (`virtual`) | frames with their wire time at 1 Mbit/s |",
+        "|---|---|---|",
+        f"| one period's exchange (RPDOs, SYNC, TPDOs), p50 / p99 | {ex['p50_us']:.0f} / "
+        f"{ex['p99_us']:.0f} µs | + the frames' wire time |",
+        f"| overruns per rate | {shares(c['rates'])} | {shares(c['rates_at_1Mbit_wire'])} |",
+        f"| **highest rate with < 1 % overruns** | **{c['max_rate_hz']:g} Hz** | "
+        f"**{c['max_rate_at_1Mbit_wire_hz']:g} Hz** (the bus carries "
+        f"{c['max_rate_at_1Mbit_hz']} Hz) |"]) + "\n"
+
+
+def dashboard_loop(path: str = RESULTS) -> str:
+    """The live loop's jitter headless and with the dashboard drawing (medians of runs)."""
+    d = load(path)["dashboard_loop"]
+    h, u = d["headless"], d["dashboard"]
+    return (f"In `autarep bench` the 1 kHz loop in its own process kept jitter p99 "
+            f"{u['jitter_p99_us']:.0f} µs and {u['overruns_per_1000']:.2f} overruns per 1000 "
+            f"periods with the dashboard drawing, against {h['jitter_p99_us']:.0f} µs and "
+            f"{h['overruns_per_1000']:.2f} headless (medians of {len(h['runs'])} interleaved "
+            f"runs; target met: {'yes' if d['met'] else 'no'}).\n")
+
+
+def stop_travel(path: str = RESULTS) -> str:
+    """How far the arm moves in each measured stop, with its action and with the outputs off
+    on an unbraked arm (max over the joints [mrad])."""
+    cases = load(path)["stop_travel"]
+
+    def worst(values: list[float]) -> str:
+        return f"{max(abs(v) for v in values):.1f}"
+
+    parts = []
+    for name, c in cases.items():
+        moved = c["with_action_mrad"]
+        if c["action"] == "yield":
+            joint = max(range(len(moved)), key=lambda j: abs(moved[j]))
+            others = [abs(v) for j, v in enumerate(moved) if j != joint]
+            parts.append(f"{name}, {c['action']}: the joint that hit something gives way "
+                         f"**{abs(moved[joint]):.0f} mrad**, the holding joints move at most "
+                         f"{max(others):.0f} mrad with it")
+        else:
+            parts.append(f"{name}, {c['action']}: **{worst(moved)} mrad**")
+    unbraked = ", ".join(f"{max(abs(v) for v in c['outputs_off_unbraked_mrad']):.0f}"
+                         for c in cases.values())
+    return ("; ".join(parts) + f". With the outputs off at once on an arm without brakes the "
+            f"same stops would let the joints fall and swing **{unbraked} mrad** in the same "
+            f"time.\n")

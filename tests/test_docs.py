@@ -1,0 +1,63 @@
+"""The documentation: the numbers it quotes are the committed outputs' (cog blocks,
+``autarep_hw.faces.doc_figures``), the site builds with warnings as errors, and the README
+stays a front door."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GENERATED = sorted(p for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+                   if "[[[cog" in p.read_text())
+
+
+def cog_check(files: list[Path], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cogapp", "--check", *map(str, files)],
+                          capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_every_generated_number_is_the_committed_outputs() -> None:
+    """Each cog block's text is what its generator makes of docs/figures/*.json and
+    benchmarks/results.json now (make docs regenerates them)."""
+    assert {p.name for p in GENERATED} >= {"README.md", "benchmarks.md", "getting-started.md"}
+    out = cog_check(GENERATED, ROOT)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_a_number_typed_over_a_generated_one_fails_the_check(tmp_path: Path) -> None:
+    """The check can fail: the README with its demo table's first figure typed over."""
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("smc        none")
+    line = readme[start:readme.index("\n", start)]
+    figure = line.split()[2]
+    edited = tmp_path / "README.md"
+    edited.write_text(readme.replace(line, line.replace(figure, "9.999"), 1))
+    for folder in ("docs", "benchmarks"):       # the committed outputs the blocks read
+        shutil.copytree(ROOT / folder, tmp_path / folder)
+    out = cog_check([edited], tmp_path)
+    assert out.returncode != 0 and "README.md" in out.stdout + out.stderr
+
+
+def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
+    """mkdocs --strict: a broken link, a missing anchor, a page outside the nav or an API
+    reference that does not resolve fails the build."""
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    out = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
+                          str(tmp_path / "site")], capture_output=True, text=True, cwd=ROOT,
+                         env=env, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    api = (tmp_path / "site" / "api" / "index.html").read_text()
+    assert "autarep_hw.experiment.run_experiment" in api      # the docstrings' reference
+    assert "Keep a Changelog" in (tmp_path / "site" / "changelog" / "index.html").read_text()
+
+
+def test_the_readme_is_a_front_door() -> None:
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 250
+    for page in ("getting-started", "experiment-file", "cli", "dashboard", "protocol", "can",
+                 "safety", "calibration", "benchmarks", "reproduction", "api"):
+        assert f"(docs/{page}.md)" in "\n".join(lines), page
