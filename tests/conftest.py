@@ -32,3 +32,19 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
     """Latched stops of real backends (autarep_hw/latch.py) go to a fresh directory per test,
     never to the user's ~/.local/state (the CLI subprocesses inherit the variable)."""
     monkeypatch.setenv("AUTAREP_STATE_DIR", str(tmp_path_factory.mktemp("state")))
+
+
+# The tests whose subject is time (real-time loops, emulators on a pty, the dashboard's loop
+# process, QEMU) or that keep both cores busy themselves (process pools, the bench): under
+# pytest-xdist (`make test`: -n 2 --dist loadgroup) they run one after the other on one worker,
+# beside at most one other test — the one busy core a timing test must hold with. A test
+# elsewhere joins them with @pytest.mark.timing.
+SERIAL_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
+                          "test_qemu.py", "test_tune.py", "test_reproduce.py", "test_session.py",
+                          "test_cli.py"})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in SERIAL_FILES or item.get_closest_marker("timing") is not None:
+            item.add_marker(pytest.mark.xdist_group("serial"))

@@ -94,6 +94,7 @@ def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
     assert tracked.returncode == 0 and "completed" in tracked.stdout, tracked.stderr
 
 
+@pytest.mark.timing
 def test_one_joint_over_the_serial_emulator(tmp_path: Path) -> None:
     """The same routine through the real serial driver to the real-time emulated board: one
     joint (the others held), all three steps, ~30 s of real time."""
@@ -119,6 +120,7 @@ def test_one_joint_over_the_serial_emulator(tmp_path: Path) -> None:
     assert [result.direction[k].direction for k in range(5)] == [-1, 1, -1, -1, -1]
 
 
+@pytest.mark.timing
 def test_a_fault_mid_homing_disables_and_writes_nothing(tmp_path: Path) -> None:
     arm = tmp_path / "arm.toml"
     arm.write_text("[plant]\nencoder_offset_rad = 0.2\n")

@@ -61,3 +61,32 @@ def test_the_readme_is_a_front_door() -> None:
     for page in ("getting-started", "experiment-file", "cli", "dashboard", "protocol", "can",
                  "safety", "calibration", "benchmarks", "reproduction", "api"):
         assert f"(docs/{page}.md)" in "\n".join(lines), page
+
+
+def test_the_map_of_the_tests_names_every_test_file_and_covers_every_module() -> None:
+    """tests/README.md: each test file is in the table, and each module of the packages is in
+    a row — by name (``dh.py`` under a row of its folder) or by its folder (``calibration/``)."""
+    import re
+    table = (ROOT / "tests" / "README.md").read_text()
+    rows = [line.split("|")[1:3] for line in table.splitlines() if line.startswith("| `")]
+    named_tests = set(re.findall(r"test_\w+\.py", table))
+    assert named_tests == {p.name for p in (ROOT / "tests").glob("test_*.py")}
+    covered: set[str] = set()           # paths; a folder's ends with "/"
+    for modules, _ in rows:
+        folder = ""
+        for name in re.findall(r"`([^`]+)`", modules):
+            path = name if "/" in name else f"{folder}/{name}"
+            folder = path.rstrip("/") if path.endswith("/") else path.rpartition("/")[0]
+            covered.add(path)
+    missing = []
+    for package in ("autarep_hw", "drivers", "calibration", "sim_backend"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if path.name == "__init__.py" or rel.startswith(("autarep_hw/drivers",
+                                                             "autarep_hw/calibration/",
+                                                             "autarep_hw/sim_backend")):
+                continue
+            if rel not in covered and not any(rel.startswith(c) for c in covered
+                                              if c.endswith("/")):   # in a folder's row
+                missing.append(rel)
+    assert missing == []

@@ -519,7 +519,7 @@ def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None
      {"joint": "waist", "amplitude_nm": 20.0, "duration_s": 0.5}, "joint_limit"),
 ])
 def test_each_limit_trips_over_the_bridge(tmp_path: Path, safety, impact, reason) -> None:
-    """The same limits as on the simulated arm (tests/test_supervisor.py), the disturbance in
+    """The same limits as on the simulated arm (tests/test_safety.py), the disturbance in
     the emulated board's arm, the supervisor in the host; the stop action runs over the link."""
     import tomllib
     doc = tomllib.loads(Path(default_config().source).read_text())

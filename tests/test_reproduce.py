@@ -11,8 +11,21 @@ from autarep_hw.faces.cli import main
 from autarep_hw.faces.sweep import Variation, sweep
 
 
-def test_reproduce_beats_the_paper(tmp_path: Path, capsys) -> None:
-    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """One `autarep reproduce` for the module's tests (the whole set of runs, ~40 s): its
+    output folder and what it printed."""
+    import contextlib
+    import io
+    out = tmp_path_factory.mktemp("reproduce")
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["reproduce", "--out", str(out)]) == 0
+    return out, printed.getvalue()
+
+
+def test_reproduce_beats_the_paper(reproduced: tuple[Path, str]) -> None:
+    tmp_path, printed = reproduced
     table = json.loads((tmp_path / "table1.json").read_text())
     smc, pbc = table["smc"], table["pbc"]
     assert smc["with_do"] <= 0.1 and pbc["with_do"] <= 0.8          # the paper: 0 and 0.8
@@ -43,14 +56,13 @@ def test_reproduce_beats_the_paper(tmp_path: Path, capsys) -> None:
         assert all(margin["stable"][key])
         assert margin["ratio_at_one_period"][key] <= 2.0
     assert (tmp_path / "fig10_delay_margin.png").read_bytes()[:4] == b"\x89PNG"
-    assert "improvement" in capsys.readouterr().out
+    assert "improvement" in printed
 
 
-def test_committed_table_matches_a_fresh_run(tmp_path: Path) -> None:
+def test_committed_table_matches_a_fresh_run(reproduced: tuple[Path, str]) -> None:
     committed = json.loads((Path(__file__).parents[1] / "docs" / "figures" / "table1.json")
                            .read_text())
-    main(["reproduce", "--out", str(tmp_path)])
-    fresh = json.loads((tmp_path / "table1.json").read_text())
+    fresh = json.loads((reproduced[0] / "table1.json").read_text())
     # Encoder quantisation makes the runs sensitive to the last bit of floating point (one count
     # more or less); NumPy picks SIMD kernels per CPU, so another machine may differ by a few %.
     for c in ("smc", "pbc"):

@@ -1,0 +1,128 @@
+"""The loop and run_experiment (autarep_hw/loop.py, experiment.py): the compensation's sign, the
+observers' benefit, saturation, real-time skipping and stalls, a fault mid-run, sample
+intervals."""
+
+import time
+
+import numpy as np
+import pytest
+
+from autarep_hw import load_robot, open_backend, run_experiment
+from autarep_hw.config import default_config
+from autarep_hw.experiment import worst_error_pct
+from autarep_hw.loop import Snapshot
+from autarep_hw.safety import SafetyStop
+from tests.scenarios import IDEAL_PLANT, experiment
+
+
+def test_compensation_cancels_the_disturbance_with_the_right_sign() -> None:
+    robot = load_robot("autarep")
+    d = np.array([0.5, 2.0, 1.0, 0.3, 0.1])
+    cfg = experiment("pbc", "momentum", plant=IDEAL_PLANT | {"mass_scale": 1.0},
+                     trajectory={"type": "step", "amplitude_rad": 0.0},
+                     disturbance=[{"type": "step", "amplitude_nm": d.tolist()}], duration=1.0)
+    log = run_experiment(cfg).log
+    q, tau = log.column("q")[-1], log.column("tau")[-1]
+    np.testing.assert_allclose(log.column("d_hat")[-1], d, atol=1e-3)
+    # at rest the applied torque is g(q) − d: the observer's estimate is subtracted
+    np.testing.assert_allclose(tau, robot.gravity(q) - d, atol=2e-3)
+    np.testing.assert_allclose(q, 0.0, atol=1e-4)
+
+
+def test_disturbance_observer_improves_tracking_under_disturbance() -> None:
+    base = default_config().override(duration_s=3.0)
+    for controller in ("smc", "pbc"):
+        without = worst_error_pct(run_experiment(base.override(controller=controller,
+                                                               observer="none")).summary)
+        for observer in ("paper", "ndob", "momentum"):
+            cfg = base.override(controller=controller, observer=observer)
+            with_do = worst_error_pct(run_experiment(cfg).summary)
+            assert with_do * 2 < without, (controller, observer, with_do, without)
+
+
+def test_saturation_is_handled_and_observer_sees_applied_torque() -> None:
+    cfg = experiment("ctc", "momentum", trajectory={"type": "step", "amplitude_rad": 0.8},
+                     duration=1.5, plant={"mass_scale": 1.0})
+    result = run_experiment(cfg)
+    tau = result.log.column("tau")
+    limit = load_robot("autarep").torque_limit
+    assert np.all(np.abs(tau) <= limit + 1e-12)
+    assert np.any(np.isclose(np.abs(tau), limit))             # it did saturate
+    err = result.log.column("d_hat") - result.log.column("d_true")
+    saturated = np.isclose(np.abs(tau[:, 1]), limit[1])
+    # while the shoulder is saturated the estimate still follows the true disturbance
+    assert np.abs(err[saturated, 1]).mean() < 0.5
+    assert result.summary["stop_reason"] == "completed"
+
+
+@pytest.mark.timing
+def test_realtime_mode_skips_late_periods_and_counts_them() -> None:
+    cfg = experiment("pbc", duration=0.6, extra={"loop": {"duration_s": 0.6, "rate_hz": 500.0,
+                                                          "realtime": True}})
+    slept = []
+
+    def stall(snapshot: Snapshot) -> None:
+        if snapshot.k == 100 and not slept:
+            slept.append(True)
+            time.sleep(0.02)           # ten periods' slots pass once
+    start = time.perf_counter()
+    result = run_experiment(cfg, on_period=stall)
+    wall = time.perf_counter() - start
+    s = result.summary
+    assert s["stop_reason"] == "completed"
+    # skipped, not replayed: every slot is either run or counted as skipped, and the run ends
+    # on time instead of 20 ms late
+    assert s["skipped_periods"] >= 9 and s["cycles"] + s["skipped_periods"] == 300
+    assert s["longest_stall_ms"] >= 18.0
+    assert 0.55 < wall < 1.5                                      # real time, not as fast
+    assert s["overruns"] >= 1
+    assert s["period_jitter_p50_us"] < 1000                      # loose: a shared machine
+    assert 0.5 < s["real_time_factor"] < 1.2
+
+
+@pytest.mark.timing
+def test_a_stall_longer_than_the_bound_is_a_named_stop(tmp_path) -> None:
+    cfg = experiment("pbc", duration=1.0, extra={"loop": {"duration_s": 1.0, "realtime": True},
+                                                 "safety": {"max_stall_s": 0.03}})
+
+    def stall(snapshot: Snapshot) -> None:
+        if snapshot.k == 200:
+            time.sleep(0.06)
+    result = run_experiment(cfg, on_period=stall, out_dir=tmp_path)
+    assert result.summary["stop_reason"] == "overrun" and result.exit_code == 3
+    assert "max_stall_s = 30 ms" in result.summary["message"]
+    rows = (tmp_path / "log.csv").read_text().splitlines()
+    # the stall was in slot 200; a loaded machine may have skipped a few slots before it
+    s = result.summary
+    assert len(rows) == 1 + s["cycles"] and 200 <= s["cycles"] + s["skipped_periods"] <= 202
+
+
+def test_fault_mid_run_stops_safely_and_keeps_the_log(tmp_path) -> None:
+    cfg = experiment("pbc", duration=2.0)
+    arm = open_backend("sim", **cfg.sim_options())
+
+    def fail(snapshot: Snapshot) -> None:
+        if snapshot.k == 700:
+            arm.plant.q[1] = float("nan")                 # the shoulder encoder breaks
+    result = run_experiment(cfg, arm, out_dir=tmp_path, on_period=fail)
+    assert result.summary["stop_reason"] == "nonfinite"
+    assert result.exit_code == 3 and not arm.enabled
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    # the sample taken at the end of period 700 was still good; 701 carries the NaN
+    assert len(lines) == 1 + 702 == 1 + result.summary["cycles"]
+    header, last = lines[0].split(","), lines[-1].split(",")
+    assert all(v != "nan" for name, v in zip(header, last, strict=True) if name.startswith("q"))
+    arm.close()
+
+
+def test_sample_intervals_are_snapped_zeroed_or_refused() -> None:
+    from autarep_hw.loop import sample_interval
+    assert sample_interval(0.001 + 3e-16, 0.001, 0.05) == 0.001       # rounding of summed doubles
+    assert sample_interval(0.0013, 0.001, 0.05) == 0.0013             # measured, as it was
+    assert sample_interval(0.0, 0.001, 0.05) == 0.0                   # the same sample again
+    with pytest.raises(SafetyStop, match=r"80\.0 ms between two samples") as stop:
+        sample_interval(0.08, 0.001, 0.05)
+    assert stop.value.reason == "overrun"
+    with pytest.raises(SafetyStop) as stop:
+        sample_interval(-0.002, 0.001, 0.05)
+    assert stop.value.reason == "nonfinite"
