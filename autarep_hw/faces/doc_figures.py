@@ -208,3 +208,54 @@ def stop_travel(path: str = RESULTS) -> str:
     return ("; ".join(parts) + f". With the outputs off at once on an arm without brakes the "
             f"same stops would let the joints fall and swing **{unbraked} mrad** in the same "
             f"time.\n")
+
+
+def _csv(path: str | Path) -> list[dict[str, str]]:
+    import csv
+    with Path(path).open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def sweep_range(path: str = "docs/figures/sweep_dc_servo/sweep.csv") -> str:
+    """'3.249 → 3.298 % without DO, 0.048 … 0.052 % with momentum' over a committed sweep
+    (its first varied key, lowest → highest value)."""
+    rows = _csv(path)
+    key = next(iter(rows[0]))
+    parts = []
+    for observer in dict.fromkeys(r["observer"] for r in rows):
+        mine = sorted((float(r[key]), float(r["max_error_pct"])) for r in rows
+                      if r["observer"] == observer)
+        errors = [e for _, e in mine]
+        label = "without DO" if observer == "none" else f"with {observer}"
+        parts.append(f"{mine[0][1]:.3f} % at {key} = {mine[0][0]:g} → {mine[-1][1]:.3f} % at "
+                     f"{mine[-1][0]:g} {label} ({min(errors):.3f} … {max(errors):.3f} % between)")
+    return "; ".join(parts)
+
+
+def tune_fronts(folder: str = "docs/figures/tune", table1_path: str = TABLE1) -> str:
+    """Each committed study's front (pareto.csv): its size and ends; on the Table 1 scenario,
+    against the shipped gains' run (table1.json, the momentum DO), the front's points that
+    beat it on both figures."""
+    shipped = {r["controller"]: r for r in load(table1_path)["rows"]
+               if r["observer"] == "momentum"}
+    lines = ["| study (scenario, law) | points on the front | lowest error % (its chattering "
+             "N·m/s) | lowest chattering (its error %) | shipped gains | front points better "
+             "on both |", "|---|---:|---:|---:|---:|---|"]
+    for study in sorted(Path(folder).iterdir()):
+        scenario, _, law = study.name.rpartition("_")
+        front = [(float(r["max_error_pct"]), float(r["chattering_nm_per_s"]))
+                 for r in _csv(study / "pareto.csv")]
+        best_error, best_chatter = min(front), min(front, key=lambda p: p[1])
+        if scenario == "default":
+            mine = shipped[law]
+            ref = (mine["max_error_pct"], mine["chattering_nm_per_s"])
+            better = [p for p in front if p[0] < ref[0] and p[1] < ref[1]]
+            shipped_text = f"{ref[0]:.4f} %, {ref[1]:.0f}"
+            better_text = (f"{len(better)}, e.g. {min(better)[0]:.4f} % at {min(better)[1]:.0f}"
+                           if better else "none")
+        else:
+            shipped_text = better_text = "—"
+        lines.append(f"| {scenario}, {law.upper()} | {len(front)} | {best_error[0]:.4f} "
+                     f"({best_error[1]:.0f}) | {best_chatter[1]:.0f} ({best_chatter[0]:.4f}) | "
+                     f"{shipped_text} | {better_text} |")
+    return "\n".join(lines) + "\n"
