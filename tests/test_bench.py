@@ -4,6 +4,8 @@ thresholds here: speed is judged by the benchmark itself, on a quiet machine).""
 import json
 from pathlib import Path
 
+import pytest
+
 from autarep_hw.faces.bench import ratios
 from autarep_hw.faces.cli import main
 from autarep_hw.faces.lost_frames import HOST_STOPS
@@ -46,6 +48,16 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         assert loop[board].get("stop_reason") in (*HOST_STOPS, None), loop
     for case in result["realtime_tracking"].values():
         assert case["c_board_stop_reason"] == "completed", case
+    budget = result["period_budget"]               # each part of a period (how long: bench)
+    assert set(budget["parts_us"]) == {"plant", "measurement", "model terms", "controller",
+                                       "observer", "supervisor", "trajectory", "log",
+                                       "loop bookkeeping"}
+    assert sum(budget["parts_us"].values()) == pytest.approx(budget["period_us"], abs=0.05)
+    assert budget["periods"] == 1000 and budget["period_over_floor"] > 1.0
+    # the docs' tables render from what the bench writes (the benchmarks page is generated)
+    from autarep_hw.faces import bench_report
+    assert "the whole period" in bench_report.budget_table(str(out))
+    assert "| **Speed** |" in bench_report.table(str(out))
     for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live

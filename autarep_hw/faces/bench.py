@@ -29,6 +29,7 @@ from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
 from autarep_hw.faces import firmware_figures, lost_frames
+from autarep_hw.faces.period_budget import period_budget
 from autarep_hw.model import RobotModel, built_in_path, load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
 from autarep_hw.observers import Observer, observer_class
@@ -592,6 +593,7 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
         "peer_model_max_difference": peer_diff,
         "cli": cli_processes(3 if quick else 11),
         "plant_period_us": plant_period(repeats),
+        "period_budget": period_budget(1.0 if quick else 6.0),
     }
     jitter = loop_jitter(1.0 if quick else 3.0)
     result["loop_jitter_p99_us"] = jitter["p99_us"]
@@ -667,6 +669,10 @@ def report(result: dict[str, Any]) -> str:
               f"{cli['sim_s']:.2f} s of wall time, {cli['sim_real_time_factor']:.1f}× real time; "
               f"plant step {result['plant_period_us']['step_us']:.1f} µs, whole write "
               f"{result['plant_period_us']['write_us']:.1f} µs per period",
+              "one period of autarep sim, µs: " + ", ".join(
+                  f"{part} {us:.1f}" for part, us in result["period_budget"]["parts_us"].items())
+              + f"; whole {result['period_budget']['period_us']:.1f} = "
+              f"{result['period_budget']['period_over_floor']}× the Pinocchio floor",
               f"real-time loop at 1 kHz: jitter p99 {result['loop_jitter_p99_us']:.0f} µs, "
               f"{result['loop_jitter']['overruns']} overruns in "
               f"{result['loop_jitter']['cycles']} periods",

@@ -41,12 +41,42 @@ def _speed(r: dict[str, Any]) -> list[Row]:
          r["peer_over_smc_momentum"] >= 100.0),
         ("the simulated arm per 1 kHz period: its step / the whole `write`",
          f"{_us(plant['step_us'])} / {_us(plant['write_us'])}", "", None),
+        *_budget_row(r),
         (f"`autarep --version`, whole process, median of {cli['runs']}",
          f"{cli['version_s']:.2f} s", "≤ 0.3 s", cli["version_s"] <= 0.3),
         (f"`autarep sim`, default 6 s scenario, whole process, median of {cli['runs']}",
          f"{cli['sim_s']:.2f} s ({cli['sim_real_time_factor']:.1f}× real time)",
          "≥ 25× (issue 28)", cli["sim_real_time_factor"] >= 25.0),
     ]
+
+
+def _budget_row(r: dict[str, Any]) -> list[Row]:
+    budget = r.get("period_budget")       # results from before issue 28 have none
+    if budget is None:
+        return []
+    return [("one period of the default scenario (all parts) / the Pinocchio floor",
+             f"{budget['period_us']:.1f} µs = {budget['period_over_floor']}×", "≤ 8× (issue 28)",
+             budget["period_over_floor"] <= 8.0)]
+
+
+def budget_table(path: str = RESULTS) -> str:
+    """Each part's µs per period beside the Pinocchio calls it makes, timed alone."""
+    budget = load(path).get("period_budget")
+    if budget is None:
+        return "Not in the committed results (they predate the budget).\n"
+    alone, names = budget["pinocchio_alone_us"], budget["pinocchio_calls"]
+    lines = ["| part | µs per period | its Pinocchio calls | those calls alone [µs] |",
+             "|---|---:|---|---:|"]
+    for part, us in budget["parts_us"].items():
+        calls = " + ".join(names[part]) if part in names else "—"
+        lines.append(f"| {part} | {us:.1f} | {calls} | "
+                     f"{alone[part]:.1f} |" if part in alone else f"| {part} | {us:.1f} | — | — |")
+    lines.append(f"| **the whole period** | **{budget['period_us']:.1f}** | | "
+                 f"floor {budget['floor_us']:.2f} → **{budget['period_over_floor']}×** |")
+    note = f" {budget['note']}" if "note" in budget else ""
+    return ("\n".join(lines) + f"\n\n{budget['scenario']}, {budget['periods']} periods; each "
+            f"timing wrapper's own {budget['wrapper_overhead_ns']:.0f} ns a call taken out."
+            f"{note}\n")
 
 
 def _real_time(r: dict[str, Any]) -> list[Row]:
