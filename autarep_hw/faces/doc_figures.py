@@ -259,3 +259,12 @@ def tune_fronts(folder: str = "docs/figures/tune", table1_path: str = TABLE1) ->
                      f"({best_error[1]:.0f}) | {best_chatter[1]:.0f} ({best_chatter[0]:.4f}) | "
                      f"{shipped_text} | {better_text} |")
     return "\n".join(lines) + "\n"
+
+
+def held_torque(path: str = RESULTS) -> str:
+    """'7 / 27 / **57** / 143 / 460 mrad after 10 / 20 / 30 / 50 / 100 ms': the worst joint's
+    travel while a board holds full torque (the default watchdog's figure in bold)."""
+    travel = load(path)["held_torque_travel"]["mrad_after_ms"]
+    figures = " / ".join(f"**{max(v):.0f}**" if ms == "30" else f"{max(v):.0f}"
+                         for ms, v in travel.items())
+    return f"{figures} mrad after {' / '.join(travel)} ms"
