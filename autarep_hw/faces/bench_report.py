@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from autarep_hw.faces.doc_figures import RESULTS, load
+from autarep_hw.faces.doc_figures import RESULTS, load, pct
 
 # a row: what is measured, the measured text, the target's text, met (None: reported only)
 Row = tuple[str, str, str, bool | None]
@@ -150,16 +150,12 @@ def _firmware(r: dict[str, Any]) -> list[Row]:
     if loop is not None:
         boards = "; ".join(
             f"{board} " + (loop[board]["skipped"] if "skipped" in loop[board]
-                           else f"{_pct(loop[board]['max_error_pct'])}")
+                           else f"{pct(loop[board]['max_error_pct'])}")
             for board in ("python", "c", "qemu"))
         rows.append((f"closed loop over the boards, {loop['example']} for "
                      f"{loop['duration_s']:g} s: max error % (simulated "
-                     f"{_pct(loop['simulated_pct'])})", boards, "", None))
+                     f"{pct(loop['simulated_pct'])})", boards, "", None))
     return rows
-
-
-def _pct(value: float | None) -> str:
-    return "—" if value is None else f"{value:.3f}"
 
 
 SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[Row]]], ...] = (

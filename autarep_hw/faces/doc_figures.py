@@ -12,7 +12,6 @@ the repository's root (cog runs there).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +74,9 @@ def delay_margin(path: str = DELAY_MARGIN) -> str:
             f"Table 1 exactly.\n")
 
 
-def _pct(x: float) -> str:
-    return f"{x:.3f}"
+def pct(value: float | None) -> str:
+    """A max error % as the tables print it; "—" where there is none."""
+    return "—" if value is None else f"{value:.3f}"
 
 
 def realtime_tracking(path: str = RESULTS) -> str:
@@ -87,14 +87,9 @@ def realtime_tracking(path: str = RESULTS) -> str:
     for key, c in r.items():
         law, rate = key.split("@")
         met = "yes" if c["met"] and c.get("c_board_met", True) else "**no**"
-        lines.append(f"| {law}, {rate} Hz | {_pct(c['simulated_pct'])} | "
-                     f"{_na(c['hil_pct'], _pct)} | {_na(c.get('c_board_pct'), _pct)} | "
-                     f"{_pct(c['bound_pct'])} | {met} |")
+        lines.append(f"| {law}, {rate} Hz | {pct(c['simulated_pct'])} | {pct(c['hil_pct'])} | "
+                     f"{pct(c.get('c_board_pct'))} | {pct(c['bound_pct'])} | {met} |")
     return "\n".join(lines) + "\n"
-
-
-def _na(value: Any, fmt: Callable[[Any], str]) -> str:
-    return "—" if value is None else fmt(value)
 
 
 def cli_speed(path: str = RESULTS) -> str:
