@@ -3,7 +3,7 @@ that produce them: ``docs/figures/table1.json`` and ``delay_margin.json`` (``aut
 reproduce --out docs/figures``) and ``benchmarks/results.json`` (``autarep bench --json``).
 
 The Markdown files call these functions from cog blocks (``<!-- [[[cog … ]]] -->`` …
-``<!-- [[[end]]] -->``): ``make docs`` (and ``autarep bench --markdown FILE``) regenerates the
+``<!-- [[[end]]] -->``): ``make docs`` (and ``make bench``, after its run) regenerates the
 text between the markers, and tests/test_docs.py fails when a file differs from what its
 blocks generate — a number a command produces is never typed by hand. Paths are relative to
 the repository's root (cog runs there).
