@@ -35,16 +35,32 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 
 
 # The tests whose subject is time (real-time loops, emulators on a pty, the dashboard's loop
-# process, QEMU) or that keep both cores busy themselves (process pools, the bench): under
-# pytest-xdist (`make test`: -n 2 --dist loadgroup) they run one after the other on one worker,
-# beside at most one other test — the one busy core a timing test must hold with. A test
-# elsewhere joins them with @pytest.mark.timing.
+# process, QEMU, the bench): under pytest-xdist (`make test`: -n 2 --dist loadgroup) they run one
+# after the other on one worker, with every core; every other test runs on its worker's own
+# core (the processes it starts too), so a timing test shares the machine with at most one
+# busy core — what a timing test must hold with. A test elsewhere joins them with
+# @pytest.mark.timing.
 SERIAL_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
-                          "test_qemu.py", "test_tune.py", "test_reproduce.py", "test_session.py",
-                          "test_cli.py"})
+                          "test_qemu.py", "test_session.py"})
+ALL_CORES = frozenset(os.sched_getaffinity(0))
+
+
+def is_timing(item: pytest.Item) -> bool:
+    return item.path.name in SERIAL_FILES or item.get_closest_marker("timing") is not None
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.name in SERIAL_FILES or item.get_closest_marker("timing") is not None:
+        if is_timing(item):
             item.add_marker(pytest.mark.xdist_group("serial"))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Before the test's fixtures: its worker's own core, or every core for a timing test."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker is None or len(ALL_CORES) < 2:
+        return
+    cores = sorted(ALL_CORES)
+    own = cores[int(worker.removeprefix("gw")) % len(cores)]
+    os.sched_setaffinity(0, ALL_CORES if is_timing(item) else {own})

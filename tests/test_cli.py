@@ -121,6 +121,7 @@ def test_examples_all_load() -> None:
     assert default_config().source.endswith("default.toml")
 
 
+@pytest.mark.timing
 def test_ctrl_c_is_a_safe_stop_with_summary(tmp_path: Path) -> None:
     import signal
     import time
@@ -231,6 +232,7 @@ def start_realtime_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
     raise AssertionError("the run wrote no log")
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize(("signum", "code"), [(15, 143), (1, 143)])    # SIGTERM, SIGHUP
 def test_sigterm_and_sighup_are_a_safe_stop_with_a_summary(tmp_path: Path, signum: int,
                                                           code: int) -> None:
@@ -244,6 +246,7 @@ def test_sigterm_and_sighup_are_a_safe_stop_with_a_summary(tmp_path: Path, signu
     assert summary["cycles"] == len(rows) - 1                   # every period is on disk
 
 
+@pytest.mark.timing
 def test_kill_9_leaves_every_complete_log_line_valid(tmp_path: Path) -> None:
     proc, log = start_realtime_run(tmp_path)
     proc.kill()

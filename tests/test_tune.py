@@ -135,6 +135,7 @@ def test_tune_on_a_dask_cluster_gives_the_front_local_processes_give(tmp_path: P
     assert dask == local and len(local.splitlines()) >= 2
 
 
+@pytest.mark.timing
 def test_the_tuned_file_runs_over_the_real_time_emulator(tmp_path: Path) -> None:
     """What tune writes is an experiment file for the bench: over the real-time bridge
     emulator on a pty it completes and tracks like the simulation — scored away from this
