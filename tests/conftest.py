@@ -39,14 +39,17 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 # after the other on one worker, with every core; every other test runs on its worker's own
 # core (the processes it starts too), so a timing test shares the machine with at most one
 # busy core — what a timing test must hold with. A test elsewhere joins them with
-# @pytest.mark.timing.
+# @pytest.mark.timing; one of those files that runs only in lock-step (the emulator's and the
+# host's time are the Commands) leaves them with @pytest.mark.lockstep.
 SERIAL_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
                           "test_qemu.py", "test_session.py"})
 ALL_CORES = frozenset(os.sched_getaffinity(0))
 
 
 def is_timing(item: pytest.Item) -> bool:
-    return item.path.name in SERIAL_FILES or item.get_closest_marker("timing") is not None
+    if item.get_closest_marker("timing") is not None:
+        return True
+    return item.path.name in SERIAL_FILES and item.get_closest_marker("lockstep") is None
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

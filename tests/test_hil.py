@@ -31,11 +31,13 @@ def board(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> st
     return request.param
 
 
+@pytest.mark.lockstep
 def test_serial_backend_passes_the_contract() -> None:
     with emulator("--lockstep") as (_, port):
         check_lifecycle(lambda: open_backend(f"serial:{port}"))
 
 
+@pytest.mark.lockstep
 def test_tracking_over_the_pty_matches_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = worst_error_pct(run_experiment(config).summary)
@@ -47,6 +49,7 @@ def test_tracking_over_the_pty_matches_the_simulation() -> None:
     assert hil["counters"]["frames_received"] >= 3000 and hil["counters"]["crc_errors"] == 0
 
 
+@pytest.mark.lockstep
 def test_sampling_on_read_polls_each_period_and_equals_the_simulation_in_lockstep() -> None:
     """``sample_on_read``: a Poll per period takes the sample as the period starts, the Command's
     State only checks the link; on by default where the wire has room (500 Hz, not 1 kHz). In
@@ -153,6 +156,7 @@ def test_a_run_started_seconds_after_the_board_completes(tmp_path: Path) -> None
         == "completed"
 
 
+@pytest.mark.lockstep
 def test_garbage_on_the_line_then_a_normal_run() -> None:
     with emulator("--lockstep") as (child, port):
         rng = np.random.default_rng(5)
@@ -204,6 +208,7 @@ def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> 
     assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines)
 
 
+@pytest.mark.lockstep
 def test_cli_run_exits_3_when_the_board_dies(tmp_path: Path) -> None:
     # lockstep: the arm does not fall onto its stops while the CLI process starts (which takes
     # ~1 s); the board goes silent 3 s after its start, well inside the 60 s run
@@ -242,6 +247,7 @@ def test_board_watchdog_disables_when_the_host_stops_sending() -> None:
         assert raw_transact(port, p.Enable()).result == p.ACK_OK
 
 
+@pytest.mark.lockstep
 def test_latched_fault_refuses_enable_through_the_driver() -> None:
     with emulator("--lockstep", "--fault-after", "0.0") as (_, port):
         with open_backend(f"serial:{port}") as arm, pytest.raises(DeviceFaultError,
@@ -252,6 +258,7 @@ def test_latched_fault_refuses_enable_through_the_driver() -> None:
             assert arm.enabled
 
 
+@pytest.mark.lockstep
 def test_clear_faults_from_the_cli_and_a_fault_that_persists() -> None:
     def run(port: str, *extra: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
@@ -309,6 +316,7 @@ def test_version_mismatch_is_a_clear_error() -> None:
     assert len(out.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.lockstep
 def test_one_percent_corrupted_frames_run_completes_and_errors_are_counted() -> None:
     with emulator("--lockstep", "--corrupt-rate", "0.01") as (_, port), \
             open_backend(f"serial:{port}") as arm:
@@ -347,6 +355,7 @@ def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
     assert summary["stop_reason"] == "completed"
 
 
+@pytest.mark.lockstep
 def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
     child = subprocess.Popen(hil.emulate_command("--url", "socket://127.0.0.1:0", "--lockstep"),
                              stdout=subprocess.PIPE, text=True, env=hil.child_env())
@@ -363,6 +372,7 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
         child.wait()
 
 
+@pytest.mark.lockstep
 def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
     with emulator("--lockstep", "--drop-rate", "0.02") as (_, port), \
             open_backend(f"serial:{port}") as arm:
@@ -381,6 +391,7 @@ def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
         assert per_cycle >= 0.003 and arm.counters()["timeouts"] == 0
 
 
+@pytest.mark.lockstep
 def test_the_link_is_lost_on_exactly_the_third_missing_reply() -> None:
     """A board that stops answering (SIGSTOP: it cannot reply at all, whatever the scheduler
     does): two misses are counted and the previous state kept, the third is LinkLostError."""
@@ -518,6 +529,7 @@ def run_over_the_bridge(config, *extra: str, emulator_config: Path | None = None
       "velocity_limit_rad_s": 100.0},
      {"joint": "waist", "amplitude_nm": 20.0, "duration_s": 0.5}, "joint_limit"),
 ])
+@pytest.mark.lockstep
 def test_each_limit_trips_over_the_bridge(tmp_path: Path, safety, impact, reason) -> None:
     """The same limits as on the simulated arm (tests/test_safety.py), the disturbance in
     the emulated board's arm, the supervisor in the host; the stop action runs over the link."""
@@ -561,6 +573,7 @@ def toml_text(doc: dict, safety: dict) -> str:
     (["--freeze-encoder-at", "1.0"], "collision", 2.5),
     (["--fault-after", "1.0"], "device_fault", 1.1),
 ])
+@pytest.mark.lockstep
 def test_injected_board_faults_stop_the_run_before_the_torque_follows(extra, reason,
                                                                       stopped_by_s) -> None:
     """An encoder glitch of 1000 counts for one State (51 mrad on the wrist roll, 10 mrad on the
@@ -610,6 +623,7 @@ def test_delay_spikes_are_counted_and_too_many_are_an_overrun_stop() -> None:
     assert "of the last" in often["message"] or "in a row" in often["message"]
 
 
+@pytest.mark.lockstep
 def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None:
     """On a real backend the CLI keeps the latch on disk: after a collision the next run is
     refused without touching the arm, `autarep reset` clears it, and the run after that plans
@@ -642,6 +656,7 @@ def test_a_latched_stop_survives_the_process_until_reset(tmp_path: Path) -> None
     assert log["q_d_elbow"][0] == pytest.approx(log["q_elbow"][0] + 0.5, abs=2e-3)
 
 
+@pytest.mark.lockstep
 def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> None:
     """Protocol v4's board UID keys the latch (docs/safety.md): on one socket URL, board A's
     collision latches A; A refuses again (also restarted: the same UID), board B on the same
@@ -687,6 +702,7 @@ def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> 
     assert "reports no unique ID" in run_on(none, "0.5").stderr
 
 
+@pytest.mark.lockstep
 def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:
     """Protocol v3 end to end: a 25 mm object grasped with 8 N (SetGripperForce) is reported
     in JointState within 10 % of it; the roll driven at full torque by the DC-servo drive nears
@@ -720,6 +736,7 @@ def test_the_gripper_and_the_drives_torque_over_the_pty(tmp_path: Path) -> None:
     assert held.gripper_force_n == pytest.approx(8.0, rel=0.1)
 
 
+@pytest.mark.lockstep
 def test_a_board_without_current_sensing_is_not_taken_for_a_measurement() -> None:
     """Protocol v4's TORQUE_MEASURED bit: a board that echoes its set-points says so, and the
     driver limits the echo to the drive's speed envelope before the observers see it — the roll
@@ -742,6 +759,7 @@ def test_a_board_without_current_sensing_is_not_taken_for_a_measurement() -> Non
     assert fast.tau_applied[4] == pytest.approx(1.0 - fast.qd[4] / no_load, abs=1e-6)
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("controller", ["smc", "pbc"])
 def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_disturbance(
         controller: str) -> None:
