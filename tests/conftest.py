@@ -42,7 +42,7 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 # @pytest.mark.timing; one of those files that runs only in lock-step (the emulator's and the
 # host's time are the Commands) leaves them with @pytest.mark.lockstep.
 SERIAL_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
-                          "test_qemu.py", "test_session.py"})
+                          "test_qemu.py"})
 ALL_CORES = frozenset(os.sched_getaffinity(0))
 
 

@@ -51,6 +51,7 @@ def test_can_backend_passes_the_contract_in_lockstep_and_real_time() -> None:
         check_lifecycle(lambda: open_backend(url, watchdog_ms=500, reply_timeout_s=0.2))
 
 
+@pytest.mark.lockstep
 def test_lockstep_tracking_equals_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = run_experiment(config).summary
@@ -134,6 +135,7 @@ def test_a_drive_that_refuses_enable_is_named_with_its_statusword() -> None:
     assert len(message.splitlines()) == 1
 
 
+@pytest.mark.lockstep
 def test_a_faulted_drive_refuses_enable_until_cleared() -> None:
     faults = CanFaultInjection(node=1, fault_after_s=0.0)
     with drives(lockstep=True, faults=faults) as (_, url):
@@ -194,6 +196,7 @@ def test_frames_take_their_wire_time_at_the_bitrate() -> None:
     assert min(exchanges) >= wire_s, (min(exchanges), wire_s)
 
 
+@pytest.mark.lockstep
 def test_trace_reads_back_with_python_can_and_counts_the_frames(tmp_path: Path) -> None:
     """Every frame of a lock-step run in an .asc and a .blf: per period 5 RPDOs, a SYNC and
     10 TPDOs, the gripper's 2 TPDOs every 10th SYNC and its RPDO at enable (docs/can.md's bus
@@ -233,6 +236,7 @@ def frame_kind(cob_id: int) -> str:
             0x700: "heartbeat"}.get(function, "other")
 
 
+@pytest.mark.lockstep
 def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
     from autarep_hw import load_robot
     robot = tmp_path / "arm.toml"
@@ -257,6 +261,7 @@ def test_the_robot_file_and_the_drives_must_agree(tmp_path: Path) -> None:
             open_backend(url)
 
 
+@pytest.mark.lockstep
 def test_bad_can_urls_and_options_are_one_line_errors() -> None:
     cases = [
         (["run", "--backend", "can:nosuchbus:can0"], "unknown python-can interface 'nosuchbus'"),
@@ -295,6 +300,7 @@ def test_one_command_run_on_emulated_drives_with_a_trace(tmp_path: Path) -> None
     assert syncs >= summary["cycles"] > 0
 
 
+@pytest.mark.lockstep
 def test_the_gripper_drive_grasps_with_the_force_set_and_reports_it() -> None:
     """Node 6, CiA 402 in cyclic synchronous position: a 30 mm object closed on with 12 N
     (0x6072 over SDO): the opening (0x6064, µm) stops at 26 mm, the force from the motor
@@ -328,6 +334,7 @@ def test_the_gripper_drive_grasps_with_the_force_set_and_reports_it() -> None:
         open_backend("can:virtual:x", gripper_node_id=3)
 
 
+@pytest.mark.lockstep
 def test_cia402_state_machine_and_units() -> None:
     state = "switch on disabled"
     for word, expected in ((d.SHUTDOWN, "ready to switch on"), (d.SWITCH_ON, "switched on"),
@@ -353,6 +360,7 @@ def test_cia402_state_machine_and_units() -> None:
     assert int(d.max_rate_hz(5, 1_000_000, True, 10)) == 587
 
 
+@pytest.mark.lockstep
 def test_a_drive_without_the_emulators_manufacturer_object_opens_and_runs() -> None:
     """A CiA 402 drive written from CiA 301/402 alone (another vendor ID, no 0x2000: an SDO read
     of it aborts 0x06020000) is opened and run on its own clock: the host never reads a
@@ -367,6 +375,7 @@ def test_a_drive_without_the_emulators_manufacturer_object_opens_and_runs() -> N
     assert summary["stop_reason"] == "completed", summary["message"]
 
 
+@pytest.mark.lockstep
 def test_the_drives_serial_numbers_are_the_arms_id() -> None:
     """0x1018's vendor ID and serial number of every joint's drive key a latched stop."""
     serials = (11, 12, 13, 14, 15, 16)
