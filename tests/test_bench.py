@@ -54,6 +54,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
                                        "loop bookkeeping"}
     assert sum(budget["parts_us"].values()) == pytest.approx(budget["period_us"], abs=0.05)
     assert budget["periods"] == 1000 and budget["period_over_floor"] > 1.0
+    assert result["mcap"]["bytes_per_run_s"] > 0 and result["mcap"]["write_s_per_run_s"] > 0
     # the docs' tables render from what the bench writes (the benchmarks page is generated)
     from autarep_hw.faces import bench_report
     assert "the whole period" in bench_report.budget_table(str(out))

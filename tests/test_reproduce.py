@@ -42,7 +42,8 @@ def test_reproduce_beats_the_paper(reproduced: tuple[Path, str]) -> None:
     assert scenario["plant"]["mass_scale"] == 1.10 and scenario["loop"]["rate_hz"] == 1000.0
     assert scenario["disturbance"][0]["amplitude_nm"] == [2.0, 4.0, 2.0, 0.8, 0.2]
     for name in ("fig3_smc_step_waist", "fig4_smc_ramp_sine", "fig5_pbc_step_shoulder",
-                 "fig6_pbc_sine_ramp", "fig8_do_estimate", "fig9_with_without_do"):
+                 "fig6_pbc_sine_ramp", "fig8_do_estimate", "fig9_with_without_do",
+                 "fig12_arm_poses"):
         data = (tmp_path / f"{name}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     assert "| SMC | none |" in (tmp_path / "table1.md").read_text()

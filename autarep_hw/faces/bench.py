@@ -29,6 +29,7 @@ from autarep_hw.controllers import KINDS as CONTROLLERS
 from autarep_hw.controllers import Controller, controller_class
 from autarep_hw.experiment import run_experiment
 from autarep_hw.faces import firmware_figures, lost_frames
+from autarep_hw.faces.mcap_log import mcap_cost
 from autarep_hw.faces.period_budget import period_budget
 from autarep_hw.model import RobotModel, built_in_path, load_robot
 from autarep_hw.observers import KINDS as OBSERVERS
@@ -594,6 +595,7 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
         "cli": cli_processes(3 if quick else 11),
         "plant_period_us": plant_period(repeats),
         "period_budget": period_budget(1.0 if quick else 6.0),
+        "mcap": mcap_cost(1.0 if quick else 6.0),
     }
     jitter = loop_jitter(1.0 if quick else 3.0)
     result["loop_jitter_p99_us"] = jitter["p99_us"]

@@ -51,10 +51,17 @@ def _speed(r: dict[str, Any]) -> list[Row]:
 
 
 def _budget_row(r: dict[str, Any]) -> list[Row]:
+    rows: list[Row] = []
+    mcap = r.get("mcap")                  # results from before issue 27 have none
+    if mcap is not None:
+        rows.append((f"`--mcap` on a {mcap['rate_hz']:g} Hz run: writing the file after the "
+                     "run, and its size, per second of the run",
+                     f"{mcap['write_s_per_run_s']:.3f} s, {mcap['bytes_per_run_s'] / 1e3:.0f} kB",
+                     "the loop's period unchanged", None))
     budget = r.get("period_budget")       # results from before issue 28 have none
     if budget is None:
-        return []
-    return [("one period of the default scenario (all parts) / the Pinocchio floor",
+        return rows
+    return [*rows, ("one period of the default scenario (all parts) / the Pinocchio floor",
              f"{budget['period_us']:.1f} µs = {budget['period_over_floor']}×", "≤ 8× (issue 28)",
              budget["period_over_floor"] <= 8.0)]
 

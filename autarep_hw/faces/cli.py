@@ -55,6 +55,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", default=None,
                    help="pace the loop on the wall clock")
     p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/log.csv and summary.json")
+    p.add_argument("--mcap", action="store_true",
+                   help="with --out: also DIR/run.mcap (Foxglove, PlotJuggler), written after "
+                   "the run")
     p.add_argument("--calibration", type=Path, metavar="FILE",
                    help="calibration file: raw encoder angles → joint angles")
 
@@ -165,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--figures", type=Path, metavar="DIR",
                        help="also draw the figures that come from bench runs into DIR "
                        "(collision_detection.png)")
+    log = sub.add_parser("log", help="convert a run's log.csv (to MCAP)")
+    log_sub = log.add_subparsers(dest="log_command", required=True, metavar="ACTION")
+    convert = log_sub.add_parser("convert", help="log.csv → run.mcap (Foxglove, PlotJuggler)")
+    convert.add_argument("log_csv", type=Path, metavar="LOG.csv")
+    convert.add_argument("mcap", type=Path, metavar="OUT.mcap")
+    convert.add_argument("--config", type=Path, help="the run's experiment file (its robot); "
+                         "default: summary.json's beside the log, else the built-in one")
     model = sub.add_parser("model", help="print a robot model and its dynamics at a pose")
     model.add_argument("robot", nargs="?", default="autarep", help="autarep, .urdf or DH .toml")
     return parser
@@ -233,6 +243,8 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.experiment import run_experiment
     from autarep_hw.sim_backend.emulated import check_emulated, emulated
+    if args.mcap and args.out is None:
+        raise ConfigError("--mcap needs --out DIR (it writes DIR/run.mcap beside the log)")
     config = _config(args)
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
@@ -272,12 +284,46 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
             return 3
         result = run_experiment(config, backend, out_dir=args.out)
     _print_run(result)
+    if args.mcap:
+        _write_mcap(args.out / "run.mcap", config, result)
     reason = result.summary["stop_reason"]
     if persistent and reason not in UNLATCHED | DEVICE_LATCHED:
         path = latch.write_latch(key, url, reason, result.summary["message"])
         print(f"latched: {latch.whose(url, backend.arm_id)}: {path} "
               f"(autarep reset --backend {given} clears it)")
     return result.exit_code
+
+
+def _experiment_text(config: ExperimentConfig) -> str:
+    import tomli_w
+    source = Path(config.source)
+    return source.read_text() if source.is_file() else tomli_w.dumps(config.doc)
+
+
+def _write_mcap(path: Path, config: ExperimentConfig, result: ExperimentResult) -> None:
+    from autarep_hw.faces.mcap_log import QUANTITIES, write_mcap
+    log = result.log
+    columns = {name: log.column(name) for name in QUANTITIES if name in log.values}
+    write_mcap(path, config.robot, result.summary["joints"], log.column("t"), columns,
+               result.summary, _experiment_text(config))
+    print(f"wrote {path}")
+
+
+def cmd_log_convert(args: argparse.Namespace) -> int:
+    """log.csv → MCAP, with summary.json beside it where there is one (its experiment file
+    gives the robot unless --config says)."""
+    from autarep_hw.config import default_config, load_config
+    from autarep_hw.faces.mcap_log import read_log_csv, write_mcap
+    summary_path = args.log_csv.with_name("summary.json")
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    source = args.config or (summary or {}).get("config")
+    config = (load_config(source) if source is not None and Path(source).is_file()
+              else default_config())
+    t, columns = read_log_csv(args.log_csv, config.robot.joint_names)
+    write_mcap(args.mcap, config.robot, config.robot.joint_names, t, columns, summary,
+               _experiment_text(config))
+    print(f"wrote {args.mcap} ({len(t)} periods)")
+    return 0
 
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
@@ -483,6 +529,8 @@ def _run_command(args: argparse.Namespace) -> int:
             return emulate_cli.run(args)
         if args.command == "calibrate":
             return calibrate_face.run(args)
+        if args.command == "log":
+            return cmd_log_convert(args)
         if args.command == "bench":
             from autarep_hw.faces import bench as bench_module
             return bench_module.main(args.quick, args.json, args.figures)

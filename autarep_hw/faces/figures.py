@@ -146,6 +146,36 @@ def fig11(out: Path, ideal: JobResult, servo: JobResult, robot: Any) -> None:
     plt.close(fig)
 
 
+POSE_TIMES_S = (0.0, 0.05, 0.1, 0.15, 0.25, 0.5)
+
+
+def fig12(out: Path, run: JobResult, robot: Any) -> None:
+    """The arm's pose along the Table 1 step (the measured q of ``run`` at ``POSE_TIMES_S``):
+    the joints' origins from the model's forward kinematics, in 3D, base to wrist."""
+    import pinocchio as pin
+    model, data = robot.pin_model, robot.pin_model.createData()
+    c = run.columns
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    colours = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(POSE_TIMES_S)))
+    for t, colour in zip(POSE_TIMES_S, colours, strict=True):
+        k = int(np.searchsorted(c["t"], t))
+        pin.forwardKinematics(model, data, c["q"][k])
+        points = np.array([np.zeros(3), *(data.oMi[j].translation
+                                          for j in range(1, model.njoints))])
+        ax.plot(points[:, 0], points[:, 1], points[:, 2], "-o", color=colour, lw=2, ms=4,
+                label=f"t = {c['t'][k]:.2f} s")
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]",
+           title="Fig. 12 — the arm during the Table 1 step (SMC + momentum DO):\n"
+                 "base, then each joint's origin, from the model at the measured q")
+    ax.set_box_aspect((1, 1, 1))
+    span = 0.45
+    ax.set(xlim=(-span, span), ylim=(-span, span), zlim=(0, 2 * span))
+    ax.legend(fontsize=8, loc="upper left")
+    fig.savefig(out / "fig12_arm_poses.png")
+    plt.close(fig)
+
+
 def draw_all(out: Path, figs: dict[str, JobResult], runs: dict[tuple[str, str], JobResult],
              amplitude: np.ndarray) -> None:
     """All figures; ``amplitude`` [rad], shape (n,), is the table scenario's step per joint."""

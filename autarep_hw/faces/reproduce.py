@@ -168,4 +168,5 @@ def reproduce(out_dir: Path) -> dict[str, Any]:
     figures.draw_all(out_dir, by_figure, by_run,
                      config.trajectory.reference_amplitude(config.duration_s))
     figures.fig11(out_dir, by_figure["fig11_ideal"], by_figure["fig11_dc_servo"], config.robot)
+    figures.fig12(out_dir, by_run[("smc", "momentum")], config.robot)
     return t

@@ -1,0 +1,197 @@
+"""A run as an MCAP file (``run.mcap``), the log format Foxglove and PlotJuggler open.
+
+Written after the run from what the run log holds (``log.csv``'s columns), so it costs the loop
+nothing; ``autarep log convert DIR/log.csv DIR/run.mcap`` makes the same file from an earlier
+run's log. With the ``mcap`` library (Foxglove's own writer and reader), JSON messages:
+
+- ``/joint_states`` (schema ``autarep.JointStates``): per period the time and, per joint in the
+  order of ``joints``, q_d, q, q̇, τ, d̂ and, on the simulated arm, d_true [rad, rad/s, N·m];
+- ``/tf`` (``foxglove.FrameTransforms``): per period each link's pose relative to its parent
+  from the model's forward kinematics at the measured q, the frames named as the links of the
+  URDF the file carries, so Foxglove's 3D panel animates the arm;
+- ``/robot_description`` (a ``data`` string, as ROS's std_msgs/String) and the attachment
+  ``robot_description`` (application/xml): the URDF;
+- ``/log`` (``foxglove.Log``): how the run ended;
+- metadata ``summary`` (summary.json's keys, each as JSON text) and ``experiment`` (the file).
+
+Every message's log time is the sample's time ``t`` [s] of log.csv, in nanoseconds.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from autarep_hw.errors import ConfigError
+from autarep_hw.model import RobotModel
+from autarep_hw.urdf import to_urdf
+
+QUANTITIES = ("q_d", "q", "qd", "tau", "d_hat", "d_true")
+JOINT_STATES_SCHEMA = {
+    "title": "autarep.JointStates", "type": "object",
+    "properties": {"t": {"type": "number", "description": "sample time [s]"},
+                   "joints": {"type": "array", "items": {"type": "string"}},
+                   **{name: {"type": "array", "items": {"type": "number"}}
+                      for name in QUANTITIES}}}
+_VECTOR = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"},
+                                          "nsec": {"type": "integer"}}}
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms", "type": "object",
+    "properties": {"transforms": {"type": "array", "items": {
+        "type": "object",
+        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
+                       "child_frame_id": {"type": "string"}, "translation": _VECTOR,
+                       "rotation": {"type": "object", "properties": {
+                           k: {"type": "number"} for k in "xyzw"}}}}}}}
+LOG_SCHEMA = {"title": "foxglove.Log", "type": "object",
+              "properties": {"timestamp": _TIME, "level": {"type": "integer"},
+                             "message": {"type": "string"}, "name": {"type": "string"},
+                             "file": {"type": "string"}, "line": {"type": "integer"}}}
+STRING_SCHEMA = {"title": "std_msgs/String", "type": "object",
+                 "properties": {"data": {"type": "string"}}}
+LOG_INFO, LOG_ERROR = 2, 4          # foxglove.Log levels
+
+
+def link_frames(model: pin.Model) -> tuple[str, list[str]]:
+    """The root link's name and each joint's child link name (the URDF's, where the model was
+    read from one; else ``link_<joint>``, as ``autarep_hw.urdf.to_urdf`` writes them)."""
+    bodies = {f.parentJoint: f.name for f in reversed(model.frames)
+              if f.type == pin.FrameType.BODY}
+    root = bodies.get(0, "base_link")
+    return root, [bodies.get(j, f"link_{model.names[j]}") for j in range(1, model.njoints)]
+
+
+def robot_description(robot: RobotModel) -> str:
+    """The URDF of ``robot``: its own file's text where it was read from one, else written from
+    the model (a DH file)."""
+    source = Path(robot.source)
+    if source.suffix == ".urdf" and source.is_file():
+        return source.read_text()
+    return to_urdf(robot.pin_model, robot.drive)
+
+
+def _stamp(t: float) -> dict[str, int]:
+    ns = round(t * 1e9)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def transforms(robot: RobotModel, t: float, q: np.ndarray) -> dict[str, Any]:
+    """foxglove.FrameTransforms at the sample t [s]: each link relative to its parent at q."""
+    model, data = robot.pin_model, robot.data
+    pin.forwardKinematics(model, data, q)
+    root, links = link_frames(model)
+    stamp = _stamp(t)
+    out = []
+    for j in range(1, model.njoints):
+        parent = root if model.parents[j] == 0 else links[model.parents[j] - 1]
+        placement = data.liMi[j]
+        x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
+        p = placement.translation
+        out.append({"timestamp": stamp, "parent_frame_id": parent,
+                    "child_frame_id": links[j - 1],
+                    "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+                    "rotation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}})
+    return {"transforms": out}
+
+
+def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarray,
+               columns: dict[str, np.ndarray], summary: dict[str, Any] | None,
+               experiment: str | None) -> None:
+    """Write ``path`` from a run's samples: t [s], shape (rows,), and per quantity of
+    ``QUANTITIES`` an array of shape (rows, n) (d_true may be missing: hardware)."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="autarep-hw")
+
+        def channel(topic: str, schema: dict[str, Any]) -> int:
+            schema_id = writer.register_schema(schema["title"], "jsonschema",
+                                               json.dumps(schema).encode())
+            return writer.register_channel(topic, "json", schema_id)
+
+        states = channel("/joint_states", JOINT_STATES_SCHEMA)
+        tf = channel("/tf", FRAME_TRANSFORMS_SCHEMA)
+        description = channel("/robot_description", STRING_SCHEMA)
+        log = channel("/log", LOG_SCHEMA)
+        urdf = robot_description(robot)
+        start_ns = round(float(t[0]) * 1e9) if len(t) else 0
+        writer.add_message(description, start_ns, json.dumps({"data": urdf}).encode(), start_ns)
+        writer.add_attachment(start_ns, start_ns, "robot_description", "application/xml",
+                              urdf.encode())
+        names = list(joints)
+        present = [name for name in QUANTITIES if name in columns]
+        for k, tk in enumerate(t.tolist()):
+            ns = round(tk * 1e9)
+            message = {"t": tk, "joints": names,
+                       **{name: columns[name][k].tolist() for name in present}}
+            writer.add_message(states, ns, json.dumps(message).encode(), ns, sequence=k)
+            writer.add_message(tf, ns, json.dumps(transforms(robot, tk, columns["q"][k]))
+                               .encode(), ns, sequence=k)
+        if summary is not None:
+            end_ns = round(float(t[-1]) * 1e9) if len(t) else 0
+            reason = summary.get("stop_reason", "")
+            text = f"run ended: {reason}" + (f": {summary['message']}"
+                                              if summary.get("message") else "")
+            writer.add_message(log, end_ns, json.dumps(
+                {"timestamp": _stamp(end_ns / 1e9), "level": LOG_INFO if reason == "completed"
+                 else LOG_ERROR, "message": text, "name": "autarep", "file": "", "line": 0})
+                .encode(), end_ns)
+            writer.add_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})
+        if experiment is not None:
+            writer.add_metadata("experiment", {"toml": experiment})
+        writer.finish()
+
+
+def read_log_csv(path: Path, joints: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A log.csv's t [s] and per-quantity arrays (rows, n); ConfigError naming the file when it
+    is not a run log of these joints."""
+    try:
+        with path.open(newline="") as f:
+            header = next(csv.reader(f))
+        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, StopIteration, ValueError) as exc:
+        raise ConfigError(f"{path}: not a readable run log ({exc})") from None
+    if not header or header[0] != "t":
+        raise ConfigError(f"{path}: not a run log: its first column is not 't'")
+    index = {name: i for i, name in enumerate(header)}
+    columns = {}
+    for name in QUANTITIES:
+        keys = [f"{name}_{j}" for j in joints]
+        if all(key in index for key in keys):
+            columns[name] = table[:, [index[key] for key in keys]]
+        elif name != "d_true":
+            raise ConfigError(f"{path}: not a run log of joints {list(joints)}: no column "
+                              f"'{keys[0]}'")
+    return table[:, 0], columns
+
+
+def mcap_cost(duration_s: float = 6.0) -> dict[str, Any]:
+    """What ``--mcap`` costs a run of the default scenario at 1 kHz: the time to write the file
+    after the run and its size, per second of the run (the loop's periods pay nothing: the file
+    is written from the log once the run has ended)."""
+    import tempfile
+    import time
+
+    from autarep_hw.config import default_config
+    from autarep_hw.experiment import run_experiment
+    config = default_config().override(duration_s=duration_s)
+    log = run_experiment(config).log
+    columns = {name: log.column(name) for name in QUANTITIES if name in log.values}
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "run.mcap"
+        start = time.perf_counter()
+        write_mcap(path, config.robot, config.robot.joint_names, log.column("t"), columns,
+                   None, None)
+        write_s = time.perf_counter() - start
+        size = path.stat().st_size
+    return {"rate_hz": config.rate_hz, "run_s": duration_s,
+            "write_s_per_run_s": round(write_s / duration_s, 4),
+            "bytes_per_run_s": round(size / duration_s)}
