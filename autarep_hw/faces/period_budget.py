@@ -165,7 +165,9 @@ def period_budget(duration_s: float = 6.0, config: ExperimentConfig | None = Non
         return (ns - wrappers_ns) / window / 1e3
 
     parts = {part: per_period_us(part) for part in (*methods, "log")}
-    whole_us = (t1 - t0) / window / 1e3
+    # the whole period as a run without the wrappers would take it
+    wrapper_calls = sum(calls1.values()) - sum(calls0.values())
+    whole_us = ((t1 - t0) - wrapper_calls * overhead_ns) / window / 1e3
     parts["loop bookkeeping"] = whole_us - sum(parts.values())
     floor = pinocchio_alone_us(config.robot, PINOCCHIO_CALLS["model terms"])
     pinocchio = {part: pinocchio_alone_us(config.robot, names)
