@@ -340,17 +340,22 @@ def test_missing_port_is_exit_2() -> None:
 
 
 def test_cli_emulate_one_command_hil_demo(tmp_path: Path) -> None:
-    """The one-command demo; a 200 ms watchdog and reply timeout, because under the full suite
-    this machine once stalled the host past the default 30 ms and the board rightly tripped
-    (the watchdog and the link's bound have their own tests)."""
+    """The one-command demo. A workflow test, not a test of the real-time bounds (they have
+    their own): a 200 ms watchdog and reply timeout (under the full suite this machine once
+    stalled the host past the default 30 ms and the board rightly tripped) and the file riding
+    out stalls (tolerant: beside the suite's other worker, in a slow phase, the C board's
+    sanitizer build once ended it as ten late periods in a row)."""
+    import tomli_w
+    riding = tmp_path / "tolerant.toml"
+    riding.write_text(tomli_w.dumps(tolerant(default_config()).doc))
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                           "serial", "--emulate", *hil.board_args(), "--watchdog-ms", "200",
-                          "--reply-timeout-ms",
-                          "200", "--duration", "1.5",
-                          "--controller", "pbc", "--out", str(tmp_path)],
+                          "--reply-timeout-ms", "200", "--config", str(riding),
+                          "--duration", "1.5", "--controller", "pbc", "--out",
+                          str(tmp_path / "run")],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stdout + out.stderr
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["backend"].startswith("serial:/dev/pts/")
     assert summary["stop_reason"] == "completed"
 
