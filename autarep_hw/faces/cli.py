@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "never enabled, to read the arm's ID)")
     reset.add_argument("--config", type=Path, help="the arm's experiment file (its robot), "
                        "when it is not the built-in one")
-    rep = sub.add_parser("reproduce", help="the paper's Table 1, Figures 3–12 and the delay margin")
+    rep = sub.add_parser("reproduce",
+                         help="the paper's Table 1, Figures 3–12 and the delay margin")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
     sw.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
