@@ -1,4 +1,6 @@
+import fcntl
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +37,13 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 
 
 # The tests whose subject is time (real-time loops, emulators on a pty, the dashboard's loop
-# process, QEMU, the bench): under pytest-xdist (`make test`: -n 2 --dist loadgroup) they run one
-# after the other on one worker, with every core; every other test runs on its worker's own
-# core (the processes it starts too), so a timing test shares the machine with at most one
-# busy core — what a timing test must hold with. A test elsewhere joins them with
-# @pytest.mark.timing; one of those files that runs only in lock-step (the emulator's and the
-# host's time are the Commands) leaves them with @pytest.mark.lockstep.
-SERIAL_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
+# process, QEMU, the bench) run alone under pytest-xdist (`make test`: -n 2): no other test runs
+# while one of them does, and it has every core — the conditions it has under a plain `pytest`.
+# Every other test runs beside the other worker's, each pinned to its worker's own core (the
+# processes it starts too). A test elsewhere joins the timing tests with @pytest.mark.timing;
+# one of their files that runs only in lock-step (the emulator's and the host's time are the
+# Commands) leaves them with @pytest.mark.lockstep.
+TIMING_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
                           "test_qemu.py"})
 ALL_CORES = frozenset(os.sched_getaffinity(0))
 
@@ -49,21 +51,30 @@ ALL_CORES = frozenset(os.sched_getaffinity(0))
 def is_timing(item: pytest.Item) -> bool:
     if item.get_closest_marker("timing") is not None:
         return True
-    return item.path.name in SERIAL_FILES and item.get_closest_marker("lockstep") is None
+    return item.path.name in TIMING_FILES and item.get_closest_marker("lockstep") is None
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    for item in items:
-        if is_timing(item):
-            item.add_marker(pytest.mark.xdist_group("serial"))
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    """Before the test's fixtures: its worker's own core, or every core for a timing test."""
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> object:
+    """Under xdist, around the whole of a test (fixtures included): a timing test takes the
+    workers' lock exclusively (it waits for the test running beside it, and the next waits for
+    it), any other test shares it; a turnstile in front keeps a waiting timing test from being
+    overtaken. Then the cores: every one for a timing test, else the worker's own."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
     worker = os.environ.get("PYTEST_XDIST_WORKER")
-    if worker is None or len(ALL_CORES) < 2:
-        return
-    cores = sorted(ALL_CORES)
-    own = cores[int(worker.removeprefix("gw")) % len(cores)]
-    os.sched_setaffinity(0, ALL_CORES if is_timing(item) else {own})
+    if run is None or worker is None:
+        return (yield)
+    folder = Path(tempfile.gettempdir()) / f"autarep-tests-{run}"
+    folder.mkdir(exist_ok=True)
+    timing = is_timing(item)
+    with (folder / "turnstile").open("a") as turnstile, (folder / "machine").open("a") as machine:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        fcntl.flock(machine, fcntl.LOCK_EX if timing else fcntl.LOCK_SH)
+        fcntl.flock(turnstile, fcntl.LOCK_UN)
+        cores = sorted(ALL_CORES)
+        own = cores[int(worker.removeprefix("gw")) % len(cores)]
+        os.sched_setaffinity(0, ALL_CORES if timing else {own})
+        try:
+            return (yield)
+        finally:
+            fcntl.flock(machine, fcntl.LOCK_UN)
