@@ -23,7 +23,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/pytest -q -n 2 --durations=10
+	$(BIN)/pytest -q -n 2 --dist loadgroup --durations=10
 
 # regenerate the figures the docs quote from the committed outputs, then build the site into
 # out/site (warnings are errors: a broken link, anchor or API reference fails)

@@ -37,15 +37,15 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 
 
 # The tests whose subject is time (real-time loops, emulators on a pty, the dashboard's loop
-# process, QEMU, the bench) run alone under pytest-xdist (`make test`: -n 2): no other test runs
-# while one of them does, and it has every core — the conditions it has under a plain `pytest`.
-# Every other test runs beside the other worker's, each pinned to its worker's own core (the
-# processes it starts too). A test elsewhere joins the timing tests with @pytest.mark.timing;
-# one of their files that runs only in lock-step (the emulator's and the host's time are the
-# Commands) leaves them with @pytest.mark.lockstep.
+# process, QEMU, the bench) run as they do under a plain `pytest`: one after the other, with no
+# other test beside them. Under pytest-xdist (`make test`: -n 2 --dist loadgroup) they form one
+# group that one worker runs in a row while holding the workers' lock exclusively; every other
+# test shares the lock, so the two workers run those side by side before and after the group.
+# A test elsewhere joins the group with @pytest.mark.timing; one of its files' tests that runs
+# only in lock-step (the emulator's and the host's time are the Commands) leaves it with
+# @pytest.mark.lockstep.
 TIMING_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
                           "test_qemu.py"})
-ALL_CORES = frozenset(os.sched_getaffinity(0))
 
 
 def is_timing(item: pytest.Item) -> bool:
@@ -54,27 +54,54 @@ def is_timing(item: pytest.Item) -> bool:
     return item.path.name in TIMING_FILES and item.get_closest_marker("lockstep") is None
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if is_timing(item):
+            item.add_marker(pytest.mark.xdist_group("timing"))
+
+
+class WorkersLock:
+    """The lock the xdist workers of one run share (flock on files in the temp folder): held
+    exclusively across a run of timing tests, shared by any other test; a turnstile in front,
+    so a worker waiting to take it exclusively is not overtaken by the other's next test."""
+
+    def __init__(self, run: str) -> None:
+        folder = Path(tempfile.gettempdir()) / f"autarep-tests-{run}"
+        folder.mkdir(exist_ok=True)
+        self.turnstile = (folder / "turnstile").open("a")
+        self.machine = (folder / "machine").open("a")
+        self.exclusive = False
+
+    def take(self, exclusive: bool) -> None:
+        fcntl.flock(self.turnstile, fcntl.LOCK_EX)
+        fcntl.flock(self.machine, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        fcntl.flock(self.turnstile, fcntl.LOCK_UN)
+        self.exclusive = exclusive
+
+    def release(self) -> None:
+        fcntl.flock(self.machine, fcntl.LOCK_UN)
+        self.exclusive = False
+
+
+_LOCK: list[WorkersLock] = []
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> object:
-    """Under xdist, around the whole of a test (fixtures included): a timing test takes the
-    workers' lock exclusively (it waits for the test running beside it, and the next waits for
-    it), any other test shares it; a turnstile in front keeps a waiting timing test from being
-    overtaken. Then the cores: every one for a timing test, else the worker's own."""
+    """Around the whole of each test (its fixtures too), under xdist: a timing test holds the
+    lock exclusively from the first of a row of timing tests to the last; any other test shares
+    it for its own duration."""
     run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    worker = os.environ.get("PYTEST_XDIST_WORKER")
-    if run is None or worker is None:
+    if run is None:
         return (yield)
-    folder = Path(tempfile.gettempdir()) / f"autarep-tests-{run}"
-    folder.mkdir(exist_ok=True)
+    if not _LOCK:
+        _LOCK.append(WorkersLock(run))
+    lock = _LOCK[0]
     timing = is_timing(item)
-    with (folder / "turnstile").open("a") as turnstile, (folder / "machine").open("a") as machine:
-        fcntl.flock(turnstile, fcntl.LOCK_EX)
-        fcntl.flock(machine, fcntl.LOCK_EX if timing else fcntl.LOCK_SH)
-        fcntl.flock(turnstile, fcntl.LOCK_UN)
-        cores = sorted(ALL_CORES)
-        own = cores[int(worker.removeprefix("gw")) % len(cores)]
-        os.sched_setaffinity(0, ALL_CORES if timing else {own})
-        try:
-            return (yield)
-        finally:
-            fcntl.flock(machine, fcntl.LOCK_UN)
+    if not (timing and lock.exclusive):
+        lock.take(exclusive=timing)
+    try:
+        return (yield)
+    finally:
+        if not (timing and nextitem is not None and is_timing(nextitem)):
+            lock.release()
