@@ -1,13 +1,12 @@
 """Where one period of ``autarep sim`` goes: each part of the loop timed inside one ordinary run
 of the default scenario, beside the Pinocchio calls the part makes timed alone.
 
-The parts are timed by wrapping their methods on the classes for the run (no second copy of
-the loop): the simulated arm's ``_write`` (the plant's step, then its encoders and the
-velocity estimate) and ``read`` (the sample handed to the loop), the model terms, the controller (law and anti-windup commit), the observer, the
-supervisor's checks and command limits, the reference, the run log. What is left of the
-period is the loop's own bookkeeping. Each wrapper's own cost (measured on a method that does
-nothing) is taken out of its part.
-"""
+The parts are timed by wrapping their methods on the classes for the run (no second copy of the
+loop): the simulated arm's ``_write`` (the plant's step, then its encoders and the velocity
+estimate) and ``read`` (the sample handed to the loop), the model terms, the controller (law
+and anti-windup commit), the observer, the supervisor's checks and command limits, the
+reference, the run log. What is left of the period is the loop's own bookkeeping. Each
+wrapper's own cost (measured on a method that does nothing) is taken out of its part."""
 
 from __future__ import annotations
 
