@@ -35,10 +35,7 @@ def _speed(r: dict[str, Any]) -> list[Row]:
          r["slowest_step_over_floor"] <= 5.0),
         ("each step / exactly the Pinocchio calls it makes",
          f"{own[lo]:.2f}× ({lo}) … {own[hi]:.2f}× ({hi})", "≤ 5×", own[hi] <= 5.0),
-        ("Robotics Toolbox, the same SMC law on the same DH arm",
-         _us(r["peer_step_us"]["roboticstoolbox"]), "", None),
-        ("peer / our smc+momentum step", f"{r['peer_over_smc_momentum']:.1f}×", "≥ 100×",
-         r["peer_over_smc_momentum"] >= 100.0),
+        *_peer_rows(r),
         ("the simulated arm per 1 kHz period: its step / the whole `write`",
          f"{_us(plant['step_us'])} / {_us(plant['write_us'])}", "", None),
         *_budget_row(r),
@@ -48,6 +45,15 @@ def _speed(r: dict[str, Any]) -> list[Row]:
          f"{cli['sim_s']:.2f} s ({cli['sim_real_time_factor']:.1f}× real time)",
          "≥ 25× (issue 28)", cli["sim_real_time_factor"] >= 25.0),
     ]
+
+
+def _peer_rows(r: dict[str, Any]) -> list[Row]:
+    peer, ratio = r["peer_step_us"]["roboticstoolbox"], r["peer_over_smc_momentum"]
+    if peer is None:                       # the bench extra (roboticstoolbox) not installed
+        return [("Robotics Toolbox, the same SMC law on the same DH arm",
+                 "not measured (pip install '.[bench]')", "", None)]
+    return [("Robotics Toolbox, the same SMC law on the same DH arm", _us(peer), "", None),
+            ("peer / our smc+momentum step", f"{ratio:.1f}×", "≥ 100×", ratio >= 100.0)]
 
 
 def _budget_row(r: dict[str, Any]) -> list[Row]:
