@@ -82,6 +82,10 @@ class WorkersLock:
         fcntl.flock(self.machine, fcntl.LOCK_UN)
         self.exclusive = False
 
+    def close(self) -> None:
+        self.turnstile.close()
+        self.machine.close()
+
 
 _LOCK: list[WorkersLock] = []
 
@@ -105,3 +109,8 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     finally:
         if not (timing and nextitem is not None and is_timing(nextitem)):
             lock.release()
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    while _LOCK:
+        _LOCK.pop().close()

@@ -10,6 +10,9 @@ from autarep_hw.config import default_config
 from autarep_hw.faces.cli import main
 from autarep_hw.faces.sweep import Variation, sweep
 
+# one worker runs the module's tests under xdist, so they share one reproduce run (below)
+pytestmark = pytest.mark.xdist_group("reproduce")
+
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
