@@ -130,3 +130,6 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capture
     assert len(err) == 1 and "notes.csv" in err[0] and "not a run log" in err[0]
     assert main(["sim", "--mcap"]) == 2
     assert "--mcap needs --out" in capsys.readouterr().err
+    assert main(["log", "convert", str(not_a_log), str(tmp_path / "x.mcap"), "--config",
+                 str(tmp_path / "missing.toml")]) == 2
+    assert "missing.toml" in capsys.readouterr().err

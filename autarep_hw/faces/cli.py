@@ -317,9 +317,13 @@ def cmd_log_convert(args: argparse.Namespace) -> int:
     from autarep_hw.faces.mcap_log import read_log_csv, write_mcap
     summary_path = args.log_csv.with_name("summary.json")
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    source = args.config or (summary or {}).get("config")
-    config = (load_config(source) if source is not None and Path(source).is_file()
-              else default_config())
+    recorded = (summary or {}).get("config")           # the run's file, where it had one
+    if args.config is not None:
+        config = load_config(args.config)               # a bad --config is an error, never
+    elif recorded is not None and Path(recorded).is_file():     # silently the built-in arm
+        config = load_config(recorded)
+    else:
+        config = default_config()
     t, columns = read_log_csv(args.log_csv, config.robot.joint_names)
     write_mcap(args.mcap, config.robot, config.robot.joint_names, t, columns, summary,
                _experiment_text(config))
