@@ -133,3 +133,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capture
     assert main(["log", "convert", str(not_a_log), str(tmp_path / "x.mcap"), "--config",
                  str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
+    (tmp_path / "summary.json").write_text("{not json")
+    assert main(["log", "convert", str(not_a_log), str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "summary.json" in err[0]

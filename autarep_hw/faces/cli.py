@@ -316,7 +316,10 @@ def cmd_log_convert(args: argparse.Namespace) -> int:
     from autarep_hw.config import default_config, load_config
     from autarep_hw.faces.mcap_log import read_log_csv, write_mcap
     summary_path = args.log_csv.with_name("summary.json")
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    try:
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{summary_path}: not a readable summary ({exc})") from None
     recorded = (summary or {}).get("config")           # the run's file, where it had one
     if args.config is not None:
         config = load_config(args.config)               # a bad --config is an error, never
