@@ -360,7 +360,6 @@ def test_cia402_state_machine_and_units() -> None:
     assert int(d.max_rate_hz(5, 1_000_000, True, 10)) == 587
 
 
-@pytest.mark.lockstep
 def test_a_drive_without_the_emulators_manufacturer_object_opens_and_runs() -> None:
     """A CiA 402 drive written from CiA 301/402 alone (another vendor ID, no 0x2000: an SDO read
     of it aborts 0x06020000) is opened and run on its own clock: the host never reads a
