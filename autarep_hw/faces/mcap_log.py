@@ -82,11 +82,13 @@ def _stamp(t: float) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def transforms(robot: RobotModel, t: float, q: np.ndarray) -> dict[str, Any]:
-    """foxglove.FrameTransforms at the sample t [s]: each link relative to its parent at q."""
+def transforms(robot: RobotModel, frames: tuple[str, list[str]], t: float,
+               q: np.ndarray) -> dict[str, Any]:
+    """foxglove.FrameTransforms at the sample t [s]: each link relative to its parent at q;
+    ``frames`` is ``link_frames`` of the robot's model (found once for a file)."""
     model, data = robot.pin_model, robot.data
     pin.forwardKinematics(model, data, q)
-    root, links = link_frames(model)
+    root, links = frames
     stamp = _stamp(t)
     out = []
     for j in range(1, model.njoints):
@@ -127,13 +129,14 @@ def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarr
         writer.add_attachment(start_ns, start_ns, "robot_description", "application/xml",
                               urdf.encode())
         names = list(joints)
+        frames = link_frames(robot.pin_model)
         present = [name for name in QUANTITIES if name in columns]
         for k, tk in enumerate(t.tolist()):
             ns = round(tk * 1e9)
             message = {"t": tk, "joints": names,
                        **{name: columns[name][k].tolist() for name in present}}
             writer.add_message(states, ns, json.dumps(message).encode(), ns, sequence=k)
-            writer.add_message(tf, ns, json.dumps(transforms(robot, tk, columns["q"][k]))
+            writer.add_message(tf, ns, json.dumps(transforms(robot, frames, tk, columns["q"][k]))
                                .encode(), ns, sequence=k)
         if summary is not None:
             end_ns = round(float(t[-1]) * 1e9) if len(t) else 0
