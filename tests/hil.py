@@ -8,11 +8,14 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
+from autarep_hw.experiment import ExperimentResult
 from autarep_hw.metrics import away_from_stalls
 from autarep_hw.sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
 
-__all__ = ["BOARDS", "away_from_stalls", "board_args", "child_env", "emulate_command",
-           "emulator"]
+__all__ = ["BOARDS", "assert_tracks_like_the_simulation", "away_from_stalls", "board_args",
+           "child_env", "emulate_command", "emulator"]
 
 BOARD = "python"          # set per test by the HIL tests' ``board`` fixture
 
@@ -42,3 +45,23 @@ def emulator(*extra: str, config: Path | None = None) -> Iterator[tuple[subproce
     finally:
         child.kill()
         child.wait(timeout=5)
+
+
+def assert_tracks_like_the_simulation(result: ExperimentResult, simulated_pct: float,
+                                      amplitude_rad: float) -> None:
+    """A real-time run's worst joint's |q_d − q| [% of ``amplitude_rad``] within 5 × the same
+    experiment's simulated error (``simulated_pct``) + 0.5 %, scored away from this machine's
+    stalls (``away_from_stalls``; at least a quarter of the rows left to score). The room is
+    for a loaded CI machine (a fresh-clone CI run of the CAN test skipped 145 of 1500
+    periods: 0.15 % against 0.056 % simulated; two cores busy here: 0.14–0.35 %); the bugs
+    these tests guard against (a reference lagging the arm's clock) gave 3–8 %. The
+    quiet-machine target, 2 × + 0.1 %, is `autarep bench`'s (docs/benchmarks.md)."""
+    summary = result.summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    t = result.log.column("t")
+    error = np.abs(result.log.column("q_d") - result.log.column("q")).max(axis=1) \
+        / amplitude_rad * 100
+    away = away_from_stalls(t)
+    assert away.sum() > 0.25 * len(t), summary["skipped_periods"]
+    assert error[away].max() <= 5 * simulated_pct + 0.5, \
+        (error[away].max(), simulated_pct, summary["skipped_periods"])

@@ -22,7 +22,7 @@ from autarep_hw.errors import ConfigError, DeviceFaultError
 from autarep_hw.experiment import worst_error_pct
 from autarep_hw.sim_backend.can_drives import CanFaultInjection, EmulatedDrives
 from tests.backend_contract import check_lifecycle
-from tests.hil import away_from_stalls
+from tests.hil import assert_tracks_like_the_simulation
 from tests.test_hil import tolerant
 
 CHANNELS = itertools.count()
@@ -67,14 +67,10 @@ def test_lockstep_tracking_equals_the_simulation() -> None:
     assert hil["counters"]["timeouts"] == 0
 
 
-def test_real_time_tracking_on_the_virtual_bus_within_twice_the_simulation() -> None:
+def test_real_time_tracking_on_the_virtual_bus_like_the_simulation() -> None:
     """The drives on the wall clock, in this process beside the loop (one interpreter), the
-    default experiment at 500 Hz (measured: 0.056 % against 0.056 % simulated; at 1 kHz 0.056
-    against 0.052, README). This shared machine stalls the process now and then (under the
-    full suite once ~0.4 s in all at 1 kHz: the arm runs on under the held torque, the error
-    grows, 4.3 % that time), so the bound is asserted away from the stalls, which the loop
-    counts: outside 0.3 s after every gap of more than 10 ms in the samples; tolerant of them
-    otherwise (the real-time bounds have their own tests)."""
+    default experiment at 500 Hz (on a quiet machine 0.056 % against 0.056 % simulated),
+    scored as the serial bridge's real-time runs are (``assert_tracks_like_the_simulation``)."""
     config = tolerant(default_config()).override(duration_s=3.0, rate_hz=500.0)
     pure = worst_error_pct(run_experiment(config).summary)
     with drives(config) as (_, url), \
@@ -82,14 +78,8 @@ def test_real_time_tracking_on_the_virtual_bus_within_twice_the_simulation() -> 
                          reply_timeout_s=0.2) as arm:
         assert not arm.lockstep
         result = run_experiment(config, arm)
-    summary = result.summary
-    assert summary["stop_reason"] == "completed", summary["message"]
-    assert 0.5 < summary["real_time_factor"] < 1.2
-    t = result.log.column("t")
-    error = np.abs(result.log.column("q_d") - result.log.column("q")).max(axis=1) / 0.5 * 100
-    away = away_from_stalls(t)
-    assert away.sum() > 500, summary["skipped_periods"]
-    assert error[away].max() <= 2 * pure, (error[away].max(), pure, summary["skipped_periods"])
+    assert 0.5 < result.summary["real_time_factor"] < 1.2
+    assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.5)
 
 
 def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):

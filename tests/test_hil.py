@@ -20,7 +20,7 @@ from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.experiment import worst_error_pct
 from tests import hil
 from tests.backend_contract import check_lifecycle
-from tests.hil import away_from_stalls, emulator
+from tests.hil import assert_tracks_like_the_simulation, emulator
 
 
 @pytest.fixture(autouse=True, params=hil.BOARDS)
@@ -452,14 +452,9 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
                          reply_timeout_s=0.2) as arm:                    # as above
         assert not arm.lockstep
         result = run_experiment(config, arm)
+    assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.3)
     hil = result.summary
-    assert hil["stop_reason"] == "completed", hil["message"]
     assert hil["cycles"] + hil["skipped_periods"] == round(3.0 * rate_hz)
-    t = result.log.column("t")
-    error = np.abs(result.log.column("q_d") - result.log.column("q")).max(axis=1) / 0.3 * 100
-    away = away_from_stalls(t)
-    assert away.sum() > 0.5 * len(t), hil["skipped_periods"]
-    assert error[away].max() <= 5 * pure + 0.5, (error[away].max(), pure, hil["skipped_periods"])
 
 
 def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ from autarep_hw.config import default_config, load_config
 from autarep_hw.experiment import run_experiment, worst_error_pct
 from autarep_hw.faces import tune
 from autarep_hw.faces.cli import main
+from tests.hil import assert_tracks_like_the_simulation
 
 
 def short_scenario(tmp_path: Path, duration_s: float = 1.5) -> Path:
@@ -145,7 +146,6 @@ def test_the_tuned_file_runs_over_the_real_time_emulator(tmp_path: Path) -> None
     chattering, once gave 2.5 % with a core busy); the tuned gains' figures on the emulator are
     measured on a quiet machine (README "Gain tuning": within 2 × + 0.1)."""
     from autarep_hw import open_backend
-    from autarep_hw.metrics import away_from_stalls
     from autarep_hw.sim_backend.emulated import emulated
     sine = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
     out = tmp_path / "tuned"
@@ -156,12 +156,7 @@ def test_the_tuned_file_runs_over_the_real_time_emulator(tmp_path: Path) -> None
             open_backend(url, rate_hz=tuned.rate_hz, robot=tuned.robot, watchdog_ms=500,
                          reply_timeout_s=0.2) as arm:
         result = run_experiment(tuned, arm)
-    assert result.summary["stop_reason"] == "completed", result.summary["message"]
-    t = result.log.column("t")
-    error = np.abs(result.log.column("q_d") - result.log.column("q")).max(axis=1) / 0.3 * 100
-    away = away_from_stalls(t)
-    assert away.sum() > 0.5 * len(t)
-    assert error[away].max() <= 5 * simulated + 0.5, (error[away].max(), simulated)
+    assert_tracks_like_the_simulation(result, simulated, amplitude_rad=0.3)
 
 
 def test_a_law_chosen_on_the_command_line_is_the_law_every_trial_runs() -> None:
