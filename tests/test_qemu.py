@@ -2,11 +2,9 @@
 (netduinoplus2, STM32F405), speaks the protocol to the real host driver over a pty.
 
 Needs Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (.ci/run installs
-them). Without them these tests are skipped, saying which packages to install — unless
-AUTAREP_REQUIRE_FIRMWARE_TOOLS=1 (CI sets it), which makes that a failure: CI never passes by
-skipping."""
+them). Without them these tests are skipped, saying which packages to install, or fail where
+CI asks for them (tests/debian.py)."""
 
-import os
 import subprocess
 import time
 from collections.abc import Iterator
@@ -24,18 +22,14 @@ from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
 from autarep_hw.sim_backend import qemu_board
 from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
 from autarep_hw.sim_backend.emulate_cli import start_on_pty
+from tests import debian
 from tests.test_bridge_board import spec_exchanges
 from tests.test_hil import tolerant
 
 
 @pytest.fixture(autouse=True)
 def arm_tools() -> None:
-    missing = qemu_board.missing_tools()
-    if missing:
-        message = f"the STM32/QEMU firmware tests need: apt install {' '.join(missing)}"
-        if os.environ.get("AUTAREP_REQUIRE_FIRMWARE_TOOLS") == "1":
-            pytest.fail(message)
-        pytest.skip(message)
+    debian.require(qemu_board.missing_tools(), "the STM32/QEMU firmware tests")
 
 
 @pytest.fixture

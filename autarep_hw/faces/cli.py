@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import os
+import shlex
 import sys
 import warnings
 from dataclasses import replace
@@ -122,6 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--journal", type=Path, metavar="FILE",
                       help="append every event (starts, stops and their reasons, switches) to "
                       "FILE as it happens")
+    dash.add_argument("--web", action="store_true",
+                      help="serve the dashboard to a browser (textual-serve) instead of this "
+                      "terminal: one session at a time")
+    dash.add_argument("--host", default="localhost",
+                      help="with --web: the address to listen on (default localhost; 0.0.0.0 "
+                      "opens it to the network)")
+    dash.add_argument("--port", type=int, default=8000, help="with --web: the port (default "
+                      "8000)")
     emulate_cli.add_parser(sub)
     calibrate_face.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
@@ -344,6 +353,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         dedicated_cpus,
         load_spec_config,
     )
+    if not args.web and (args.host, args.port) != ("localhost", 8000):
+        raise ConfigError("autarep dashboard: --host and --port need --web")
     url = args.backend
     spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
                     observer=args.observer, calibration=args.calibration,
@@ -355,6 +366,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     # the emulated device starts in the loop's process (a virtual CAN bus is one process's)
     spec = replace(spec, emulate=args.emulate, autostart=url == "sim" or args.emulate,
                    persistent_latch=url != "sim" and not args.emulate)
+    if args.web:
+        return serve_dashboard(args)
     cpus = dedicated_cpus()
     if cpus is not None:          # the loop gets a core of its own; this process, the others
         os.sched_setaffinity(0, cpus[1])
@@ -367,6 +380,27 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     finally:
         link.close()
     return code if code is not None else 0
+
+
+def serve_dashboard(args: argparse.Namespace) -> int:
+    """``autarep dashboard --web``: the same dashboard (these arguments without --web, --host
+    and --port) served to one browser at a time (``autarep_hw.faces.dashboard.web``)."""
+    from autarep_hw.faces.dashboard import web
+    if not 0 < args.port < 65536:
+        raise ConfigError(f"autarep dashboard: --port {args.port} is not a TCP port (1–65535)")
+    command = [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
+               "--backend", args.backend, *(["--emulate"] if args.emulate else [])]
+    for option in ("config", "controller", "observer", "calibration", "journal"):
+        value = getattr(args, option)
+        if value is not None:
+            command += [f"--{option}", str(value.resolve() if isinstance(value, Path)
+                                           else value)]
+    try:
+        web.serve(shlex.join(command), args.host, args.port)
+    except OSError as exc:
+        raise ConfigError(f"autarep dashboard --web: cannot listen on {args.host}:{args.port} "
+                          f"({exc.strerror or exc})") from None
+    return 0
 
 
 def cmd_reset(args: argparse.Namespace) -> int:

@@ -1,0 +1,82 @@
+"""The dashboard in a browser: ``autarep dashboard --web`` serves the same Textual app through
+textual-serve (Textual's own server: each browser session runs the app as a child process
+whose terminal is the page).
+
+One session at a time against one arm: while a browser holds the session, another gets an
+"in use" page (HTTP 409) and its WebSocket is closed before any app starts, so there is never
+a second loop on the same arm. The session ends when its app exits (``q``: after the loop's
+safe stop) or when the browser goes away (the app is told to quit, and its loop makes the
+same safe stop, ``LoopProcess.close``); only then may the next browser start one.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+from typing import Any
+
+from aiohttp import web
+from textual_serve.server import Server
+
+IN_USE_PAGE = """<!DOCTYPE html>
+<html><head><title>autarep dashboard: in use</title></head>
+<body style="font-family: monospace; background: #0c181f; color: #eee; padding: 2em">
+<h1>autarep dashboard: in use</h1>
+<p>Another browser is driving this arm. One session at a time: reload this page when it has
+ended (its user pressed <b>q</b> or closed the page).</p>
+</body></html>
+"""
+IN_USE_CLOSE_CODE = 4409          # the WebSocket's close code for a session refused as in use
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is reachable from this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class OneSessionServer(Server):
+    """textual-serve's server holding at most one app session (see the module's docstring).
+    The page's WebSocket address is the one the browser used (its Host header), so a page
+    served on 0.0.0.0 works from another machine."""
+
+    def __init__(self, command: str, host: str, port: int) -> None:
+        super().__init__(command, host=host, port=port, title="autarep dashboard")
+        self.in_use = False
+
+    async def handle_index(self, request: web.Request) -> Any:
+        if self.in_use:
+            return web.Response(status=409, text=IN_USE_PAGE, content_type="text/html")
+        self.public_url = f"{request.scheme}://{request.host}"
+        return await super().handle_index(request)
+
+    async def handle_websocket(self, request: web.Request) -> web.WebSocketResponse:
+        if self.in_use:
+            refused = web.WebSocketResponse()
+            await refused.prepare(request)
+            await refused.close(code=IN_USE_CLOSE_CODE, message=b"in use")
+            return refused
+        self.in_use = True
+        try:
+            return await super().handle_websocket(request)
+        finally:
+            self.in_use = False
+
+    async def on_startup(self, app: web.Application) -> None:
+        print(f"autarep dashboard: serving on http://{self.host}:{self.port} (one browser "
+              "session at a time; Ctrl+C ends it)", flush=True)
+
+
+def serve(command: str, host: str, port: int) -> None:
+    """Serve the dashboard ``command`` (a shell command line) on host:port until Ctrl+C.
+    A host other than a loopback one is warned about on stderr: whoever reaches it drives
+    the arm."""
+    if not is_loopback(host):
+        print(f"autarep dashboard: warning: --host {host} opens the dashboard, and with it "
+              f"the arm's controls, to anyone who can reach this machine on port {port}",
+              file=sys.stderr, flush=True)
+    OneSessionServer(command, host, port).serve()

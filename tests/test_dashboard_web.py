@@ -1,0 +1,201 @@
+"""`autarep dashboard --web` driven in headless Chromium (Debian's `chromium`, launched by
+Playwright): the page shows the five joints running, `e` shows E-STOP, `q` ends the session
+after the loop's safe stop; a second browser meanwhile gets the "in use" page and its
+WebSocket is refused, so no second loop runs on the arm. What the page draws is read from the
+terminal bytes its WebSocket received (the page writes exactly those into its terminal)."""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import aiohttp
+import pytest
+from playwright.sync_api import Page, sync_playwright
+
+from autarep_hw.faces.dashboard.loop_process import dedicated_cpus
+from autarep_hw.faces.dashboard.web import IN_USE_CLOSE_CODE, is_loopback
+from tests import debian
+from tests.test_dashboard import TOLERANT
+
+TIMEOUT_S = 30.0
+ANSI = re.compile(r"\x1b(\[[0-9;?<>=]*[ -/]*[@-~]|\][^\x07\x1b]*(\x07|\x1b\\)|[()][0-9A-B]|[=>78])")
+JOINTS = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")
+
+
+@pytest.fixture
+def chromium() -> str:
+    path = shutil.which("chromium")
+    debian.require([] if path else ["chromium"], "the browser dashboard's tests")
+    assert path is not None
+    return path
+
+
+@contextlib.contextmanager
+def off_the_loops_core() -> Iterator[None]:
+    """This process, and the browser it starts, kept off the core the loop process gets
+    (``dedicated_cpus``), as docs/dashboard.md advises for a browser on the arm's computer:
+    here (2 cores) Chromium loading the page beside the loop stalled it for 57–112 ms in 4 of
+    7 sessions, none in 6 with it kept off."""
+    cpus = dedicated_cpus()
+    before = os.sched_getaffinity(0)
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus[1])
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    """`autarep dashboard --web` on a free port (the experiment riding out this machine's
+    stalls); yields its URL and journal."""
+    config, journal = tmp_path / "tolerant.toml", tmp_path / "events.log"
+    config.write_text(TOLERANT)
+    port = free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", "--web", "--port", str(port),
+         "--config", str(config), "--journal", str(journal)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert process.stdout is not None
+    line = process.stdout.readline()
+    assert line.startswith(f"autarep dashboard: serving on http://localhost:{port}"), line
+    try:
+        yield f"http://localhost:{port}/", journal
+    finally:
+        process.terminate()
+        process.wait(10)
+
+
+def wait_for(page: Page, condition: Callable[[], bool], what: str,
+             page_text: Callable[[], str]) -> None:
+    """Wait until ``condition()``, letting Playwright deliver the page's events meanwhile
+    (``page.wait_for_timeout``: a plain sleep would hold them)."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}; the page said "
+                                 f"{page_text()[-600:]!r}")
+        page.wait_for_timeout(100)
+
+
+def status_of(url: str) -> tuple[int, str]:
+    try:
+        with urllib.request.urlopen(url, timeout=10) as response:
+            return response.status, response.read().decode()
+    except urllib.error.HTTPError as error:
+        return error.code, error.read().decode()
+
+
+async def second_websocket(url: str) -> int | None:
+    """A second session's WebSocket: the close code the server ends it with."""
+    async with aiohttp.ClientSession() as session, \
+            session.ws_connect(url.replace("http", "ws") + "ws") as ws:
+        await ws.receive(timeout=10)
+        return ws.close_code
+
+
+@pytest.mark.timing
+def test_the_dashboard_in_a_browser_one_session_at_a_time(
+        chromium: str, server: tuple[str, Path], tmp_path: Path) -> None:
+    url, journal = server
+    received: list[bytes] = []
+
+    def text() -> str:
+        return ANSI.sub("", b"".join(received).decode("utf-8", "replace"))
+
+    with off_the_loops_core(), sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=chromium)
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.on("websocket", lambda ws: ws.on(
+            "framereceived", lambda frame: received.append(
+                frame if isinstance(frame, bytes) else frame.encode())))
+        page.goto(url)
+        wait_for(page, lambda: all(j in text() for j in JOINTS) and "RUNNING" in text(),
+                 "the five joints RUNNING", text)
+        # a second browser: the "in use" page; a WebSocket opened anyway is refused (from a
+        # thread of its own: Playwright's event loop runs in this one)
+        second = browser.new_context().new_page()
+        response = second.goto(url)
+        assert response is not None and response.status == 409
+        assert "Another browser is driving this arm" in second.content()
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            assert pool.submit(asyncio.run, second_websocket(url)).result(30) \
+                == IN_USE_CLOSE_CODE
+        page.bring_to_front()
+        page.locator(".xterm-helper-textarea").focus()       # the terminal takes the keys
+        page.keyboard.press("e")
+        wait_for(page, lambda: "estop:" in text(), "E-STOP after `e`", text)
+        assert " E-STOP " in text()
+        page.screenshot(path=str(tmp_path / "estop.png"))
+        page.keyboard.press("q")
+        page.wait_for_selector("body.-closed", timeout=TIMEOUT_S * 1000)   # "Session ended."
+        browser.close()
+    assert "quit: arm disabled" in journal.read_text()
+    assert (tmp_path / "estop.png").read_bytes().startswith(b"\x89PNG")
+    # the session over, the next browser gets the dashboard
+    code, body = status_of(url)
+    assert code == 200 and "textual.js" in body
+
+
+def test_a_host_open_to_the_network_is_warned_about() -> None:
+    assert is_loopback("localhost") and is_loopback("127.0.0.1") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("lab-pc.local")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", "--web", "--host",
+         "0.0.0.0", "--port", str(free_port())],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert process.stderr is not None and process.stdout is not None
+        warning = process.stderr.readline()
+        assert warning.startswith("autarep dashboard: warning: --host 0.0.0.0 opens the "
+                                  "dashboard"), warning
+        assert process.stdout.readline().startswith("autarep dashboard: serving on")
+    finally:
+        process.terminate()
+        process.wait(10)
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--port", "8123"], "--host and --port need --web"),
+    (["--web", "--port", "70000"], "--port 70000 is not a TCP port"),
+    (["--web", "--config", "missing.toml"], "missing.toml"),
+])
+def test_bad_web_options_are_one_line_and_exit_2(args: list[str], expected: str) -> None:
+    out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", *args],
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert out.returncode == 2, out.stderr
+    assert expected in out.stderr and out.stderr.count("\n") == 1, out.stderr
+
+
+def test_a_port_in_use_is_one_line_and_exit_2() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
+                              "--web", "--host", "127.0.0.1", "--port", str(port)],
+                             capture_output=True, text=True, timeout=60,
+                             stdin=subprocess.DEVNULL)
+    assert out.returncode == 2, out.stderr
+    assert f"cannot listen on 127.0.0.1:{port}" in out.stderr, out.stderr
+    assert out.stderr.count("\n") == 1, out.stderr
