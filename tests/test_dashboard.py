@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import asyncio
 import fcntl
+import json
 import os
 import re
 import select
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -20,6 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import aiohttp
+import numpy as np
 import pytest
 from textual.pilot import Pilot
 from textual.widgets import Log
@@ -352,7 +356,9 @@ def test_main_screen_snapshot(snap_compare: Any) -> None:
 
 @pytest.mark.parametrize("args", [["--config", "missing.toml"],
                                   ["--emulate"],
-                                  ["--backend", "serial:/dev/nonexistent-autarep"]])
+                                  ["--backend", "serial:/dev/nonexistent-autarep"],
+                                  ["--foxglove", "70000"],
+                                  ["--host", "0.0.0.0"]])
 def test_bad_input_is_one_line_and_exit_2(args: list[str]) -> None:
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", *args],
                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
@@ -424,3 +430,97 @@ def test_autarep_dashboard_on_a_real_terminal() -> None:
               f"E-STOP {estop:.2f} s after the key")
     finally:
         terminal.close()
+
+
+class FoxgloveClient:
+    """A client of Foxglove's WebSocket protocol (``foxglove.sdk.v1``, the name the SDK's
+    server now gives foxglove.websocket.v1; the Foxglove app speaks both): the
+    server's advertised channels by topic, subscriptions, and the messages received."""
+
+    def __init__(self, ws: aiohttp.ClientWebSocketResponse) -> None:
+        self.ws = ws
+        self.channels: dict[str, dict[str, Any]] = {}
+        self.topic_of: dict[int, str] = {}          # subscription ID → topic
+        self.messages: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+
+    async def subscribe(self, *topics: str) -> None:
+        while not all(t in self.channels for t in topics):
+            await self.receive_one()
+        subscriptions = []
+        for topic in topics:
+            sid = len(self.topic_of) + 1
+            self.topic_of[sid] = topic
+            subscriptions.append({"id": sid, "channelId": self.channels[topic]["id"]})
+        await self.ws.send_json({"op": "subscribe", "subscriptions": subscriptions})
+
+    async def receive_one(self) -> None:
+        message = await self.ws.receive(timeout=TIMEOUT_S)
+        if message.type == aiohttp.WSMsgType.TEXT:
+            data = json.loads(message.data)
+            if data["op"] == "advertise":
+                self.channels.update({c["topic"]: c for c in data["channels"]})
+        elif message.type == aiohttp.WSMsgType.BINARY and message.data[0] == 1:
+            sid, log_time = struct.unpack_from("<IQ", message.data, 1)
+            self.messages.setdefault(self.topic_of[sid], []).append(
+                (log_time, json.loads(message.data[13:])))
+
+
+def test_the_live_loop_over_foxglove_websocket() -> None:
+    """`--foxglove`: a client of Foxglove's WebSocket protocol subscribes while the loop runs
+    and receives the joint states (the five joints, times increasing with their log times),
+    the links' transforms (consistent with the model's forward kinematics at the q of the same
+    sample), the URDF on subscribing, and the E-stop as a log message."""
+    from autarep_hw.faces.dashboard.foxglove_live import FoxgloveLive
+    from autarep_hw.faces.mcap_log import link_frames, transforms
+    robot = default_config().robot
+    live = FoxgloveLive(robot, "127.0.0.1", 0)              # 0: a free port
+    link = LoopProcess(LoopSpec(ui_timeout_s=UI_TIMEOUT_S))
+    app = Dashboard(link, link.wait_hello(), publisher=live)
+
+    async def drive() -> None:
+        async with app.run_test(size=(140, 45)) as pilot, aiohttp.ClientSession() as session, \
+                session.ws_connect(f"ws://127.0.0.1:{live.port}",
+                                   protocols=("foxglove.sdk.v1",)) as ws:
+            client = FoxgloveClient(ws)
+            await client.subscribe("/joint_states", "/tf", "/robot_description", "/log")
+            while len(client.messages.get("/joint_states", [])) < 50 \
+                    or "/robot_description" not in client.messages:
+                await client.receive_one()
+            await pilot.press("e")
+            while not any("estop" in m["message"] for _, m in client.messages.get("/log", [])):
+                await client.receive_one()
+            assert client.channels["/tf"]["schemaName"] == "foxglove.FrameTransforms"
+            await pilot.press("q")
+            await until(pilot, lambda: app.loop_ended, "the loop's safe stop")
+        states = client.messages["/joint_states"]
+        assert all(m["joints"] == list(robot.joint_names) and len(m["q"]) == 5
+                   and len(m["d_true"]) == 5 for _, m in states)
+        times = [m["t"] for _, m in states]
+        assert times == sorted(times) and times[-1] > times[0]
+        assert all(ns == round(m["t"] * 1e9) for ns, m in states)
+        tf_at = {ns: m for ns, m in client.messages["/tf"]}
+        frames = link_frames(robot.pin_model)
+        for ns, m in states[::20]:
+            assert tf_at[ns] == transforms(robot, frames, m["t"], np.array(m["q"]))
+        urdf = client.messages["/robot_description"][0][1]["data"]
+        assert urdf.startswith("<") and "wrist_roll" in urdf
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+        live.close()
+
+
+def test_a_foxglove_port_in_use_is_one_line_and_exit_2() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
+                              "--foxglove", str(port), "--host", "127.0.0.1"],
+                             capture_output=True, text=True, timeout=60,
+                             stdin=subprocess.DEVNULL)
+    assert out.returncode == 2, out.stderr
+    assert f"--foxglove: cannot listen on 127.0.0.1:{port}" in out.stderr, out.stderr
+    assert out.stderr.count("\n") == 1, out.stderr

@@ -176,7 +176,7 @@ def test_a_host_open_to_the_network_is_warned_about() -> None:
 
 
 @pytest.mark.parametrize(("args", "expected"), [
-    (["--port", "8123"], "--host and --port need --web"),
+    (["--port", "8123"], "--port needs --web"),
     (["--web", "--port", "70000"], "--port 70000 is not a TCP port"),
     (["--web", "--config", "missing.toml"], "missing.toml"),
 ])

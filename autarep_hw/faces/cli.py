@@ -24,7 +24,9 @@ from autarep_hw.stop_reasons import DEVICE_LATCHED, UNLATCHED
 if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
     from autarep_hw.config import ExperimentConfig
     from autarep_hw.experiment import ExperimentResult
+    from autarep_hw.faces.dashboard.foxglove_live import FoxgloveLive
     from autarep_hw.faces.tune import Gain
+    from autarep_hw.model import RobotModel
 
 
 def _positive(text: str) -> float:
@@ -126,9 +128,12 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--web", action="store_true",
                       help="serve the dashboard to a browser (textual-serve) instead of this "
                       "terminal: one session at a time")
+    dash.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                      help="also serve the live loop to Foxglove over its WebSocket protocol "
+                      "(default port 8765)")
     dash.add_argument("--host", default="localhost",
-                      help="with --web: the address to listen on (default localhost; 0.0.0.0 "
-                      "opens it to the network)")
+                      help="with --web or --foxglove: the address to listen on (default "
+                      "localhost; 0.0.0.0 opens it to the network)")
     dash.add_argument("--port", type=int, default=8000, help="with --web: the port (default "
                       "8000)")
     emulate_cli.add_parser(sub)
@@ -353,13 +358,19 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         dedicated_cpus,
         load_spec_config,
     )
-    if not args.web and (args.host, args.port) != ("localhost", 8000):
-        raise ConfigError("autarep dashboard: --host and --port need --web")
+    if not args.web and args.port != 8000:
+        raise ConfigError("autarep dashboard: --port needs --web")
+    if not args.web and args.foxglove is None and args.host != "localhost":
+        raise ConfigError("autarep dashboard: --host needs --web or --foxglove")
+    for port, option in ((args.port, "--port"), (args.foxglove, "--foxglove")):
+        if port is not None and not 0 < port < 65536:
+            raise ConfigError(f"autarep dashboard: {option} {port} is not a TCP port "
+                              "(1–65535)")
     url = args.backend
     spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
                     observer=args.observer, calibration=args.calibration,
                     journal=args.journal)
-    load_spec_config(spec)                     # bad input: one line and exit 2, before any UI
+    config = load_spec_config(spec)            # bad input: one line and exit 2, before any UI
     if args.emulate:
         from autarep_hw.sim_backend.emulated import check_emulated
         check_emulated(url)
@@ -371,30 +382,47 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     cpus = dedicated_cpus()
     if cpus is not None:          # the loop gets a core of its own; this process, the others
         os.sched_setaffinity(0, cpus[1])
+    publisher = foxglove_server(config.robot, args.host, args.foxglove)
     link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
     try:
         hello = link.wait_hello()
-        app = Dashboard(link, hello, autostart=spec.autostart)
+        app = Dashboard(link, hello, autostart=spec.autostart, publisher=publisher)
         app.run()
         code = app.return_code
     finally:
         link.close()
+        if publisher is not None:
+            publisher.close()
     return code if code is not None else 0
+
+
+def foxglove_server(robot: RobotModel, host: str, port: int | None) -> FoxgloveLive | None:
+    """``--foxglove PORT``'s server (None without it); a port it cannot take is a ConfigError."""
+    if port is None:
+        return None
+    from autarep_hw.faces.dashboard import web
+    from autarep_hw.faces.dashboard.foxglove_live import FoxgloveLive
+    web.warn_if_open(host, port, "the live telemetry (Foxglove)")
+    try:
+        return FoxgloveLive(robot, host, port)
+    except OSError as exc:
+        raise ConfigError(f"autarep dashboard --foxglove: cannot listen on {host}:{port} "
+                          f"({exc})") from None
 
 
 def serve_dashboard(args: argparse.Namespace) -> int:
     """``autarep dashboard --web``: the same dashboard (these arguments without --web, --host
     and --port) served to one browser at a time (``autarep_hw.faces.dashboard.web``)."""
     from autarep_hw.faces.dashboard import web
-    if not 0 < args.port < 65536:
-        raise ConfigError(f"autarep dashboard: --port {args.port} is not a TCP port (1–65535)")
     command = [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
                "--backend", args.backend, *(["--emulate"] if args.emulate else [])]
-    for option in ("config", "controller", "observer", "calibration", "journal"):
+    for option in ("config", "controller", "observer", "calibration", "journal", "foxglove"):
         value = getattr(args, option)
         if value is not None:
             command += [f"--{option}", str(value.resolve() if isinstance(value, Path)
                                            else value)]
+    if args.foxglove is not None:
+        command += ["--host", args.host]
     try:
         web.serve(shlex.join(command), args.host, args.port)
     except OSError as exc:

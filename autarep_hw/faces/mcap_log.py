@@ -77,7 +77,8 @@ def robot_description(robot: RobotModel) -> str:
     return to_urdf(robot.pin_model, robot.drive)
 
 
-def _stamp(t: float) -> dict[str, int]:
+def stamp(t: float) -> dict[str, int]:
+    """t [s] as a Foxglove time: whole seconds and nanoseconds."""
     ns = round(t * 1e9)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
@@ -89,14 +90,14 @@ def transforms(robot: RobotModel, frames: tuple[str, list[str]], t: float,
     model, data = robot.pin_model, robot.data
     pin.forwardKinematics(model, data, q)
     root, links = frames
-    stamp = _stamp(t)
+    at = stamp(t)
     out = []
     for j in range(1, model.njoints):
         parent = root if model.parents[j] == 0 else links[model.parents[j] - 1]
         placement = data.liMi[j]
         x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
         p = placement.translation
-        out.append({"timestamp": stamp, "parent_frame_id": parent,
+        out.append({"timestamp": at, "parent_frame_id": parent,
                     "child_frame_id": links[j - 1],
                     "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
                     "rotation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}})
@@ -144,7 +145,7 @@ def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarr
             text = f"run ended: {reason}" + (f": {summary['message']}"
                                               if summary.get("message") else "")
             writer.add_message(log, end_ns, json.dumps(
-                {"timestamp": _stamp(end_ns / 1e9), "level": LOG_INFO if reason == "completed"
+                {"timestamp": stamp(end_ns / 1e9), "level": LOG_INFO if reason == "completed"
                  else LOG_ERROR, "message": text, "name": "autarep", "file": "", "line": 0})
                 .encode(), end_ns)
             writer.add_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})

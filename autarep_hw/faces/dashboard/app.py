@@ -44,6 +44,14 @@ class Link(Protocol):
     def receive(self) -> list[tuple[Any, ...]]: ...
 
 
+class Publisher(Protocol):
+    """Where else the telemetry goes (``foxglove_live.FoxgloveLive``)."""
+
+    def publish(self, rows: list[list[float]]) -> None: ...
+
+    def events(self, lines: list[str]) -> None: ...
+
+
 def position_bar(q: float, low: float, high: float, width: int = BAR_WIDTH) -> str:
     """q [rad] within [low, high] as a bar: ``├───●──────┤``; ``◀``/``▶`` beyond a limit."""
     if q < low:
@@ -93,9 +101,10 @@ class Dashboard(App[int]):
     ]
 
     def __init__(self, link: Link, hello: dict[str, Any], *, autostart: bool = True,
-                 poll_hz: float = POLL_HZ) -> None:
+                 poll_hz: float = POLL_HZ, publisher: Publisher | None = None) -> None:
         super().__init__()
         self.link, self.hello, self.autostart, self.poll_hz = link, hello, autostart, poll_hz
+        self.publisher = publisher
         self.joints: list[str] = hello["joints"]
         self.selected = 0
         self.status: dict[str, Any] = {}
@@ -138,6 +147,9 @@ class Dashboard(App[int]):
             if message[0] == "telemetry":
                 _, self.status, rows, events = message
                 self.history.extend(rows)
+                if self.publisher is not None:
+                    self.publisher.publish(rows)
+                    self.publisher.events(events)
                 log = self.query_one("#events", Log)
                 for event in events:
                     log.write_line(event)

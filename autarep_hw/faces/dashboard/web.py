@@ -71,12 +71,15 @@ class OneSessionServer(Server):
               "session at a time; Ctrl+C ends it)", flush=True)
 
 
-def serve(command: str, host: str, port: int) -> None:
-    """Serve the dashboard ``command`` (a shell command line) on host:port until Ctrl+C.
-    A host other than a loopback one is warned about on stderr: whoever reaches it drives
-    the arm."""
+def warn_if_open(host: str, port: int, what: str) -> None:
+    """A host other than a loopback one is warned about on stderr: ``what`` it opens to
+    whoever reaches host:port."""
     if not is_loopback(host):
-        print(f"autarep dashboard: warning: --host {host} opens the dashboard, and with it "
-              f"the arm's controls, to anyone who can reach this machine on port {port}",
-              file=sys.stderr, flush=True)
+        print(f"autarep dashboard: warning: --host {host} opens {what} to anyone who can reach "
+              f"this machine on port {port}", file=sys.stderr, flush=True)
+
+
+def serve(command: str, host: str, port: int) -> None:
+    """Serve the dashboard ``command`` (a shell command line) on host:port until Ctrl+C."""
+    warn_if_open(host, port, "the dashboard, and with it the arm's controls,")
     OneSessionServer(command, host, port).serve()
