@@ -59,10 +59,11 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     from autarep_hw.faces import bench_report
     assert "the whole period" in bench_report.budget_table(str(out))
     assert "| **Speed** |" in bench_report.table(str(out))
-    for run in ("headless", "dashboard"):          # both ran the arm (how long: timing)
+    for run in ("headless", "dashboard", "foxglove"):      # each ran the arm (how long: timing)
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live
         assert len(live["runs"]) == 1
+    assert result["dashboard_loop"]["foxglove"]["messages_median"] > 0
 
 
 def test_ratios_from_known_timings() -> None:

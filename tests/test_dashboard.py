@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import fcntl
-import json
 import os
 import re
 import select
@@ -432,45 +431,12 @@ def test_autarep_dashboard_on_a_real_terminal() -> None:
         terminal.close()
 
 
-class FoxgloveClient:
-    """A client of Foxglove's WebSocket protocol (``foxglove.sdk.v1``, the name the SDK's
-    server now gives foxglove.websocket.v1; the Foxglove app speaks both): the
-    server's advertised channels by topic, subscriptions, and the messages received."""
-
-    def __init__(self, ws: aiohttp.ClientWebSocketResponse) -> None:
-        self.ws = ws
-        self.channels: dict[str, dict[str, Any]] = {}
-        self.topic_of: dict[int, str] = {}          # subscription ID → topic
-        self.messages: dict[str, list[tuple[int, dict[str, Any]]]] = {}
-
-    async def subscribe(self, *topics: str) -> None:
-        while not all(t in self.channels for t in topics):
-            await self.receive_one()
-        subscriptions = []
-        for topic in topics:
-            sid = len(self.topic_of) + 1
-            self.topic_of[sid] = topic
-            subscriptions.append({"id": sid, "channelId": self.channels[topic]["id"]})
-        await self.ws.send_json({"op": "subscribe", "subscriptions": subscriptions})
-
-    async def receive_one(self) -> None:
-        message = await self.ws.receive(timeout=TIMEOUT_S)
-        if message.type == aiohttp.WSMsgType.TEXT:
-            data = json.loads(message.data)
-            if data["op"] == "advertise":
-                self.channels.update({c["topic"]: c for c in data["channels"]})
-        elif message.type == aiohttp.WSMsgType.BINARY and message.data[0] == 1:
-            sid, log_time = struct.unpack_from("<IQ", message.data, 1)
-            self.messages.setdefault(self.topic_of[sid], []).append(
-                (log_time, json.loads(message.data[13:])))
-
-
 def test_the_live_loop_over_foxglove_websocket() -> None:
     """`--foxglove`: a client of Foxglove's WebSocket protocol subscribes while the loop runs
     and receives the joint states (the five joints, times increasing with their log times),
     the links' transforms (consistent with the model's forward kinematics at the q of the same
     sample), the URDF on subscribing, and the E-stop as a log message."""
-    from autarep_hw.faces.dashboard.foxglove_live import FoxgloveLive
+    from autarep_hw.faces.dashboard.foxglove_live import PROTOCOL, FoxgloveClient, FoxgloveLive
     from autarep_hw.faces.mcap_log import link_frames, transforms
     robot = default_config().robot
     live = FoxgloveLive(robot, "127.0.0.1", 0)              # 0: a free port
@@ -480,8 +446,8 @@ def test_the_live_loop_over_foxglove_websocket() -> None:
     async def drive() -> None:
         async with app.run_test(size=(140, 45)) as pilot, aiohttp.ClientSession() as session, \
                 session.ws_connect(f"ws://127.0.0.1:{live.port}",
-                                   protocols=("foxglove.sdk.v1",)) as ws:
-            client = FoxgloveClient(ws)
+                                   protocols=(PROTOCOL,)) as ws:
+            client = FoxgloveClient(ws, TIMEOUT_S)
             await client.subscribe("/joint_states", "/tf", "/robot_description", "/log")
             while len(client.messages.get("/joint_states", [])) < 50 \
                     or "/robot_description" not in client.messages:

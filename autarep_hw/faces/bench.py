@@ -310,20 +310,23 @@ def loop_jitter(duration_s: float) -> dict[str, float]:
             "cycles": summary["cycles"]}
 
 
-def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
+def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
     """The dashboard's live loop at 1 kHz in its own process on the simulated arm, running
-    the default experiment for ``duration_s`` of wall time, read at 10 Hz either by a bare
-    client (receive, heartbeat, sleep: headless) or by the dashboard itself drawing every
-    poll (``App.run_test`` at 140×45: Textual's headless driver lays out and renders each
-    frame, it only writes no bytes to a terminal). The loop on a core of its own and this
-    process on the others, as ``autarep dashboard`` runs them. The loop process's own figures
-    over the whole session."""
+    the default experiment for ``duration_s`` of wall time, read at 10 Hz by ``ui``: a bare
+    client (receive, heartbeat, sleep: "headless"), the dashboard itself drawing every poll
+    ("dashboard": ``App.run_test`` at 140×45: Textual's headless driver lays out and renders
+    each frame, it only writes no bytes to a terminal), or the dashboard also serving the
+    loop to Foxglove with a client subscribed to every channel ("foxglove", as
+    ``--foxglove``). The loop on a core of its own and this process on the others, as
+    ``autarep dashboard`` runs them. The loop process's own figures over the whole session
+    (and, for "foxglove", the messages the client received)."""
     import asyncio
     import tempfile
 
     import tomli_w
 
     from autarep_hw.faces.dashboard.app import Dashboard
+    from autarep_hw.faces.dashboard.foxglove_live import PROTOCOL, FoxgloveClient, FoxgloveLive
     from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec, dedicated_cpus
     cpus, own = dedicated_cpus(), os.sched_getaffinity(0)
     if cpus is not None:                 # as `autarep dashboard` does
@@ -338,15 +341,31 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
     config = Path(directory.name) / "tolerant.toml"
     config.write_text(tomli_w.dumps(doc))
     link = LoopProcess(LoopSpec(config_path=config), cpu=cpus[0] if cpus is not None else None)
+    live = FoxgloveLive(default_config().robot, "127.0.0.1", 0) if ui == "foxglove" else None
+    received = 0
     try:
         hello = link.wait_hello()
-        if with_dashboard:
-            app = Dashboard(link, hello)
+        if ui != "headless":
+            app = Dashboard(link, hello, publisher=live)
 
             async def draw() -> None:
                 async with app.run_test(size=(140, 45)) as pilot:
                     await pilot.pause(duration_s)
-            asyncio.run(draw())
+
+            async def draw_and_subscribe() -> None:
+                nonlocal received
+                import aiohttp
+                assert live is not None
+                async with app.run_test(size=(140, 45)), aiohttp.ClientSession() as session, \
+                        session.ws_connect(f"ws://127.0.0.1:{live.port}",
+                                           protocols=(PROTOCOL,)) as ws:
+                    client = FoxgloveClient(ws, timeout_s=5.0)
+                    await client.subscribe("/joint_states", "/tf", "/robot_description", "/log")
+                    end = time.monotonic() + duration_s
+                    while time.monotonic() < end:
+                        await client.receive_one()
+                    received = sum(len(m) for m in client.messages.values())
+            asyncio.run(draw() if live is None else draw_and_subscribe())
         else:
             link.send("start_stop")
             end = time.monotonic() + duration_s
@@ -363,24 +382,29 @@ def live_loop_timing(duration_s: float, with_dashboard: bool) -> dict[str, Any]:
                     periods = max(timing["periods"], 1)
                     timing["overruns_per_1000"] = round(1000 * timing["overruns"] / periods, 3)
                     timing["stop_reason"] = message[1]["reason"] or "completed"
+                    if live is not None:
+                        timing["foxglove_messages"] = received
                     return timing
             time.sleep(0.02)
         raise RuntimeError("the loop process did not report its timing")
     finally:
         link.close()
+        if live is not None:
+            live.close()
         os.sched_setaffinity(0, own)
         directory.cleanup()
 
 
 def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
-    """Headless against dashboard drawing, ``pairs`` times interleaved (headless, dashboard,
-    headless, …) in the same bench run, so that a noisy phase of the machine falls on both;
-    the medians of each figure, and every run. The target: the dashboard's p99 within 1.5× +
+    """Headless against the dashboard drawing and against the dashboard serving Foxglove as
+    well, ``pairs`` times interleaved (headless, dashboard, foxglove, headless, …) in the same
+    bench run, so that a noisy phase of the machine falls on all; the medians of each figure,
+    and every run. The target: the dashboard's p99, with or without Foxglove, within 1.5× +
     50 µs of headless, its overruns at most headless + 1 per 1000 periods (medians)."""
-    runs: dict[str, list[dict[str, Any]]] = {"headless": [], "dashboard": []}
+    runs: dict[str, list[dict[str, Any]]] = {"headless": [], "dashboard": [], "foxglove": []}
     for _ in range(pairs):
-        runs["headless"].append(live_loop_timing(duration_s, with_dashboard=False))
-        runs["dashboard"].append(live_loop_timing(duration_s, with_dashboard=True))
+        for ui, measured in runs.items():
+            measured.append(live_loop_timing(duration_s, ui))
     out: dict[str, Any] = {}
     for name, measured in runs.items():
         out[name] = {key: statistics.median(r[key] for r in measured)
@@ -391,10 +415,14 @@ def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
                                     else next(r["stop_reason"] for r in measured
                                               if r["stop_reason"] != "completed"))
         out[name]["runs"] = measured
-    head, dash = out["headless"], out["dashboard"]
-    out["met"] = (head["stop_reason"] == dash["stop_reason"] == "completed"
-                  and dash["jitter_p99_us"] <= 1.5 * head["jitter_p99_us"] + 50
-                  and dash["overruns_per_1000"] <= head["overruns_per_1000"] + 1)
+    out["foxglove"]["messages_median"] = statistics.median(
+        r["foxglove_messages"] for r in runs["foxglove"])
+    head = out["headless"]
+    out["met"] = head["stop_reason"] == "completed" and all(
+        ui["stop_reason"] == "completed"
+        and ui["jitter_p99_us"] <= 1.5 * head["jitter_p99_us"] + 50
+        and ui["overruns_per_1000"] <= head["overruns_per_1000"] + 1
+        for ui in (out["dashboard"], out["foxglove"]))
     return out
 
 
@@ -732,7 +760,7 @@ def report(result: dict[str, Any]) -> str:
               f"{live[name]['overruns_per_1000']:.2f} (median of {len(live[name]['runs'])}: "
               + ", ".join(f"{r['jitter_p99_us']:.0f} µs / {r['overruns_per_1000']:.2f}"
                           for r in live[name]["runs"]) + ")"
-              for name in ("headless", "dashboard")]
+              for name in ("headless", "dashboard", "foxglove")]
     lines += [f"  {'met' if live['met'] else 'NOT met'}"]
     lines += ["lost frames (1 % in one direction) over the real-time emulator, worst of the "
               "runs: error / the lossless run's (target ≤ 1.2), d̂'s jump at a gap / its "

@@ -117,8 +117,10 @@ def _real_time(r: dict[str, Any]) -> list[Row]:
         ("CAN: bits per period in a trace (median) against docs/can.md's count",
          f"{can['bits_per_period_median']} (computed {can['bits_per_period_computed']:g}, "
          f"worst {can['bits_per_period_worst_case']:g})", "≈ equal", None),
-        ("live loop at 1 kHz in its own process: jitter p99, headless / dashboard drawing",
-         f"{_us(dash['headless']['jitter_p99_us'])} / {_us(dash['dashboard']['jitter_p99_us'])}",
+        ("live loop at 1 kHz in its own process: jitter p99, headless / dashboard drawing / "
+         "dashboard serving Foxglove",
+         f"{_us(dash['headless']['jitter_p99_us'])} / {_us(dash['dashboard']['jitter_p99_us'])}"
+         f" / {_us(dash['foxglove']['jitter_p99_us'])}",
          "dashboard ≤ 1.5× + 50 µs", bool(dash["met"])),
         ("bytes per cycle (5 joints, Command + State, protocol v4)",
          f"{hil['bytes_per_cycle']} B", "docs/protocol.md §8", None),

@@ -13,9 +13,11 @@ dashboard's events). Log times are the samples' times ``t`` [s] in nanoseconds.
 
 from __future__ import annotations
 
+import json
 import math
+import struct
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,7 +34,11 @@ from autarep_hw.faces.mcap_log import (
 )
 from autarep_hw.model import RobotModel
 
-DEFAULT_PORT = 8765                 # Foxglove's own default
+if TYPE_CHECKING:
+    import aiohttp
+
+# the subprotocol the SDK's server speaks: foxglove.websocket.v1 under its new name
+PROTOCOL = "foxglove.sdk.v1"
 ROW_QUANTITIES = ("q_d", "q", "tau", "d_hat", "d_true")   # a telemetry row: t, then n of each
 
 
@@ -96,3 +102,41 @@ class FoxgloveLive:
 
     def close(self) -> None:
         self.server.stop()
+
+
+class FoxgloveClient:
+    """A client of the protocol as the Foxglove app speaks it (subprotocol ``PROTOCOL``), on an
+    aiohttp WebSocket: the server's advertised channels by topic, subscriptions, and every
+    message received, by topic, as (log time [ns], the JSON message). For the tests and the
+    bench, which subscribe as a Foxglove app would."""
+
+    def __init__(self, ws: aiohttp.ClientWebSocketResponse, timeout_s: float) -> None:
+        self.ws, self.timeout_s = ws, timeout_s
+        self.channels: dict[str, dict[str, Any]] = {}
+        self.topic_of: dict[int, str] = {}          # subscription ID → topic
+        self.messages: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+
+    async def subscribe(self, *topics: str) -> None:
+        """Subscribe to ``topics`` once the server has advertised them all."""
+        while not all(t in self.channels for t in topics):
+            await self.receive_one()
+        subscriptions = []
+        for topic in topics:
+            sid = len(self.topic_of) + 1
+            self.topic_of[sid] = topic
+            subscriptions.append({"id": sid, "channelId": self.channels[topic]["id"]})
+        await self.ws.send_json({"op": "subscribe", "subscriptions": subscriptions})
+
+    async def receive_one(self) -> None:
+        """Read one frame: an advertisement, or a message on a subscription (opcode 1: the
+        subscription ID, uint32, and the log time, uint64, little-endian, then the message)."""
+        import aiohttp
+        frame = await self.ws.receive(timeout=self.timeout_s)
+        if frame.type == aiohttp.WSMsgType.TEXT:
+            data = json.loads(frame.data)
+            if data["op"] == "advertise":
+                self.channels.update({c["topic"]: c for c in data["channels"]})
+        elif frame.type == aiohttp.WSMsgType.BINARY and frame.data[0] == 1:
+            sid, log_time = struct.unpack_from("<IQ", frame.data, 1)
+            self.messages.setdefault(self.topic_of[sid], []).append(
+                (log_time, json.loads(frame.data[13:])))
