@@ -818,7 +818,9 @@ def test_the_boards_clock_wrapping_mid_run_changes_nothing(tmp_path: Path) -> No
             run_experiment(config, arm, out_dir=tmp_path / start)
         logs.append((tmp_path / start / "log.csv").read_text())
     assert logs[0] == logs[1]
+    # riding out this machine's stalls (tolerant): the subject is the wrap, not the overrun
+    # rule (a loaded run once stopped on ten late periods in a row)
     with emulator("--clock-start-us", str(2**32 - 1_000_000)) as (_, port), \
             open_backend(f"serial:{port}", watchdog_ms=200, reply_timeout_s=0.2) as arm:
-        summary = run_experiment(config.override(duration_s=2.0), arm).summary
+        summary = run_experiment(tolerant(config).override(duration_s=2.0), arm).summary
     assert summary["stop_reason"] == "completed", summary["message"]
