@@ -60,7 +60,11 @@ class JointState:
     The gripper, as its drive reports it with the same sample: ``gripper_opening_m`` [m]
     between the fingers (0 = closed) and ``gripper_force_n`` [N], the closing force the gripper
     motor gives, from its current (while the fingers hold an object still: the grasp force;
-    negative while opening); None where the backend has no gripper."""
+    negative while opening); None where the backend has no gripper.
+
+    ``t_uncertainty_s`` [s]: how much later than ``t`` the device may have sampled, where ``t``
+    is a host-clock time taken before the frame that made it sample went out (CAN: the time the
+    SYNC's send took, during which the host may have been preempted); 0 for a device clock."""
 
     t: float
     q: np.ndarray
@@ -69,6 +73,7 @@ class JointState:
     tau_applied: np.ndarray | None = None
     gripper_opening_m: float | None = None
     gripper_force_n: float | None = None
+    t_uncertainty_s: float = 0.0
 
 
 class Backend(ABC):

@@ -285,6 +285,7 @@ class Supervisor:
         self.safety = safety
         self.latched: SafetyStop | None = None
         self._q_prev: np.ndarray | None = None
+        self._t_uncertainty_prev = 0.0           # the previous sample's [s]
         self._tau_prev = [0.0] * len(safety.joint_names)
         self.last_command = np.zeros(len(safety.joint_names))   # [N·m], as last written
         self._none_limited = np.zeros(len(safety.joint_names), dtype=bool)
@@ -312,6 +313,7 @@ class Supervisor:
                              f"{self.latched}); reset it on purpose first")
         n = len(self.safety.joint_names)
         self._q_prev = None
+        self._t_uncertainty_prev = 0.0
         self._tau_prev = [0.0] * n
         self.last_command = np.zeros(n)
         self._consecutive = 0
@@ -320,9 +322,13 @@ class Supervisor:
 
     # -- each period --------------------------------------------------------------------------
     def check_state(self, state: JointState, dt: float, interval: float) -> None:
-        """The sample of this period (interval [s] after the previous one, dt [s] the period)."""
-        self.safety.check_state(state, self._q_prev, dt, interval)
-        self._q_prev = state.q
+        """The sample of this period (interval [s] after the previous one, dt [s] the period).
+        The raw step since the previous sample is held to the velocity limit over the interval
+        plus both samples' time uncertainty (``JointState.t_uncertainty_s``): a host preempted
+        while sending CAN's SYNC stamps the sample early, and the true interval may be longer."""
+        slack = self._t_uncertainty_prev + state.t_uncertainty_s
+        self.safety.check_state(state, self._q_prev, dt, interval + slack)
+        self._q_prev, self._t_uncertainty_prev = state.q, state.t_uncertainty_s
 
     def command(self, tau: np.ndarray, interval: float) -> tuple[np.ndarray, np.ndarray]:
         """The torque to write [N·m] from the requested one, shape (n,): non-finite guard,

@@ -21,7 +21,9 @@ position and velocity are in encoder increments, 0x608F × 0x6091 per joint revo
 encoder angle; a calibration maps it to joint angles, as for every backend).
 
 Time: in real time ``JointState.t`` is the host's clock when the SYNC went out (the drives
-sample on it); against emulated lock-step drives it is the SYNCs sent times the period. Emulated
+sample on it), taken before the send, whose duration is the sample's ``t_uncertainty_s`` (a
+host preempted meanwhile sends it late, and the drives sample later than ``t``); against
+emulated lock-step drives it is the SYNCs sent times the period. Emulated
 drives are told apart by their identity object's vendor ID (0x1018:1, ``EMULATOR_VENDOR_ID``):
 only then is their manufacturer object 0x2000 read (on a real drive the manufacturer area is
 the vendor's own). Every object beyond CiA 301's mandatory ones is optional: present, it is
@@ -123,6 +125,7 @@ class CanDrivesBackend(Backend):
         self.clear_faults = clear_faults
         self.missed = 0
         self.syncs = 0
+        self._sync_send_s = 0.0        # how long the last SYNC's send took [s, host clock]
         self._sample_due = False           # a write since the last sample: the next read takes one
         self.counters_ = {"frames_sent": 0, "tpdos_received": 0, "timeouts": 0, "emcys": 0}
         self._gripper_target = 1.0         # the opening set-point: open, as at power-up
@@ -321,6 +324,7 @@ class CanDrivesBackend(Backend):
             self._all_arrived.clear()
         sent = time.monotonic()
         self._send(0x80, b"")
+        self._sync_send_s = time.monotonic() - sent       # the sample may be that much later
         self.syncs += 1
         if not self._all_arrived.wait(self.reply_timeout_s):
             return False
@@ -367,7 +371,8 @@ class CanDrivesBackend(Backend):
         self._state = JointState(
             t, counts * self._rad_per_count, velocity * self._rad_per_count,
             Status(enabled=enabled, faults=tuple(faults), message=FAULT_HINT if faults else ""),
-            torque * self.rated_nm / 1000.0, opening_m, force_n)
+            torque * self.rated_nm / 1000.0, opening_m, force_n,
+            0.0 if self.lockstep else self._sync_send_s)
 
     def _tpdo_values(self, k: int, tpdo1: PdoMap, tpdo2: PdoMap) -> dict[int, int] | None:
         """Drive k's last TPDO1 and TPDO2 by object index (None before both arrived)."""

@@ -77,6 +77,7 @@ def test_real_time_tracking_on_the_virtual_bus_like_the_simulation() -> None:
             open_backend(url, robot=config.robot, rate_hz=500.0, watchdog_ms=500,
                          reply_timeout_s=0.2) as arm:
         assert not arm.lockstep
+        assert 0.0 < arm.read().t_uncertainty_s < 0.1     # the SYNC's send took that long
         result = run_experiment(config, arm)
     assert 0.5 < result.summary["real_time_factor"] < 1.2
     assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.5)

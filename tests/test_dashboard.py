@@ -10,7 +10,6 @@ import os
 import re
 import select
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -477,16 +476,3 @@ def test_the_live_loop_over_foxglove_websocket() -> None:
         link.close()
         live.close()
 
-
-def test_a_foxglove_port_in_use_is_one_line_and_exit_2() -> None:
-    with socket.socket() as taken:
-        taken.bind(("127.0.0.1", 0))
-        taken.listen()
-        port = taken.getsockname()[1]
-        out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
-                              "--foxglove", str(port), "--host", "127.0.0.1"],
-                             capture_output=True, text=True, timeout=60,
-                             stdin=subprocess.DEVNULL)
-    assert out.returncode == 2, out.stderr
-    assert f"--foxglove: cannot listen on 127.0.0.1:{port}" in out.stderr, out.stderr
-    assert out.stderr.count("\n") == 1, out.stderr

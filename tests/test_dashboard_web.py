@@ -2,7 +2,9 @@
 Playwright): the page shows the five joints running, `e` shows E-STOP, `q` ends the session
 after the loop's safe stop; a second browser meanwhile gets the "in use" page and its
 WebSocket is refused, so no second loop runs on the arm. What the page draws is read from the
-terminal bytes its WebSocket received (the page writes exactly those into its terminal)."""
+terminal bytes its WebSocket received (the page writes exactly those into its terminal).
+Also the command line of the servers the dashboard can run (--web, --foxglove): warnings, bad
+options, a port in use."""
 
 from __future__ import annotations
 
@@ -187,15 +189,19 @@ def test_bad_web_options_are_one_line_and_exit_2(args: list[str], expected: str)
     assert expected in out.stderr and out.stderr.count("\n") == 1, out.stderr
 
 
-def test_a_port_in_use_is_one_line_and_exit_2() -> None:
+@pytest.mark.parametrize(("server", "expected"), [
+    (["--web", "--port"], "autarep dashboard --web: cannot listen on 127.0.0.1:"),
+    (["--foxglove"], "autarep dashboard --foxglove: cannot listen on 127.0.0.1:"),
+])
+def test_a_port_in_use_is_one_line_and_exit_2(server: list[str], expected: str) -> None:
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
-                              "--web", "--host", "127.0.0.1", "--port", str(port)],
+                              *server, str(port), "--host", "127.0.0.1"],
                              capture_output=True, text=True, timeout=60,
                              stdin=subprocess.DEVNULL)
     assert out.returncode == 2, out.stderr
-    assert f"cannot listen on 127.0.0.1:{port}" in out.stderr, out.stderr
+    assert f"{expected}{port}" in out.stderr, out.stderr
     assert out.stderr.count("\n") == 1, out.stderr

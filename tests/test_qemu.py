@@ -103,8 +103,11 @@ def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> No
     """The serial backend's handshake checks Identity against the robot file (counts, limits,
     rate) and accepts the binary at the 200 Hz it claims, refusing 1 kHz by name. Enabled with
     zero torque, the simulated arm behind the plant link sags under gravity: the shoulder and
-    the elbow move, the State's torque (from the arm's currents) is the ~0 commanded. A board
-    without a UID is keyed by its URL (its ID says so)."""
+    the elbow move (within 2 s of exchanges: near its upright start the shoulder feels little
+    torque until the elbow has fallen, and how far that is after 100 exchanges depends on how
+    fast QEMU ran; with a core busy the shoulder had moved 0.37 mrad), the State's torque (from
+    the arm's currents) is the ~0 commanded. A board without a UID is keyed by its URL (its ID
+    says so)."""
     with pytest.raises(ConfigError, match="above the bridge's maximum of 200 Hz"):
         open_backend(f"serial:{qemu_port}", rate_hz=1000.0)
     with open_backend(f"serial:{qemu_port}", rate_hz=200.0, watchdog_ms=200,
@@ -112,13 +115,15 @@ def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> No
         assert arm.arm_id is None and arm.torque_measured
         start = arm.read()
         arm.enable()
-        for _ in range(100):
+        for _ in range(400):                                      # 2 s at 200 Hz
             arm.write([0.0] * 5)
             state = arm.read()
+            moved = np.abs(np.asarray(state.q) - np.asarray(start.q))
+            if moved[1] > 1e-3 and moved[2] > 1e-3:               # shoulder, elbow [rad]
+                break
         arm.disable()
         assert arm.counters()["timeouts"] <= 5
-    moved = np.abs(np.asarray(state.q) - np.asarray(start.q))
-    assert moved[1] > 1e-3 and moved[2] > 1e-3, moved            # shoulder, elbow [rad]
+    assert moved[1] > 1e-3 and moved[2] > 1e-3, moved
     assert state.tau_applied is not None and np.abs(state.tau_applied).max() < 0.05
 
 

@@ -199,6 +199,30 @@ def test_a_glitched_sample_is_a_velocity_stop_before_any_torque_follows() -> Non
         supervisor.check_state(glitch, 1e-3, 1e-3)
 
 
+def test_the_step_check_allows_for_a_late_sample_times_uncertainty() -> None:
+    """A CAN sample stamped before its SYNC's send (``t_uncertainty_s``: the send took that
+    long) may have been taken that much later: a step the velocity limit allows over the
+    interval plus the uncertainty passes; over the interval alone, or beyond both, it stops."""
+    safety = Safety.from_dict({}, load_robot("autarep"))
+    v_max = float(safety.velocity_limit[4])
+
+    def step(moved: float, uncertainty: float) -> None:
+        supervisor = Supervisor(safety)
+        supervisor.start_run()
+        supervisor.check_state(JointState(0.0, np.zeros(5), np.zeros(5), Status(enabled=True)),
+                               1e-3, 1e-3)
+        supervisor.check_state(JointState(1e-3, np.array([0, 0, 0, 0, moved]), np.zeros(5),
+                                          Status(enabled=True), t_uncertainty_s=uncertainty),
+                               1e-3, 1e-3)
+
+    within = 0.99 * v_max * 1.5e-3                    # 1 ms + 0.5 ms of uncertainty
+    step(within, 0.5e-3)
+    with pytest.raises(SafetyStop, match="faster than its velocity limit"):
+        step(within, 0.0)
+    with pytest.raises(SafetyStop, match="faster than its velocity limit"):
+        step(1.02 * v_max * 1.5e-3, 0.5e-3)
+
+
 def test_torque_rate_limit_and_its_anti_windup_flag() -> None:
     robot = load_robot("autarep")
     supervisor = Supervisor(Safety.from_dict({"torque_rate_limit_nm_s": 1000.0}, robot))
