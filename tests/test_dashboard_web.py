@@ -14,6 +14,7 @@ import contextlib
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import aiohttp
 import pytest
-from playwright.sync_api import Page, sync_playwright
+from playwright.sync_api import Browser, Page, sync_playwright
 
 from autarep_hw.faces.dashboard.loop_process import dedicated_cpus
 from autarep_hw.faces.dashboard.web import IN_USE_CLOSE_CODE, is_loopback
@@ -68,9 +69,9 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+def server(tmp_path: Path) -> Iterator[tuple[str, Path, subprocess.Popen[str]]]:
     """`autarep dashboard --web` on a free port (the experiment riding out this machine's
-    stalls); yields its URL and journal."""
+    stalls); yields its URL, journal and process."""
     config, journal = tmp_path / "tolerant.toml", tmp_path / "events.log"
     config.write_text(TOLERANT)
     port = free_port()
@@ -82,10 +83,22 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     line = process.stdout.readline()
     assert line.startswith(f"autarep dashboard: serving on http://localhost:{port}"), line
     try:
-        yield f"http://localhost:{port}/", journal
+        yield f"http://localhost:{port}/", journal, process
     finally:
         process.terminate()
         process.wait(10)
+
+
+def open_dashboard(browser: Browser, url: str) -> tuple[Page, Callable[[], str]]:
+    """A page on the dashboard at ``url`` and what it has drawn so far: the terminal bytes its
+    WebSocket received, without the escape sequences."""
+    received: list[bytes] = []
+    page = browser.new_page(viewport={"width": 1200, "height": 800})
+    page.on("websocket", lambda ws: ws.on(
+        "framereceived", lambda frame: received.append(
+            frame if isinstance(frame, bytes) else frame.encode())))
+    page.goto(url)
+    return page, lambda: ANSI.sub("", b"".join(received).decode("utf-8", "replace"))
 
 
 def wait_for(page: Page, condition: Callable[[], bool], what: str,
@@ -118,20 +131,11 @@ async def second_websocket(url: str) -> int | None:
 
 @pytest.mark.timing
 def test_the_dashboard_in_a_browser_one_session_at_a_time(
-        chromium: str, server: tuple[str, Path], tmp_path: Path) -> None:
-    url, journal = server
-    received: list[bytes] = []
-
-    def text() -> str:
-        return ANSI.sub("", b"".join(received).decode("utf-8", "replace"))
-
+        chromium: str, server: tuple[str, Path, subprocess.Popen[str]], tmp_path: Path) -> None:
+    url, journal, _ = server
     with off_the_loops_core(), sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=chromium)
-        page = browser.new_page(viewport={"width": 1200, "height": 800})
-        page.on("websocket", lambda ws: ws.on(
-            "framereceived", lambda frame: received.append(
-                frame if isinstance(frame, bytes) else frame.encode())))
-        page.goto(url)
+        page, text = open_dashboard(browser, url)
         wait_for(page, lambda: all(j in text() for j in JOINTS) and "RUNNING" in text(),
                  "the five joints RUNNING", text)
         # a second browser: the "in use" page; a WebSocket opened anyway is refused (from a
@@ -157,6 +161,27 @@ def test_the_dashboard_in_a_browser_one_session_at_a_time(
     # the session over, the next browser gets the dashboard
     code, body = status_of(url)
     assert code == 200 and "textual.js" in body
+
+
+@pytest.mark.timing
+def test_ctrl_c_on_the_server_ends_the_open_session_with_the_safe_stop(
+        chromium: str, server: tuple[str, Path, subprocess.Popen[str]]) -> None:
+    """Ctrl+C on `autarep dashboard --web` while a browser drives the arm: the session's app
+    quits and its loop makes the safe stop before the server exits 0 (left to aiohttp's
+    shutdown, the session ran on for ~20 s)."""
+    url, journal, process = server
+    with off_the_loops_core(), sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=chromium)
+        page, text = open_dashboard(browser, url)
+        wait_for(page, lambda: "RUNNING" in text(), "RUNNING", text)
+        process.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        assert process.wait(TIMEOUT_S) == 0
+        took = time.monotonic() - start
+        browser.close()
+    assert "quit: arm disabled" in journal.read_text()
+    assert took < 10.0, took          # the safe stop (≤ 5 s) and the app's exit, not a timeout
+    print(f"Ctrl+C → server exited after {took:.2f} s, the arm stopped")
 
 
 def test_a_host_open_to_the_network_is_warned_about() -> None:

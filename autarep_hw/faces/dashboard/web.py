@@ -11,6 +11,7 @@ same safe stop, ``LoopProcess.close``); only then may the next browser start one
 
 from __future__ import annotations
 
+import asyncio
 import ipaddress
 import sys
 from typing import Any
@@ -47,6 +48,7 @@ class OneSessionServer(Server):
     def __init__(self, command: str, host: str, port: int) -> None:
         super().__init__(command, host=host, port=port, title="autarep dashboard")
         self.in_use = False
+        self._session: asyncio.Task[Any] | None = None     # the open session's handler
 
     async def handle_index(self, request: web.Request) -> Any:
         if self.in_use:
@@ -60,11 +62,18 @@ class OneSessionServer(Server):
             await refused.prepare(request)
             await refused.close(code=IN_USE_CLOSE_CODE, message=b"in use")
             return refused
-        self.in_use = True
+        self.in_use, self._session = True, asyncio.current_task()
         try:
             return await super().handle_websocket(request)
         finally:
-            self.in_use = False
+            self.in_use, self._session = False, None
+
+    async def on_shutdown(self, app: web.Application) -> None:
+        """Ctrl+C (or SIGTERM): the open session ends now — its handler, cancelled, tells the
+        app to quit and waits for it, so the loop makes its safe stop before the server exits
+        (left to aiohttp, the session ran on for ~20 s after Ctrl+C)."""
+        if self._session is not None:
+            self._session.cancel()
 
     async def on_startup(self, app: web.Application) -> None:
         print(f"autarep dashboard: serving on http://{self.host}:{self.port} (one browser "
