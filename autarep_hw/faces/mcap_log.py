@@ -83,6 +83,13 @@ def stamp(t: float) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
+def log_message(t: float, level: int, text: str, name: str) -> dict[str, Any]:
+    """A foxglove.Log message at the sample t [s] (``level``: LOG_INFO, LOG_ERROR), from
+    ``name``."""
+    return {"timestamp": stamp(t), "level": level, "message": text, "name": name, "file": "",
+            "line": 0}
+
+
 def transforms(robot: RobotModel, frames: tuple[str, list[str]], t: float,
                q: np.ndarray) -> dict[str, Any]:
     """foxglove.FrameTransforms at the sample t [s]: each link relative to its parent at q;
@@ -144,10 +151,9 @@ def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarr
             reason = summary.get("stop_reason", "")
             text = f"run ended: {reason}" + (f": {summary['message']}"
                                               if summary.get("message") else "")
+            level = LOG_INFO if reason == "completed" else LOG_ERROR
             writer.add_message(log, end_ns, json.dumps(
-                {"timestamp": stamp(end_ns / 1e9), "level": LOG_INFO if reason == "completed"
-                 else LOG_ERROR, "message": text, "name": "autarep", "file": "", "line": 0})
-                .encode(), end_ns)
+                log_message(end_ns / 1e9, level, text, "autarep")).encode(), end_ns)
             writer.add_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})
         if experiment is not None:
             writer.add_metadata("experiment", {"toml": experiment})

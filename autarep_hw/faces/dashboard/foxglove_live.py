@@ -28,8 +28,8 @@ from autarep_hw.faces.mcap_log import (
     LOG_SCHEMA,
     STRING_SCHEMA,
     link_frames,
+    log_message,
     robot_description,
-    stamp,
     transforms,
 )
 from autarep_hw.model import RobotModel
@@ -96,8 +96,7 @@ class FoxgloveLive:
     def events(self, lines: Sequence[str]) -> None:
         """The dashboard's event lines as log messages (at the last sample's time)."""
         for line in lines:
-            self.log.log({"timestamp": stamp(self.last_t), "level": LOG_INFO, "message": line,
-                          "name": "autarep dashboard", "file": "", "line": 0},
+            self.log.log(log_message(self.last_t, LOG_INFO, line, "autarep dashboard"),
                          log_time=round(self.last_t * 1e9))
 
     def close(self) -> None:
