@@ -204,6 +204,8 @@ def test_a_host_open_to_the_network_is_warned_about() -> None:
 
 @pytest.mark.parametrize(("args", "expected"), [
     (["--port", "8123"], "--port needs --web"),
+    (["--port", "8000"], "--port needs --web"),              # the default's value, given
+    (["--host", "localhost"], "--host needs --web or --foxglove"),
     (["--web", "--port", "70000"], "--port 70000 is not a TCP port"),
     (["--web", "--config", "missing.toml"], "missing.toml"),
 ])

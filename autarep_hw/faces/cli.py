@@ -131,11 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                       help="also serve the live loop to Foxglove over its WebSocket protocol "
                       "(default port 8765)")
-    dash.add_argument("--host", default="localhost",
+    dash.add_argument("--host",
                       help="with --web or --foxglove: the address to listen on (default "
                       "localhost; 0.0.0.0 opens it to the network)")
-    dash.add_argument("--port", type=int, default=8000, help="with --web: the port (default "
-                      "8000)")
+    dash.add_argument("--port", type=int, help="with --web: the port (default 8000)")
     emulate_cli.add_parser(sub)
     calibrate_face.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")
@@ -358,10 +357,14 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         dedicated_cpus,
         load_spec_config,
     )
-    if not args.web and args.port != 8000:
+    if not args.web and args.port is not None:
         raise ConfigError("autarep dashboard: --port needs --web")
-    if not args.web and args.foxglove is None and args.host != "localhost":
+    if not args.web and args.foxglove is None and args.host is not None:
         raise ConfigError("autarep dashboard: --host needs --web or --foxglove")
+    if args.host is None:
+        args.host = "localhost"
+    if args.port is None:
+        args.port = 8000
     for port, option in ((args.port, "--port"), (args.foxglove, "--foxglove")):
         if port is not None and not 0 < port < 65536:
             raise ConfigError(f"autarep dashboard: {option} {port} is not a TCP port "
