@@ -47,8 +47,11 @@ class OneSessionServer(Server):
 
     def __init__(self, command: str, host: str, port: int) -> None:
         super().__init__(command, host=host, port=port, title="autarep dashboard")
-        self.in_use = False
         self._session: asyncio.Task[Any] | None = None     # the open session's handler
+
+    @property
+    def in_use(self) -> bool:
+        return self._session is not None
 
     async def handle_index(self, request: web.Request) -> Any:
         if self.in_use:
@@ -62,11 +65,11 @@ class OneSessionServer(Server):
             await refused.prepare(request)
             await refused.close(code=IN_USE_CLOSE_CODE, message=b"in use")
             return refused
-        self.in_use, self._session = True, asyncio.current_task()
+        self._session = asyncio.current_task()
         try:
             return await super().handle_websocket(request)
         finally:
-            self.in_use, self._session = False, None
+            self._session = None
 
     async def on_shutdown(self, app: web.Application) -> None:
         """Ctrl+C (or SIGTERM): the open session ends now — its handler, cancelled, tells the
