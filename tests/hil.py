@@ -14,8 +14,8 @@ from autarep_hw.experiment import ExperimentResult
 from autarep_hw.metrics import away_from_stalls
 from autarep_hw.sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
 
-__all__ = ["BOARDS", "assert_tracks_like_the_simulation", "away_from_stalls", "board_args",
-           "child_env", "emulate_command", "emulator"]
+__all__ = ["BOARDS", "assert_tracks_like_the_simulation", "board_args", "child_env",
+           "emulate_command", "emulator"]
 
 BOARD = "python"          # set per test by the HIL tests' ``board`` fixture
 
