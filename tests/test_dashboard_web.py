@@ -158,8 +158,14 @@ def test_the_dashboard_in_a_browser_one_session_at_a_time(
         browser.close()
     assert "quit: arm disabled" in journal.read_text()
     assert (tmp_path / "estop.png").read_bytes().startswith(b"\x89PNG")
-    # the session over, the next browser gets the dashboard
+    # the session over (its app process has exited: the page says "Session ended" as the
+    # WebSocket closes, a moment before; under load that moment was long enough to see 409),
+    # the next browser gets the dashboard
+    deadline = time.monotonic() + TIMEOUT_S
     code, body = status_of(url)
+    while code == 409 and time.monotonic() < deadline:
+        time.sleep(0.1)
+        code, body = status_of(url)
     assert code == 200 and "textual.js" in body
 
 
