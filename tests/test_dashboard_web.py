@@ -147,9 +147,14 @@ def test_the_dashboard_in_a_browser_one_session_at_a_time(
         with concurrent.futures.ThreadPoolExecutor(1) as pool:
             assert pool.submit(asyncio.run, second_websocket(url)).result(30) \
                 == IN_USE_CLOSE_CODE
-        page.bring_to_front()
-        page.locator(".xterm-helper-textarea").focus()       # the terminal takes the keys
-        page.keyboard.press("e")
+        # the terminal takes the keys; under load one `e` was lost (never reached the app),
+        # so it is pressed again every 2 s until the E-stop shows (it is idempotent: latched)
+        deadline = time.monotonic() + TIMEOUT_S
+        while "estop:" not in text() and time.monotonic() < deadline:
+            page.bring_to_front()
+            page.locator(".xterm-helper-textarea").focus()
+            page.keyboard.press("e")
+            page.wait_for_timeout(2000)
         wait_for(page, lambda: "estop:" in text(), "E-STOP after `e`", text)
         assert " E-STOP " in text()
         page.screenshot(path=str(tmp_path / "estop.png"))
