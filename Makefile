@@ -1,5 +1,6 @@
 # Two commands on a fresh machine: `make run` and `make test`. Both create .venv when missing
-# and reinstall when pyproject.toml changed (the stamp file is older than it).
+# and reinstall when pyproject.toml, setup.py or the compiled module's C source changed (the stamp
+# file is older than one of them).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +11,7 @@ STAMP := $(VENV)/.installed
 # the Markdown files whose figures are generated from the committed outputs (cog blocks)
 GENERATED = $(shell grep -l "\[\[\[cog" README.md docs/*.md)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py autarep_hw/joint_loops.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'

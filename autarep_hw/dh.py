@@ -58,19 +58,6 @@ class DriveParams:
                 else self.gear_efficiency)
 
 
-def drive_envelope(v: list[float], limits: list[float], no_load: list[float]
-                   ) -> list[tuple[float, float]]:
-    """The DC-servo drive's torque range (low, high) [N·m] per joint at speeds v [rad/s]: the
-    full current limit ``limits`` [N·m] against the motion (braking), in its direction falling
-    linearly to zero at the no-load speed ``no_load`` [rad/s] (back-EMF), and zero beyond it.
-    Floats: at n = 5 a loop costs a third of the NumPy expression."""
-    out = []
-    for w, limit, top in zip(v, limits, no_load, strict=True):
-        share = max(1.0 - abs(w) / top, 0.0)
-        out.append((-limit * share if w < 0 else -limit, limit * share if w > 0 else limit))
-    return out
-
-
 def _number(path: Path, where: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise RobotFileError(f"{path}: {where}: key '{key}' must be a finite number, got {value!r}")

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw import schema
+from autarep_hw import joint_loops, schema
 from autarep_hw.backend import JointState
 from autarep_hw.model import RobotModel
 from autarep_hw.stop_reasons import UNLATCHED
@@ -77,31 +77,6 @@ class SafetyStop(Exception):
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason
-
-
-def state_within_limits(q: np.ndarray, qd: np.ndarray, q_prev: list[float], dt: float,
-                        interval: float, lower: tuple[float, ...], upper: tuple[float, ...],
-                        velocity_limit: tuple[float, ...]) -> bool:
-    """True when every joint has lower ≤ q ≤ upper and lower ≤ q + q̇·dt ≤ upper [rad] (now and
-    one period dt [s] ahead), |q̇| ≤ velocity_limit [rad/s] and |q − q_prev| ≤ velocity_limit ×
-    interval (the raw step since the previous sample, interval [s] before); False as soon as one
-    has not, or is NaN. q, qd: shape (n,); the rest: n floats."""
-    for x, v, p, lo, up, v_max in zip(q.tolist(), qd.tolist(), q_prev, lower, upper,
-                                      velocity_limit, strict=True):
-        ahead = x + v * dt
-        if not (lo <= x <= up and lo <= ahead <= up and abs(v) <= v_max
-                and abs(x - p) <= v_max * interval):
-            return False
-    return True
-
-
-def tracking_within_limit(q_d: np.ndarray, q: np.ndarray, limit: tuple[float, ...]) -> bool:
-    """True when every joint has |q_d − q| ≤ limit [rad]; False otherwise or on NaN."""
-    for a, b, lim in zip(q_d.tolist(), q.tolist(), limit, strict=True):  # noqa: SIM110 (a
-        # generator costs a call per joint: this runs every period)
-        if not abs(a - b) <= lim:
-            return False
-    return True
 
 
 def collision_threshold(value: Any, robot: RobotModel, where: str) -> np.ndarray | None:
@@ -181,22 +156,17 @@ class Safety:
             stop_damping_hz=number("stop_damping_hz", 5.0, positive=True),
         )
 
-    @property
+    @cached_property
     def rate_limit(self) -> np.ndarray:
         """The torque-rate limit [N·m/s], shape (n,)."""
         return (self.torque_rate_limit if self.torque_rate_limit is not None
                 else DEFAULT_TORQUE_RATE_PER_S * self.torque_limit)
 
     @cached_property
-    def fast_limits(self) -> tuple[tuple[float, ...], ...]:
-        """(soft lower, soft upper, velocity limit, tracking limit, torque limit, torque-rate
-        limit, collision threshold or +inf) as float tuples, for the per-period checks, which
-        loop over the joints' floats: at n = 5 that is 3–4× cheaper than NumPy (made once)."""
-        threshold = (self.collision_threshold if self.collision_threshold is not None
-                     else np.full(len(self.joint_names), math.inf))
-        return tuple(tuple(v.tolist()) for v in (
-            self.soft_lower, self.soft_upper, self.velocity_limit, self.tracking_error_limit,
-            self.torque_limit, self.rate_limit, threshold))
+    def collision_bound(self) -> np.ndarray:
+        """The collision threshold [N·m], shape (n,); +inf with collision detection off."""
+        return (self.collision_threshold if self.collision_threshold is not None
+                else np.full(len(self.joint_names), math.inf))
 
     def _first(self, mask: np.ndarray) -> str:
         return self.joint_names[int(np.flatnonzero(mask)[0])]
@@ -205,11 +175,11 @@ class Safety:
                     interval: float = 0.0) -> None:
         """The measurement: faults, finite, soft limits now and dt [s] ahead, the velocity
         estimate, and (with q_prev, the previous sample interval [s] before) the raw step."""
-        lower, upper, v_max = self.fast_limits[:3]
-        prev = state.q.tolist() if q_prev is None else q_prev.tolist()
+        prev = state.q if q_prev is None else q_prev
         step_time = interval if q_prev is not None else 0.0
-        if not state.status.faults and state_within_limits(
-                state.q, state.qd, prev, dt, step_time, lower, upper, v_max):
+        if not state.status.faults and joint_loops.state_within_limits(
+                state.q, state.qd, prev, dt, step_time, self.soft_lower, self.soft_upper,
+                self.velocity_limit):
             return                      # the common case: one pass, no search
         if state.status.faults:
             raise SafetyStop("device_fault", f"device fault: {', '.join(state.status.faults)} "
@@ -231,7 +201,7 @@ class Safety:
         if fast.any():
             raise SafetyStop("velocity_limit", f"joint '{self._first(fast)}' exceeds its "
                              "velocity limit")
-        step = np.abs(state.q - np.array(prev))
+        step = np.abs(state.q - prev)
         j = int(np.argmax(step - self.velocity_limit * step_time))
         raise SafetyStop("velocity_limit", f"joint '{self.joint_names[j]}' moved "
                          f"{step[j] * 1e3:.1f} mrad in {step_time * 1e3:.2f} ms, faster than its "
@@ -239,7 +209,7 @@ class Safety:
 
     def check_tracking(self, q_d: np.ndarray, q: np.ndarray) -> None:
         """Reference q_d and measured q [rad], shape (n,)."""
-        if tracking_within_limit(q_d, q, self.fast_limits[3]):
+        if joint_loops.all_within(q_d - q, self.tracking_error_limit):
             return
         within = np.abs(q_d - q) <= self.tracking_error_limit
         raise SafetyStop("tracking_error", f"joint '{self._first(~within)}' tracking error "
@@ -248,12 +218,7 @@ class Safety:
     def check_collision(self, d_hat: np.ndarray) -> None:
         """The observer's disturbance estimate d̂ [N·m], shape (n,), against
         ``collision_threshold_nm`` (off when None)."""
-        if self.collision_threshold is None:
-            return
-        for d, threshold in zip(d_hat.tolist(), self.fast_limits[6], strict=True):
-            if abs(d) > threshold:
-                break
-        else:
+        if self.collision_threshold is None or joint_loops.all_within(d_hat, self.collision_bound):
             return                      # the common case: nothing near a collision
         _stop_beyond(d_hat, self.collision_threshold, self.joint_names,
                      "disturbance estimate", "collision_threshold_nm")
@@ -286,7 +251,6 @@ class Supervisor:
         self.latched: SafetyStop | None = None
         self._q_prev: np.ndarray | None = None
         self._t_uncertainty_prev = 0.0           # the previous sample's [s]
-        self._tau_prev = [0.0] * len(safety.joint_names)
         self.last_command = np.zeros(len(safety.joint_names))   # [N·m], as last written
         self._none_limited = np.zeros(len(safety.joint_names), dtype=bool)
         self._none_limited.flags.writeable = False
@@ -314,7 +278,6 @@ class Supervisor:
         n = len(self.safety.joint_names)
         self._q_prev = None
         self._t_uncertainty_prev = 0.0
-        self._tau_prev = [0.0] * n
         self.last_command = np.zeros(n)
         self._consecutive = 0
         self._window.clear()
@@ -334,21 +297,14 @@ class Supervisor:
         """The torque to write [N·m] from the requested one, shape (n,): non-finite guard,
         clamp to ± the torque limit, and at most ``rate_limit × interval`` from the previous
         command; and which joints were limited (bool, shape (n,), for anti-windup)."""
-        limits, rates = self.safety.fast_limits[4:6]
-        out = []
-        any_limited = False
-        for x, previous, limit, rate in zip(tau.tolist(), self._tau_prev, limits, rates,
-                                            strict=True):
-            if not math.isfinite(x):
-                raise SafetyStop("nonfinite", "non-finite torque command")
-            step = rate * interval
-            low, high = max(-limit, previous - step), min(limit, previous + step)
-            y = low if x < low else high if x > high else x
-            out.append(y)
-            any_limited = any_limited or y != x
-        self._tau_prev = out
-        command = self.last_command = np.array(out)
-        return command, (command != tau) if any_limited else self._none_limited
+        safety = self.safety
+        command = np.empty(len(tau))        # kept as last_command: a new array each period
+        limited = joint_loops.limit_command(tau, self.last_command, safety.torque_limit,
+                                            safety.rate_limit, interval, command)
+        if limited < 0:
+            raise SafetyStop("nonfinite", "non-finite torque command")
+        self.last_command = command
+        return command, (command != tau) if limited else self._none_limited
 
     def period_timing(self, overran: bool) -> None:
         """Real time: whether this period started more than a period late. Too many in a row, or

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from autarep_hw import joint_loops
+
 DEFAULT_CUTOFF_HZ = 200.0
 
 
@@ -42,6 +44,7 @@ class VelocityEstimator:
             return self._v.copy()
         else:
             alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
-        self._v = self._v + alpha * ((q - self._q_prev) * (1.0 / dt) - self._v)
-        self._q_prev = np.array(q, dtype=float)
-        return self._v                  # a new array each sample, never mutated afterwards
+        v = np.empty_like(self._v)
+        joint_loops.filtered_velocity(q, self._q_prev, self._v, alpha, 1.0 / dt, v)
+        self._v = v
+        return v                        # a new array each sample, never mutated afterwards

@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 import serial
 
-from autarep_hw import schema
+from autarep_hw import joint_loops, schema
 from autarep_hw.backend import (
     LOCKSTEP_REPLY_TIMEOUT_S,
     REPLY_TIMEOUT_S,
@@ -44,7 +44,6 @@ from autarep_hw.backend import (
     JointState,
     Status,
 )
-from autarep_hw.dh import drive_envelope
 from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError, DeviceFaultError, LinkLostError
 from autarep_hw.model import RobotModel, load_robot
@@ -275,9 +274,8 @@ class SerialBridgeBackend(Backend):
         no_load = self._model.drive.no_load_speed_rad_s
         if self.torque_measured or no_load is None:
             return tau
-        low, high = zip(*drive_envelope(qd.tolist(), self.torque_limit.tolist(),
-                                        no_load.tolist()), strict=True)
-        return np.minimum(np.maximum(tau, low), high)
+        joint_loops.drive_clamp(tau, qd, self.torque_limit, no_load, tau)
+        return tau
 
     @staticmethod
     def _status(bits: int) -> Status:

@@ -30,50 +30,21 @@ from __future__ import annotations
 
 import collections
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from autarep_hw import schema
-from autarep_hw.dh import drive_envelope
+from autarep_hw import joint_loops, schema
 from autarep_hw.model import RobotModel
 from autarep_hw.sim_backend.disturbance import Disturbance, total
 from autarep_hw.sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
 
-FRICTION_SMOOTHING_RAD_S = 0.02
+FRICTION_SMOOTHING_RAD_S = joint_loops.FRICTION_SMOOTHING_RAD_S      # 0.02 rad/s
 STOP_FREQUENCY_HZ = 40.0
 STOP_DAMPING_RATIO = 0.7
-
-# one joint's constants for joint_torque: Coulomb [N·m], viscous [N·m·s/rad], the stops' lower
-# and upper angle [rad], stiffness [N·m/rad] and damping [N·m·s/rad]
-JointConstants = tuple[float, float, float, float, float, float]
-
-
-def joint_torque(q: np.ndarray, v: np.ndarray, tau_in: np.ndarray,
-                 joints: Sequence[JointConstants]) -> np.ndarray:
-    """τ_in − f(q̇) + τ_stop(q, q̇) [N·m], shape (n,), at q [rad], v [rad/s] under input torque
-    tau_in [N·m], each shape (n,); ``joints`` holds each joint's constants.
-
-    A plain loop over floats: at n = 5 it costs about two NumPy calls (2 µs), where the friction
-    and stop terms in NumPy would take a dozen; a compiled loop (numba) saved 1.5 µs a call but
-    cost 0.28 s of start-up in every process (docs/benchmarks.md).
-    """
-    out = []
-    for qi, vi, tau, (coulomb, viscous, lower, upper, k, c) in zip(
-            q.tolist(), v.tolist(), tau_in.tolist(), joints, strict=True):
-        tau -= coulomb * math.tanh(vi / FRICTION_SMOOTHING_RAD_S) + viscous * vi
-        # a one-sided spring-damper: it pushes the joint back into its range, never pulls it
-        # towards the stop (so a joint leaving the stop fast feels nothing)
-        if qi < lower:
-            tau += max(k * (lower - qi) - c * vi, 0.0)
-        elif qi > upper:
-            tau -= max(k * (qi - upper) + c * vi, 0.0)
-        out.append(tau)
-    return np.array(out)
-
 
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
               "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s",
@@ -211,8 +182,8 @@ class ArmPlant:
     """State (q [rad], v [rad/s], t [s]) of the true arm and its midpoint step.
 
     At n = 5 each NumPy call costs a fifth to a half of Pinocchio's ABA, so the step is written
-    with as few calls as it needs, and the per-joint friction and stop torques are one loop over
-    floats (``joint_torque``).
+    with as few calls as it needs, and the per-joint drive, gear, friction and stop torques are
+    compiled loops (``autarep_hw.joint_loops``) into arrays made once.
     """
 
     def __init__(self, robot: RobotModel, params: PlantParams,
@@ -228,31 +199,31 @@ class ArmPlant:
         self.v = np.zeros(n)                         # [rad/s]
         self.t = 0.0
         self.torque_limit = robot.torque_limit.copy()
-        self._neg_torque_limit = -self.torque_limit
         self.d_true = np.zeros(n)
         self.tau_applied = np.zeros(n)
         self.delay_s = params.delay_s
         self._dc_servo = params.drive == "dc_servo"
-        self._limits = self.torque_limit.tolist()
-        self._no_load = (None if params.no_load_speed_rad_s is None
-                         else params.no_load_speed_rad_s.tolist())
+        # the ideal drive is the DC-servo envelope at an infinite no-load speed: ± the limit
+        self._no_load = (params.no_load_speed_rad_s.astype(float) if self._dc_servo
+                         and params.no_load_speed_rad_s is not None else np.full(n, math.inf))
         self._losses = (None if not self._dc_servo or params.gear_efficiency is None
-                        else (1.0 - params.gear_efficiency).tolist())
+                        else 1.0 - params.gear_efficiency)
         # commands written but not yet in effect: (time they take effect [s], torque [N·m])
         self._pending: collections.deque[tuple[float, np.ndarray]] = collections.deque()
         m_diag = np.diag(self.true.mass_matrix(params.q0))
         omega = 2 * math.pi * STOP_FREQUENCY_HZ
-        self._joints: list[JointConstants] = list(zip(
-            params.coulomb_nm.tolist(), params.viscous_nm_s.tolist(), self.true.lower.tolist(),
-            self.true.upper.tolist(), (m_diag * omega**2).tolist(),
-            (2 * STOP_DAMPING_RATIO * m_diag * omega).tolist(), strict=True))
+        # per joint (rows): Coulomb [N·m], viscous [N·m·s/rad], the stops' lower and upper
+        # angle [rad], stiffness [N·m/rad] and damping [N·m·s/rad] (joint_loops.joint_torque)
+        self._joints = np.ascontiguousarray(np.column_stack((
+            params.coulomb_nm, params.viscous_nm_s, self.true.lower, self.true.upper,
+            m_diag * omega**2, 2 * STOP_DAMPING_RATIO * m_diag * omega)), dtype=float)
+        self._joint_in = np.zeros(n)       # the torque into ABA [N·m] (joint_torque's output)
         self._model, self._data = self.true.pin_model, self.true.data
         cpr = params.encoder_counts_per_rev.astype(float)
         self._counts_per_rad = cpr / (2 * math.pi)
         self._rad_per_count = np.where(cpr > 0, 2 * math.pi / np.maximum(cpr, 1.0), 0.0)
-        self._quantised = cpr > 0
-        self._any_quantised, self._all_quantised = bool(cpr.any()), bool(cpr.all())
         self._noisy = bool(np.any(params.noise_rad > 0))
+        self._no_noise = np.zeros(n)
         self.gripper = Gripper(params.gripper)
         self._gripper_powered = True
         # backlash: the rotor's place in the gap (relative to the link) [rad] and its rate
@@ -264,7 +235,8 @@ class ArmPlant:
 
     def _accel(self, q: np.ndarray, v: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at (q, v) under input torque tau_in [N·m] plus friction and stops."""
-        return pin.aba(self._model, self._data, q, v, joint_torque(q, v, tau_in, self._joints))
+        joint_loops.joint_torque(q, v, tau_in, self._joints, self._joint_in)
+        return pin.aba(self._model, self._data, q, v, self._joint_in)
 
     def step(self, tau: np.ndarray, dt: float, gripper_powered: bool = True) -> None:
         """Write tau [N·m] (saturated here) and advance the state by dt [s] (the gripper's
@@ -273,11 +245,9 @@ class ArmPlant:
         then the torque written before it acts (the step is split where a command takes
         effect), as a sample-to-torque delay on the bench would."""
         self._gripper_powered = gripper_powered
-        if self._dc_servo:
-            tau_sat = np.array([min(max(t, low), high) for t, (low, high) in zip(
-                tau.tolist(), self.envelope_floats(), strict=True)])
-        else:
-            tau_sat = np.minimum(np.maximum(tau, self._neg_torque_limit), self.torque_limit)
+        tau_sat = np.empty(self.n)          # kept (tau_applied, the pending commands): a new one
+        joint_loops.drive_clamp(np.ascontiguousarray(tau, dtype=float), self.v,
+                                self.torque_limit, self._no_load, tau_sat)
         if self.delay_s == 0.0:
             self._hold_for(tau_sat, dt)
             return
@@ -293,30 +263,25 @@ class ArmPlant:
                 self.t = end
                 return
 
-    def envelope_floats(self) -> list[tuple[float, float]]:
-        """The DC-servo drive's torque range (low, high) [N·m] per joint at the present speed
-        (``autarep_hw.dh.drive_envelope``)."""
-        assert self._no_load is not None
-        return drive_envelope(self.v.tolist(), self._limits, self._no_load)
-
     def envelope(self) -> tuple[np.ndarray, np.ndarray]:
-        """``envelope_floats`` as two arrays (low, high) [N·m], each shape (n,)."""
-        low, high = zip(*self.envelope_floats(), strict=True)
-        return np.array(low), np.array(high)
+        """The drive's torque range (low, high) [N·m], each shape (n,), at the present speed
+        (``joint_loops.drive_envelope``; the ideal drive: ± the torque limit)."""
+        low, high = np.empty(self.n), np.empty(self.n)
+        joint_loops.drive_envelope(self.v, self.torque_limit, self._no_load, low, high)
+        return low, high
 
-    def gear_loss(self, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The gear's loss [N·m] when it transmits tau [N·m] at v [rad/s]: (1 − η)·|τ|,
-        against the motion (smoothed like the Coulomb friction); zero for the ideal drive."""
+    def _motor_torque(self, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """What the gear passes on [N·m] of the saturated torque tau at v [rad/s]."""
         if self._losses is None:
-            return np.zeros_like(tau)
-        return np.array([loss * abs(t) * math.tanh(w / FRICTION_SMOOTHING_RAD_S)
-                         for loss, t, w in zip(self._losses, tau.tolist(), v.tolist(),
-                                               strict=True)])
+            return tau
+        motor = np.empty(self.n)
+        joint_loops.gear_output(tau, v, self._losses, motor)
+        return motor
 
     def _hold_for(self, tau_sat: np.ndarray, dt: float) -> None:
         """Hold the saturated torque tau_sat [N·m] and the disturbance for dt [s]: one midpoint
         step."""
-        motor = tau_sat - self.gear_loss(tau_sat, self.v) if self._dc_servo else tau_sat
+        motor = self._motor_torque(tau_sat, self.v)
         if self._play is not None:
             motor = self._through_backlash(motor, dt)
         tau_in = motor + total(self.disturbances, self.t, self.rng, self.n) \
@@ -325,11 +290,12 @@ class ArmPlant:
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat
-        half = 0.5 * dt
-        v_mid = v + half * a1
-        a_mid = self._accel(q + half * v, v_mid, tau_in)
-        self.q = q + dt * v_mid
-        self.v = v + dt * a_mid
+        # new arrays each step: the state's arrays are handed out (true_state, the measurement)
+        q_mid, v_mid, q_end, v_end = (np.empty(self.n) for _ in range(4))
+        joint_loops.advance(q, v, v, a1, 0.5 * dt, q_mid, v_mid)
+        a_mid = self._accel(q_mid, v_mid, tau_in)
+        joint_loops.advance(q, v, v_mid, a_mid, dt, q_end, v_end)
+        self.q, self.v = q_end, v_end
         self.gripper.step(dt, self._gripper_powered)
         self.t += dt
 
@@ -360,13 +326,12 @@ class ArmPlant:
         quantised and with noise (the encoder is on the motor shaft)."""
         p = self.params
         shaft = self.q if self._play is None else self.q + self.gap
-        raw = p.direction * shaft + p.encoder_offset_rad
-        if self._noisy:
-            raw += p.noise_rad * self.rng.standard_normal(self.n)
-        if not self._any_quantised:
-            return raw
-        quantised = np.floor(raw * self._counts_per_rad) * self._rad_per_count
-        return quantised if self._all_quantised else np.where(self._quantised, quantised, raw)
+        noise = (p.noise_rad * self.rng.standard_normal(self.n) if self._noisy
+                 else self._no_noise)
+        out = np.empty(self.n)
+        joint_loops.encoder_reading(shaft, p.direction, p.encoder_offset_rad, noise,
+                                    self._counts_per_rad, self._rad_per_count, out)
+        return out
 
     def energy(self) -> float:
         """Total mechanical energy T + U [J] of the true arm."""

@@ -18,15 +18,10 @@ from autarep_hw import open_backend, run_experiment
 from autarep_hw.backend import JointState, Status
 from autarep_hw.config import default_config, from_dict, load_config
 from autarep_hw.errors import ConfigError
+from autarep_hw.joint_loops import all_within, state_within_limits
 from autarep_hw.loop import stop_action
 from autarep_hw.model import load_robot
-from autarep_hw.safety import (
-    Safety,
-    SafetyStop,
-    Supervisor,
-    state_within_limits,
-    tracking_within_limit,
-)
+from autarep_hw.safety import Safety, SafetyStop, Supervisor
 from autarep_hw.stop_reasons import DISABLE_AT_ONCE, STOP_REASONS
 
 ROBOT = load_robot("autarep")
@@ -121,10 +116,10 @@ def test_fast_checks_agree_with_numpy(q: np.ndarray, qd: np.ndarray, q_prev: np.
                                      & (ahead <= upper) & (np.abs(qd) <= v_max)
                                      & (np.abs(q - q_prev) <= v_max * interval)))
         expected_tracking = bool(np.all(np.abs(q - qd) <= SAFETY.tracking_error_limit))
-    limits = (tuple(lower.tolist()), tuple(upper.tolist()), tuple(v_max.tolist()))
-    assert state_within_limits(q, qd, q_prev.tolist(), dt, interval, *limits) is expected_state
-    assert tracking_within_limit(q, qd, tuple(SAFETY.tracking_error_limit.tolist())) \
-        is expected_tracking
+    assert state_within_limits(q, qd, q_prev, dt, interval, lower, upper, v_max) \
+        is expected_state
+    with np.errstate(invalid="ignore", over="ignore"):
+        assert all_within(q - qd, SAFETY.tracking_error_limit) is expected_tracking
 
 
 def test_checks_take_read_only_and_strided_arrays_as_a_backend_may_return_them() -> None:

@@ -169,35 +169,6 @@ def test_unknown_scheme_is_named() -> None:
         open_backend("sim", colour="red")
 
 
-def test_joint_torque_is_friction_plus_a_stop_that_only_pushes_out() -> None:
-    """The per-joint torque loop against the formula of sim_backend/plant.py written in
-    NumPy: f = coulomb·tanh(q̇/0.02) + viscous·q̇; outside a stop a spring-damper, clipped so it
-    never pulls the joint further in."""
-    from autarep_hw.sim_backend.plant import FRICTION_SMOOTHING_RAD_S, joint_torque
-    rng = np.random.default_rng(3)
-    n = 5
-    coulomb, viscous = rng.uniform(0, 1, n), rng.uniform(0, 0.5, n)
-    lower, upper = -rng.uniform(1, 2, n), rng.uniform(1, 2, n)
-    k, c = rng.uniform(10, 1000, n), rng.uniform(1, 50, n)
-    joint = list(zip(coulomb, viscous, lower, upper, k, c, strict=True))
-    for _ in range(500):
-        q, v, tau_in = rng.uniform(-2.5, 2.5, n), rng.normal(0, 2, n), rng.normal(0, 3, n)
-        below, above = np.maximum(lower - q, 0), np.maximum(q - upper, 0)
-        stop = np.maximum(k * below - c * v, 0) * (below > 0) \
-            - np.maximum(k * above + c * v, 0) * (above > 0)
-        expected = (tau_in - coulomb * np.tanh(v / FRICTION_SMOOTHING_RAD_S) - viscous * v
-                    + stop)
-        np.testing.assert_allclose(joint_torque(q, v, tau_in, joint), expected, atol=1e-12)
-    # pressed 0.1 rad into the upper stop and moving further in: pushed back out …
-    q_in, q_out = np.array([upper[0] + 0.1] * n), np.array([lower[0] - 0.1] * n)
-    zero = np.zeros(n)
-    one = [(0.0, 0.0, lower[0], upper[0], 100.0, 1.0)] * n
-    assert np.all(joint_torque(q_in, np.full(n, 1.0), zero, one) < 0)
-    # … but leaving it fast enough, never pulled back in
-    assert np.all(joint_torque(q_in, np.full(n, -50.0), zero, one) == 0)
-    assert np.all(joint_torque(q_out, np.full(n, 50.0), zero, one) == 0)
-
-
 @pytest.mark.parametrize("delay_periods", [0.0, 0.4, 1.0, 1.7])
 def test_a_delayed_command_takes_effect_delay_s_after_it_is_written(delay_periods) -> None:
     """Zero-gravity arm at rest: a torque written at t = 0 and zero afterwards gives the waist a
