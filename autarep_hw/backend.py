@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from autarep_hw import joint_loops
 from autarep_hw.errors import BackendError, BackendStateError, ConfigError, LimitError
 
 if TYPE_CHECKING:
@@ -135,7 +136,7 @@ class Backend(ABC):
         if tau.shape != (len(self.joint_names),):
             raise LimitError(f"{self.url}: torque has shape {tau.shape}, "
                              f"expected ({len(self.joint_names)},)")
-        if not math.isfinite(tau.sum()):
+        if not joint_loops.all_finite(tau):
             raise LimitError(f"{self.url}: non-finite torque command {tau}")
         self._write(tau)
 

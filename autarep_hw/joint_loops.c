@@ -344,6 +344,27 @@ static PyObject *all_within(PyObject *self, PyObject *const *args, Py_ssize_t na
     return PyBool_FromLong(within);
 }
 
+/* all_finite(value) */
+static PyObject *all_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    Py_ssize_t n = -1;
+    if (!arguments(nargs, 1, "all_finite")) {
+        return NULL;
+    }
+    Buffers b = {.held = 0};
+    const double *value = array(&b, args, 0, &n, 1, false, "value");
+    if (value == NULL) {
+        release(&b);
+        return NULL;
+    }
+    bool finite = true;
+    for (Py_ssize_t i = 0; i < n && finite; i++) {
+        finite = isfinite(value[i]);
+    }
+    release(&b);
+    return PyBool_FromLong(finite);
+}
+
 /* limit_command(tau, previous, limit, rate, interval, out) -> int */
 static PyObject *limit_command(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
@@ -391,6 +412,7 @@ static PyMethodDef methods[] = {
     {"state_within_limits", (PyCFunction)(void (*)(void))state_within_limits, METH_FASTCALL,
      NULL},
     {"all_within", (PyCFunction)(void (*)(void))all_within, METH_FASTCALL, NULL},
+    {"all_finite", (PyCFunction)(void (*)(void))all_finite, METH_FASTCALL, NULL},
     {"limit_command", (PyCFunction)(void (*)(void))limit_command, METH_FASTCALL, NULL},
     {NULL, NULL, 0, NULL},
 };

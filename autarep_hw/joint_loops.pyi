@@ -66,6 +66,9 @@ def state_within_limits(q: FloatArray, qd: FloatArray, q_prev: FloatArray, dt: f
 def all_within(value: FloatArray, bound: FloatArray) -> bool:
     """True when every joint has |value| ≤ bound; False otherwise or on NaN."""
 
+def all_finite(value: FloatArray) -> bool:
+    """True when no value is NaN or ±inf."""
+
 def limit_command(tau: FloatArray, previous: FloatArray, limit: FloatArray, rate: FloatArray,
                   interval: float, out: FloatArray) -> int:
     """The command to write into out [N·m]: tau clamped to ± limit and to within rate [N·m/s] ×

@@ -103,7 +103,9 @@ class Disturbance:
 def total(disturbances: list[Disturbance], t: float, rng: np.random.Generator,
           n: int) -> np.ndarray:
     """Sum of all entries at time t [s], shape (n,)."""
-    out = np.zeros(n)
-    for d in disturbances:
+    if not disturbances:
+        return np.zeros(n)
+    out = disturbances[0].value(t, rng)          # a new array
+    for d in disturbances[1:]:
         out += d.value(t, rng)
     return out

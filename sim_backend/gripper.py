@@ -120,6 +120,10 @@ class Gripper:
         if not powered:
             self.rate_m_s, self.force_n = 0.0, 0.0
             return
+        if (self.rate_m_s == 0.0 and self.opening_m == self.target_m
+                and self.board_force_n is None and self.contact_force() == 0.0):
+            self.force_n = 0.0          # at rest at the set-point, touching nothing: no force
+            return                      # moves it (the loop below would find it stuck)
         p = self.params
         steps = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
         h = dt / steps

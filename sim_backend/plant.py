@@ -291,7 +291,8 @@ class ArmPlant:
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat
         # new arrays each step: the state's arrays are handed out (true_state, the measurement)
-        q_mid, v_mid, q_end, v_end = (np.empty(self.n) for _ in range(4))
+        n = self.n
+        q_mid, v_mid, q_end, v_end = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         joint_loops.advance(q, v, v, a1, 0.5 * dt, q_mid, v_mid)
         a_mid = self._accel(q_mid, v_mid, tau_in)
         joint_loops.advance(q, v, v_mid, a_mid, dt, q_end, v_end)

@@ -111,6 +111,9 @@ def test_the_supervisors_checks() -> None:
     assert jl.all_within(np.array([1.0, -1.0, 0, 0, 0]), np.ones(N))
     assert not jl.all_within(np.array([1.0, -1.01, 0, 0, 0]), np.ones(N))
     assert not jl.all_within(np.array([math.nan, 0, 0, 0, 0]), np.ones(N))
+    assert jl.all_finite(np.array([1e308, -1e308, 0, 0, 0]))
+    for bad in (math.nan, math.inf, -math.inf):
+        assert not jl.all_finite(np.array([0, 0, 0, 0, bad]))
 
 
 def test_limit_command_clamps_to_the_limit_and_the_rate() -> None:

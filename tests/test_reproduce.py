@@ -90,6 +90,38 @@ def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
     assert (tmp_path / "sweep_plant_mass_scale.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_sweep_workers_sets_the_local_processes(tmp_path: Path, monkeypatch, capsys) -> None:
+    """--workers N: that many local processes (never more than there are runs); 0 or with
+    --dask is a one-line error, exit 2."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from autarep_hw.faces import jobs
+    asked: list[int | None] = []
+
+    class Recorded(ProcessPoolExecutor):
+        def __init__(self, max_workers: int | None = None) -> None:
+            asked.append(max_workers)
+            super().__init__(max_workers)
+
+    monkeypatch.setattr(jobs, "ProcessPoolExecutor", Recorded)
+    for workers, expected in (("1", 1), ("7", 4)):
+        assert main(["sweep", "--vary", "plant.mass_scale=1.0,1.2", "--workers", workers,
+                     "--out", str(tmp_path)]) == 0
+        assert asked.pop() == expected
+        with (tmp_path / "sweep.csv").open() as f:
+            assert len(list(csv.DictReader(f))) == 4
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as parse_error:          # argparse: usage, then the error
+        main(["sweep", "--vary", "plant.mass_scale=1.0", "--workers", "0", "--out",
+              str(tmp_path)])
+    assert parse_error.value.code == 2
+    assert "--workers: must be ≥ 1" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert main(["sweep", "--vary", "plant.mass_scale=1.0", "--workers", "2", "--dask",
+                 "tcp://localhost:1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--workers is for local processes" in err[0]
+
+
 def test_sweep_on_a_dask_cluster(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     config = default_config().override(duration_s=1.5)

@@ -215,27 +215,78 @@ def autarep_command() -> list[str]:
 REAL_TIME_FACTOR = re.compile(r"real-time factor ([0-9.]+)")
 
 
+def ideal_drive_example() -> Path:
+    """The default scenario on the ideal drive (a torque source), as shipped."""
+    return built_in_path("autarep", ".toml").parents[1] / "examples" / "ideal_drive.toml"
+
+
 def cli_processes(runs: int) -> dict[str, Any]:
     """What a user waits for: the wall time [s] of whole ``autarep --version`` and ``autarep
-    sim`` (the default 6 s scenario) processes, and the real-time factor the latter prints;
-    medians of ``runs``, the two commands interleaved so they see the same machine."""
+    sim`` processes (the default 6 s scenario, and the same on the ideal drive), and the
+    real-time factor each sim prints (its loop's); medians of ``runs``, the commands
+    interleaved so they see the same machine."""
     command = autarep_command()
-    version_s: list[float] = []
-    sim_s: list[float] = []
-    factors: list[float] = []
+    kinds = {"version": ["--version"], "sim": ["sim"],
+             "ideal_sim": ["sim", "--config", str(ideal_drive_example())]}
+    wall: dict[str, list[float]] = {kind: [] for kind in kinds}
+    factors: dict[str, list[float]] = {"sim": [], "ideal_sim": []}
     for _ in range(runs):
-        for args, times in ((["--version"], version_s), (["sim"], sim_s)):
+        for kind, args in kinds.items():
             start = time.perf_counter()
             done = subprocess.run([*command, *args], capture_output=True, text=True, check=True)
-            times.append(time.perf_counter() - start)
-            if args == ["sim"]:
+            wall[kind].append(time.perf_counter() - start)
+            if kind in factors:
                 match = REAL_TIME_FACTOR.search(done.stdout)
                 if match is None:
-                    raise RuntimeError(f"autarep sim printed no real-time factor: {done.stdout!r}")
-                factors.append(float(match.group(1)))
-    return {"version_s": round(statistics.median(version_s), 3),
-            "sim_s": round(statistics.median(sim_s), 3),
-            "sim_real_time_factor": statistics.median(factors), "runs": runs}
+                    raise RuntimeError(f"autarep {' '.join(args)} printed no real-time factor: "
+                                       f"{done.stdout!r}")
+                factors[kind].append(float(match.group(1)))
+    return {"version_s": round(statistics.median(wall["version"]), 3),
+            "sim_s": round(statistics.median(wall["sim"]), 3),
+            "sim_real_time_factor": statistics.median(factors["sim"]),
+            "ideal_sim_s": round(statistics.median(wall["ideal_sim"]), 3),
+            "ideal_sim_real_time_factor": statistics.median(factors["ideal_sim"]),
+            "runs": runs}
+
+
+def sweep_throughput(points: int, repeats: int) -> dict[str, Any]:
+    """Runs per second of a whole ``autarep sweep`` process on the default scenario with 2 local
+    processes (``points`` mass scales, each run with and without the DO), beside one run's
+    time in this process (``run_experiment``, the default scenario and the ideal drive) and
+    the real-time factor that is; medians of ``repeats``, interleaved. The executor's overhead
+    per run: 2 × the sweep's wall time / its runs − one run's time (process start-up, imports
+    in each worker, pickling, the CSV and figure, the CLI's own start-up)."""
+    import tempfile
+
+    from autarep_hw.config import load_config
+    configs = {"dc_servo": default_config(), "ideal": load_config(ideal_drive_example())}
+    for config in configs.values():
+        run_experiment(config.override(duration_s=0.2))           # warm: imports, caches
+    single: dict[str, list[float]] = {kind: [] for kind in configs}
+    sweep_s: list[float] = []
+    runs = 2 * points
+    with tempfile.TemporaryDirectory() as out:
+        sweep = [*autarep_command(), "sweep", "--workers", "2", "--vary",
+                 f"plant.mass_scale=0.9:1.2:{points}", "--out", out]
+        for _ in range(repeats):
+            for kind, config in configs.items():
+                start = time.perf_counter()
+                run_experiment(config)
+                single[kind].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            subprocess.run(sweep, capture_output=True, text=True, check=True)
+            sweep_s.append(time.perf_counter() - start)
+    one = {kind: statistics.median(times) for kind, times in single.items()}
+    wall = statistics.median(sweep_s)
+    duration = configs["dc_servo"].duration_s
+    return {"run_s": {kind: round(t, 4) for kind, t in one.items()},
+            "run_experiment_real_time_factor": {kind: round(duration / t, 2)
+                                                for kind, t in one.items()},
+            "sweep_runs": runs, "sweep_workers": 2, "sweep_s": round(wall, 3),
+            "sweep_runs_per_s": round(runs / wall, 2),
+            "one_process_runs_per_s": round(1.0 / one["dc_servo"], 2),
+            "executor_overhead_s_per_run": round(2 * wall / runs - one["dc_servo"], 4),
+            "repeats": repeats}
 
 
 HELD_TORQUE_POSES = ([0.0, 0.0, 0.0, 0.0, 0.0], [0.5, -0.7, 0.8, 0.5, 0.5])
@@ -621,6 +672,7 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
         **ratios(steps, floor, own, peer),
         "peer_model_max_difference": peer_diff,
         "cli": cli_processes(3 if quick else 11),
+        "sim_speed": sweep_throughput(2 if quick else 10, 1 if quick else 5),
         "plant_period_us": plant_period(repeats),
         "period_budget": period_budget(1.0 if quick else 6.0),
         "mcap": mcap_cost(1.0 if quick else 6.0),
@@ -697,6 +749,12 @@ def report(result: dict[str, Any]) -> str:
                                                f"{result['peer_over_smc_momentum']}× slower"),
               f"autarep --version: {cli['version_s']:.2f} s; autarep sim (6 s at 1 kHz): "
               f"{cli['sim_s']:.2f} s of wall time, {cli['sim_real_time_factor']:.1f}× real time; "
+              f"the ideal drive {cli['ideal_sim_real_time_factor']:.1f}×; run_experiment "
+              f"{result['sim_speed']['run_experiment_real_time_factor']['dc_servo']:.1f}× "
+              f"(ideal {result['sim_speed']['run_experiment_real_time_factor']['ideal']:.1f}×); "
+              f"autarep sweep --workers 2: {result['sim_speed']['sweep_runs_per_s']:.1f} runs/s "
+              f"against {result['sim_speed']['one_process_runs_per_s']:.1f} in one process "
+              f"(executor {result['sim_speed']['executor_overhead_s_per_run']:.3f} s per run); "
               f"plant step {result['plant_period_us']['step_us']:.1f} µs, whole write "
               f"{result['plant_period_us']['write_us']:.1f} µs per period",
               "one period of autarep sim, µs: " + ", ".join(

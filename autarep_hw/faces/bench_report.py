@@ -44,6 +44,27 @@ def _speed(r: dict[str, Any]) -> list[Row]:
         (f"`autarep sim`, default 6 s scenario, whole process, median of {cli['runs']}",
          f"{cli['sim_s']:.2f} s ({cli['sim_real_time_factor']:.1f}× real time)",
          "≥ 25× (issue 28)", cli["sim_real_time_factor"] >= 25.0),
+        *_sim_speed_rows(r),
+    ]
+
+
+def _sim_speed_rows(r: dict[str, Any]) -> list[Row]:
+    cli, speed = r["cli"], r.get("sim_speed")
+    if speed is None or "ideal_sim_s" not in cli:     # results from before these figures
+        return []
+    factor = speed["run_experiment_real_time_factor"]
+    return [
+        ("the same on the ideal drive (examples/ideal_drive.toml)",
+         f"{cli['ideal_sim_s']:.2f} s ({cli['ideal_sim_real_time_factor']:.1f}× real time)",
+         "≥ 25×", cli["ideal_sim_real_time_factor"] >= 25.0),
+        (f"`run_experiment`, default scenario / ideal drive, median of {speed['repeats']}",
+         f"{factor['dc_servo']:.1f}× / {factor['ideal']:.1f}× real time", "≥ 30×",
+         min(factor.values()) >= 30.0),
+        (f"`autarep sweep --workers {speed['sweep_workers']}`, default scenario, "
+         f"{speed['sweep_runs']} runs, whole process",
+         f"{speed['sweep_runs_per_s']:.2f} runs/s (one process: "
+         f"{speed['one_process_runs_per_s']:.2f}; executor "
+         f"{speed['executor_overhead_s_per_run'] * 1e3:.0f} ms per run)", "", None),
     ]
 
 

@@ -153,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seeds", type=int, default=1, metavar="N", help="plant seeds per point")
     sw.add_argument("--out", type=Path, required=True, metavar="DIR")
     sw.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
+    sw.add_argument("--workers", type=_positive_int, metavar="N",
+                    help="local processes (default: one per core)")
     tune = sub.add_parser("tune", help="find gains: tracking error against chattering (Optuna)")
     tune.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
     tune.add_argument("--out", type=Path, required=True, metavar="DIR",
@@ -480,8 +482,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from autarep_hw.faces.sweep import Variation, dask_executor, sweep
     config = load_config(args.config) if args.config else default_config()
     variations = [Variation.parse(v) for v in args.vary]
+    if args.dask and args.workers:
+        raise ConfigError("autarep sweep: --workers is for local processes, not with --dask "
+                          "(the cluster has its own)")
     executor = dask_executor(args.dask) if args.dask else None
-    results = sweep(config, variations, args.seeds, args.out, executor)
+    results = sweep(config, variations, args.seeds, args.out, executor, args.workers)
     print(f"{len(results)} runs; wrote {args.out}/sweep.csv and "
           f"{', '.join('sweep_' + v.name.replace('.', '_') + '.png' for v in variations)}")
     return 0

@@ -41,11 +41,14 @@ def run_job(job: Job) -> JobResult:
     return JobResult(job, result.summary, {c: result.log.column(c).copy() for c in job.columns})
 
 
-def run_jobs(jobs: Sequence[Job], executor: Executor | None = None) -> list[JobResult]:
-    """Run all jobs, in order of the input; default: one local process per core."""
+def run_jobs(jobs: Sequence[Job], executor: Executor | None = None,
+             workers: int | None = None) -> list[JobResult]:
+    """Run all jobs, in order of the input, on ``executor``, else on ``workers`` local
+    processes (default: one per core; never more than there are jobs)."""
     if executor is not None:
         return list(executor.map(run_job, jobs))
-    with ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, len(jobs) or 1)) as pool:
+    wanted = workers if workers is not None else os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=min(wanted, len(jobs) or 1)) as pool:
         return list(pool.map(run_job, jobs))
 
 

@@ -3,7 +3,8 @@
 ``--vary table.key=start:stop:count`` (inclusive linspace) or ``=a,b,c``; several ``--vary`` form
 a full grid; ``--seeds N`` repeats each point with plant seeds 0 … N−1. Every point runs twice:
 observer "none" and the config's observer (momentum if the config has none). Runs go through a
-``concurrent.futures`` executor: local processes, or a Dask cluster with ``--dask ADDRESS``.
+``concurrent.futures`` executor: local processes (``--workers N``, default one per core), or a
+Dask cluster with ``--dask ADDRESS``.
 Writes ``DIR/sweep.csv`` (one row per run) and ``DIR/sweep_<key>.png`` per varied key
 (worst max error over the other dimensions against the key, with/without DO).
 """
@@ -135,12 +136,14 @@ def plot(out_dir: Path, variations: Sequence[Variation], results: list[JobResult
 
 
 def sweep(config: ExperimentConfig, variations: Sequence[Variation], seeds: int, out_dir: Path,
-          executor: Executor | None = None) -> list[JobResult]:
+          executor: Executor | None = None, workers: int | None = None) -> list[JobResult]:
+    """Run the grid (on ``executor``, else ``workers`` local processes: default one per core),
+    write sweep.csv and the figures into ``out_dir``; the results in the order of the grid."""
     if seeds < 1:
         raise ConfigError(f"--seeds must be ≥ 1, got {seeds}")
     jobs = grid_jobs(config, variations, seeds)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = run_jobs(jobs, executor)
+    results = run_jobs(jobs, executor, workers)
     write_csv(out_dir / "sweep.csv", variations, results)
     plot(out_dir, variations, results)
     return results
