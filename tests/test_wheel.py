@@ -16,7 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # what a source tree is without the machine's own state (what an sdist would carry)
 NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "__pycache__",
-                                    ".*_cache", ".hypothesis", "firmware")
+                                    ".*_cache", ".hypothesis", "firmware", "*.so")
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +49,10 @@ def test_the_wheel_installs_one_namespace_with_its_data(wheel: Path) -> None:
                  "autarep_hw/drivers/cia402_gripper.eds", "autarep_hw/calibration/routine.py",
                  "autarep_hw/sim_backend/plant.py", "autarep_hw/robots/autarep.urdf",
                  "autarep_hw/robots/autarep.toml", "autarep_hw/examples/default.toml",
-                 "autarep_hw/examples/qemu_200hz.toml"):
+                 "autarep_hw/examples/qemu_200hz.toml", "autarep_hw/joint_loops.pyi"):
         assert path in names, path
+    # the compiled loops, built by the wheel's own build (the source tree has no .so)
+    assert [n for n in names if n.startswith("autarep_hw/joint_loops.") and n.endswith(".so")]
 
 
 def test_the_installed_wheel_runs_from_a_fresh_environment(wheel: Path, tmp_path: Path) -> None:
