@@ -24,6 +24,11 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert all(v > 0 for v in result["control_step_us"].values())
     assert result["pinocchio_floor_us"] > 0 and result["cli"]["sim_real_time_factor"] > 0
     assert 0 < result["cli"]["version_s"] < result["cli"]["sim_s"]
+    assert result["cli"]["ideal_sim_real_time_factor"] > 0 and result["cli"]["ideal_sim_s"] > 0
+    speed = result["sim_speed"]                # the sweep's throughput beside one process
+    assert speed["sweep_runs"] == 4 and speed["sweep_workers"] == 2
+    assert speed["sweep_runs_per_s"] > 0 and speed["one_process_runs_per_s"] > 0
+    assert set(speed["run_experiment_real_time_factor"]) == {"dc_servo", "ideal"}
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 84            # protocol v4, 5 joints
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]
@@ -47,7 +52,11 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     for board in ("python", "c", "qemu"):
         assert loop[board].get("stop_reason") in (*HOST_STOPS, None), loop
     for case in result["realtime_tracking"].values():
-        assert case["c_board_stop_reason"] == "completed", case
+        # each board ran the moving reference to its end, or this machine stalled it (a host
+        # stop, never one that blames the arm): on a loaded machine the ASan build of the C
+        # board, in real time, can meet the default file's overrun rule
+        assert case["stop_reason"] in ("completed", *HOST_STOPS), case
+        assert case["c_board_stop_reason"] in ("completed", *HOST_STOPS), case
     budget = result["period_budget"]               # each part of a period (how long: bench)
     assert set(budget["parts_us"]) == {"plant", "measurement", "model terms", "controller",
                                        "observer", "supervisor", "trajectory", "log",

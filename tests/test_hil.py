@@ -502,8 +502,14 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     err = error_pct(log, names, 0.3)
     bound = 5 * pure + 0.5
     checked = 0
+    t = log["t"]
     for t_stall in stalls:
-        after = (log["t"] >= t_stall + 0.3) & (log["t"] < t_stall + 0.8)
+        # each stall's recovery, scored from 0.3 s after it on, away from the 0.3 s after any
+        # other stall (the machine's own: a failed run here had three more of 11–16 ms
+        # within 0.5 s of the second SIGSTOP, and the error they caused counted against it)
+        others = stalls[stalls != t_stall]
+        near_another = np.any((t[:, None] >= others) & (t[:, None] < others + 0.3), axis=1)
+        after = (t >= t_stall + 0.3) & (t < t_stall + 0.8) & ~near_another
         if not after.any():         # a stall of this shared machine in the run's last 0.3 s
             continue
         assert err[after].max() <= bound, (t_stall, err[after].max(), pure)
