@@ -13,9 +13,9 @@ from __future__ import annotations
 import importlib
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -49,8 +49,7 @@ class Status:
         return not self.faults
 
 
-@dataclass(frozen=True)
-class JointState:
+class JointState(NamedTuple):
     """One measurement: t [s] when it was sampled, on the device's clock (monotonic, never
     wrapping; a backend without a device clock uses the host's at read), q [rad] and qd [rad/s],
     float64 of shape (n,). ``tau_applied`` [N·m], shape (n,): the torque that acted on the arm
@@ -65,12 +64,15 @@ class JointState:
 
     ``t_uncertainty_s`` [s]: how much later than ``t`` the device may have sampled, where ``t``
     is a host-clock time taken before the frame that made it sample went out (CAN: the time the
-    SYNC's send took, during which the host may have been preempted); 0 for a device clock."""
+    SYNC's send took, during which the host may have been preempted); 0 for a device clock.
+
+    A named tuple (made every period: a third of the cost of a frozen dataclass); treat its
+    arrays as read-only. ``state._replace(q=…)`` makes a changed copy."""
 
     t: float
     q: np.ndarray
     qd: np.ndarray
-    status: Status = field(default_factory=lambda: Status(enabled=False))
+    status: Status = Status(enabled=False)
     tau_applied: np.ndarray | None = None
     gripper_opening_m: float | None = None
     gripper_force_n: float | None = None
@@ -125,7 +127,7 @@ class Backend(ABC):
         if self.calibration is None:
             return state
         cal = self.calibration
-        return replace(state, q=cal.joint_angle(state.q), qd=cal.joint_velocity(state.qd))
+        return state._replace(q=cal.joint_angle(state.q), qd=cal.joint_velocity(state.qd))
 
     def write(self, tau: np.ndarray) -> None:
         """Command joint torques tau [N·m], shape (n,), for the next control period."""

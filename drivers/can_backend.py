@@ -459,7 +459,7 @@ class CanDrivesBackend(Backend):
         # taken after it (with zero torque since, the drives' set-points are reset on enable);
         # in lock-step it stood still, and every statusword has just said "operation enabled"
         if self.lockstep:
-            self._state = replace(self._state, status=Status(enabled=True))
+            self._state = self._state._replace(status=Status(enabled=True))
         else:
             self._check_link(self._exchange())
 
@@ -472,7 +472,7 @@ class CanDrivesBackend(Backend):
                 silent.append(self._name(k))
         if silent:
             raise LinkLostError(f"{self.url}: cannot disable {', '.join(silent)}: no answer")
-        self._state = replace(self._state, status=replace(self._state.status, enabled=False))
+        self._state = self._state._replace(status=replace(self._state.status, enabled=False))
 
     def _read(self) -> JointState:
         """The first read after a write takes the period's sample (SYNC, TPDOs); the reads

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 import serial
@@ -296,7 +295,7 @@ class SerialBridgeBackend(Backend):
         """Send a request answered by Ack; the Ack's status refreshes the cached state's."""
         ack = self._transact(message, p.Ack)
         assert isinstance(ack, p.Ack)
-        self._state = replace(self._state, status=self._status(ack.status))
+        self._state = self._state._replace(status=self._status(ack.status))
         return ack
 
     def _enable(self) -> None:
