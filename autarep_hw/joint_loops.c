@@ -9,6 +9,9 @@
  * -ffp-contract=off (no fused multiply-add), so every result is the same double, bit for bit.
  * max(a, b) and min(a, b) are Python's: the first argument unless the second is strictly
  * greater (smaller), which keeps the sign of a zero the way the Python loops did.
+ *
+ * Each function declares its arguments in a table (name and kind) that `unpack` checks and
+ * resolves, so a wrong dtype, length or count is a TypeError or ValueError naming the argument.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -19,58 +22,72 @@
 /* the simulated arm's Coulomb friction and gear loss are smoothed over this speed [rad/s]
  * (the module's FRICTION_SMOOTHING_RAD_S; autarep_hw.sim_backend.plant) */
 #define FRICTION_SMOOTHING_RAD_S 0.02
+/* the most arguments a function takes */
+#define MAX_ARGS 8
+/* a strided (non-contiguous) input of up to this many values is copied before the loop;
+ * outputs must be contiguous */
+#define STRIDED_MAX 64
+#define COUNT(table) ((Py_ssize_t)(sizeof(table) / sizeof((table)[0])))
 
 static double py_max(double a, double b) { return b > a ? b : a; }
 static double py_min(double a, double b) { return b < a ? b : a; }
 
-/* a strided (non-contiguous) input of up to this many values is copied before the loop;
- * outputs must be contiguous */
-#define STRIDED_MAX 64
-
-/* The arrays of one call: the buffers held, and room to copy strided inputs into. */
+/* An argument: its name and kind — IN an array of n values, JOINTS one of n rows of 6, OUT an
+ * array of n values written (writable, C-contiguous), NUMBER a float. */
+typedef enum { IN, JOINTS, OUT, NUMBER } Kind;
 typedef struct {
-    Py_buffer views[8];
-    double copies[8][STRIDED_MAX];
-    int held;
-} Buffers;
+    const char *name;
+    Kind kind;
+} Arg;
 
-static void release(Buffers *b) {
-    for (int i = 0; i < b->held; i++) {
-        PyBuffer_Release(&b->views[i]);
+/* One call's arguments resolved: arrays and numbers by position, n the joints (the length of
+ * the first array), the buffers held and room to copy strided inputs into. */
+typedef struct {
+    double *array[MAX_ARGS];
+    double number[MAX_ARGS];
+    Py_ssize_t n;
+    Py_buffer views[MAX_ARGS];
+    double copies[MAX_ARGS][STRIDED_MAX];
+    int held;
+} Call;
+
+static void release(Call *call) {
+    for (int i = 0; i < call->held; i++) {
+        PyBuffer_Release(&call->views[i]);
     }
-    b->held = 0;
+    call->held = 0;
 }
 
-/* The float64 array args[index] of `*n` × `per_joint` values (`*n` < 0: any number, and `*n`
- * is set to it): writable and C-contiguous when asked, else any 1-D array (a strided one is
- * copied, as a backend may hand out views). NULL with a TypeError or ValueError naming the
- * argument otherwise. */
-static double *array(Buffers *b, PyObject *const *args, Py_ssize_t index, Py_ssize_t *n,
-                     Py_ssize_t per_joint, bool writable, const char *name) {
-    Py_buffer *view = &b->views[b->held];
-    int flags = writable ? PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE : PyBUF_RECORDS_RO;
-    if (PyObject_GetBuffer(args[index], view, flags) < 0) {
+/* The float64 array `object` for argument `arg` (a strided input is copied, as a backend may
+ * hand out views); NULL with an error naming it otherwise. */
+static double *resolve_array(Call *call, PyObject *object, const Arg *arg) {
+    Py_buffer *view = &call->views[call->held];
+    int flags = arg->kind == OUT ? PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE
+                                 : PyBUF_RECORDS_RO;
+    if (PyObject_GetBuffer(object, view, flags) < 0) {
         return NULL;
     }
-    double *copy = b->copies[b->held];
-    b->held++;
+    double *copy = call->copies[call->held];
+    call->held++;
     if (view->format == NULL || strcmp(view->format, "d") != 0 || view->itemsize != 8) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a float64 array", name);
+        PyErr_Format(PyExc_TypeError, "%s: expected a float64 array", arg->name);
         return NULL;
     }
     Py_ssize_t count = view->len / 8;
-    if (*n < 0) {
-        *n = count;
-    } else if (count != *n * per_joint) {
-        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", name,
-                     *n * per_joint, count);
+    Py_ssize_t per_joint = arg->kind == JOINTS ? 6 : 1;
+    if (call->n < 0) {
+        call->n = count / per_joint;
+    }
+    if (count != call->n * per_joint) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", arg->name,
+                     call->n * per_joint, count);
         return NULL;
     }
     if (PyBuffer_IsContiguous(view, 'C')) {
         return (double *)view->buf;
     }
     if (view->ndim != 1 || count > STRIDED_MAX) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a contiguous array", name);
+        PyErr_Format(PyExc_ValueError, "%s: expected a contiguous array", arg->name);
         return NULL;
     }
     for (Py_ssize_t i = 0; i < count; i++) {
@@ -79,121 +96,106 @@ static double *array(Buffers *b, PyObject *const *args, Py_ssize_t index, Py_ssi
     return copy;
 }
 
-static bool arguments(Py_ssize_t nargs, Py_ssize_t expected, const char *function) {
-    if (nargs != expected) {
-        PyErr_Format(PyExc_TypeError, "%s() takes %zd arguments (%zd given)", function, expected,
+/* Check and resolve the arguments of `function` against its table; false with an error set
+ * (and nothing held) otherwise. */
+static bool unpack(Call *call, const char *function, const Arg *table, Py_ssize_t count,
+                   PyObject *const *args, Py_ssize_t nargs) {
+    call->held = 0;
+    call->n = -1;
+    if (nargs != count) {
+        PyErr_Format(PyExc_TypeError, "%s() takes %zd arguments (%zd given)", function, count,
                      nargs);
         return false;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (table[i].kind == NUMBER) {
+            call->number[i] = PyFloat_AsDouble(args[i]);
+            if (call->number[i] == -1.0 && PyErr_Occurred()) {
+                release(call);
+                return false;
+            }
+        } else if ((call->array[i] = resolve_array(call, args[i], &table[i])) == NULL) {
+            release(call);
+            return false;
+        }
     }
     return true;
 }
 
-static bool number(PyObject *object, double *value) {
-    *value = PyFloat_AsDouble(object);
-    return !(*value == -1.0 && PyErr_Occurred());
-}
-
-/* The DC-servo envelope of one joint at speed w (autarep_hw.dh's definition). */
+/* The DC-servo envelope of one joint at speed w. */
 static void envelope(double w, double limit, double no_load, double *low, double *high) {
     double share = py_max(1.0 - fabs(w) / no_load, 0.0);
     *low = w < 0 ? -limit * share : -limit;
     *high = w > 0 ? limit * share : limit;
 }
 
-/* drive_envelope(v, limit, no_load, low, high) */
+static const Arg DRIVE_ENVELOPE[] = {
+    {"v", IN}, {"limit", IN}, {"no_load", IN}, {"low", OUT}, {"high", OUT}};
+
 static PyObject *drive_envelope(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 5, "drive_envelope")) {
+    Call c;
+    if (!unpack(&c, "drive_envelope", DRIVE_ENVELOPE, COUNT(DRIVE_ENVELOPE), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *v = array(&b, args, 0, &n, 1, false, "v");
-    const double *limit = v ? array(&b, args, 1, &n, 1, false, "limit") : NULL;
-    const double *no_load = limit ? array(&b, args, 2, &n, 1, false, "no_load") : NULL;
-    double *low = no_load ? array(&b, args, 3, &n, 1, true, "low") : NULL;
-    double *high = low ? array(&b, args, 4, &n, 1, true, "high") : NULL;
-    if (high == NULL) {
-        release(&b);
-        return NULL;
+    const double *v = c.array[0], *limit = c.array[1], *no_load = c.array[2];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
+        envelope(v[i], limit[i], no_load[i], &c.array[3][i], &c.array[4][i]);
     }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        envelope(v[i], limit[i], no_load[i], &low[i], &high[i]);
-    }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* drive_clamp(tau, v, limit, no_load, out) */
+static const Arg DRIVE_CLAMP[] = {
+    {"tau", IN}, {"v", IN}, {"limit", IN}, {"no_load", IN}, {"out", OUT}};
+
 static PyObject *drive_clamp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 5, "drive_clamp")) {
+    Call c;
+    if (!unpack(&c, "drive_clamp", DRIVE_CLAMP, COUNT(DRIVE_CLAMP), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *tau = array(&b, args, 0, &n, 1, false, "tau");
-    const double *v = tau ? array(&b, args, 1, &n, 1, false, "v") : NULL;
-    const double *limit = v ? array(&b, args, 2, &n, 1, false, "limit") : NULL;
-    const double *no_load = limit ? array(&b, args, 3, &n, 1, false, "no_load") : NULL;
-    double *out = no_load ? array(&b, args, 4, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
+    const double *tau = c.array[0], *v = c.array[1], *limit = c.array[2], *no_load = c.array[3];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
         double low, high;
         envelope(v[i], limit[i], no_load[i], &low, &high);
-        out[i] = py_min(py_max(tau[i], low), high);
+        c.array[4][i] = py_min(py_max(tau[i], low), high);
     }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* gear_output(tau, v, loss, out) */
+static const Arg GEAR_OUTPUT[] = {{"tau", IN}, {"v", IN}, {"loss", IN}, {"out", OUT}};
+
 static PyObject *gear_output(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 4, "gear_output")) {
+    Call c;
+    if (!unpack(&c, "gear_output", GEAR_OUTPUT, COUNT(GEAR_OUTPUT), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *tau = array(&b, args, 0, &n, 1, false, "tau");
-    const double *v = tau ? array(&b, args, 1, &n, 1, false, "v") : NULL;
-    const double *loss = v ? array(&b, args, 2, &n, 1, false, "loss") : NULL;
-    double *out = loss ? array(&b, args, 3, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
+    const double *tau = c.array[0], *v = c.array[1], *loss = c.array[2];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
+        c.array[3][i] = tau[i] - loss[i] * fabs(tau[i]) * tanh(v[i] / FRICTION_SMOOTHING_RAD_S);
     }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = tau[i] - loss[i] * fabs(tau[i]) * tanh(v[i] / FRICTION_SMOOTHING_RAD_S);
-    }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* joint_torque(q, v, tau_in, joints, out); joints: n rows of (Coulomb, viscous, lower, upper,
- * stiffness, damping) */
+static const Arg JOINT_TORQUE[] = {
+    {"q", IN}, {"v", IN}, {"tau_in", IN}, {"joints", JOINTS}, {"out", OUT}};
+
 static PyObject *joint_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 5, "joint_torque")) {
+    Call c;
+    if (!unpack(&c, "joint_torque", JOINT_TORQUE, COUNT(JOINT_TORQUE), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *q = array(&b, args, 0, &n, 1, false, "q");
-    const double *v = q ? array(&b, args, 1, &n, 1, false, "v") : NULL;
-    const double *tau_in = v ? array(&b, args, 2, &n, 1, false, "tau_in") : NULL;
-    const double *joints = tau_in ? array(&b, args, 3, &n, 6, false, "joints") : NULL;
-    double *out = joints ? array(&b, args, 4, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        const double *c = joints + 6 * i;
-        double coulomb = c[0], viscous = c[1], lower = c[2], upper = c[3], k = c[4], d = c[5];
+    const double *q = c.array[0], *v = c.array[1], *tau_in = c.array[2], *joints = c.array[3];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
+        /* Coulomb [N·m], viscous [N·m·s/rad], the stops [rad], stiffness, damping */
+        const double *row = joints + 6 * i;
+        double coulomb = row[0], viscous = row[1], lower = row[2], upper = row[3];
+        double k = row[4], d = row[5];
         double qi = q[i], vi = v[i];
         double tau = tau_in[i];
         tau -= coulomb * tanh(vi / FRICTION_SMOOTHING_RAD_S) + viscous * vi;
@@ -204,187 +206,144 @@ static PyObject *joint_torque(PyObject *self, PyObject *const *args, Py_ssize_t 
         } else if (qi > upper) {
             tau -= py_max(k * (qi - upper) + d * vi, 0.0);
         }
-        out[i] = tau;
+        c.array[4][i] = tau;
     }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* advance(q, v, dq, dv, h, q_out, v_out) */
+static const Arg ADVANCE[] = {{"q", IN},      {"v", IN},     {"dq", IN},   {"dv", IN},
+                              {"h", NUMBER}, {"q_out", OUT}, {"v_out", OUT}};
+
 static PyObject *advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    double h;
-    if (!arguments(nargs, 7, "advance") || !number(args[4], &h)) {
+    Call c;
+    if (!unpack(&c, "advance", ADVANCE, COUNT(ADVANCE), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *q = array(&b, args, 0, &n, 1, false, "q");
-    const double *v = q ? array(&b, args, 1, &n, 1, false, "v") : NULL;
-    const double *dq = v ? array(&b, args, 2, &n, 1, false, "dq") : NULL;
-    const double *dv = dq ? array(&b, args, 3, &n, 1, false, "dv") : NULL;
-    double *q_out = dv ? array(&b, args, 5, &n, 1, true, "q_out") : NULL;
-    double *v_out = q_out ? array(&b, args, 6, &n, 1, true, "v_out") : NULL;
-    if (v_out == NULL) {
-        release(&b);
-        return NULL;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
+    const double *q = c.array[0], *v = c.array[1], *dq = c.array[2], *dv = c.array[3];
+    double h = c.number[4];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
         double q_next = q[i] + h * dq[i], v_next = v[i] + h * dv[i];
-        q_out[i] = q_next;
-        v_out[i] = v_next;
+        c.array[5][i] = q_next;
+        c.array[6][i] = v_next;
     }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* encoder_reading(shaft, direction, offset, noise, counts_per_rad, rad_per_count, out) */
+static const Arg ENCODER_READING[] = {
+    {"shaft", IN},          {"direction", IN},     {"offset", IN}, {"noise", IN},
+    {"counts_per_rad", IN}, {"rad_per_count", IN}, {"out", OUT}};
+
 static PyObject *encoder_reading(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 7, "encoder_reading")) {
+    Call c;
+    if (!unpack(&c, "encoder_reading", ENCODER_READING, COUNT(ENCODER_READING), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *shaft = array(&b, args, 0, &n, 1, false, "shaft");
-    const double *direction = shaft ? array(&b, args, 1, &n, 1, false, "direction") : NULL;
-    const double *offset = direction ? array(&b, args, 2, &n, 1, false, "offset") : NULL;
-    const double *noise = offset ? array(&b, args, 3, &n, 1, false, "noise") : NULL;
-    const double *counts = noise ? array(&b, args, 4, &n, 1, false, "counts_per_rad") : NULL;
-    const double *step = counts ? array(&b, args, 5, &n, 1, false, "rad_per_count") : NULL;
-    double *out = step ? array(&b, args, 6, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
+    const double *shaft = c.array[0], *direction = c.array[1], *offset = c.array[2];
+    const double *noise = c.array[3], *counts = c.array[4], *step = c.array[5];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
         double raw = direction[i] * shaft[i] + offset[i] + noise[i];
-        out[i] = counts[i] > 0 ? floor(raw * counts[i]) * step[i] : raw;
+        c.array[6][i] = counts[i] > 0 ? floor(raw * counts[i]) * step[i] : raw;
     }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* filtered_velocity(q, q_prev, v, alpha, inv_dt, out) */
+static const Arg FILTERED_VELOCITY[] = {{"q", IN},          {"q_prev", OUT},     {"v", IN},
+                                        {"alpha", NUMBER}, {"inv_dt", NUMBER}, {"out", OUT}};
+
 static PyObject *filtered_velocity(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    double alpha, inv_dt;
-    if (!arguments(nargs, 6, "filtered_velocity") || !number(args[3], &alpha)
-        || !number(args[4], &inv_dt)) {
+    Call c;
+    if (!unpack(&c, "filtered_velocity", FILTERED_VELOCITY, COUNT(FILTERED_VELOCITY), args,
+                nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *q = array(&b, args, 0, &n, 1, false, "q");
-    double *q_prev = q ? array(&b, args, 1, &n, 1, true, "q_prev") : NULL;
-    const double *v = q_prev ? array(&b, args, 2, &n, 1, false, "v") : NULL;
-    double *out = v ? array(&b, args, 5, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = v[i] + alpha * ((q[i] - q_prev[i]) * inv_dt - v[i]);
+    const double *q = c.array[0], *v = c.array[2];
+    double *q_prev = c.array[1];
+    double alpha = c.number[3], inv_dt = c.number[4];
+    for (Py_ssize_t i = 0; i < c.n; i++) {
+        c.array[5][i] = v[i] + alpha * ((q[i] - q_prev[i]) * inv_dt - v[i]);
         q_prev[i] = q[i];
     }
-    release(&b);
+    release(&c);
     Py_RETURN_NONE;
 }
 
-/* state_within_limits(q, qd, q_prev, dt, interval, lower, upper, velocity_limit) */
+static const Arg STATE_WITHIN_LIMITS[] = {
+    {"q", IN},     {"qd", IN},    {"q_prev", IN}, {"dt", NUMBER}, {"interval", NUMBER},
+    {"lower", IN}, {"upper", IN}, {"velocity_limit", IN}};
+
 static PyObject *state_within_limits(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    double dt, interval;
-    if (!arguments(nargs, 8, "state_within_limits") || !number(args[3], &dt)
-        || !number(args[4], &interval)) {
+    Call c;
+    if (!unpack(&c, "state_within_limits", STATE_WITHIN_LIMITS, COUNT(STATE_WITHIN_LIMITS),
+                args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *q = array(&b, args, 0, &n, 1, false, "q");
-    const double *qd = q ? array(&b, args, 1, &n, 1, false, "qd") : NULL;
-    const double *q_prev = qd ? array(&b, args, 2, &n, 1, false, "q_prev") : NULL;
-    const double *lower = q_prev ? array(&b, args, 5, &n, 1, false, "lower") : NULL;
-    const double *upper = lower ? array(&b, args, 6, &n, 1, false, "upper") : NULL;
-    const double *v_max = upper ? array(&b, args, 7, &n, 1, false, "velocity_limit") : NULL;
-    if (v_max == NULL) {
-        release(&b);
-        return NULL;
-    }
+    const double *q = c.array[0], *qd = c.array[1], *q_prev = c.array[2];
+    const double *lower = c.array[5], *upper = c.array[6], *v_max = c.array[7];
+    double dt = c.number[3], interval = c.number[4];
     bool within = true;
-    for (Py_ssize_t i = 0; i < n && within; i++) {
+    for (Py_ssize_t i = 0; i < c.n && within; i++) {
         double x = q[i], v = qd[i], ahead = x + v * dt;
         /* every comparison with a NaN is false: a NaN anywhere fails */
         within = lower[i] <= x && x <= upper[i] && lower[i] <= ahead && ahead <= upper[i]
                  && fabs(v) <= v_max[i] && fabs(x - q_prev[i]) <= v_max[i] * interval;
     }
-    release(&b);
+    release(&c);
     return PyBool_FromLong(within);
 }
 
-/* all_within(value, bound): every |value| <= bound */
+static const Arg ALL_WITHIN[] = {{"value", IN}, {"bound", IN}};
+
 static PyObject *all_within(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 2, "all_within")) {
-        return NULL;
-    }
-    Buffers b = {.held = 0};
-    const double *value = array(&b, args, 0, &n, 1, false, "value");
-    const double *bound = value ? array(&b, args, 1, &n, 1, false, "bound") : NULL;
-    if (bound == NULL) {
-        release(&b);
+    Call c;
+    if (!unpack(&c, "all_within", ALL_WITHIN, COUNT(ALL_WITHIN), args, nargs)) {
         return NULL;
     }
     bool within = true;
-    for (Py_ssize_t i = 0; i < n && within; i++) {
-        within = fabs(value[i]) <= bound[i];
+    for (Py_ssize_t i = 0; i < c.n && within; i++) {
+        within = fabs(c.array[0][i]) <= c.array[1][i];
     }
-    release(&b);
+    release(&c);
     return PyBool_FromLong(within);
 }
 
-/* all_finite(value) */
+static const Arg ALL_FINITE[] = {{"value", IN}};
+
 static PyObject *all_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    if (!arguments(nargs, 1, "all_finite")) {
-        return NULL;
-    }
-    Buffers b = {.held = 0};
-    const double *value = array(&b, args, 0, &n, 1, false, "value");
-    if (value == NULL) {
-        release(&b);
+    Call c;
+    if (!unpack(&c, "all_finite", ALL_FINITE, COUNT(ALL_FINITE), args, nargs)) {
         return NULL;
     }
     bool finite = true;
-    for (Py_ssize_t i = 0; i < n && finite; i++) {
-        finite = isfinite(value[i]);
+    for (Py_ssize_t i = 0; i < c.n && finite; i++) {
+        finite = isfinite(c.array[0][i]);
     }
-    release(&b);
+    release(&c);
     return PyBool_FromLong(finite);
 }
 
-/* limit_command(tau, previous, limit, rate, interval, out) -> int */
+static const Arg LIMIT_COMMAND[] = {{"tau", IN},  {"previous", IN},     {"limit", IN},
+                                    {"rate", IN}, {"interval", NUMBER}, {"out", OUT}};
+
 static PyObject *limit_command(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    Py_ssize_t n = -1;
-    double interval;
-    if (!arguments(nargs, 6, "limit_command") || !number(args[4], &interval)) {
+    Call c;
+    if (!unpack(&c, "limit_command", LIMIT_COMMAND, COUNT(LIMIT_COMMAND), args, nargs)) {
         return NULL;
     }
-    Buffers b = {.held = 0};
-    const double *tau = array(&b, args, 0, &n, 1, false, "tau");
-    const double *previous = tau ? array(&b, args, 1, &n, 1, false, "previous") : NULL;
-    const double *limit = previous ? array(&b, args, 2, &n, 1, false, "limit") : NULL;
-    const double *rate = limit ? array(&b, args, 3, &n, 1, false, "rate") : NULL;
-    double *out = rate ? array(&b, args, 5, &n, 1, true, "out") : NULL;
-    if (out == NULL) {
-        release(&b);
-        return NULL;
-    }
+    const double *tau = c.array[0], *previous = c.array[1], *limit = c.array[2];
+    const double *rate = c.array[3];
+    double interval = c.number[4];
     long limited = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
+    for (Py_ssize_t i = 0; i < c.n; i++) {
         if (!isfinite(tau[i])) {
             limited = -1;
             break;
@@ -394,27 +353,20 @@ static PyObject *limit_command(PyObject *self, PyObject *const *args, Py_ssize_t
         double high = py_min(limit[i], previous[i] + step);
         double x = tau[i];
         double y = x < low ? low : x > high ? high : x;
-        out[i] = y;
+        c.array[5][i] = y;
         limited += y != x;
     }
-    release(&b);
+    release(&c);
     return PyLong_FromLong(limited);
 }
 
+#define METHOD(name) {#name, (PyCFunction)(void (*)(void))name, METH_FASTCALL, NULL}
+
 static PyMethodDef methods[] = {
-    {"drive_envelope", (PyCFunction)(void (*)(void))drive_envelope, METH_FASTCALL, NULL},
-    {"drive_clamp", (PyCFunction)(void (*)(void))drive_clamp, METH_FASTCALL, NULL},
-    {"gear_output", (PyCFunction)(void (*)(void))gear_output, METH_FASTCALL, NULL},
-    {"joint_torque", (PyCFunction)(void (*)(void))joint_torque, METH_FASTCALL, NULL},
-    {"advance", (PyCFunction)(void (*)(void))advance, METH_FASTCALL, NULL},
-    {"encoder_reading", (PyCFunction)(void (*)(void))encoder_reading, METH_FASTCALL, NULL},
-    {"filtered_velocity", (PyCFunction)(void (*)(void))filtered_velocity, METH_FASTCALL, NULL},
-    {"state_within_limits", (PyCFunction)(void (*)(void))state_within_limits, METH_FASTCALL,
-     NULL},
-    {"all_within", (PyCFunction)(void (*)(void))all_within, METH_FASTCALL, NULL},
-    {"all_finite", (PyCFunction)(void (*)(void))all_finite, METH_FASTCALL, NULL},
-    {"limit_command", (PyCFunction)(void (*)(void))limit_command, METH_FASTCALL, NULL},
-    {NULL, NULL, 0, NULL},
+    METHOD(drive_envelope),  METHOD(drive_clamp),         METHOD(gear_output),
+    METHOD(joint_torque),    METHOD(advance),             METHOD(encoder_reading),
+    METHOD(filtered_velocity), METHOD(state_within_limits), METHOD(all_within),
+    METHOD(all_finite),      METHOD(limit_command),       {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
