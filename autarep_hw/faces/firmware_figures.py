@@ -78,7 +78,8 @@ QEMU_EXAMPLE = "qemu_200hz.toml"
 def closed_loop_boards(duration_s: float) -> dict[str, Any]:
     """examples/qemu_200hz.toml (the default experiment at the 200 Hz the ARM binary claims)
     for ``duration_s`` over the real-time emulator on each board in turn — the Python board,
-    the C core, the ARM binary in QEMU with the simulated arm on its plant link — and simulated:
+    the C core, the ARM binary in QEMU with the simulated arm on its plant link (replies may
+    take 50 ms, as in tests/test_qemu.py) — and simulated:
     each run's stop and worst max error % (the summary's). Without the ARM toolchain or QEMU
     the QEMU entry names the missing packages."""
     from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
@@ -92,7 +93,10 @@ def closed_loop_boards(duration_s: float) -> dict[str, Any]:
         if missing:
             out[board] = {"skipped": f"needs apt install {' '.join(missing)}"}
             continue
-        summary = run_over_emulator(config, ["--board", board]).summary
+        # QEMU stalls past the default 3 × 10 ms reply timeout about once in ten runs here
+        # (link_lost; tests/test_qemu.py): a reply may take 50 ms before it counts as missing
+        options = {"reply_timeout_s": 0.05} if board == "qemu" else {}
+        summary = run_over_emulator(config, ["--board", board], **options).summary
         out[board] = {"stop_reason": summary["stop_reason"],
                       "max_error_pct": round(worst_error_pct(summary), 4)
                       if summary["stop_reason"] == "completed" else None}
