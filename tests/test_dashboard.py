@@ -219,6 +219,13 @@ def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Pat
         assert running
         link.process.join(TIMEOUT_S)                 # no more heartbeats
         assert link.process.exitcode == 0
+        # the UI learns why: a send to the ended process fails quietly, and what the loop
+        # sent before it ended is still read — its "bye", with the stop's own reason
+        link.send("heartbeat")
+        byes = [m for m in link.receive() if m[0] == "bye"]
+        assert byes and byes[0][1]["reason"] == "ui_lost", byes
+        link.receive()
+        assert link.dead is not None
     finally:
         link.close()
     stopped_at, text = journal_stop(journal)

@@ -31,7 +31,7 @@ from playwright.sync_api import Browser, Page, sync_playwright
 from autarep_hw.faces.dashboard.loop_process import dedicated_cpus
 from autarep_hw.faces.dashboard.web import IN_USE_CLOSE_CODE, is_loopback
 from tests import debian
-from tests.test_dashboard import TOLERANT
+from tests.test_dashboard import TOLERANT, UI_TIMEOUT_S
 
 TIMEOUT_S = 30.0
 ANSI = re.compile(r"\x1b(\[[0-9;?<>=]*[ -/]*[@-~]|\][^\x07\x1b]*(\x07|\x1b\\)|[()][0-9A-B]|[=>78])")
@@ -71,13 +71,15 @@ def free_port() -> int:
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[tuple[str, Path, subprocess.Popen[str]]]:
     """`autarep dashboard --web` on a free port (the experiment riding out this machine's
-    stalls); yields its URL, journal and process."""
+    stalls, and the loop waiting 5 s for a word from its UI: with a core busy, the browser
+    beside the UI starved it past the default 0.5 s in 2 of 4 runs here, a ui_lost stop
+    before the test's `e`); yields its URL, journal and process."""
     config, journal = tmp_path / "tolerant.toml", tmp_path / "events.log"
     config.write_text(TOLERANT)
     port = free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", "--web", "--port", str(port),
-         "--config", str(config), "--journal", str(journal)],
+         "--config", str(config), "--journal", str(journal), "--ui-timeout", str(UI_TIMEOUT_S)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert process.stdout is not None
     line = process.stdout.readline()
@@ -219,6 +221,7 @@ def test_a_host_open_to_the_network_is_warned_about() -> None:
     (["--host", "localhost"], "--host needs --web or --foxglove"),
     (["--web", "--port", "70000"], "--port 70000 is not a TCP port"),
     (["--web", "--config", "missing.toml"], "missing.toml"),
+    (["--web", "--ui-timeout", "inf"], "--ui-timeout must be finite"),
 ])
 def test_bad_web_options_are_one_line_and_exit_2(args: list[str], expected: str) -> None:
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard", *args],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import shlex
 import sys
@@ -125,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--journal", type=Path, metavar="FILE",
                       help="append every event (starts, stops and their reasons, switches) to "
                       "FILE as it happens")
+    dash.add_argument("--ui-timeout", type=_positive, metavar="S",
+                      help="stop the arm (ui_lost) when the dashboard has not been heard from "
+                      "for S seconds while it is enabled (default 0.5; a slow or busy "
+                      "machine, e.g. a browser on the arm's computer, may need more)")
     dash.add_argument("--web", action="store_true",
                       help="serve the dashboard to a browser (textual-serve) instead of this "
                       "terminal: one session at a time")
@@ -371,10 +376,14 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         if port is not None and not 0 < port < 65536:
             raise ConfigError(f"autarep dashboard: {option} {port} is not a TCP port "
                               "(1–65535)")
+    if args.ui_timeout is not None and not math.isfinite(args.ui_timeout):
+        raise ConfigError("autarep dashboard: --ui-timeout must be finite (the arm stops "
+                          "when the dashboard stops answering)")
     url = args.backend
     spec = LoopSpec(backend_url=url, config_path=args.config, controller=args.controller,
                     observer=args.observer, calibration=args.calibration,
-                    journal=args.journal)
+                    journal=args.journal,
+                    **({} if args.ui_timeout is None else {"ui_timeout_s": args.ui_timeout}))
     config = load_spec_config(spec)            # bad input: one line and exit 2, before any UI
     if args.emulate:
         from autarep_hw.sim_backend.emulated import check_emulated
@@ -421,11 +430,12 @@ def serve_dashboard(args: argparse.Namespace) -> int:
     from autarep_hw.faces.dashboard import web
     command = [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
                "--backend", args.backend, *(["--emulate"] if args.emulate else [])]
-    for option in ("config", "controller", "observer", "calibration", "journal", "foxglove"):
+    for option in ("config", "controller", "observer", "calibration", "journal", "foxglove",
+                   "ui_timeout"):
         value = getattr(args, option)
         if value is not None:
-            command += [f"--{option}", str(value.resolve() if isinstance(value, Path)
-                                           else value)]
+            command += [f"--{option.replace('_', '-')}",
+                        str(value.resolve() if isinstance(value, Path) else value)]
     if args.foxglove is not None:
         command += ["--host", args.host]
     try:

@@ -214,11 +214,12 @@ class LoopProcess:
         return description
 
     def send(self, *command: Any) -> None:
+        """Send a command; a loop process that has ended is not an error here: ``receive``
+        still reads what it sent before it ended (its "bye", with the stop's reason), then
+        reports it dead."""
         if self.dead is None:
-            try:
+            with contextlib.suppress(OSError):
                 self._conn.send(command)
-            except OSError as exc:
-                self.dead = f"the loop process is gone ({exc})"
 
     def receive(self) -> list[tuple[Any, ...]]:
         """Every message waiting; sets ``dead`` when the loop process has ended."""
