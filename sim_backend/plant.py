@@ -42,7 +42,6 @@ from autarep_hw.model import RobotModel
 from autarep_hw.sim_backend.disturbance import Disturbance, total
 from autarep_hw.sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
 
-FRICTION_SMOOTHING_RAD_S = joint_loops.FRICTION_SMOOTHING_RAD_S      # 0.02 rad/s
 STOP_FREQUENCY_HZ = 40.0
 STOP_DAMPING_RATIO = 0.7
 

@@ -217,7 +217,7 @@ REAL_TIME_FACTOR = re.compile(r"real-time factor ([0-9.]+)")
 
 def ideal_drive_example() -> Path:
     """The default scenario on the ideal drive (a torque source), as shipped."""
-    return built_in_path("autarep", ".toml").parents[1] / "examples" / "ideal_drive.toml"
+    return lost_frames.EXAMPLES / "ideal_drive.toml"
 
 
 def cli_processes(runs: int) -> dict[str, Any]:
@@ -606,7 +606,7 @@ def realtime_tracking(duration_s: float) -> dict[str, Any]:
     from autarep_hw.config import load_config
     from autarep_hw.experiment import worst_error_pct
 
-    path = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
+    path = lost_frames.EXAMPLES / "sine_realtime.toml"
     out = {}
     for controller in ("smc", "pbc"):
         for rate in (1000.0, 500.0):
