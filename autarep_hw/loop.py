@@ -75,9 +75,11 @@ INTERRUPTED = "interrupted by the user (Ctrl-C)"
 class PeriodClock:
     """The real-time schedule: period k is due at ``start + k·dt`` [s, perf_counter].
 
-    ``wait(k)`` returns the period to run now: k itself, after sleeping until it is due; or,
-    when k's slot (and maybe more) has already passed by more than a whole period, the period
-    whose slot it is now — the passed ones are skipped and counted, one overrun per event.
+    ``wait(k, end)`` returns the period to run now: k itself, after sleeping until it is due;
+    or, when k's slot (and maybe more) has already passed by more than a whole period, the
+    period whose slot it is now — the passed ones are skipped and counted, one overrun per
+    event. Slots at or past ``end`` (the run's length in periods) are not the run's: a stall
+    across the end counts only the run's own slots, and returns ``end``.
     A stall longer than ``max_stall_s`` raises ``SafetyStop("overrun")``. ``lateness_us`` keeps
     how late each period started after its slot [µs], for the jitter figures (the last
     ``keep`` periods; all without).
@@ -92,7 +94,7 @@ class PeriodClock:
         self.longest_stall_s = 0.0
         self.lateness_us: collections.deque[float] = collections.deque(maxlen=keep)
 
-    def wait(self, k: int) -> int:
+    def wait(self, k: int, end: int | None = None) -> int:
         due = self.start + k * self.dt
         now = time.perf_counter()
         late = now - due
@@ -102,6 +104,8 @@ class PeriodClock:
                 raise SafetyStop("overrun", f"the loop stalled for {late * 1e3:.1f} ms, longer "
                                  f"than [safety] max_stall_s = {self.max_stall_s * 1e3:g} ms")
             passed = int(late // self.dt)
+            if end is not None:
+                passed = min(passed, end - k)
             self.overruns += 1
             self.skipped += passed
             k += passed
@@ -362,7 +366,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     break
                 if clock is not None:
                     overruns = clock.overruns
-                    k = clock.wait(k)
+                    k = clock.wait(k, cycles)
                     if k >= cycles:
                         break
                     supervisor.period_timing(clock.overruns > overruns)

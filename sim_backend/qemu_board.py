@@ -45,6 +45,11 @@ PROBE_S = 10.0
 FIRMWARE_JOINTS = 5                       # firmware/boards/autarep.h: what the binary drives
 MAX_RATE_HZ = 200                         # firmware/hal/stm32/main.c: what the QEMU build claims
 EXAMPLE = "examples/qemu_200hz.toml"      # the default experiment at that rate
+# How long a host waits for the binary's reply before it counts as missing (three in a row:
+# link_lost): QEMU and the plant link's process are scheduled like any program, and a shared
+# machine stalls them past the default 3 × 10 ms about once in ten runs here, past 3 × 50 ms
+# on a CI machine. The link's own bounds are tested on the Python and C boards.
+REPLY_TIMEOUT_S = 0.2
 
 
 def missing_tools() -> list[str]:

@@ -506,11 +506,13 @@ def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: P
     for t_stall in stalls:
         # each stall's recovery, scored from 0.3 s after it on, away from the 0.3 s after any
         # other stall (the machine's own: a failed run here had three more of 11–16 ms
-        # within 0.5 s of the second SIGSTOP, and the error they caused counted against it)
+        # within 0.5 s of the second SIGSTOP, and the error they caused counted against it),
+        # and from 1 s on, where the simulation's error is scored (a CI run stalled at 0.08 s
+        # and its window met the start-up transient: 1.67 % at 0.38 s, falling to 0.02 %)
         others = stalls[stalls != t_stall]
         near_another = np.any((t[:, None] >= others) & (t[:, None] < others + 0.3), axis=1)
-        after = (t >= t_stall + 0.3) & (t < t_stall + 0.8) & ~near_another
-        if not after.any():         # a stall of this shared machine in the run's last 0.3 s
+        after = (t >= t_stall + 0.3) & (t < t_stall + 0.8) & ~near_another & (t >= 1.0)
+        if not after.any():         # a stall of this machine in the run's first or last 0.3 s
             continue
         assert err[after].max() <= bound, (t_stall, err[after].max(), pure)
         checked += 1

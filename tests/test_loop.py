@@ -10,7 +10,7 @@ import pytest
 from autarep_hw import load_robot, open_backend, run_experiment
 from autarep_hw.config import default_config
 from autarep_hw.experiment import worst_error_pct
-from autarep_hw.loop import Snapshot
+from autarep_hw.loop import PeriodClock, Snapshot
 from autarep_hw.safety import SafetyStop
 from tests.scenarios import IDEAL_PLANT, experiment
 
@@ -78,6 +78,19 @@ def test_realtime_mode_skips_late_periods_and_counts_them() -> None:
     assert s["overruns"] >= 1
     assert s["period_jitter_p50_us"] < 1000                      # loose: a shared machine
     assert 0.5 < s["real_time_factor"] < 1.2
+
+
+def test_a_stall_across_the_end_of_the_run_counts_only_the_runs_slots() -> None:
+    """Slot 3 of a 5-period run found 5.5 periods late: slots 3 and 4 are skipped, and the
+    clock says the run is over (slot 5), not that 5 slots passed (seen on CI: cycles + skipped
+    = 1501 of a 1500-period run)."""
+    clock = PeriodClock(0.001, max_stall_s=1.0)
+    clock.start -= 0.0085                          # slot 3 was due 5.5 ms ago
+    assert clock.wait(3, end=5) == 5
+    assert clock.skipped == 2 and clock.overruns == 1
+    clock = PeriodClock(0.001, max_stall_s=1.0)
+    clock.start -= 0.0085
+    assert clock.wait(3) == 8 and clock.skipped == 5       # a run without an end: all counted
 
 
 @pytest.mark.timing

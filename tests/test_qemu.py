@@ -134,12 +134,14 @@ def test_the_default_experiment_closes_the_loop_through_the_arm_binary() -> None
     measured 1.6–1.8 % against 0.52 simulated and 0.95–1.07 on the Python and C boards — the
     transport's 1–1.7 ms per exchange is QEMU's USART, not the firmware). Stalls of this shared
     machine are ridden out (the real-time bounds have their own tests), and a reply may take
-    50 ms before it counts as missing (QEMU stalled past the default 3 × 10 ms once in ~10
-    runs: link_lost; the link's bounds have their own tests on the other boards)."""
+    ``qemu_board.REPLY_TIMEOUT_S`` before it counts as missing (QEMU stalled past the default
+    3 × 10 ms once in ~10 runs here, past 3 × 50 ms on CI: link_lost; the link's bounds have
+    their own tests on the other boards)."""
     config = load_config(EXAMPLES / "qemu_200hz.toml").override(duration_s=2.0)
     simulated = worst_error_pct(run_experiment(config).summary)
     riding = tolerant(config)                    # the example's collision bound is off too
-    summary = run_over_emulator(riding, ["--board", "qemu"], reply_timeout_s=0.05).summary
+    summary = run_over_emulator(riding, ["--board", "qemu"],
+                                reply_timeout_s=qemu_board.REPLY_TIMEOUT_S).summary
     assert summary["stop_reason"] == "completed", summary["message"]
     assert summary["counters"]["frames_received"] >= 0.9 * 400
     assert worst_error_pct(summary) <= 5 * simulated + 0.5, (worst_error_pct(summary), simulated)

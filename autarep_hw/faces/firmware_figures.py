@@ -93,9 +93,7 @@ def closed_loop_boards(duration_s: float) -> dict[str, Any]:
         if missing:
             out[board] = {"skipped": f"needs apt install {' '.join(missing)}"}
             continue
-        # QEMU stalls past the default 3 × 10 ms reply timeout about once in ten runs here
-        # (link_lost; tests/test_qemu.py): a reply may take 50 ms before it counts as missing
-        options = {"reply_timeout_s": 0.05} if board == "qemu" else {}
+        options = {"reply_timeout_s": qemu_board.REPLY_TIMEOUT_S} if board == "qemu" else {}
         summary = run_over_emulator(config, ["--board", board], **options).summary
         out[board] = {"stop_reason": summary["stop_reason"],
                       "max_error_pct": round(worst_error_pct(summary), 4)

@@ -173,15 +173,18 @@ static void send(bridge_t *b, const bp_message_t *reply)
 
 /* State: the counts latched now, the impulse up to now (§3: to this State's sample, not to the
  * last tick: between ticks a real board's sample is up to a tick later), the gripper, the
- * status. */
+ * status. The time is read before the counts: a latch that takes time (the QEMU build's plant
+ * link, a round trip to another process, which samples the arm at the time it is asked)
+ * must not stamp its counts with when it returned — a loaded host made that 50 ms, and the
+ * host's velocity check saw a jump. */
 static void send_state(bridge_t *b, uint16_t seq)
 {
     bp_message_t m = message_of(BP_STATE);
     bp_state_t *s = &m.u.state;
     s->seq = seq;
     s->n = b->cfg.n;
-    hal_read_encoders(b->hal, s->counts, b->cfg.n);
     s->time_us = hal_now_us(b->hal);
+    hal_read_encoders(b->hal, s->counts, b->cfg.n);
     integrate_to(b, s->time_us);
     for (size_t i = 0; i < b->cfg.n; i++) {
         s->impulse_unms[i] = impulse_wire(b->impulse_unm_us[i]);
