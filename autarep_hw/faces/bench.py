@@ -598,38 +598,41 @@ def can_bus(exchanges: int, rates: list[float], wire_rates: list[float],
             "max_rate_at_1Mbit_hz": math.floor(cia402.max_rate_hz(5, 1_000_000, True, every))}
 
 
-def realtime_tracking(duration_s: float) -> dict[str, Any]:
+TRACKING_CASES = (("smc", 1000.0), ("smc", 500.0), ("pbc", 1000.0), ("pbc", 500.0))
+
+
+def realtime_tracking(duration_s: float,
+                      cases: tuple[tuple[str, float], ...] = TRACKING_CASES) -> dict[str, Any]:
     """Max error % of the moving-reference example (examples/sine_realtime.toml) on the
-    simulated arm and over the real-time bridge emulator on a pty, side by side: SMC and PBC
-    with the momentum DO at 1 kHz and 500 Hz. Targets: HIL ≤ 2 × simulated + 0.1; the C
-    core's board, run right after, ≤ 1.2 × the Python board's."""
+    simulated arm and over the real-time bridge emulator on a pty, side by side: each
+    (controller, rate [Hz]) of ``cases`` with the momentum DO. Targets: HIL ≤ 2 × simulated
+    + 0.1; the C core's board, run right after, ≤ 1.2 × the Python board's."""
     from autarep_hw.config import load_config
     from autarep_hw.experiment import worst_error_pct
 
     path = lost_frames.EXAMPLES / "sine_realtime.toml"
     out = {}
-    for controller in ("smc", "pbc"):
-        for rate in (1000.0, 500.0):
-            config = load_config(path).override(controller=controller, rate_hz=rate,
-                                                duration_s=duration_s)
-            simulated = worst_error_pct(run_experiment(config).summary)
-            s = lost_frames.run_over_emulator(config).summary
-            hil_pct = worst_error_pct(s)
-            c = lost_frames.run_over_emulator(config, ["--board", "c"]).summary
-            c_pct = worst_error_pct(c)
-            out[f"{controller}+momentum@{int(rate)}"] = {
-                "simulated_pct": round(simulated, 3),
-                # a run that stopped early has no error over the window (NaN: not JSON)
-                "hil_pct": round(hil_pct, 3) if math.isfinite(hil_pct) else None,
-                "bound_pct": round(2 * simulated + 0.1, 3),
-                "met": s["stop_reason"] == "completed" and hil_pct <= 2 * simulated + 0.1,
-                "stop_reason": s["stop_reason"], "skipped_periods": s["skipped_periods"],
-                "longest_stall_ms": s["longest_stall_ms"],
-                # the firmware's C core as the board, right after: within 1.2× of the above
-                "c_board_pct": round(c_pct, 3) if math.isfinite(c_pct) else None,
-                "c_board_stop_reason": c["stop_reason"],
-                "c_board_met": (c["stop_reason"] == "completed" and math.isfinite(hil_pct)
-                                and c_pct <= 1.2 * hil_pct)}
+    for controller, rate in cases:
+        config = load_config(path).override(controller=controller, rate_hz=rate,
+                                            duration_s=duration_s)
+        simulated = worst_error_pct(run_experiment(config).summary)
+        s = lost_frames.run_over_emulator(config).summary
+        hil_pct = worst_error_pct(s)
+        c = lost_frames.run_over_emulator(config, ["--board", "c"]).summary
+        c_pct = worst_error_pct(c)
+        out[f"{controller}+momentum@{int(rate)}"] = {
+            "simulated_pct": round(simulated, 3),
+            # a run that stopped early has no error over the window (NaN: not JSON)
+            "hil_pct": round(hil_pct, 3) if math.isfinite(hil_pct) else None,
+            "bound_pct": round(2 * simulated + 0.1, 3),
+            "met": s["stop_reason"] == "completed" and hil_pct <= 2 * simulated + 0.1,
+            "stop_reason": s["stop_reason"], "skipped_periods": s["skipped_periods"],
+            "longest_stall_ms": s["longest_stall_ms"],
+            # the firmware's C core as the board, right after: within 1.2× of the above
+            "c_board_pct": round(c_pct, 3) if math.isfinite(c_pct) else None,
+            "c_board_stop_reason": c["stop_reason"],
+            "c_board_met": (c["stop_reason"] == "completed" and math.isfinite(hil_pct)
+                            and c_pct <= 1.2 * hil_pct)}
     return out
 
 
@@ -657,6 +660,12 @@ def ratios(steps: dict[str, float], floor: float, own: dict[str, float],
         "peer_over_smc_momentum": None if peer is None else round(peer / steps["smc+momentum"],
                                                                   1),
     }
+
+
+# ``autarep bench --quick`` (the test suite's run of every part): real-time runs of 1.5 s (the
+# error is scored from 1 s on) and one case of each part where the full bench sweeps several;
+# its figures say that every part runs, not how well (the committed bench is the full one)
+QUICK_RUN_S = 1.5
 
 
 def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
@@ -692,23 +701,24 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["can_exchange_p99_us"] = can_result["exchange"]["p99_us"]
     result["can_max_rate_hz"] = can_result["max_rate_hz"]
     result["can"] = can_result
-    result["realtime_tracking"] = realtime_tracking(2.0 if quick else 4.0)
+    result["realtime_tracking"] = (realtime_tracking(QUICK_RUN_S, (("smc", 1000.0),
+                                                                   ("pbc", 500.0)))
+                                   if quick else realtime_tracking(4.0))
     result["firmware"] = {
         "core_exchange": firmware_figures.core_exchange(20000 if quick else 200000),
         "board_exchange": firmware_figures.board_exchanges(500 if quick else 5000),
         "memory": firmware_figures.static_memory(),
-        "closed_loop": firmware_figures.closed_loop_boards(2.0)}
-    live = dashboard_loop_timing(3.0 if quick else 5.0, 1 if quick else 3)
+        "closed_loop": firmware_figures.closed_loop_boards(QUICK_RUN_S if quick else 2.0)}
+    live = dashboard_loop_timing(QUICK_RUN_S if quick else 5.0, 1 if quick else 3)
     result["headless_loop_jitter_p99_us"] = live["headless"]["jitter_p99_us"]
     result["dashboard_loop_jitter_p99_us"] = live["dashboard"]["jitter_p99_us"]
     result["dashboard_loop"] = live
     result["held_torque_travel"] = held_torque_travel()
     result["stop_travel"] = stop_travel()
-    result["lost_frames"] = lost_frames.drop_robustness(1 if quick else 10,
-                                                        2.0 if quick else None)
-    result["loaded_host"] = lost_frames.loaded_host(1 if quick else 3,
-                                                    (1,) if quick else (1, 2),
-                                                    2.0 if quick else None)
+    result["lost_frames"] = (lost_frames.drop_robustness(1, QUICK_RUN_S, ("sine_realtime",))
+                             if quick else lost_frames.drop_robustness(10))
+    result["loaded_host"] = (lost_frames.loaded_host(1, (1,), QUICK_RUN_S) if quick
+                             else lost_frames.loaded_host(3))
     result["collision_detection"] = collision_detection(quick, figures)
     result["machine"] = machine()
     result["quick"] = quick

@@ -184,7 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
     tune.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
     bench = sub.add_parser("bench", help="performance figures beside their floor and a peer")
-    bench.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
+    bench.add_argument("--quick", action="store_true",
+                       help="fewer repetitions and cases, real-time runs of 1.5 s (a smoke "
+                       "run: every part runs; its figures are not the bench's)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
     bench.add_argument("--figures", type=Path, metavar="DIR",
                        help="also draw the figures that come from bench runs into DIR "

@@ -79,7 +79,7 @@ def closed_loop_boards(duration_s: float) -> dict[str, Any]:
     """examples/qemu_200hz.toml (the default experiment at the 200 Hz the ARM binary claims)
     for ``duration_s`` over the real-time emulator on each board in turn — the Python board,
     the C core, the ARM binary in QEMU with the simulated arm on its plant link (replies may
-    take 50 ms, as in tests/test_qemu.py) — and simulated:
+    take ``qemu_board.REPLY_TIMEOUT_S``, as in tests/test_qemu.py) — and simulated:
     each run's stop and worst max error % (the summary's). Without the ARM toolchain or QEMU
     the QEMU entry names the missing packages."""
     from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator

@@ -82,12 +82,13 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
             "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
 
 
-def drop_robustness(runs: int, duration_s: float | None = None) -> dict[str, Any]:
-    """Per scenario × law × direction: one run without losses, then ``runs`` runs with
-    DROP_RATE of the frames lost in that direction; the stops, the worst error against the
-    lossless run's, the worst jump at a gap against the p99.9 elsewhere."""
+def drop_robustness(runs: int, duration_s: float | None = None,
+                    scenarios: tuple[str, ...] = tuple(SCENARIOS)) -> dict[str, Any]:
+    """Per scenario (of SCENARIOS) × law × direction: one run without losses, then ``runs``
+    runs with DROP_RATE of the frames lost in that direction; the stops, the worst error
+    against the lossless run's, the worst jump at a gap against the p99.9 elsewhere."""
     out: dict[str, Any] = {}
-    for name in SCENARIOS:
+    for name in scenarios:
         for controller in ("smc", "pbc"):
             config = scenario(name, controller, duration_s)
             clean = figures(run_over_emulator(config), config)
