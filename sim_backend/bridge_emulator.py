@@ -53,6 +53,8 @@ class FaultInjection:
     spike_every_s: float | None = None   # one reply this often delayed by …
     spike_ms: float = 0.0                # … this much more (a delay spike on the link)
     protocol_version: int = p.PROTOCOL_VERSION
+    link_seed: int | None = None         # which frames the rates above hit (None: the arm's
+                                         # [plant] seed + 1, the same frames in every run)
 
 
 def round_half_away(value: int, unit: int) -> int:
@@ -172,7 +174,9 @@ class EmulatedBoard:
         self.torque_limit_mnm = tuple(int(v) for v in np.round(self.plant.torque_limit * 1000))
         self.lockstep = lockstep
         self.current_sense = current_sense
-        self.rng = np.random.default_rng(self.plant.params.seed + 1)
+        self.rng = np.random.default_rng(self.plant.params.seed + 1
+                                         if self.faults.link_seed is None
+                                         else self.faults.link_seed)
         self.start = time.monotonic() if start is None else start
         self._fault_fired = False
         self._last_spike = self.start

@@ -18,7 +18,7 @@ CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the a
 # Identity claims (all false-y by default); the ARM binary in QEMU is the firmware itself and
 # takes none. The arm's faults (an encoder glitch or freeze, the drivers' fault line, no
 # brakes) are the arm's, on every board.
-BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "uid",
+BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "link_seed", "uid",
               "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms", "stop_after",
               "delay_spike_ms", "delay_spike_every", "protocol_version")
 
@@ -52,6 +52,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--drop-reply-rate", type=float, default=0.0, metavar="R",
                     help="share of the board's replies lost on the way to the host (the board "
                     "acted on the request)")
+    em.add_argument("--link-seed", type=int, metavar="N",
+                    help="the seed of which frames --drop-rate, --drop-reply-rate and "
+                    "--corrupt-rate hit (default: the arm's [plant] seed + 1, the same frames "
+                    "in every run)")
     em.add_argument("--uid", metavar="HEX", help="the board's 96-bit unique ID, 24 hex digits "
                     "(default: a fresh random one per process, as every board has its own)")
     em.add_argument("--clock-start-us", type=int, default=0, metavar="US",
@@ -86,6 +90,8 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {value}")
     if args.delay_ms < 0:
         raise ConfigError(f"--delay-ms must be ≥ 0, got {args.delay_ms}")
+    if args.link_seed is not None and args.link_seed < 0:
+        raise ConfigError(f"--link-seed must be ≥ 0, got {args.link_seed}")
     extra = {} if args.protocol_version is None else {"protocol_version": args.protocol_version}
     if args.delay_spike_ms < 0:
         raise ConfigError(f"--delay-spike-ms must be ≥ 0, got {args.delay_spike_ms}")
@@ -95,7 +101,7 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
                           glitch_at_s=args.glitch_at, glitch_counts=args.glitch_counts,
                           glitch_joint=args.glitch_joint, freeze_at_s=args.freeze_encoder_at,
                           spike_every_s=args.delay_spike_every, spike_ms=args.delay_spike_ms,
-                          **extra)
+                          link_seed=args.link_seed, **extra)
 
 
 def uid_from(text: str | None) -> bytes | None:
@@ -120,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
     if args.board == "qemu":
         if not args.pty:
             raise ConfigError("--board qemu: serves on a pty only (--pty)")
-        given = [name for name in BOARD_ONLY if getattr(args, name)]
+        given = [name for name in BOARD_ONLY if getattr(args, name)
+                 or (name == "link_seed" and args.link_seed is not None)]
         if given:
             raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is an emulated "
                               "board's; the ARM binary is the firmware itself (boards python "

@@ -236,3 +236,16 @@ def test_rx_errors_count_discarded_frames_not_nakd_ones() -> None:
     ask(b, p.encode_payload(bytes([0x7E])), 0.001)                       # intact, unknown: Nak
     state = ask(b, p.Poll(), 0.002)
     assert isinstance(state, p.State) and state.rx_errors == 2
+
+
+def test_the_link_seed_chooses_which_frames_are_lost() -> None:
+    """``--link-seed``: with 10 % of the replies lost, two boards of the same seed lose the
+    same Pings of 200, another seed others, and the default (the arm's [plant] seed + 1) the
+    same in every run — which made the bench's "10 runs" of a loss case ten runs of one
+    pattern."""
+    def answered(seed: int | None) -> list[bool]:
+        b = board(faults=FaultInjection(drop_reply_rate=0.1, link_seed=seed))
+        return [bool(b.receive(p.encode(p.Ping(i)), 0.0)) for i in range(200)]
+    assert answered(7) == answered(7) and answered(None) == answered(None)
+    assert answered(7) != answered(8) and answered(7) != answered(None)
+    assert 5 <= answered(8).count(False) <= 40

@@ -85,16 +85,18 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
 def drop_robustness(runs: int, duration_s: float | None = None,
                     scenarios: tuple[str, ...] = tuple(SCENARIOS)) -> dict[str, Any]:
     """Per scenario (of SCENARIOS) × law × direction: one run without losses, then ``runs``
-    runs with DROP_RATE of the frames lost in that direction; the stops, the worst error
-    against the lossless run's, the worst jump at a gap against the p99.9 elsewhere."""
+    runs with DROP_RATE of the frames lost in that direction, each run losing other frames
+    (``--link-seed`` 1 … runs); the stops, the worst error against the lossless run's, the
+    worst jump at a gap against the p99.9 elsewhere."""
     out: dict[str, Any] = {}
     for name in scenarios:
         for controller in ("smc", "pbc"):
             config = scenario(name, controller, duration_s)
             clean = figures(run_over_emulator(config), config)
             for direction, flag in DIRECTIONS.items():
-                lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE)]), config)
-                         for _ in range(runs)]
+                lossy = [figures(run_over_emulator(config, [flag, str(DROP_RATE),
+                                                            "--link-seed", str(seed)]), config)
+                         for seed in range(1, runs + 1)]
                 worst_error = max(r["max_error_pct"] for r in lossy)
                 jump_ratio = max(r["jump_ratio"] for r in lossy)
                 stops = Counter(r["stop_reason"] for r in lossy)
