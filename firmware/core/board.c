@@ -174,8 +174,8 @@ static void send(bridge_t *b, const bp_message_t *reply)
 /* State: the counts latched now, the impulse up to now (§3: to this State's sample, not to the
  * last tick: between ticks a real board's sample is up to a tick later), the gripper, the
  * status. The time is read before the counts: a latch that takes time (the QEMU build's plant
- * link, a round trip to another process, which samples the arm at the time it is asked)
- * must not stamp its counts with when it returned — a loaded host made that 50 ms, and the
+ * link, a round trip to another process, which samples the arm at the time it is asked) must
+ * not stamp its counts with when it returned — on a loaded host that was tens of ms, and the
  * host's velocity check saw a jump. */
 static void send_state(bridge_t *b, uint16_t seq)
 {
