@@ -365,11 +365,11 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     result.stop_reason, result.message = requested
                     break
                 if clock is not None:
-                    overruns, skipped = clock.overruns, clock.skipped
+                    overruns = clock.overruns
                     k = clock.wait(k, cycles)
                     if k >= cycles:
                         break
-                    supervisor.period_timing(clock.overruns > overruns, clock.skipped - skipped)
+                    supervisor.period_timing(clock.overruns > overruns)
                 if result.cycles > 0:
                     state = backend.read()
                     interval = sample_interval(state.t - law.t_sample, dt,

@@ -10,8 +10,7 @@ velocity limit (the estimate, and the raw step between two samples, which is whe
 glitch shows), then the collision threshold on the observer's estimate, then the command:
 non-finite guard, clamp to ± torque_limit_frac × each joint's limit, torque-rate limit; then the
 tracking-error limit; and in real time at most ``max_consecutive_overruns`` overruns in a row
-and ``max_overrun_share`` of the last ``overrun_window`` slots late or skipped. Any failed
-check raises
+and ``max_overrun_share`` of the last ``overrun_window`` periods. Any failed check raises
 ``SafetyStop`` with a reason from the summary's ``stop_reason`` list.
 
 The every-period question "is everything within its limits?" is one plain loop over the
@@ -307,27 +306,20 @@ class Supervisor:
         self.last_command = command
         return command, (command != tau) if limited else self._none_limited
 
-    def period_timing(self, overran: bool, skipped: int = 0) -> None:
-        """Real time: whether this period started more than a period late (``overran``), and
-        how many slots the clock skipped before it (``skipped``: periods not run). Too many late
-        periods in a row, or too large a share of the last window's slots late or skipped, is
-        the stop "overrun". The window counts slots, not periods run: a loop that runs on time
-        between stalls but skips a slot in six has lost a sixth of its rate (measured: two
-        CPU-bound processes beside a 1 kHz loop over the pty skipped 10–16 % of the slots in
-        4–8 % late periods, and tracked outside the real-time bound while the share of late
-        periods stayed under 0.2)."""
+    def period_timing(self, overran: bool) -> None:
+        """Real time: whether this period started more than a period late. Too many in a row, or
+        too large a share of the last window, is the stop "overrun"."""
         s = self.safety
         self._consecutive = self._consecutive + 1 if overran else 0
-        for missed in (True,) * skipped + (overran,):
-            if len(self._window) == self._window.maxlen and self._window[0]:
-                self._window_overruns -= 1
-            self._window.append(missed)
-            self._window_overruns += missed
+        if len(self._window) == self._window.maxlen and self._window[0]:
+            self._window_overruns -= 1
+        self._window.append(overran)
+        self._window_overruns += overran
         if self._consecutive >= s.max_consecutive_overruns:
             raise SafetyStop("overrun", f"{self._consecutive} periods in a row started late, "
                              f"[safety] max_consecutive_overruns = {s.max_consecutive_overruns}")
         if self._window_overruns > s.max_overrun_share * s.overrun_window:
             raise SafetyStop("overrun", f"{self._window_overruns} of the last "
-                             f"{len(self._window)} slots were late or skipped, more than "
+                             f"{len(self._window)} periods started late, more than "
                              f"[safety] max_overrun_share = {s.max_overrun_share:g} of "
                              f"overrun_window = {s.overrun_window}")

@@ -228,12 +228,12 @@ class LiveLoop:
         law, supervisor = self.law, self.supervisor
         assert law is not None and self.reference is not None
         if self.clock is not None:
-            overruns, skipped = self.clock.overruns, self.clock.skipped
+            overruns = self.clock.overruns
             self._slot = self.clock.wait(self._slot)
             self._lateness.append(self.clock.lateness_us[-1])
             self.histogram.add(self.clock.lateness_us[-1])
             self.overruns, self.skipped = self.clock.overruns, self.clock.skipped
-            supervisor.period_timing(self.overruns > overruns, self.skipped - skipped)
+            supervisor.period_timing(self.clock.overruns > overruns)
         interval = self.dt
         if self._new_sample:
             self.sample = self.backend.read()

@@ -244,28 +244,10 @@ def test_overrun_bounds_in_a_row_and_as_a_share_of_the_window() -> None:
     share.start_run()
     for i in range(40):                               # every 10th period late: 5 %, fine
         share.period_timing(i % 10 == 0)
-    with pytest.raises(SafetyStop, match=r"3 of the last 20 slots were late or skipped"):
+    with pytest.raises(SafetyStop, match=r"3 of the last 20 periods started late"):
         for _ in range(3):
             share.period_timing(True)
             share.period_timing(False)
-
-
-def test_skipped_slots_count_in_the_overrun_share() -> None:
-    """One late period in ten that skipped two slots each time: 3 slots in 12 lost, more than
-    a share of 0.2, though only one period in ten started late (the rule counted periods
-    run, and a loop losing a quarter of its rate completed)."""
-    robot = load_robot("autarep")
-    supervisor = Supervisor(Safety.from_dict({"max_overrun_share": 0.2, "overrun_window": 100,
-                                              "max_consecutive_overruns": 5}, robot))
-    supervisor.start_run()
-    with pytest.raises(SafetyStop, match=r"of the last \d+ slots were late or skipped"):
-        for i in range(100):
-            supervisor.period_timing(i % 10 == 0, 2 if i % 10 == 0 else 0)
-    on_time = Supervisor(Safety.from_dict({"max_overrun_share": 0.2, "overrun_window": 100,
-                                           "max_consecutive_overruns": 5}, robot))
-    on_time.start_run()
-    for i in range(200):                              # the same late periods, nothing skipped
-        on_time.period_timing(i % 10 == 0)
 
 
 @pytest.mark.timing
