@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 WINDOW_AFTER_START_S = 1.0
@@ -83,10 +85,11 @@ def away_from_stalls(t: np.ndarray, start_s: float = 1.0, after_s: float = 0.3) 
                                     axis=1)
 
 
-def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float
-                           ) -> tuple[int, float, float]:
+def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float,
+                           from_s: float = -math.inf) -> tuple[int, float, float]:
     """How the disturbance estimate moves across a lost frame: (lost frames, the largest jump
-    of d̂ [N·m] across one, the 99.9th percentile of the jumps between regular samples [N·m]).
+    of d̂ [N·m] across one, the 99.9th percentile of the jumps between regular samples [N·m]),
+    over the jumps that end at or after ``from_s`` [s] (both sets; default: the whole run).
     t (rows,): each logged period's sample time [s]; d_hat (rows, n). A lost frame leaves a
     period without a sample (its row repeats the previous sample's time); a jump is the largest
     |Δd̂| over the joints between two successive samples. Samples more than 1.5 dt [s] apart
@@ -96,7 +99,8 @@ def estimate_jumps_at_gaps(t: np.ndarray, d_hat: np.ndarray, dt: float
     new = np.r_[True, np.diff(t) > 0]
     rows = np.flatnonzero(new)
     jumps = np.max(np.abs(np.diff(d_hat[rows], axis=0)), axis=1)
-    lost = np.diff(rows) > 1
-    regular = ~lost & (np.diff(t[rows]) <= 1.5 * dt)
+    scored = t[rows][1:] >= from_s
+    lost = (np.diff(rows) > 1) & scored
+    regular = ~lost & scored & (np.diff(t[rows]) <= 1.5 * dt)
     return (int(lost.sum()), float(jumps[lost].max()) if lost.any() else 0.0,
             float(np.percentile(jumps[regular], 99.9)) if regular.any() else 0.0)

@@ -36,7 +36,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         # a machine too slow for 1 kHz over the emulator ends the run as "overrun", maybe
         # before the first lost frame (seen on CI: the Pinocchio floor at 2× this machine's)
         assert case["runs"] == 1 and set(case["stops"]) <= set(HOST_STOPS), case
-        assert case["gaps_per_run"] > 0 or "overrun" in case["stops"], case
+        assert case["gaps_per_run_whole_run"] > 0 or "overrun" in case["stops"], case
     assert set(result["loaded_host"]) == {"smc/1_busy", "pbc/1_busy"}
     delays = result["collision_detection"]["delays"]
     assert set(delays) == {"sine_realtime/shoulder", "sine_realtime/elbow",

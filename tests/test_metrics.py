@@ -97,3 +97,21 @@ def test_chirp_phase_at_a_point_where_the_half_shows() -> None:
     assert chirp.value(0.5, rng)[0] == pytest.approx(math.sin(2 * math.pi * 0.125))
     # at t = 1.25 s: 0.5 cycles swept, then 0.25 s at 1 Hz → phase 2π·0.75
     assert chirp.value(1.25, rng)[0] == pytest.approx(math.sin(2 * math.pi * 0.75))
+
+
+def test_estimate_jumps_at_gaps_by_hand() -> None:
+    """Samples 1 ms apart; the row at 3 ms repeats the 2 ms sample (a lost frame: the next
+    sample comes 2 ms later); a 5 ms skip without a repeated row (a stalled host) is in
+    neither set. d̂ on two joints; a jump is the larger joint's |Δd̂|. Scored from 4 ms on,
+    the early gap and its jump are out, and so are the regular jumps before."""
+    t = np.array([0.0, 0.001, 0.002, 0.002, 0.004, 0.005, 0.010, 0.011, 0.012, 0.012, 0.014])
+    d = np.array([[0.0, 0.0], [0.1, -0.3], [0.2, -0.3], [0.2, -0.3], [2.0, -0.3],
+                  [2.1, -0.3], [9.0, -0.3], [9.0, -0.1], [9.05, -0.1], [9.05, -0.1],
+                  [9.05, 0.4]])
+    gaps, at_gap, p999 = metrics.estimate_jumps_at_gaps(t, d, 0.001)
+    regular = [0.3, 0.1, 0.1, 0.2, 0.05]     # the jumps between samples 1 ms apart
+    assert gaps == 2 and at_gap == pytest.approx(1.8)
+    assert p999 == pytest.approx(np.percentile(regular, 99.9))
+    gaps, at_gap, p999 = metrics.estimate_jumps_at_gaps(t, d, 0.001, from_s=0.004 + 1e-9)
+    assert gaps == 1 and at_gap == pytest.approx(0.5)
+    assert p999 == pytest.approx(np.percentile([0.1, 0.2, 0.05], 99.9))

@@ -832,8 +832,10 @@ def report(result: dict[str, Any]) -> str:
     lines += [f"  {'met' if live['met'] else 'NOT met'}"]
     lines += ["lost frames (1 % in one direction) over the real-time emulator, worst of the "
               "runs: error / the lossless run's (target ≤ 1.2), d̂'s jump at a gap / its "
-              "p99.9 elsewhere (target ≤ 1.5), stops:"]
-    lines += [f"  {name:<34} {r['error_ratio']:.2f}  {r['worst_jump_ratio']:.2f}  "
+              "p99.9 elsewhere (target ≤ 1.5; in brackets over the whole run, with the "
+              "observer's start), stops:"]
+    lines += [f"  {name:<34} {r['error_ratio']:.2f}  {r['worst_jump_ratio']:.2f} "
+              f"({r['worst_jump_ratio_whole_run']:.2f})  "
               f"{r['stops']}  ({'met' if r['met'] else 'NOT met'})"
               for name, r in result["lost_frames"].items()]
     lines += ["a loaded host (CPU-bound processes beside the loop), sine_realtime: completed "

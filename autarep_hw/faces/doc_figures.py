@@ -107,14 +107,17 @@ def machine(path: str = RESULTS) -> str:
 
 
 def lost_frames(path: str = RESULTS) -> str:
-    """Each lost-frame cell: stops, error lossless → worst lossy, jump ratio, gaps, met."""
+    """Each lost-frame cell: stops, error lossless → worst lossy, jump ratio and gaps where
+    the error is scored (over the whole run in brackets), met."""
     lines = ["| scenario / law / direction | completed | max error %, lossless → worst lossy "
-             "| jump ratio, worst | lost frames a run | met |", "|---|---:|---:|---:|---:|---|"]
+             "| jump ratio, worst (whole run) | lost frames a run (whole run) | met |",
+             "|---|---:|---:|---:|---:|---|"]
     for key, c in load(path)["lost_frames"].items():
         done = c["stops"].get("completed", 0)
         lines.append(f"| {key} | {done} / {c['runs']} | {c['clean_error_pct']:.4f} → "
                      f"{c['worst_error_pct']:.4f} ({c['error_ratio']:.2f}×) | "
-                     f"{c['worst_jump_ratio']:.2f} | {c['gaps_per_run']:.0f} | "
+                     f"{c['worst_jump_ratio']:.2f} ({c['worst_jump_ratio_whole_run']:.2f}) | "
+                     f"{c['gaps_per_run']:.0f} ({c['gaps_per_run_whole_run']:.0f}) | "
                      f"{'yes' if c['met'] else '**no**'} |")
     return "\n".join(lines) + "\n"
 

@@ -6,7 +6,8 @@ interval between two samples, and skipped periods on a host that cannot keep tim
 targets are that neither ends a run with a stop that blames the arm, that tracking stays within
 1.2× of the same run without losses, and that the disturbance estimate d̂ jumps no more across
 a gap than elsewhere (its largest jump at a gap, over the joints, at most 1.5× the 99.9th
-percentile of its jumps away from gaps, over the joints).
+percentile of its jumps away from gaps, over the joints), both scored where the error is: from
+1 s after the reference starts. The whole run's jump ratio is reported beside it.
 """
 
 from __future__ import annotations
@@ -63,22 +64,29 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
     """A run's stop, worst max error % — scored away from this machine's own stalls
     (``metrics.away_from_stalls``, as the real-time tests do: a stall holds the torque for
     10–20 ms whether frames are lost or not) — and d̂'s jumps across lost frames against
-    elsewhere."""
+    elsewhere, scored where the error is (from ``metrics.WINDOW_AFTER_START_S`` after the
+    reference starts) and over the whole run (``*_whole_run``: with the observer's first
+    periods after its reset, where d̂ converges by up to 2–3 N·m a period and a gap spans
+    three of them)."""
     log, s = result.log, result.summary
     t = log.t[:log.count]
-    gaps, at_gap, away = estimate_jumps_at_gaps(t, log.values["d_hat"][:log.count],
-                                                1.0 / s["rate_hz"])
+    d_hat = log.values["d_hat"][:log.count]
     spec = config.trajectory
-    rows = away_from_stalls(t, start_s=spec.start_s + metrics.WINDOW_AFTER_START_S)
+    window_s = spec.start_s + metrics.WINDOW_AFTER_START_S
+    dt = 1.0 / s["rate_hz"]
+    gaps, at_gap, away = estimate_jumps_at_gaps(t, d_hat, dt, from_s=window_s)
+    all_gaps, at_gap_all, away_all = estimate_jumps_at_gaps(t, d_hat, dt)
+    rows = away_from_stalls(t, start_s=window_s)
     pct, _ = metrics.tracking(t[rows], log.values["q_d"][:log.count][rows],
                               log.values["q"][:log.count][rows],
                               spec.reference_amplitude(config.duration_s), spec.start_s)
     scored = metrics.worst(pct)
     return {"stop_reason": s["stop_reason"], "message": s["message"],
             "max_error_pct": round(scored, 4), "summary_error_pct": round(worst_error_pct(s), 4),
-            "gaps": gaps,
+            "gaps": gaps, "gaps_whole_run": all_gaps,
             "jump_ratio": round(float(at_gap / max(away, 1e-9)), 3),
             "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
+            "jump_ratio_whole_run": round(float(at_gap_all / max(away_all, 1e-9)), 3),
             "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
 
 
@@ -99,6 +107,7 @@ def drop_robustness(runs: int, duration_s: float | None = None,
                          for seed in range(1, runs + 1)]
                 worst_error = max(r["max_error_pct"] for r in lossy)
                 jump_ratio = max(r["jump_ratio"] for r in lossy)
+                whole_run = max(r["jump_ratio_whole_run"] for r in lossy)
                 stops = Counter(r["stop_reason"] for r in lossy)
                 out[f"{name}/{controller}/{direction}"] = {
                     "runs": runs, "stops": dict(stops),
@@ -106,7 +115,10 @@ def drop_robustness(runs: int, duration_s: float | None = None,
                     "worst_error_pct": worst_error,
                     "error_ratio": round(worst_error / clean["max_error_pct"], 3),
                     "worst_jump_ratio": round(jump_ratio, 3),
+                    "worst_jump_ratio_whole_run": round(whole_run, 3),
                     "gaps_per_run": round(sum(r["gaps"] for r in lossy) / runs, 1),
+                    "gaps_per_run_whole_run": round(sum(r["gaps_whole_run"] for r in lossy)
+                                                    / runs, 1),
                     "met": (stops == Counter({"completed": runs})
                             and worst_error <= ERROR_RATIO_TARGET * clean["max_error_pct"]
                             and jump_ratio <= JUMP_RATIO_TARGET)}
