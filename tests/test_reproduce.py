@@ -16,14 +16,15 @@ pytestmark = pytest.mark.xdist_group("reproduce")
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    """One `autarep reproduce` for the module's tests (the whole set of runs, ~40 s): its
-    output folder and what it printed."""
+    """One `autarep reproduce` for the module's tests (the whole set of runs, ~25 s on one
+    local process: the figures do not depend on how many run them) — its output folder and what
+    it printed."""
     import contextlib
     import io
     out = tmp_path_factory.mktemp("reproduce")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        assert main(["reproduce", "--out", str(out)]) == 0
+        assert main(["reproduce", "--out", str(out), "--workers", "1"]) == 0
     return out, printed.getvalue()
 
 
@@ -74,6 +75,7 @@ def test_committed_table_matches_a_fresh_run(reproduced: tuple[Path, str]) -> No
         assert fresh[c]["without_do"] == pytest.approx(committed[c]["without_do"], rel=0.05)
 
 
+@pytest.mark.multicore
 def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
     assert main(["sweep", "--vary", "plant.mass_scale=0.9:1.3:3", "--seeds", "2",
                  "--out", str(tmp_path)]) == 0
@@ -90,6 +92,7 @@ def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
     assert (tmp_path / "sweep_plant_mass_scale.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.multicore
 def test_sweep_workers_sets_the_local_processes(tmp_path: Path, monkeypatch, capsys) -> None:
     """--workers N: that many local processes (never more than there are runs); 0 or with
     --dask is a one-line error, exit 2."""
@@ -151,7 +154,7 @@ def test_vary_keeps_integers_integers() -> None:
 
 def test_sweep_over_an_observer_parameter(tmp_path: Path) -> None:
     results = sweep(default_config().override(duration_s=1.2),
-                    [Variation.parse("observer.bandwidth_hz=10,40")], 1, tmp_path)
+                    [Variation.parse("observer.bandwidth_hz=10,40")], 1, tmp_path, workers=1)
     assert [(r.job.tag["observer.bandwidth_hz"], r.summary["observer"]) for r in results] == \
         [(10, "none"), (10, "momentum"), (40, "none"), (40, "momentum")]
     assert results[1].summary["gains"]["observer"]["bandwidth_hz"] == [10.0] * 5

@@ -42,7 +42,7 @@ def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> Non
     config_path = short_scenario(tmp_path)
     out = tmp_path / "tuned"
     assert main(["tune", "--config", str(config_path), "--out", str(out), "--trials", "6",
-                 "--vary", "controller.smc.phi=0.05:0.8"]) == 0
+                 "--workers", "1", "--vary", "controller.smc.phi=0.05:0.8"]) == 0
     rows = list(csv.DictReader((out / "pareto.csv").open()))
     assert rows and set(rows[0]) >= {"trial", "max_error_pct", "chattering_nm_per_s",
                                      "controller.smc.lambda", "observer.momentum.bandwidth_hz"}
@@ -60,7 +60,7 @@ def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> Non
     assert study.trials[0].params["controller.smc.lambda"] == pytest.approx(40.0)
     # --resume continues the same study to the new total
     assert main(["tune", "--config", str(config_path), "--out", str(out), "--trials", "8",
-                 "--resume", "--vary", "controller.smc.phi=0.05:0.8"]) == 0
+                 "--workers", "1", "--resume", "--vary", "controller.smc.phi=0.05:0.8"]) == 0
     study = optuna.load_study(study_name=tune.STUDY, storage=f"sqlite:///{out / 'study.db'}")
     assert len(study.trials) == 8
 
@@ -77,7 +77,9 @@ def strict_scenario(tmp_path: Path, velocity_limit_rad_s: float) -> Path:
 
 
 def tune_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", *args],
+    """``autarep tune ARGS`` in a process of its own, on one local process."""
+    return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "tune", "--workers", "1",
+                           *args],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -119,9 +121,10 @@ def test_bad_tune_input_is_one_line_exit_2(tmp_path: Path, args: list[str], mess
     assert out.stderr.strip().count("\n") == 0
 
 
+@pytest.mark.multicore
 def test_tune_on_a_dask_cluster_gives_the_front_local_processes_give(tmp_path: Path) -> None:
-    """As many Dask workers as local processes: the same batches, the same seed, the same
-    simulated runs — the same front, row for row."""
+    """As many Dask workers as local processes (the default, one per core): the same batches,
+    the same seed, the same simulated runs — the same front, row for row."""
     import os
 
     from distributed import LocalCluster
@@ -149,7 +152,8 @@ def test_the_tuned_file_runs_over_the_real_time_emulator(tmp_path: Path) -> None
     from autarep_hw.sim_backend.emulated import emulated
     sine = Path(__file__).parents[1] / "examples" / "sine_realtime.toml"
     out = tmp_path / "tuned"
-    assert main(["tune", "--config", str(sine), "--out", str(out), "--trials", "1"]) == 0
+    assert main(["tune", "--config", str(sine), "--out", str(out), "--trials", "1",
+                 "--workers", "1"]) == 0
     tuned = load_config(out / "tuned.toml").override(duration_s=3.0)
     simulated = worst_error_pct(run_experiment(tuned).summary)
     with emulated("serial", tuned, out / "tuned.toml") as (url, _), \
@@ -181,7 +185,8 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
     # a session of its own, so the Ctrl-C reaches its process group as a terminal's does (the
     # pool's workers too) and a failing test leaves no study running
     tune_proc = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "tune",
-                                  "--config", scenario, "--out", str(out), "--trials", "5000"],
+                                  "--config", scenario, "--out", str(out), "--trials", "5000",
+                                  "--workers", "1"],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                  start_new_session=True)
     storage = f"sqlite:///{out / 'study.db'}"
@@ -212,5 +217,32 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
     before = len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials)
     assert 4 <= before < 5000
     assert main(["tune", "--config", scenario, "--out", str(out), "--trials",
-                 str(before + 2), "--resume"]) == 0
+                 str(before + 2), "--resume", "--workers", "1"]) == 0
     assert len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials) == before + 2
+
+
+@pytest.mark.multicore
+def test_workers_sets_the_local_processes_and_the_batch(tmp_path: Path, monkeypatch) -> None:
+    """--workers N: N local processes, N trials asked at a time (one per core without it)."""
+    from concurrent.futures import ProcessPoolExecutor
+    asked: list[int | None] = []
+
+    class Recorded(ProcessPoolExecutor):
+        def __init__(self, max_workers: int | None = None, initializer=None) -> None:
+            asked.append(max_workers)
+            super().__init__(max_workers, initializer=initializer)
+
+    monkeypatch.setattr(tune, "ProcessPoolExecutor", Recorded)
+    batches: list[int] = []
+    search = tune.search
+
+    def recorded_search(*args, **kwargs):
+        batches.append(args[6])                  # search(…, executor, batch, …)
+        return search(*args, **kwargs)
+
+    monkeypatch.setattr(tune, "search", recorded_search)
+    scenario = str(short_scenario(tmp_path))
+    assert main(["tune", "--config", scenario, "--out", str(tmp_path / "t"), "--trials", "3",
+                 "--workers", "3"]) == 0
+    assert asked == [3] and batches == [3]
+    assert tune.local_executor()[1] == (os.cpu_count() or 1)

@@ -61,12 +61,15 @@ def test_the_installed_wheel_runs_from_a_fresh_environment(wheel: Path, tmp_path
     environment's editable install of the checkout, so nothing of the checkout is on its path).
     From a folder outside the checkout: ``import autarep_hw`` comes from the venv, the EDS files
     load through the package, and the CLI runs."""
+    # nothing of the caller's path either (a PYTHONPATH with the checkout on it lets pip find
+    # the checkout's own metadata and skip the install)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300, env=env)
     bin_dir = venv / "bin"
     installed = subprocess.run([str(bin_dir / "python"), "-m", "pip", "install", "--quiet",
                                 "--no-deps", str(wheel)], capture_output=True, text=True,
-                               timeout=300)
+                               timeout=300, env=env)
     assert installed.returncode == 0, installed.stderr
     (venv_site,) = (venv / "lib").glob("python3*/site-packages")
     deps = [Path(p) for p in site.getsitepackages() if Path(p).is_dir()]
@@ -75,7 +78,6 @@ def test_the_installed_wheel_runs_from_a_fresh_environment(wheel: Path, tmp_path
     for pth in (f for p in deps for f in p.glob("*.pth")):
         if not pth.name.startswith("__editable__"):
             shutil.copy(pth, venv_site)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     work = tmp_path / "elsewhere"
     work.mkdir()
 

@@ -151,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce",
                          help="the paper's Table 1, Figures 3–12 and the delay margin")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR")
+    rep.add_argument("--workers", type=_positive_int, metavar="N",
+                     help="local processes (default: one per core)")
     sw = sub.add_parser("sweep", help="robustness sweep over parameters, with/without DO")
     sw.add_argument("--config", type=Path, help="experiment file; default: built-in scenario")
     sw.add_argument("--vary", action="append", required=True, metavar="TABLE.KEY=START:STOP:N",
@@ -182,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the front's point tuned.toml gets (default: the knee)")
     tune.add_argument("--resume", action="store_true", help="continue DIR's study")
     tune.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
+    tune.add_argument("--workers", type=_positive_int, metavar="N",
+                      help="local processes (default: one per core): the trials run N at a "
+                      "time, so the search a seed gives depends on N")
     tune.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
     bench = sub.add_parser("bench", help="performance figures beside their floor and a peer")
     bench.add_argument("--quick", action="store_true",
@@ -483,7 +488,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from autarep_hw.faces.reproduce import markdown, reproduce
-    table = reproduce(args.out)
+    table = reproduce(args.out, args.workers)
     print(markdown(table))
     print(f"wrote {args.out}/table1.md, table1.json and fig*.png")
     return 0
@@ -494,14 +499,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from autarep_hw.faces.sweep import Variation, dask_executor, sweep
     config = load_config(args.config) if args.config else default_config()
     variations = [Variation.parse(v) for v in args.vary]
-    if args.dask and args.workers:
-        raise ConfigError("autarep sweep: --workers is for local processes, not with --dask "
-                          "(the cluster has its own)")
+    _local_workers_only(args, "sweep")
     executor = dask_executor(args.dask) if args.dask else None
     results = sweep(config, variations, args.seeds, args.out, executor, args.workers)
     print(f"{len(results)} runs; wrote {args.out}/sweep.csv and "
           f"{', '.join('sweep_' + v.name.replace('.', '_') + '.png' for v in variations)}")
     return 0
+
+
+def _local_workers_only(args: argparse.Namespace, command: str) -> None:
+    """--workers counts local processes: an error beside --dask (the cluster has its own)."""
+    if args.dask and args.workers:
+        raise ConfigError(f"autarep {command}: --workers is for local processes, not with "
+                          "--dask (the cluster has its own)")
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
@@ -518,6 +528,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     defaults = tune.default_gains(config)
     varied = {g.name: g for g in (tune.Gain.parse(v, defaults) for v in args.vary)}
     gains = [varied.get(g.name, g) for g in defaults]
+    _local_workers_only(args, "tune")
     if args.resume and not (args.out / "study.db").is_file():
         raise ConfigError(f"--resume: no study in {args.out} (study.db)")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -526,7 +537,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             client = stack.enter_context(dask_client(args.dask))
             executor, batch = client.get_executor(), max(sum(client.nthreads().values()), 1)
         else:
-            executor, batch = tune.local_executor()
+            executor, batch = tune.local_executor(args.workers)
             stack.enter_context(executor)
         return _tune_with(args, config, scenarios, gains, executor, batch)
 

@@ -146,14 +146,15 @@ def markdown(t: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def reproduce(out_dir: Path) -> dict[str, Any]:
-    """Run everything, write table1.md, table1.json and the figures; returns the table."""
+def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
+    """Run everything on ``workers`` local processes (default: one per core), write
+    table1.md, table1.json and the figures; returns the table."""
     from autarep_hw.faces import figures  # matplotlib only when figures are drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tjobs, fjobs = table_jobs(), figure_jobs()
     djobs = delay_margin.jobs(tjobs)
-    results = run_jobs(tjobs + fjobs + djobs)
+    results = run_jobs(tjobs + fjobs + djobs, workers=workers)
     table_results = results[: len(tjobs)]
     figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
     t = table(table_results)

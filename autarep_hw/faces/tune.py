@@ -9,10 +9,12 @@ per second summed over the joints, Table 1's figure — of the worst scenario. A
 stops (a limit, a collision, …) is a failed trial, never a best one.
 
 The search is Optuna's NSGA-II sampler, trials asked and told in batches the size of the
-executor (local processes, or Dask with ``--dask``), the study kept in ``DIR/study.db`` so that
-Ctrl-C keeps what is done and ``--resume`` continues. The first trial is the configuration's own
-gains, so the front says what they are worth. The default range of each gain is ÷8 … ×8 of the
-law's built-in default, searched log-uniformly (``--vary table.kind.key=LO:HI`` replaces it).
+executor (local processes: ``--workers N``, default one per core; or Dask with ``--dask``;
+the batch size is part of the search, so one seed gives one study per size), the study kept
+in ``DIR/study.db`` so that Ctrl-C keeps what is done and ``--resume`` continues. The first
+trial is the configuration's own gains, so the front says what they are worth. The default
+range of each gain is ÷8 … ×8 of the law's built-in default, searched log-uniformly
+(``--vary table.kind.key=LO:HI`` replaces it).
 
 Writes ``DIR/pareto.csv`` (the non-dominated trials), ``DIR/pareto.png`` (every trial, the
 front, the configuration's gains and the built-in ones marked) and ``DIR/tuned.toml``: the
@@ -289,11 +291,11 @@ def write_tuned(config: ExperimentConfig, gains: Sequence[Gain], chosen: Trial, 
     load_config(path)                                  # what was written loads
 
 
-def local_executor() -> tuple[Executor, int]:
-    """Local processes, one a core, and how many. The workers ignore SIGINT: a Ctrl-C at the
-    terminal reaches the whole process group, and it is the study's to act on (between two
-    batches), not a job's to die of mid-run."""
-    workers = os.cpu_count() or 1
+def local_executor(workers: int | None = None) -> tuple[Executor, int]:
+    """``workers`` local processes (default: one a core), and how many. The workers ignore
+    SIGINT: a Ctrl-C at the terminal reaches the whole process group, and it is the study's to
+    act on (between two batches), not a job's to die of mid-run."""
+    workers = workers if workers is not None else os.cpu_count() or 1
     return ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint), workers
 
 
