@@ -122,6 +122,41 @@ def lost_frames(path: str = RESULTS) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _span(values: list[float], digits: int = 2) -> str:
+    """"a–b" of the values (one value: "a")."""
+    low, high = f"{min(values):.{digits}f}", f"{max(values):.{digits}f}"
+    return low if low == high else f"{low}–{high}"
+
+
+def lost_frames_summary(path: str = RESULTS) -> str:
+    """docs/safety.md's sentences on the lost-frame cells: runs completed, the worst error
+    ratio, the jump ratios where the error is scored and over the whole run, cells met."""
+    cells = load(path)["lost_frames"].values()
+    runs = sum(c["runs"] for c in cells)
+    done = sum(c["stops"].get("completed", 0) for c in cells)
+    met = sum(bool(c["met"]) for c in cells)
+    return (f"{done} of {runs} runs complete, and tracking stays close to the lossless run's "
+            f"({max(c['error_ratio'] for c in cells):.2f}× at worst; target 1.2×). Where the "
+            "error is scored (from 1 s after the reference starts), d̂'s largest jump across a "
+            f"lost frame is {_span([c['worst_jump_ratio'] for c in cells])}× the 99.9th "
+            "percentile of its jumps between regular samples (target 1.5×); over the whole "
+            f"run it is {_span([c['worst_jump_ratio_whole_run'] for c in cells])}×. "
+            f"{met} of {len(cells)} cells meet both targets.\n")
+
+
+def loaded_host_summary(path: str = RESULTS) -> str:
+    """docs/safety.md's sentence on the loaded-host cells outside the tracking bound."""
+    missed = [(key, c) for key, c in load(path)["loaded_host"].items() if not c["met"]]
+    if not missed:
+        return "Every loaded-host cell of the bench is within its bound or stopped as overrun.\n"
+    parts = []
+    for key, c in missed:
+        law, busy = key.split("/")
+        parts.append(f"{law.upper()} with {busy.split('_')[0]} busy, runs at "
+                     f"{_span(c['errors_pct'])} % against its bound of {c['bound_pct']:.2f} %")
+    return "In the bench: " + "; ".join(parts) + ".\n"
+
+
 def loaded_host(path: str = RESULTS) -> str:
     """Each loaded-host cell: stops, max error % per run, the bound, met."""
     lines = ["| law / CPU-bound processes beside the loop | stops | max error % per run "
