@@ -213,8 +213,10 @@ def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Pat
         while not running and time.monotonic() < deadline:
             running = any(m[0] == "telemetry" and m[1]["state"] == "RUNNING"
                           for m in link.receive())
+            # the last word to the loop: its clock is taken before the send, so the loop cannot
+            # hear it earlier (a test descheduled between the two once measured 299.99 ms)
+            silent_from = time.time()
             link.send("heartbeat")
-            silent_from = time.time()                  # the last word to the loop
             time.sleep(0.05)
         assert running
         link.process.join(TIMEOUT_S)                 # no more heartbeats
@@ -232,7 +234,9 @@ def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Pat
     print(f"UI silent → safe stop after {(stopped_at - silent_from) * 1e3:.0f} ms "
           "(ui_timeout_s 0.3)")
     assert "ui_lost (hold): no word from the dashboard" in text
-    assert 0.3 <= stopped_at - silent_from < 3.0
+    # the loop stamps a message with the start of the period it reads it in: up to a period
+    # (1 ms) before it came
+    assert 0.3 - 0.001 <= stopped_at - silent_from < 3.0
 
 
 # riding out this shared machine's stalls (the real-time bounds have their own tests in
