@@ -80,6 +80,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="every --delay-spike-every S, one reply MS later")
     em.add_argument("--delay-spike-every", type=float, metavar="S")
     em.add_argument("--protocol-version", type=int, default=None, help=argparse.SUPPRESS)
+    # what "given" means for a board-only option: a value other than the parser's default
+    # (`--link-seed 0` is given; a flag left off is not)
+    em.set_defaults(board_only_defaults={name: em.get_default(name) for name in BOARD_ONLY})
 
 
 def faults_from(args: argparse.Namespace) -> FaultInjection:
@@ -126,8 +129,8 @@ def run(args: argparse.Namespace) -> int:
     if args.board == "qemu":
         if not args.pty:
             raise ConfigError("--board qemu: serves on a pty only (--pty)")
-        given = [name for name in BOARD_ONLY if getattr(args, name)
-                 or (name == "link_seed" and args.link_seed is not None)]
+        given = [name for name, default in args.board_only_defaults.items()
+                 if getattr(args, name) != default]
         if given:
             raise ConfigError(f"--board qemu: --{given[0].replace('_', '-')} is an emulated "
                               "board's; the ARM binary is the firmware itself (boards python "
