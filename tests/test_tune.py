@@ -245,4 +245,6 @@ def test_workers_sets_the_local_processes_and_the_batch(tmp_path: Path, monkeypa
     assert main(["tune", "--config", scenario, "--out", str(tmp_path / "t"), "--trials", "3",
                  "--workers", "3"]) == 0
     assert asked == [3] and batches == [3]
-    assert tune.local_executor()[1] == (os.cpu_count() or 1)
+    executor, default = tune.local_executor()
+    executor.shutdown()
+    assert default == (os.cpu_count() or 1)
