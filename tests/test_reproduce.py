@@ -75,7 +75,6 @@ def test_committed_table_matches_a_fresh_run(reproduced: tuple[Path, str]) -> No
         assert fresh[c]["without_do"] == pytest.approx(committed[c]["without_do"], rel=0.05)
 
 
-@pytest.mark.multicore
 def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
     assert main(["sweep", "--vary", "plant.mass_scale=0.9:1.3:3", "--seeds", "2",
                  "--out", str(tmp_path)]) == 0
@@ -92,7 +91,6 @@ def test_sweep_writes_csv_and_plot(tmp_path: Path) -> None:
     assert (tmp_path / "sweep_plant_mass_scale.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.multicore
 def test_sweep_workers_sets_the_local_processes(tmp_path: Path, monkeypatch, capsys) -> None:
     """--workers N: that many local processes (never more than there are runs); 0 or with
     --dask is a one-line error, exit 2."""

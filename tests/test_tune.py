@@ -121,7 +121,6 @@ def test_bad_tune_input_is_one_line_exit_2(tmp_path: Path, args: list[str], mess
     assert out.stderr.strip().count("\n") == 0
 
 
-@pytest.mark.multicore
 def test_tune_on_a_dask_cluster_gives_the_front_local_processes_give(tmp_path: Path) -> None:
     """As many Dask workers as local processes (the default, one per core): the same batches,
     the same seed, the same simulated runs — the same front, row for row."""
@@ -221,7 +220,6 @@ def test_ctrl_c_keeps_what_is_done_and_resume_continues(tmp_path: Path) -> None:
     assert len(optuna.load_study(study_name=tune.STUDY, storage=storage).trials) == before + 2
 
 
-@pytest.mark.multicore
 def test_workers_sets_the_local_processes_and_the_batch(tmp_path: Path, monkeypatch) -> None:
     """--workers N: N local processes, N trials asked at a time (one per core without it)."""
     from concurrent.futures import ProcessPoolExecutor
