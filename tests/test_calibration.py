@@ -94,19 +94,18 @@ def test_the_cli_writes_a_file_that_makes_the_arm_track(tmp_path: Path) -> None:
     assert tracked.returncode == 0 and "completed" in tracked.stdout, tracked.stderr
 
 
-@pytest.mark.timing
 def test_one_joint_over_the_serial_emulator(tmp_path: Path) -> None:
-    """The same routine through the real serial driver to the real-time emulated board: one
-    joint (the others held), all three steps, ~30 s of real time."""
+    """The same routine through the real serial driver to the emulated board in lock-step: one
+    joint (the others held), all three steps (~30 s of the arm's time, a few of the machine's).
+    Real time is not the subject here; the fault test below runs it on the board's clock."""
     arm = tmp_path / "arm.toml"
     arm.write_text("[plant]\n" + "\n".join(f"{k} = {v!r}" for k, v in ARMS["held-out"].items()))
     config = from_dict({"plant": ARMS["held-out"]}, str(arm))
-    emulator, port = emulate_cli.start_on_pty(arm)
+    emulator, port = emulate_cli.start_on_pty(arm, ["--lockstep"])
     try:
-        # a 200 ms watchdog and reply timeout: a stall of this shared machine (host or board)
-        # must not end the test (the link's bounds have their own tests in test_hil.py)
-        with open_backend(f"serial:{port}", rate_hz=config.rate_hz, robot=config.robot,
-                          watchdog_ms=200, reply_timeout_s=0.2) as backend:
+        with open_backend(f"serial:{port}", rate_hz=config.rate_hz, robot=config.robot) \
+                as backend:
+            assert backend.lockstep
             result = calibrate(backend, config.robot, joints=["wrist_roll"])
             assert not backend.enabled
     finally:
