@@ -1,5 +1,6 @@
+import fcntl
 import os
-import warnings
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,14 +37,11 @@ def latch_files_in_tmp(tmp_path_factory: pytest.TempPathFactory,
 
 
 # The tests whose subject is time (real-time loops, emulators on a pty, the dashboard's loop
-# process, QEMU, the bench) run one after the other, at the machine's normal priority. Under
-# pytest-xdist (`make test`: -n 2 --dist loadgroup) they form one group, which xdist hands whole
-# to one worker, first (its largest unit of work). The other worker runs the rest beside it in
-# Linux's idle scheduling class (SCHED_IDLE, inherited by every process it starts): it gets only
-# the CPU time no other process wants, and a waking process of a timing test preempts it at
-# once, so a timing test meets the machine it would meet alone (a run of the group beside tests
-# of the normal class failed three timing tests in three runs with one core busy, 07c0060). A
-# test elsewhere joins the group with @pytest.mark.timing; one of its files' tests that runs
+# process, QEMU, the bench) run as they do under a plain `pytest`: one after the other, with no
+# other test beside them. Under pytest-xdist (`make test`: -n 2 --dist loadgroup) they form one
+# group that one worker runs in a row while holding the workers' lock exclusively; every other
+# test shares the lock, so the two workers run those side by side before and after the group.
+# A test elsewhere joins the group with @pytest.mark.timing; one of its files' tests that runs
 # only in lock-step (the emulator's and the host's time are the Commands) leaves it with
 # @pytest.mark.lockstep.
 TIMING_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "test_bench.py",
@@ -51,7 +49,6 @@ TIMING_FILES = frozenset({"test_hil.py", "test_can.py", "test_dashboard.py", "te
 
 
 def is_timing(item: pytest.Item) -> bool:
-    """Whether ``item`` runs in the timing group (in a row, at the normal priority)."""
     if item.get_closest_marker("timing") is not None:
         return True
     return item.path.name in TIMING_FILES and item.get_closest_marker("lockstep") is None
@@ -63,26 +60,57 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.xdist_group("timing"))
 
 
-_WORKER_CLASS: list[int] = []       # the scheduling policy this xdist worker took at its first test
+class WorkersLock:
+    """The lock the xdist workers of one run share (flock on files in the temp folder): held
+    exclusively across a run of timing tests, shared by any other test; a turnstile in front,
+    so a worker waiting to take it exclusively is not overtaken by the other's next test."""
+
+    def __init__(self, run: str) -> None:
+        folder = Path(tempfile.gettempdir()) / f"autarep-tests-{run}"
+        folder.mkdir(exist_ok=True)
+        self.turnstile = (folder / "turnstile").open("a")
+        self.machine = (folder / "machine").open("a")
+        self.exclusive = False
+
+    def take(self, exclusive: bool) -> None:
+        fcntl.flock(self.turnstile, fcntl.LOCK_EX)
+        fcntl.flock(self.machine, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        fcntl.flock(self.turnstile, fcntl.LOCK_UN)
+        self.exclusive = exclusive
+
+    def release(self) -> None:
+        fcntl.flock(self.machine, fcntl.LOCK_UN)
+        self.exclusive = False
+
+    def close(self) -> None:
+        self.turnstile.close()
+        self.machine.close()
 
 
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    """Under xdist, at a worker's first test: a worker that does not start with the timing
-    group runs all its tests in the idle class. A timing test reaching that worker anyway (xdist
-    moved the group after a worker crashed) goes back to the normal class where the system
-    allows it (root; RLIMIT_NICE), else it runs there with a warning."""
-    if os.environ.get("PYTEST_XDIST_WORKER") is None:
-        return
+_LOCK: list[WorkersLock] = []
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> object:
+    """Around the whole of each test (its fixtures too), under xdist: a timing test holds the
+    lock exclusively from the first of a row of timing tests to the last; any other test shares
+    it for its own duration."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run is None:
+        return (yield)
+    if not _LOCK:
+        _LOCK.append(WorkersLock(run))
+    lock = _LOCK[0]
     timing = is_timing(item)
-    if not _WORKER_CLASS:
-        _WORKER_CLASS.append(os.SCHED_OTHER if timing else os.SCHED_IDLE)
-        if not timing:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    elif timing and _WORKER_CLASS[0] == os.SCHED_IDLE:
-        try:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            _WORKER_CLASS[0] = os.SCHED_OTHER
-        except PermissionError:
-            warnings.warn(f"{item.nodeid} runs in the idle scheduling class: its timing is not "
-                          "protected from the other worker's tests", stacklevel=1)
+    if not (timing and lock.exclusive):
+        lock.take(exclusive=timing)
+    try:
+        return (yield)
+    finally:
+        if not (timing and nextitem is not None and is_timing(nextitem)):
+            lock.release()
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    while _LOCK:
+        _LOCK.pop().close()
