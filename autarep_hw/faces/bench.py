@@ -663,7 +663,8 @@ def ratios(steps: dict[str, float], floor: float, own: dict[str, float],
 
 
 # ``autarep bench --quick`` (the test suite's run of every part): real-time runs of 1.5 s (the
-# error is scored from 1 s on) and one case of each part where the full bench sweeps several;
+# error is scored from 1 s on) and one case of each part where the full bench sweeps several
+# (SMC where the full one runs both laws: the same code with another law, 11 s less);
 # its figures say that every part runs, not how well (the committed bench is the full one)
 QUICK_RUN_S = 1.5
 
@@ -701,8 +702,7 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["can_exchange_p99_us"] = can_result["exchange"]["p99_us"]
     result["can_max_rate_hz"] = can_result["max_rate_hz"]
     result["can"] = can_result
-    result["realtime_tracking"] = (realtime_tracking(QUICK_RUN_S, (("smc", 1000.0),
-                                                                   ("pbc", 500.0)))
+    result["realtime_tracking"] = (realtime_tracking(QUICK_RUN_S, (("smc", 1000.0),))
                                    if quick else realtime_tracking(4.0))
     result["firmware"] = {
         "core_exchange": firmware_figures.core_exchange(20000 if quick else 200000),
@@ -715,9 +715,10 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["dashboard_loop"] = live
     result["held_torque_travel"] = held_torque_travel()
     result["stop_travel"] = stop_travel()
-    result["lost_frames"] = (lost_frames.drop_robustness(1, QUICK_RUN_S, ("sine_realtime",))
+    result["lost_frames"] = (lost_frames.drop_robustness(1, QUICK_RUN_S, ("sine_realtime",),
+                                                         ("smc",))
                              if quick else lost_frames.drop_robustness(10))
-    result["loaded_host"] = (lost_frames.loaded_host(1, (1,), QUICK_RUN_S) if quick
+    result["loaded_host"] = (lost_frames.loaded_host(1, (1,), QUICK_RUN_S, ("smc",)) if quick
                              else lost_frames.loaded_host(3))
     result["collision_detection"] = collision_detection(quick, figures)
     result["machine"] = machine()

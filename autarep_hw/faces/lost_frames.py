@@ -91,14 +91,16 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
 
 
 def drop_robustness(runs: int, duration_s: float | None = None,
-                    scenarios: tuple[str, ...] = tuple(SCENARIOS)) -> dict[str, Any]:
-    """Per scenario (of SCENARIOS) × law × direction: one run without losses, then ``runs``
+                    scenarios: tuple[str, ...] = tuple(SCENARIOS),
+                    controllers: tuple[str, ...] = ("smc", "pbc")) -> dict[str, Any]:
+    """Per scenario (of SCENARIOS) × law (of ``controllers``) × direction: one run without
+    losses, then ``runs``
     runs with DROP_RATE of the frames lost in that direction, each run losing other frames
     (``--link-seed`` 1 … runs); the stops, the worst error against the lossless run's, the
     worst jump at a gap against the p99.9 elsewhere."""
     out: dict[str, Any] = {}
     for name in scenarios:
-        for controller in ("smc", "pbc"):
+        for controller in controllers:
             config = scenario(name, controller, duration_s)
             clean = figures(run_over_emulator(config), config)
             for direction, flag in DIRECTIONS.items():
@@ -137,14 +139,14 @@ def cpu_hogs(count: int) -> Iterator[None]:
             hog.wait()
 
 
-def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2),
-                duration_s: float | None = None) -> dict[str, Any]:
-    """``examples/sine_realtime.toml`` (SMC and PBC with the momentum DO) with one and two
-    CPU-bound processes beside the loop: each run completes within the real-time tracking
+def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2), duration_s: float | None = None,
+                controllers: tuple[str, ...] = ("smc", "pbc")) -> dict[str, Any]:
+    """``examples/sine_realtime.toml`` (each law of ``controllers`` with the momentum DO) with
+    ``hogs`` CPU-bound processes beside the loop: each run completes within the real-time tracking
     bound (2 × the simulated error + 0.1 %) or stops as ``overrun``, never with a stop that
     blames the arm."""
     out: dict[str, Any] = {}
-    for controller in ("smc", "pbc"):
+    for controller in controllers:
         config = scenario("sine_realtime", controller, duration_s)
         bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
         for count in hogs:
