@@ -30,6 +30,7 @@ from autarep_hw.model import RobotModel, load_robot
 from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer, observer_class
 from autarep_hw.safety import Safety
+from autarep_hw.scheduling import DEFAULT_PRIORITY, MAX_PRIORITY
 from autarep_hw.trajectory import TrajectorySpec
 
 if TYPE_CHECKING:
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
 
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
-LOOP_KEYS = ("rate_hz", "duration_s", "realtime")
+LOOP_KEYS = ("rate_hz", "duration_s", "realtime", "priority")
 DEFAULT_TYPES = {"controller": "smc", "observer": "momentum"}
 # [controller] keys beside the type and the gains
 CONTROLLER_OPTIONS = ("model", "friction_feedforward")
@@ -55,6 +56,9 @@ class ExperimentConfig:
     rate_hz: float
     duration_s: float
     realtime: bool
+    # [loop] priority: the SCHED_FIFO priority a real-time run asks for (0: the normal class;
+    # autarep_hw.scheduling)
+    priority: int
     trajectory: TrajectorySpec = field(repr=False)
     safety: Safety = field(repr=False)
     # the model the controller and observer use: [controller] model, default [robot] model (the
@@ -193,6 +197,8 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
     duration = schema.number(loop.get("duration_s", 6.0), "duration_s", f"{source}: [loop]",
                              positive=True)
     realtime = schema.boolean(loop.get("realtime", False), "realtime", f"{source}: [loop]")
+    priority = schema.integer(loop.get("priority", DEFAULT_PRIORITY), "priority",
+                              f"{source}: [loop]", minimum=0, maximum=MAX_PRIORITY)
     kinds = {table: schema.choice(doc.get(table, {}).get("type", DEFAULT_TYPES[table]), "type",
                                   f"{source}: [{table}]", options)
              for table, options in (("controller", CONTROLLER_KINDS),
@@ -218,7 +224,7 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
         control_robot=control_robot, friction_feedforward=feedforward,
         doc=doc, source=source, robot=robot,
         controller_type=kinds["controller"], observer_type=kinds["observer"],
-        rate_hz=rate, duration_s=duration, realtime=realtime,
+        rate_hz=rate, duration_s=duration, realtime=realtime, priority=priority,
         trajectory=TrajectorySpec.from_dict(doc.get("trajectory", {}), robot,
                                             f"{source}: [trajectory]"),
         safety=Safety.from_dict(doc.get("safety", {}), robot, f"{source}: [safety]"),

@@ -76,6 +76,7 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
         "period_jitter_p99_us": round(loop.jitter_us(99), 3),
         "period_jitter_max_us": round(loop.jitter_us(100), 3),
         "real_time_factor": round(simulated_s / loop.wall_s, 3) if loop.wall_s > 0 else None,
+        "scheduling": loop.scheduling,
         "stop_reason": loop.stop_reason,
         "message": loop.message,
         "stop_action": loop.stop_action,
@@ -132,7 +133,8 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                             log, rate_hz=config.rate_hz, cycles=cycles, realtime=realtime,
                             on_period=on_period, stop_flag=stop_flag,
                             friction=feedforward_friction(config, arm),
-                            known_friction=model_friction(config, arm))
+                            known_friction=model_friction(config, arm),
+                            priority=config.priority)
         finally:
             log.close()
         summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)

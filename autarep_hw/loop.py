@@ -52,6 +52,7 @@ from autarep_hw.model import RobotModel
 from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop, Supervisor
+from autarep_hw.scheduling import fifo_priority
 from autarep_hw.stop_reasons import DISABLE_AT_ONCE
 from autarep_hw.trajectory import Reference, Trajectory
 
@@ -136,6 +137,9 @@ class LoopResult:
     wall_s: float = 0.0
     stop_action: str = "none"              # "hold", "yield", "disable" or "none" (stop_arm)
     stop_travel_rad: np.ndarray | None = None       # each joint's motion during the stop [rad]
+    # in real time, the class the loop ran in (autarep_hw.scheduling.fifo_priority: e.g.
+    # "SCHED_FIFO 40", or "normal (…why…)"); None in lock-step
+    scheduling: str | None = None
 
     def jitter_us(self, percentile: float) -> float:
         """Percentile of the periods' start lateness [µs]; 0 without measurements."""
@@ -329,12 +333,15 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
              on_period: Callable[[Snapshot], None] | None = None,
              stop_flag: StopFlag | None = None,
              friction: tuple[np.ndarray, np.ndarray] | None = None,
-             known_friction: tuple[np.ndarray, np.ndarray] | None = None) -> LoopResult:
+             known_friction: tuple[np.ndarray, np.ndarray] | None = None,
+             priority: int = 0) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
     Every exit ends with the safe stop (``stop_arm``) and every stop but the user's own latches
     ``supervisor``; a latched supervisor refuses to start. ``robot`` is the model the laws use
     (the loop evaluates its own clone); ``friction``: a friction feed-forward, and
-    ``known_friction`` the friction model of the collision residual (ControlLaw).
+    ``known_friction`` the friction model of the collision residual (ControlLaw). In real time
+    the loop, its safe stop included, runs under SCHED_FIFO at ``priority`` where the system
+    allows it (``autarep_hw.scheduling``; 0: the normal class).
     The first period starts from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
@@ -343,7 +350,9 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
     flag = stop_flag if stop_flag is not None else StopFlag()
     wall_start = time.perf_counter()
     law: ControlLaw | None = None
-    with signals_as_stop(flag), collector_frozen(realtime):
+    with signals_as_stop(flag), collector_frozen(realtime), \
+            fifo_priority(priority if realtime else 0) as scheduling:
+        result.scheduling = scheduling if realtime else None
         clock: PeriodClock | None = None
         try:
             supervisor.start_run()

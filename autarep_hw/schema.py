@@ -53,11 +53,14 @@ def number(value: Any, key: str, where: str, *, minimum: float | None = None,
     return float(value)
 
 
-def integer(value: Any, key: str, where: str, *, minimum: int | None = None) -> int:
+def integer(value: Any, key: str, where: str, *, minimum: int | None = None,
+            maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(f"{where}: key '{key}' must be an integer, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(f"{where}: key '{key}' must be ≥ {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{where}: key '{key}' must be ≤ {maximum}, got {value!r}")
     return value
 
 

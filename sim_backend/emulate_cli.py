@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
 from autarep_hw.errors import ConfigError
+from autarep_hw.scheduling import DEFAULT_PRIORITY, MAX_PRIORITY, fifo_priority
 
 BOARDS = ("python", "c")                 # the boards on the simulated arm
 CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the arm on its plant link
@@ -20,10 +21,10 @@ CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the a
 # brakes) are the arm's, on every board.
 BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "link_seed", "uid",
               "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms", "stop_after",
-              "delay_spike_ms", "delay_spike_every", "protocol_version")
+              "delay_spike_ms", "delay_spike_every", "protocol_version", "priority")
 
 if TYPE_CHECKING:
-    from autarep_hw.sim_backend.bridge_emulator import FaultInjection
+    from autarep_hw.sim_backend.bridge_emulator import EmulatedBoard, FaultInjection
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -40,6 +41,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "STM32 binary in QEMU, the arm on its plant link; --pty only)")
     em.add_argument("--lockstep", action="store_true",
                     help="advance one period per Command instead of on the wall clock")
+    em.add_argument("--priority", type=int, default=DEFAULT_PRIORITY, metavar="N",
+                    help="on the wall clock, the board runs under SCHED_FIFO at N, 1 … 99, "
+                    "where the system allows it, else in the normal class (default "
+                    f"{DEFAULT_PRIORITY}; 0: the normal class): a board has a CPU of its own, "
+                    "an emulated one shares the host's (docs/safety.md, \"A loaded host\")")
     em.add_argument("--no-brake", action="store_true",
                     help="an unbraked arm: with the outputs off it falls onto its stops "
                     "(default: holding brakes keep it still)")
@@ -137,27 +143,36 @@ def run(args: argparse.Namespace) -> int:
                               "and c take it)")
         from autarep_hw.sim_backend import qemu_board
         return qemu_board.serve(config, faults_from(args), brake=not args.no_brake)
-    from autarep_hw.sim_backend.bridge_emulator import make_board, serve_pty, serve_socket
+    from autarep_hw.sim_backend.bridge_emulator import make_board
     if not 0 <= args.clock_start_us < 2**32:
         raise ConfigError(f"--clock-start-us must be in 0 … 4294967295, got {args.clock_start_us}")
     if args.max_rate_hz is not None and not 1 <= args.max_rate_hz <= 65535:
         raise ConfigError(f"--max-rate-hz must be in 1 … 65535, got {args.max_rate_hz}")
+    if not 0 <= args.priority <= MAX_PRIORITY:
+        raise ConfigError(f"--priority must be in 0 … {MAX_PRIORITY}, got {args.priority}")
     board = make_board(args.board, config, lockstep=args.lockstep, faults=faults_from(args),
                        brake=not args.no_brake, max_rate_hz=args.max_rate_hz,
                        uid=uid_from(args.uid), current_sense=not args.no_current_sense,
                        clock_start_us=args.clock_start_us)
     try:
-        if args.pty:
-            serve_pty(board)
-        else:
-            scheme, _, address = args.url.partition("://")
-            host, _, port = address.rpartition(":")
-            if scheme != "socket" or not host or not port.isdigit():
-                raise ConfigError(f"--url {args.url}: expected socket://HOST:PORT")
-            serve_socket(board, host, int(port))
+        with fifo_priority(0 if args.lockstep else args.priority):
+            serve(board, args)
     except KeyboardInterrupt:
         return 130
     return 0
+
+
+def serve(board: EmulatedBoard, args: argparse.Namespace) -> None:
+    """Serve ``board`` on a new pty (``--pty``) or on TCP (``--url``)."""
+    from autarep_hw.sim_backend.bridge_emulator import serve_pty, serve_socket
+    if args.pty:
+        serve_pty(board)
+        return
+    scheme, _, address = args.url.partition("://")
+    host, _, port = address.rpartition(":")
+    if scheme != "socket" or not host or not port.isdigit():
+        raise ConfigError(f"--url {args.url}: expected socket://HOST:PORT")
+    serve_socket(board, host, int(port))
 
 
 def emulator_env(board: str) -> dict[str, str] | None:

@@ -3,6 +3,8 @@ with the board the ``board`` fixture of the HIL tests chose (``BOARD``: "python"
 firmware's C core; its ASan + UBSan build, as AUTAREP_FIRMWARE_SANITIZE=1 of conftest asks)."""
 
 import contextlib
+import os
+import resource
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -15,9 +17,15 @@ from autarep_hw.metrics import away_from_stalls
 from autarep_hw.sim_backend.emulate_cli import BOARDS, emulator_env, start_on_pty
 
 __all__ = ["BOARDS", "assert_tracks_like_the_simulation", "board_args", "child_env",
-           "emulate_command", "emulator"]
+           "emulate_command", "emulator", "fifo_permitted"]
 
 BOARD = "python"          # set per test by the HIL tests' ``board`` fixture
+
+
+def fifo_permitted(priority: int) -> bool:
+    """Whether this process may run under SCHED_FIFO at ``priority`` (autarep_hw.scheduling):
+    as root, or with an rtprio limit of at least it."""
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority
 
 
 def board_args() -> list[str]:

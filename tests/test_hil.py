@@ -457,6 +457,31 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
     assert hil["cycles"] + hil["skipped_periods"] == round(3.0 * rate_hz)
 
 
+def test_two_busy_cores_beside_the_loop_and_it_still_tracks_in_real_time() -> None:
+    """Two CPU-bound processes (``yes``) beside a 1 kHz SMC run over the real-time emulator, on
+    this 2-core machine: where SCHED_FIFO is permitted (root here) the loop and the board run
+    under it (autarep_hw.scheduling), keep time and track within the bench's real-time bound,
+    2 × the simulated error + 0.1 % (in the normal class the same runs skipped 10–19 % of their
+    periods and tracked at 0.32–1.07 % against 0.47). Without the privilege the summary says
+    what it needs, and a run never ends with a stop that blames the arm."""
+    from autarep_hw.faces.lost_frames import HOST_STOPS, cpu_hogs, figures
+    from autarep_hw.scheduling import DEFAULT_PRIORITY
+    config = load_config(SINE).override(duration_s=2.5)
+    bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
+    with cpu_hogs(2), emulator(config=SINE) as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=config.rate_hz) as arm:
+        result = run_experiment(config, arm)
+    summary = result.summary
+    if hil.fifo_permitted(DEFAULT_PRIORITY):
+        assert summary["scheduling"] == f"SCHED_FIFO {DEFAULT_PRIORITY}"
+        assert summary["stop_reason"] == "completed", summary["message"]
+        assert figures(result, config)["max_error_pct"] <= bound, (summary["skipped_periods"],
+                                                                   bound)
+    else:
+        assert summary["scheduling"].startswith("the normal class: SCHED_FIFO")
+        assert summary["stop_reason"] in HOST_STOPS, summary["message"]
+
+
 def test_host_stopped_twice_for_12_ms_recovers_and_counts_the_stalls(tmp_path: Path) -> None:
     """SIGSTOP/SIGCONT of the host process mid-run, twice: the board's arm runs on under the
     held torque; the loop skips the lost periods, keeps the reference on the clock, and tracks

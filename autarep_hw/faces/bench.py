@@ -720,6 +720,10 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
                              if quick else lost_frames.drop_robustness(10))
     result["loaded_host"] = (lost_frames.loaded_host(1, (1,), QUICK_RUN_S, ("smc",)) if quick
                              else lost_frames.loaded_host(3))
+    # the same cells with the loop and the board in the normal class ([loop] priority = 0)
+    result["loaded_host_normal_class"] = (
+        lost_frames.loaded_host(1, (1,), QUICK_RUN_S, ("smc",), priority=0) if quick
+        else lost_frames.loaded_host(3, priority=0))
     result["collision_detection"] = collision_detection(quick, figures)
     result["machine"] = machine()
     result["quick"] = quick
@@ -841,8 +845,11 @@ def report(result: dict[str, Any]) -> str:
               for name, r in result["lost_frames"].items()]
     lines += ["a loaded host (CPU-bound processes beside the loop), sine_realtime: completed "
               "within 2× simulated + 0.1 %, or overrun; never a stop that blames the arm:"]
-    lines += [f"  {name:<14} {r['stops']} errors {r['errors_pct']} (bound {r['bound_pct']}; "
-              f"{'met' if r['met'] else 'NOT met'})" for name, r in result["loaded_host"].items()]
+    for key, label in (("loaded_host", "default priority"),
+                       ("loaded_host_normal_class", "[loop] priority = 0")):
+        lines += [f"  {name:<14} {label}, {', '.join(r['scheduling'])}: {r['stops']} errors "
+                  f"{r['errors_pct']} (bound {r['bound_pct']}; "
+                  f"{'met' if r['met'] else 'NOT met'})" for name, r in result[key].items()]
     col = result["collision_detection"]
     lines += ["collision residual, calibrated bound: detection delay [ms] per pulse size "
               "[τmax] (- not caught):"]

@@ -222,9 +222,10 @@ def _print_run(result: ExperimentResult) -> None:
                     for j, v in zip(s["joints"], s["max_error_pct"], strict=True))
     print(f"{s['controller']}+{s['observer']} on {s['backend']}: {s['stop_reason']} after "
           f"{s['cycles']} cycles; max error % [{pct}]; real-time factor {s['real_time_factor']}")
-    if s["period_jitter_p99_us"] or s["overruns"]:
-        print(f"real time: period jitter p50 {s['period_jitter_p50_us']:.0f} µs, p99 "
-              f"{s['period_jitter_p99_us']:.0f} µs, max {s['period_jitter_max_us']:.0f} µs; "
+    if s["scheduling"] is not None:
+        print(f"real time ({s['scheduling']}): period jitter p50 "
+              f"{s['period_jitter_p50_us']:.0f} µs, p99 {s['period_jitter_p99_us']:.0f} µs, "
+              f"max {s['period_jitter_max_us']:.0f} µs; "
               f"{s['overruns']} overruns, {s['skipped_periods']} periods skipped, longest "
               f"stall {s['longest_stall_ms']:.1f} ms")
     if s["counters"]:

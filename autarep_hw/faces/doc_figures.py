@@ -145,27 +145,42 @@ def lost_frames_summary(path: str = RESULTS) -> str:
 
 
 def loaded_host_summary(path: str = RESULTS) -> str:
-    """docs/safety.md's sentence on the loaded-host cells outside the tracking bound."""
-    missed = [(key, c) for key, c in load(path)["loaded_host"].items() if not c["met"]]
-    if not missed:
-        return "Every loaded-host cell of the bench is within its bound or stopped as overrun.\n"
-    parts = []
-    for key, c in missed:
-        law, busy = key.split("/")
-        parts.append(f"{law.upper()} with {busy.split('_')[0]} busy, runs at "
-                     f"{_span(c['errors_pct'])} % against its bound of {c['bound_pct']:.2f} %")
-    return "In the bench: " + "; ".join(parts) + ".\n"
+    """docs/safety.md's sentences on the loaded-host cells: in what class the loop ran, the cells
+    within their bound (or stopped as overrun), and the same cells in the normal class."""
+    results = load(path)
+    lines = []
+    for key, label in (("loaded_host", "With the default priority"),
+                       ("loaded_host_normal_class", "With `[loop] priority = 0`")):
+        cells = results[key]
+        scheduling = sorted({got for c in cells.values() for got in c["scheduling"]})
+        missed = [(name, c) for name, c in cells.items() if not c["met"]]
+        skipped = [n for c in cells.values() for n in c["skipped_periods"]]
+        periods = next(iter(cells.values()))["periods"]
+        text = (f"{label} (the loop ran in {' / '.join(scheduling)}), {len(cells) - len(missed)} "
+                f"of {len(cells)} cells are within their bound or stopped as overrun; the runs "
+                f"skipped {_span(skipped, 0)} of their {periods} periods")
+        if missed:
+            text += "; outside it: " + "; ".join(
+                f"{name.split('/')[0].upper()} with {name.split('/')[1].split('_')[0]} busy at "
+                f"{_span(c['errors_pct'])} % against {c['bound_pct']:.2f} %" for name, c in missed)
+        lines.append(text + ".")
+    return "\n".join(lines) + "\n"
 
 
 def loaded_host(path: str = RESULTS) -> str:
-    """Each loaded-host cell: stops, max error % per run, the bound, met."""
-    lines = ["| law / CPU-bound processes beside the loop | stops | max error % per run "
-             "| bound % | met |", "|---|---|---|---:|---|"]
-    for key, c in load(path)["loaded_host"].items():
-        stops = ", ".join(f"{reason} {n}" for reason, n in c["stops"].items())
-        errors = ", ".join(f"{e:.3f}" for e in c["errors_pct"])
-        lines.append(f"| {key} | {stops} | {errors} | {c['bound_pct']:.3f} | "
-                     f"{'yes' if c['met'] else '**no**'} |")
+    """Each loaded-host cell, with the default priority and in the normal class: the class the
+    loop ran in, stops, max error % and skipped periods per run, the bound, met."""
+    lines = ["| law / CPU-bound processes beside the loop | the loop ran in | stops "
+             "| max error % per run | periods skipped per run | bound % | met |",
+             "|---|---|---|---|---|---:|---|"]
+    results = load(path)
+    for key in ("loaded_host", "loaded_host_normal_class"):
+        for name, c in results[key].items():
+            stops = ", ".join(f"{reason} {n}" for reason, n in c["stops"].items())
+            errors = ", ".join(f"{e:.3f}" for e in c["errors_pct"])
+            skipped = ", ".join(str(n) for n in c["skipped_periods"])
+            lines.append(f"| {name} | {' / '.join(c['scheduling'])} | {stops} | {errors} | "
+                         f"{skipped} | {c['bound_pct']:.3f} | {'yes' if c['met'] else '**no**'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -87,7 +87,8 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
             "jump_ratio": round(float(at_gap / max(away, 1e-9)), 3),
             "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
             "jump_ratio_whole_run": round(float(at_gap_all / max(away_all, 1e-9)), 3),
-            "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0}
+            "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0,
+            "skipped_periods": s["skipped_periods"], "scheduling": s["scheduling"]}
 
 
 def drop_robustness(runs: int, duration_s: float | None = None,
@@ -140,18 +141,25 @@ def cpu_hogs(count: int) -> Iterator[None]:
 
 
 def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2), duration_s: float | None = None,
-                controllers: tuple[str, ...] = ("smc", "pbc")) -> dict[str, Any]:
+                controllers: tuple[str, ...] = ("smc", "pbc"),
+                priority: int | None = None) -> dict[str, Any]:
     """``examples/sine_realtime.toml`` (each law of ``controllers`` with the momentum DO) with
     ``hogs`` CPU-bound processes beside the loop: each run completes within the real-time tracking
     bound (2 × the simulated error + 0.1 %) or stops as ``overrun``, never with a stop that
-    blames the arm."""
+    blames the arm. ``priority``: the loop's and the emulated board's SCHED_FIFO priority
+    (None: the default, as a user gets it; 0: the normal class); each cell says what the loop
+    got (``scheduling``)."""
     out: dict[str, Any] = {}
+    board = [] if priority is None else ["--priority", str(priority)]
     for controller in controllers:
         config = scenario("sine_realtime", controller, duration_s)
+        if priority is not None:
+            config = config.with_tables(loop={**config.doc.get("loop", {}), "priority": priority})
         bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
         for count in hogs:
             with cpu_hogs(count):
-                results = [figures(run_over_emulator(config), config) for _ in range(runs)]
+                results = [figures(run_over_emulator(config, board), config)
+                           for _ in range(runs)]
             ok = [r["stop_reason"] == "overrun" or (r["stop_reason"] == "completed"
                                                      and r["max_error_pct"] <= bound)
                   for r in results]
@@ -159,6 +167,9 @@ def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2), duration_s: float | N
                 "bound_pct": round(bound, 3), "stops": dict(Counter(r["stop_reason"]
                                                                     for r in results)),
                 "errors_pct": [r["max_error_pct"] for r in results],
+                "periods": round(config.duration_s * config.rate_hz),
+                "skipped_periods": [r["skipped_periods"] for r in results],
+                "scheduling": sorted({r["scheduling"] for r in results}),
                 "messages": [r["message"] for r in results if r["message"]],
                 "met": all(ok)}
     return out
