@@ -138,7 +138,7 @@ class LoopResult:
     stop_action: str = "none"              # "hold", "yield", "disable" or "none" (stop_arm)
     stop_travel_rad: np.ndarray | None = None       # each joint's motion during the stop [rad]
     # in real time, the class the loop ran in (autarep_hw.scheduling.fifo_priority: e.g.
-    # "SCHED_FIFO 40", or "normal (…why…)"); None in lock-step
+    # "SCHED_FIFO 40", or "the normal class: …why…"); None in lock-step
     scheduling: str | None = None
 
     def jitter_us(self, percentile: float) -> float:

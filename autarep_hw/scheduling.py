@@ -1,12 +1,12 @@
 """Real-time scheduling for the code that keeps time: the control loop in real time, and an
 emulated board (it stands in for hardware with a CPU of its own).
 
-In Linux's normal class a process shares each CPU fairly with every other process that wants it.
-With two CPU-bound processes (``yes > /dev/null``) beside a 1 kHz run over the real-time bridge
-emulator on this 2-core machine, the loop skipped 10–19 % of its periods and SMC tracked at
-0.32–1.07 % against its 0.47 % bound (docs/safety.md, "A loaded host"). Under SCHED_FIFO a
-thread runs whenever it is ready, ahead of every normal-class one, so those processes take only
-the time the loop leaves: the same runs skipped 0.6–1.7 % and tracked at 0.24 %.
+In Linux's normal class a process shares each CPU fairly with every other process that wants it:
+with two CPU-bound processes (``yes > /dev/null``) beside a 1 kHz run over the real-time bridge
+emulator on a 2-core machine, the loop skips a tenth of its periods or more, and SMC's tracking
+misses its real-time bound. Under SCHED_FIFO a thread runs whenever it is ready, ahead of every
+thread of the normal class, so those processes take only the time it leaves (``autarep bench``,
+``loaded_host`` against ``loaded_host_normal_class``; docs/safety.md, "A loaded host").
 
 Asking for SCHED_FIFO needs a privilege: root, CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least
 the priority (``@realtime - rtprio 40`` in /etc/security/limits.d/, the set-up libfranka and
