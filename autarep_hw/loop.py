@@ -16,11 +16,12 @@ momentum DO, 0.3 rad sine at 500 Hz on the simulated arm with [plant] delay_s = 
 error unpaired, 0.34 % paired; 0.10 % without the delay).
 
 Real time (``PeriodClock``): period k is due at start + k·Δt; the loop sleeps, then spins for
-the last ``SPIN_S``. A period that is more than a whole period late is an overrun: the periods
-whose slots have passed are skipped (never replayed in a burst; counted in ``skipped``) and the
-loop carries on at the slot it is in. A stall longer than ``[safety] max_stall_s`` — measured on
-the host's clock, or as the time between two samples on the device's — is the named stop
-``overrun``, and so are too many late periods in a row or in a window (the supervisor's bounds).
+the last ``SPIN_S`` (``FIFO_SPIN_S`` under SCHED_FIFO). A period that is more than a whole
+period late is an overrun: the periods whose slots have passed are skipped (never replayed in a
+burst; counted in ``skipped``) and the loop carries on at the slot it is in. A stall longer
+than ``[safety] max_stall_s`` — measured on the host's clock, or as the time between two
+samples on the device's — is the named stop ``overrun``, and so are too many late periods in a
+row or in a window (the supervisor's bounds).
 
 Every run ends with a safe stop (``stop_arm``; docs/safety.md), also a completed one: a
 controlled hold of the pose, or a yield after a collision, for ``[safety] stop_hold_s``, then
@@ -61,6 +62,11 @@ from autarep_hw.trajectory import Reference, Trajectory
 # (1 kHz period jitter p99 over 8 runs of 3 s: 0.1–109 µs, against 5–525 µs with 0.4 ms).
 # The cost: at 1 kHz the loop keeps one core busy.
 SPIN_S = 0.0009
+# under SCHED_FIFO (autarep_hw.scheduling) a 0.5 ms sleep woke late by 15–29 µs (median), 33–64 µs
+# (p99), 121–360 µs at most (3000 sleeps, quiet and with two CPU-bound processes beside it): a
+# shorter spin keeps the loop's share of its core far from the kernel's real-time throttle
+# (95 % of each second by default), which would stall a loop that spins 90 % of each period
+FIFO_SPIN_S = 0.0004
 # the time constant [s] with which a switch's torque offset decays (ControlLaw.switch): short
 # against the motion, long against a period
 BUMPLESS_S = 0.1
@@ -83,12 +89,15 @@ class PeriodClock:
     across the end counts only the run's own slots, and returns ``end``.
     A stall longer than ``max_stall_s`` raises ``SafetyStop("overrun")``. ``lateness_us`` keeps
     how late each period started after its slot [µs], for the jitter figures (the last
-    ``keep`` periods; all without).
+    ``keep`` periods; all without). ``spin_s``: how long before each deadline it stops sleeping
+    and spins [s].
     """
 
-    def __init__(self, dt: float, max_stall_s: float, keep: int | None = None) -> None:
+    def __init__(self, dt: float, max_stall_s: float, keep: int | None = None,
+                 spin_s: float = SPIN_S) -> None:
         self.dt = dt
         self.max_stall_s = max_stall_s
+        self.spin_s = spin_s
         self.start = time.perf_counter()
         self.overruns = 0
         self.skipped = 0
@@ -113,8 +122,8 @@ class PeriodClock:
             due += passed * self.dt
         else:
             remaining = due - now
-            if remaining > SPIN_S:
-                time.sleep(remaining - SPIN_S)
+            if remaining > self.spin_s:
+                time.sleep(remaining - self.spin_s)
             while time.perf_counter() < due:
                 pass
             now = time.perf_counter()
@@ -363,7 +372,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             law = ControlLaw(model, controller, observer, supervisor, state, dt, friction,
                              known_friction)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
-            clock = PeriodClock(dt, safety.max_stall_s) if realtime else None
+            spin = FIFO_SPIN_S if scheduling.startswith("SCHED_FIFO") else SPIN_S
+            clock = PeriodClock(dt, safety.max_stall_s, spin_s=spin) if realtime else None
             t_first = state.t
             reference = Reference(trajectory, t_first)
             interval = dt                  # the first period integrates one nominal period
