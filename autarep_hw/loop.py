@@ -53,7 +53,7 @@ from autarep_hw.model import RobotModel
 from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop, Supervisor
-from autarep_hw.scheduling import fifo_priority
+from autarep_hw.scheduling import fifo_priority, granted
 from autarep_hw.stop_reasons import DISABLE_AT_ONCE
 from autarep_hw.trajectory import Reference, Trajectory
 
@@ -372,7 +372,7 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
             law = ControlLaw(model, controller, observer, supervisor, state, dt, friction,
                              known_friction)
             # the schedule starts now: enabling (two round trips on the bridge) is not a stall
-            spin = FIFO_SPIN_S if scheduling.startswith("SCHED_FIFO") else SPIN_S
+            spin = FIFO_SPIN_S if granted(scheduling) else SPIN_S
             clock = PeriodClock(dt, safety.max_stall_s, spin_s=spin) if realtime else None
             t_first = state.t
             reference = Reference(trajectory, t_first)

@@ -24,6 +24,12 @@ from collections.abc import Iterator
 DEFAULT_PRIORITY = 40
 MAX_PRIORITY = 99
 NORMAL = "the normal class"
+FIFO = "SCHED_FIFO"
+
+
+def granted(got: str) -> bool:
+    """Whether ``got`` (what ``fifo_priority`` yielded) says the thread runs under SCHED_FIFO."""
+    return got.startswith(f"{FIFO} ")
 
 
 @contextlib.contextmanager
@@ -50,6 +56,6 @@ def fifo_priority(priority: int) -> Iterator[str]:
                f"≥ {priority} (docs/safety.md, \"A loaded host\")")
         return
     try:
-        yield f"SCHED_FIFO {priority}"
+        yield f"{FIFO} {priority}"
     finally:
         os.sched_setscheduler(0, policy, param)

@@ -6,7 +6,7 @@ import resource
 import subprocess
 import sys
 
-from autarep_hw.scheduling import NORMAL, fifo_priority
+from autarep_hw.scheduling import NORMAL, fifo_priority, granted
 from tests.hil import fifo_permitted
 
 PRIORITY = 10
@@ -15,7 +15,7 @@ PRIORITY = 10
 def test_priority_zero_leaves_the_normal_class() -> None:
     before = os.sched_getscheduler(0)
     with fifo_priority(0) as got:
-        assert got == NORMAL and os.sched_getscheduler(0) == before
+        assert got == NORMAL and os.sched_getscheduler(0) == before and not granted(got)
 
 
 def test_fifo_inside_and_the_previous_class_after_or_the_reason() -> None:
@@ -27,9 +27,10 @@ def test_fifo_inside_and_the_previous_class_after_or_the_reason() -> None:
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == (before, param)
     if fifo_permitted(PRIORITY):
         assert got == f"SCHED_FIFO {PRIORITY}" and inside == (os.SCHED_FIFO, PRIORITY)
+        assert granted(got)
     else:
         assert got.startswith(f"{NORMAL}: SCHED_FIFO {PRIORITY} needs root")
-        assert inside == (before, param)
+        assert inside == (before, param) and not granted(got)
 
 
 def test_without_the_privilege_the_normal_class_and_why() -> None:
