@@ -1,8 +1,8 @@
 """The calibration file: how raw encoder angles become joint angles, and each joint's measured
-friction and collision bounds (TOML, versioned). ``autarep calibrate`` writes version 3;
-versions 1 and 2 still load.
+friction and collision bounds (TOML, versioned). ``autarep calibrate`` writes version 4;
+versions 1 to 3 still load.
 
-    version = 3
+    version = 4
     robot = "autarep"                 # informative
     backend = "sim"                   # informative: where it was measured
     date = "2026-12-14T09:40:00Z"     # informative
@@ -14,7 +14,9 @@ versions 1 and 2 still load.
     friction_residual_nm = 0.003      #   the fit's residual RMS [N·m]
     friction_samples = 5400           #   samples the fit used
     collision_residual_nm = 1.5       # optional (version 3): the collision residual's bound
-                                      #   [N·m], from step "collision" (autarep_hw.collision)
+                                      #   [N·m] while the arm tracks, from step "collision"
+                                      #   (autarep_hw.collision)
+    collision_residual_transient_nm = 2.5   # optional (version 4): its bound in a transient
     # … one table per joint, all joints of the robot
     identified_robot = "cal.robot.toml"   # optional (version 2, at the top): the identified
                                       # robot file of step "dynamics", relative to this file
@@ -37,18 +39,19 @@ from autarep_hw import schema
 from autarep_hw.atomic_file import write_atomically
 from autarep_hw.errors import ConfigError
 
-VERSION = 3
-VERSIONS = (1, 2, 3)
+VERSION = 4
+VERSIONS = (1, 2, 3, 4)
 FRICTION_KEYS = ("coulomb_nm", "viscous_nm_s", "friction_residual_nm", "friction_samples")
-COLLISION_KEY = "collision_residual_nm"
+COLLISION_KEYS = ("collision_residual_nm", "collision_residual_transient_nm")
 # the optional per-joint keys of each version (beside the offset and direction)
-MEASURED_KEYS = {1: (), 2: FRICTION_KEYS, 3: (*FRICTION_KEYS, COLLISION_KEY)}
+MEASURED_KEYS = {1: (), 2: FRICTION_KEYS, 3: (*FRICTION_KEYS, COLLISION_KEYS[0]),
+                 4: (*FRICTION_KEYS, *COLLISION_KEYS)}
 
 
 @dataclass(frozen=True)
 class Calibration:
     """Per-joint encoder offset [rad] and direction (±1), arrays of shape (n,); the measured
-    friction and the collision residual's bound [N·m] where there are (arrays of shape (n,),
+    friction and the collision residual's bounds [N·m] where there are (arrays of shape (n,),
     NaN on joints not measured; None when no joint was)."""
 
     encoder_offset_rad: np.ndarray
@@ -59,6 +62,7 @@ class Calibration:
     friction_samples: np.ndarray | None = None
     identified_robot: Path | None = None     # the identified robot file (absolute)
     collision_residual_nm: np.ndarray | None = None
+    collision_residual_transient_nm: np.ndarray | None = None
 
     def joint_angle(self, raw: np.ndarray) -> np.ndarray:
         return self.direction * (raw - self.encoder_offset_rad)
@@ -68,12 +72,12 @@ class Calibration:
 
 
 def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
-    """Read and validate a calibration file (version 1, 2 or 3) for a robot with these joints
+    """Read and validate a calibration file (version 1 to 4) for a robot with these joints
     (in order)."""
     path = Path(path)
     doc = schema.read_toml(path, "calibration file")
     schema.check_keys(doc, ("version", "robot", "backend", "date", "joint", "identified_robot")
-                      if doc.get("version") in (2, 3) else ("version", "robot", "joint"),
+                      if doc.get("version") in (2, 3, 4) else ("version", "robot", "joint"),
                       str(path))
     version = doc.get("version")
     if version not in VERSIONS:
@@ -101,7 +105,7 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
             schema.number(table["encoder_offset_rad"], "encoder_offset_rad", where))
         for key in keys[2:]:
             columns[key].append(schema.number(table[key], key, where, minimum=0.0,
-                                              positive=key == COLLISION_KEY)
+                                              positive=key in COLLISION_KEYS)
                                 if key in table else np.nan)
     friction = {key: np.array(columns[key]) for key in keys[2:]
                 if not np.all(np.isnan(columns[key]))}
@@ -116,7 +120,7 @@ def load_calibration(path: str | Path, joint_names: list[str]) -> Calibration:
 
 def write_calibration(path: str | Path, calibration: Calibration, joint_names: list[str],
                       robot: str, backend: str, identified_robot: str | None = None) -> None:
-    """Write a version-3 file atomically (a temporary file, fsynced, renamed): a reader sees
+    """Write a version-4 file atomically (a temporary file, fsynced, renamed): a reader sees
     the old file or the new one, never half of one."""
     import tomli_w
     joints = {}

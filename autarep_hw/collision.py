@@ -24,6 +24,16 @@ joint; ``autarep calibrate --steps collision`` measures it) bounds |r|; the chec
 ARM_S after the run starts (the observer converges from zero in its first periods). A slow,
 sustained push (a clamp closing over seconds) passes the baseline: the check of the control
 observer's d̂ itself (``collision_threshold_nm``) stays for it.
+
+What the model leaves out of a fast motion does not change slower than T_b: a 10 % mass error
+is 10 % of M·q̈, and q̈ changes within milliseconds while a step is taken up (on the default
+scenario's step the residual reaches 0.11–0.13 τmax on the shoulder and elbow there, 0.04–0.05
+once the arm tracks). So the run is in one of two phases (``track``): **transient** while
+some joint is more than TRACKING_BAND_RAD from its reference, and TRANSIENT_HOLD_S after, when
+``collision_residual_transient_nm`` bounds r (where set); **tracking** otherwise, when
+``collision_residual_nm`` does. A contact while the arm tracks is caught before it pushes a
+joint out of the band: a 0.3 τmax pulse moves the default scenario's arm at rest by 0.2–0.3
+mrad in its first 20 ms.
 """
 
 from __future__ import annotations
@@ -44,6 +54,12 @@ BANDWIDTH_HZ = 40.0
 BASELINE_S = 0.02
 ARM_S = 0.1             # the check starts this long after the run's first sample [s]
 SMOOTHING_RAD_S = 0.02  # ε of the friction and gear-loss model (as the simulated arm's)
+# the tracking phase's band [rad]: 80 × the largest tracking error of the default scenario's arm
+# at rest (0.12 mrad), 1/50 of its step
+TRACKING_BAND_RAD = 0.01
+# the transient phase lasts this long after the last error beyond the band [s]: 5 × T_b, for
+# the residual's filters to let the motion's own r go
+TRANSIENT_HOLD_S = 5 * BASELINE_S
 
 
 class CollisionResidual:
@@ -65,6 +81,8 @@ class CollisionResidual:
         self.baseline = np.zeros(n)
         self.residual = np.zeros(n)
         self.age_s = 0.0                       # time since the first sample [s]
+        self.transient = False                 # the phase (``track``)
+        self._outside_at = -math.inf           # age_s when the error was last beyond the band
 
     def reset(self, terms: DynamicsTerms) -> None:
         """Start at a sample (``RobotModel.terms`` of it)."""
@@ -73,6 +91,8 @@ class CollisionResidual:
         self.baseline = np.zeros_like(self.baseline)
         self.residual = np.zeros_like(self.residual)
         self.age_s = 0.0
+        self.transient = False
+        self._outside_at = -math.inf
 
     def known_disturbance(self, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """k [N·m], shape (n,): the friction and the gear's loss at q̇ [rad/s] under τ [N·m]."""
@@ -89,6 +109,15 @@ class CollisionResidual:
         self.baseline = self.baseline - math.expm1(-dt / BASELINE_S) * self.residual
         self.age_s += dt
         return self.residual
+
+    def track(self, error: np.ndarray) -> bool:
+        """The phase at the latest sample from its tracking error q_d − q [rad], shape (n,):
+        True (transient) while some joint is beyond TRACKING_BAND_RAD and TRANSIENT_HOLD_S
+        after, False (tracking) otherwise."""
+        if float(np.max(np.abs(error))) > TRACKING_BAND_RAD:
+            self._outside_at = self.age_s
+        self.transient = self.age_s - self._outside_at <= TRANSIENT_HOLD_S
+        return self.transient
 
     @property
     def armed(self) -> bool:

@@ -111,25 +111,37 @@ class ExperimentConfig:
     def with_calibration(self, calibration: Calibration | None, path: Path | str
                          ) -> ExperimentConfig:
         """The configuration a run with this calibration file has: its collision bounds, where
-        it has them, in ``[safety] collision_residual_nm`` (they win over the experiment
-        file's)."""
+        it has them, in ``[safety] collision_residual_nm`` and
+        ``collision_residual_transient_nm`` (they win over the experiment file's)."""
         bound = None if calibration is None else calibration.collision_residual_nm
         if bound is None:
             return self
-        if not np.all(np.isfinite(bound)):
-            missing = [n for n, v in zip(self.robot.joint_names, bound, strict=True)
-                       if not np.isfinite(v)]
-            raise ConfigError(f"{path}: key 'collision_residual_nm' is missing for "
-                              f"{', '.join(missing)}; run autarep calibrate --steps collision "
-                              "again (it measures every joint)")
-        return self.with_collision_residual(bound.tolist(), f"calibration {path}")
+        assert calibration is not None
+        transient = calibration.collision_residual_transient_nm
+        for key, values in (("collision_residual_nm", bound),
+                            ("collision_residual_transient_nm", transient)):
+            if values is not None and not np.all(np.isfinite(values)):
+                missing = [n for n, v in zip(self.robot.joint_names, values, strict=True)
+                           if not np.isfinite(v)]
+                raise ConfigError(f"{path}: key '{key}' is missing for {', '.join(missing)}; "
+                                  "run autarep calibrate --steps collision again (it measures "
+                                  "every joint)")
+        return self.with_collision_residual(
+            bound.tolist(), f"calibration {path}",
+            None if transient is None else transient.tolist())
 
-    def with_collision_residual(self, bound_nm: Any, origin: str) -> ExperimentConfig:
-        """``[safety] collision_residual_nm`` set to ``bound_nm`` [N·m] (per joint) from
+    def with_collision_residual(self, bound_nm: Any, origin: str,
+                                transient_nm: Any = None) -> ExperimentConfig:
+        """``[safety] collision_residual_nm`` set to ``bound_nm`` [N·m] (per joint) and
+        ``collision_residual_transient_nm`` to ``transient_nm`` (None: the file's removed) from
         ``origin`` (a calibration file: it wins over the experiment file), validated again."""
-        return self.with_tables(
-            {"safety.collision_residual_nm": origin},
-            safety={**self.doc.get("safety", {}), "collision_residual_nm": bound_nm})
+        safety = {**self.doc.get("safety", {}), "collision_residual_nm": bound_nm}
+        safety.pop("collision_residual_transient_nm", None)
+        origins = {"safety.collision_residual_nm": origin}
+        if transient_nm is not None:
+            safety["collision_residual_transient_nm"] = transient_nm
+            origins["safety.collision_residual_transient_nm"] = origin
+        return self.with_tables(origins, safety=safety)
 
     def with_tables(self, origins: dict[str, str] | None = None,
                     **tables: Any) -> ExperimentConfig:

@@ -161,7 +161,8 @@ class LoopResult:
 class Snapshot:
     """What a watcher (dashboard, progress) sees after each period: k the period's slot,
     t [s] the measured time of its sample since the run's first; the collision residual
-    [N·m] where the run keeps one (``[safety] collision_residual_nm``), with ``armed``."""
+    [N·m] where the run keeps one (``[safety] collision_residual_nm``), with ``armed`` and
+    its phase (``transient``: autarep_hw.collision)."""
 
     k: int
     t: float
@@ -171,6 +172,7 @@ class Snapshot:
     d_hat: np.ndarray
     residual: np.ndarray | None = None
     armed: bool = False
+    transient: bool = False
 
 
 class StopFlag:
@@ -328,9 +330,11 @@ class ControlLaw:
             self.observe(state, interval)
         safety = self.supervisor.safety
         safety.check_collision(self.d_hat)
-        if self.residual is not None and self.residual.armed:
-            safety.check_collision_residual(self.residual.residual)
         q_d, qd_d, qdd_d = reference(state.t)
+        if self.residual is not None:
+            transient = self.residual.track(q_d - state.q)
+            if self.residual.armed:
+                safety.check_collision_residual(self.residual.residual, transient)
         tau = self.command(q_d, qd_d, qdd_d, interval)
         safety.check_tracking(q_d, state.q)
         return q_d, tau
@@ -402,7 +406,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     residual = law.residual
                     on_period(Snapshot(k, t, state, q_d, tau, law.d_hat,
                                        None if residual is None else residual.residual,
-                                       residual is not None and residual.armed))
+                                       residual is not None and residual.armed,
+                                       residual is not None and residual.transient))
                 k += 1
         except SafetyStop as stop:
             result.stop_reason, result.message = stop.reason, str(stop)
@@ -445,7 +450,7 @@ def yielding_joints(reason: str, law: ControlLaw, safety: Safety) -> np.ndarray:
     if reason == "collision" and safety.collision_threshold is not None:
         hit |= np.abs(law.d_hat) > safety.collision_threshold
     if reason == "collision" and law.residual is not None and safety.collision_residual is not None:
-        hit |= np.abs(law.residual.residual) > safety.collision_residual
+        hit |= np.abs(law.residual.residual) > safety.residual_bound(law.residual.transient)[0]
     return hit
 
 

@@ -36,7 +36,7 @@ from autarep_hw.stop_reasons import UNLATCHED
 
 KEYS = ("soft_limit_margin_rad", "velocity_limit_rad_s", "torque_limit_frac",
         "torque_rate_limit_nm_s", "tracking_error_limit_rad", "collision_threshold_nm",
-        "collision_residual_nm",
+        "collision_residual_nm", "collision_residual_transient_nm",
         "max_stall_s", "max_consecutive_overruns", "max_overrun_share", "overrun_window",
         "stop_hold_s", "stop_damping_hz")
 # a joint faster than this many times its drive's no-load speed is not being driven by its motor
@@ -105,6 +105,8 @@ class Safety:
     collision_threshold: np.ndarray | None = None   # [N·m]; None: collision detection off
     # the bound on the collision residual (autarep_hw.collision) [N·m]; None: not checked
     collision_residual: np.ndarray | None = None
+    # its bound in a transient (autarep_hw.collision.CollisionResidual.track) [N·m]; None: the same
+    collision_residual_transient: np.ndarray | None = None
     max_consecutive_overruns: int = 10
     max_overrun_share: float = DEFAULT_MAX_OVERRUN_SHARE
     overrun_window: int = 1000                   # [periods]
@@ -131,6 +133,7 @@ class Safety:
         share = number("max_overrun_share", DEFAULT_MAX_OVERRUN_SHARE, positive=True)
         if share > 1.0:
             raise schema.ConfigError(f"{where}: key 'max_overrun_share' must be ≤ 1, got {share}")
+        residual, transient = residual_bounds(table, robot, where)
         return cls(
             joint_names=robot.joint_names,
             soft_lower=robot.lower + margin,
@@ -145,8 +148,8 @@ class Safety:
                                         list(DEFAULT_TORQUE_RATE_PER_S * robot.torque_limit)),
             collision_threshold=collision_threshold(table.get("collision_threshold_nm"), robot,
                                                     where),
-            collision_residual=(None if table.get("collision_residual_nm") in (None, False)
-                                else per_joint("collision_residual_nm", None)),
+            collision_residual=residual,
+            collision_residual_transient=transient,
             max_consecutive_overruns=schema.integer(table.get("max_consecutive_overruns", 10),
                                                     "max_consecutive_overruns", where, minimum=1),
             max_overrun_share=share,
@@ -223,12 +226,42 @@ class Safety:
         _stop_beyond(d_hat, self.collision_threshold, self.joint_names,
                      "disturbance estimate", "collision_threshold_nm")
 
-    def check_collision_residual(self, residual: np.ndarray) -> None:
-        """The collision residual r [N·m], shape (n,) (autarep_hw.collision), against
-        ``collision_residual_nm``."""
+    def residual_bound(self, transient: bool) -> tuple[np.ndarray, str]:
+        """The collision residual's bound [N·m], shape (n,), in the phase given (True: a
+        transient; autarep_hw.collision), and the key that sets it."""
         assert self.collision_residual is not None
-        _stop_beyond(residual, self.collision_residual, self.joint_names, "collision residual",
-                     "collision_residual_nm")
+        if transient and self.collision_residual_transient is not None:
+            return self.collision_residual_transient, "collision_residual_transient_nm"
+        return self.collision_residual, "collision_residual_nm"
+
+    def check_collision_residual(self, residual: np.ndarray, transient: bool) -> None:
+        """The collision residual r [N·m], shape (n,) (autarep_hw.collision), against its
+        bound in the phase given (``residual_bound``)."""
+        bound, key = self.residual_bound(transient)
+        _stop_beyond(residual, bound, self.joint_names, "collision residual", key)
+
+
+def residual_bounds(table: Mapping[str, Any], robot: RobotModel, where: str
+                    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``collision_residual_nm`` and ``collision_residual_transient_nm`` [N·m], shape (n,)
+    each (None: absent or false). The transient bound needs the other, and is at least it."""
+    def bound(key: str) -> np.ndarray | None:
+        value = table.get(key)
+        return (None if value in (None, False)
+                else schema.per_joint(value, key, where, robot.nq, positive=True))
+    tracking, transient = bound("collision_residual_nm"), bound("collision_residual_transient_nm")
+    if transient is None:
+        return tracking, None
+    if tracking is None:
+        raise schema.ConfigError(f"{where}: key 'collision_residual_transient_nm' needs "
+                                 "'collision_residual_nm' (the bound while the arm tracks)")
+    if np.any(transient < tracking):
+        j = int(np.flatnonzero(transient < tracking)[0])
+        raise schema.ConfigError(f"{where}: key 'collision_residual_transient_nm' must be at "
+                                 f"least 'collision_residual_nm' on every joint, got "
+                                 f"{transient[j]:g} < {tracking[j]:g} on "
+                                 f"{robot.joint_names[j]}")
+    return tracking, transient
 
 
 def _stop_beyond(value: np.ndarray, bound: np.ndarray, joints: list[str], what: str,

@@ -1,13 +1,16 @@
 """Step "collision": the collision residual's envelope over collision-free motion, and the
-per-joint bound a run checks it against (``[safety] collision_residual_nm``; docs/safety.md).
+per-joint bounds a run checks it against (``[safety] collision_residual_nm`` while the arm
+tracks its reference, ``collision_residual_transient_nm`` in a transient; docs/safety.md).
 
 The motion is the experiment's own — its controller, observer and reference, from the pose the
 arm is in — run on the arm with every collision check off, since the bound has to ride over
 what that law does on that arm (a chattering SMC makes a wider envelope than a boundary layer).
 The check needs no observer of the law's: the residual has its own (autarep_hw.collision).
-Per joint the envelope is max |r| over the run (after the residual is armed), and
+Per joint the envelopes are max |r| over the run's periods in each phase (after the residual is
+armed; autarep_hw.collision.CollisionResidual.track), and
 
-    bound = max(MARGIN × envelope, FLOOR_FRAC × τmax)
+    tracking bound  = max(MARGIN × envelope while tracking, FLOOR_FRAC × τmax)
+    transient bound = max(MARGIN × envelope over the whole run, tracking bound)
 
 MARGIN covers what one run did not show (noise, a slightly different pose, a loaded host); the
 floor is the smallest sudden load change the check reports: below it a load is left to the
@@ -32,11 +35,15 @@ FLOOR_FRAC = 0.15
 
 @dataclass(frozen=True)
 class CollisionEnvelope:
-    """Per joint [N·m], shape (n,): the largest |residual| seen and the bound written."""
+    """Per joint [N·m], shape (n,): the largest |residual| seen while the arm tracked and over
+    the whole run, and the bounds written (tracking, transient); the periods of each phase."""
 
     envelope_nm: np.ndarray
+    transient_envelope_nm: np.ndarray
     bound_nm: np.ndarray
+    transient_bound_nm: np.ndarray
     samples: int
+    transient_samples: int
     stop_reason: str
 
 
@@ -52,16 +59,19 @@ def measuring_only(config: ExperimentConfig) -> ExperimentConfig:
 
 def measure_collision_envelope(backend: Backend, config: ExperimentConfig) -> CollisionEnvelope:
     """Run ``config``'s experiment on ``backend`` (joint angles: a calibration applied) and
-    record the collision residual each period once armed."""
-    envelope = np.zeros(config.robot.nq)
-    samples = 0
+    record the collision residual each period once armed, by phase."""
+    n = config.robot.nq
+    envelope = {False: np.zeros(n), True: np.zeros(n)}     # by phase: transient or not
+    samples = {False: 0, True: 0}
 
     def watch(snapshot: Snapshot) -> None:
-        nonlocal envelope, samples
         if snapshot.residual is not None and snapshot.armed:
-            envelope = np.maximum(envelope, np.abs(snapshot.residual))
-            samples += 1
+            phase = snapshot.transient
+            envelope[phase] = np.maximum(envelope[phase], np.abs(snapshot.residual))
+            samples[phase] += 1
 
     result = run_experiment(measuring_only(config), backend, on_period=watch)
-    bound = np.maximum(MARGIN * envelope, FLOOR_FRAC * config.robot.torque_limit)
-    return CollisionEnvelope(envelope, bound, samples, result.summary["stop_reason"])
+    whole = np.maximum(envelope[False], envelope[True])
+    bound = np.maximum(MARGIN * envelope[False], FLOOR_FRAC * config.robot.torque_limit)
+    return CollisionEnvelope(envelope[False], whole, bound, np.maximum(MARGIN * whole, bound),
+                             samples[False], samples[True], result.summary["stop_reason"])

@@ -73,11 +73,14 @@ class CalibrationResult:
                                                   f.samples), strict=True):
                 columns[key][j] = value
         kept = {key: None if np.all(np.isnan(v)) else v for key, v in columns.items()}
-        bound = (self.collision.bound_nm if self.collision is not None
-                 else base.collision_residual_nm if base is not None else None)
+        bound, transient = ((self.collision.bound_nm, self.collision.transient_bound_nm)
+                            if self.collision is not None else
+                            (base.collision_residual_nm, base.collision_residual_transient_nm)
+                            if base is not None else (None, None))
         return Calibration(offset, direction, kept["coulomb_nm"], kept["viscous_nm_s"],
                            kept["friction_residual_nm"], kept["friction_samples"],
-                           collision_residual_nm=bound)
+                           collision_residual_nm=bound,
+                           collision_residual_transient_nm=transient)
 
     def not_homed(self, base: Calibration | None) -> list[str]:
         """Joints whose offset in ``calibration(base)`` is only the start-pose assumption."""

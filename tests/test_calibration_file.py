@@ -80,7 +80,11 @@ def test_cli_run_with_calibration(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace("version = 1", "version = 4"), "key 'version' must be one of [1, 2, 3]"),
+    (lambda t: t.replace("version = 1", "version = 5"),
+     "key 'version' must be one of [1, 2, 3, 4]"),
+    (lambda t: t.replace("version = 1", "version = 3").replace(
+        "direction = -1", "direction = -1\ncollision_residual_transient_nm = 2.0", 1),
+     "unknown key 'collision_residual_transient_nm'"),   # the transient bound is version 4's
     (lambda t: t.replace("direction = -1", "direction = -1\ncoulomb_nm = 0.4", 1),
      "unknown key 'coulomb_nm'"),             # friction is a version-2 key
     (lambda t: t.replace("direction = -1", "direction = 2", 1), "'direction' must be 1 or -1"),

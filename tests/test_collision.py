@@ -11,7 +11,9 @@ import pytest
 
 from autarep_hw.calibration.collision import FLOOR_FRAC
 from autarep_hw.calibration_file import load_calibration
-from autarep_hw.collision import CollisionResidual
+from autarep_hw.collision import TRACKING_BAND_RAD, TRANSIENT_HOLD_S, CollisionResidual
+from autarep_hw.config import default_config
+from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment
 from autarep_hw.faces import collision_figures as cf
 from autarep_hw.model import load_robot
@@ -35,32 +37,55 @@ def test_the_residual_is_the_change_of_an_unknown_torque_not_the_torque() -> Non
     assert 6 <= int(np.argmax(trace)) <= 10 and abs(trace[-1]) < 0.02 * 3.0
 
 
-@pytest.fixture(scope="module")
-def identified(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return cf.identified_model(tmp_path_factory.mktemp("identified"))
+def test_the_phase_is_transient_while_a_joint_is_off_its_reference_and_a_while_after() -> None:
+    robot = load_robot("autarep")
+    residual = CollisionResidual(robot, 0.001)
+    terms = robot.terms(np.zeros(5), np.zeros(5))
+    residual.reset(terms)
+    near = np.array([0.0, 0.9, 0.0, -0.9, 0.0]) * TRACKING_BAND_RAD
+    off = np.array([0.0, 0.0, -1.1, 0.0, 0.0]) * TRACKING_BAND_RAD
+    assert residual.track(near) is False
+    residual.update(terms, terms.gravity, 0.001)
+    assert residual.track(off) is True
+    phases = []
+    for _ in range(round(TRANSIENT_HOLD_S / 0.001) + 5):
+        residual.update(terms, terms.gravity, 0.001)
+        phases.append(residual.track(near))
+    held = phases.index(False)       # back within the band: transient for the hold, then not
+    assert held == pytest.approx(TRANSIENT_HOLD_S / 0.001, abs=1) and not any(phases[held:])
+    residual.reset(terms)
+    assert residual.transient is False
 
 
-@pytest.mark.parametrize("scenario,start_s,with_identified", [
-    ("sine_realtime", 2.5, False), ("default", 3.3, True)])
-def test_a_third_of_tau_max_for_50_ms_is_caught_within_20_ms(
-        scenario: str, start_s: float, with_identified: bool, request: pytest.FixtureRequest
-        ) -> None:
-    """On the moving reference with the nominal model, and on the default scenario's step on
-    every joint with the model calibration identified (with the nominal one, 10 % lighter
-    than the arm, that step's own residual needs a bound of 0.23–0.25 τmax on the shoulder
-    and elbow, and 0.4 τmax is the smallest pulse caught: docs/safety.md)."""
-    model = request.getfixturevalue("identified") if with_identified else None
-    config = cf.variant(scenario, "smc", "momentum", "dc_servo", model)
-    bound = cf.calibrated_bound(config)
+@pytest.mark.parametrize(("safety", "message"), [
+    ({"collision_residual_transient_nm": 3.0}, "needs 'collision_residual_nm'"),
+    ({"collision_residual_nm": 2.0, "collision_residual_transient_nm": [3, 3, 1, 3, 3]},
+     "at least 'collision_residual_nm' on every joint, got 1 < 2 on elbow"),
+])
+def test_a_transient_bound_needs_the_tracking_one_below_it(safety: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        default_config().with_tables(safety=safety)
+
+
+@pytest.mark.parametrize("scenario,start_s", [("sine_realtime", 2.5), ("default", 3.3)])
+def test_a_third_of_tau_max_for_50_ms_is_caught_within_20_ms(scenario: str, start_s: float
+                                                            ) -> None:
+    """On the moving reference and on the default scenario's step on every joint, both with
+    the nominal model (10 % lighter than the arm): that step's own residual needs a bound of
+    0.23–0.25 τmax on the shoulder and elbow while it is taken up, the transient phase's; the
+    pulse comes once the arm tracks, where the bound is the floor (docs/safety.md)."""
+    config = cf.variant(scenario, "smc", "momentum", "dc_servo")
+    bound, transient = cf.calibrated_bound(config)
     limits = config.robot.torque_limit
-    assert np.all(bound >= FLOOR_FRAC * limits - 1e-12)
+    assert np.all(bound >= FLOOR_FRAC * limits - 1e-12) and np.all(transient >= bound)
     for joint in cf.PULSE_JOINTS:
         j = config.robot.joint_names.index(joint)
-        delay = cf.pulse_delay(config, bound, joint, 0.3 * float(limits[j]), start_s)
+        delay = cf.pulse_delay(config, (bound, transient), joint, 0.3 * float(limits[j]),
+                               start_s)
         assert delay is not None and delay <= cf.DELAY_TARGET_S, (joint, delay)
-    # with that bound the scenario's own test signals (a 0.1 τmax step on a 0.2 τmax sine in
+    # with those bounds the scenario's own test signals (a 0.1 τmax step on a 0.2 τmax sine in
     # the default) are no collision
-    s = run_experiment(config.with_collision_residual(bound.tolist(), "calibration")).summary
+    s = run_experiment(cf.calibrated(config, (bound, transient))).summary
     assert s["stop_reason"] == "completed", s["message"]
 
 
@@ -81,9 +106,11 @@ def test_calibrate_writes_the_bound_and_run_uses_it(tmp_path: Path) -> None:
                    "--out", str(cal))
     assert done.returncode == 0, done.stderr
     assert "collision residual over the experiment" in done.stdout
-    bound = load_calibration(cal, load_robot("autarep").joint_names).collision_residual_nm
+    written = load_calibration(cal, load_robot("autarep").joint_names)
+    bound, transient = written.collision_residual_nm, written.collision_residual_transient_nm
     assert bound is not None and np.all(bound >= 0.15 * load_robot("autarep").torque_limit
                                         - 1e-6)
+    assert transient is not None and np.all(transient >= bound)
     # the collision step alone takes its angles from the existing file
     again = autarep("calibrate", "--backend", "sim", "--steps", "collision", "--out", str(cal))
     assert again.returncode == 0, again.stderr

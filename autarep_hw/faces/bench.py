@@ -853,7 +853,8 @@ def report(result: dict[str, Any]) -> str:
     col = result["collision_detection"]
     lines += ["collision residual, calibrated bound: detection delay [ms] per pulse size "
               "[τmax] (- not caught):"]
-    lines += [f"  {name:<34} bound {r['bound_frac']:.3f} τmax: " + ", ".join(
+    lines += [f"  {name:<34} bound {r['bound_frac']:.3f} τmax tracking, "
+              f"{r['transient_bound_frac']:.3f} in transients: " + ", ".join(
         f"{f:g} {'-' if d is None else format(d, '.0f')}"
         for f, d in zip(r["fractions_of_tau_max"], r["delay_ms"], strict=True))
         for name, r in col["delays"].items()]

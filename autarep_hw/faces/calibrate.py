@@ -149,9 +149,11 @@ def report(result: CalibrationResult) -> str:
     col = result.collision
     if col is not None:
         from autarep_hw.calibration.collision import FLOOR_FRAC, MARGIN
-        lines.append(f"collision residual over the experiment ({col.samples} samples), envelope "
-                     f"→ bound (×{MARGIN:g}, at least {FLOOR_FRAC:g} τmax) [N·m]: " + ", ".join(
-                         f"{names[j]} {col.envelope_nm[j]:.3f} → {col.bound_nm[j]:.3f}"
+        lines.append(f"collision residual over the experiment ({col.samples} periods tracking, "
+                     f"{col.transient_samples} in transients), envelope → bound (×{MARGIN:g}, "
+                     f"at least {FLOOR_FRAC:g} τmax) [N·m], tracking / transient: " + ", ".join(
+                         f"{names[j]} {col.envelope_nm[j]:.3f} → {col.bound_nm[j]:.3f} / "
+                         f"{col.transient_envelope_nm[j]:.3f} → {col.transient_bound_nm[j]:.3f}"
                          for j in range(len(names))))
     lines.append("time per step, on the arm's clock / wall: " + "; ".join(
         f"{step} {sim:.1f} s / {wall:.1f} s" for step, (sim, wall) in result.timing.items()))

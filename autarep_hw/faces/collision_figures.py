@@ -1,5 +1,5 @@
 """Collision detection measured (``autarep bench``; docs/figures/collision_detection.png;
-docs/safety.md): how fast a pulse of each size is caught with the bound that
+docs/safety.md): how fast a pulse of each size is caught with the bounds that
 ``autarep calibrate --steps collision`` writes, and whether any example stops for a collision
 that is not there.
 
@@ -50,22 +50,32 @@ def variant(name: str, controller: str, observer: str, drive: str,
     return from_dict(doc, base.source, types={"controller": controller, "observer": observer})
 
 
-def calibrated_bound(config: ExperimentConfig) -> np.ndarray:
-    """The bound [N·m], shape (n,), the collision step finds for ``config`` on the simulated
-    arm without the experiment's test signals."""
+Bounds = tuple[np.ndarray, np.ndarray]     # (tracking, transient) [N·m], shape (n,) each
+
+
+def calibrated_bound(config: ExperimentConfig) -> Bounds:
+    """The bounds the collision step finds for ``config`` on the simulated arm without the
+    experiment's test signals."""
     quiet = config.with_tables(disturbance=[])
     with open_backend("sim", **quiet.sim_options()) as arm:
-        return measure_collision_envelope(arm, quiet).bound_nm
+        found = measure_collision_envelope(arm, quiet)
+    return found.bound_nm, found.transient_bound_nm
 
 
-def pulse_delay(config: ExperimentConfig, bound: np.ndarray, joint: str, amplitude_nm: float,
+def calibrated(config: ExperimentConfig, bounds: Bounds) -> ExperimentConfig:
+    """``config`` checking the collision residual against ``bounds``, as ``--calibration``."""
+    return config.with_collision_residual(bounds[0].tolist(), "calibration",
+                                          bounds[1].tolist())
+
+
+def pulse_delay(config: ExperimentConfig, bounds: Bounds, joint: str, amplitude_nm: float,
                 start_s: float) -> float | None:
     """How long after its start a pulse of ``amplitude_nm`` on ``joint`` stops the run as a
     collision [s]; None: not caught."""
     pulse = {"type": "impact", "joint": joint, "amplitude_nm": amplitude_nm,
              "start_s": start_s, "duration_s": PULSE_S}
     run = config.with_tables(disturbance=[*config.doc.get("disturbance", []), pulse])
-    result = run_experiment(run.with_collision_residual(bound.tolist(), "calibration"))
+    result = run_experiment(calibrated(run, bounds))
     if result.summary["stop_reason"] != "collision":
         return None
     return float(result.log.t[result.log.count - 1] - start_s)
@@ -98,11 +108,12 @@ def detection(identified: Path | None = None,
     out: dict[str, Any] = {}
     for label, name, start_s, model in cases:
         config = variant(name, "smc", "momentum", "dc_servo", model)
-        bound = calibrated_bound(config)
+        bounds = calibrated_bound(config)
+        bound = bounds[0]
         limits = config.robot.torque_limit
         for joint in PULSE_JOINTS:
             j = config.robot.joint_names.index(joint)
-            delays = [pulse_delay(config, bound, joint, f * float(limits[j]), start_s)
+            delays = [pulse_delay(config, bounds, joint, f * float(limits[j]), start_s)
                       for f in fractions]
             at_target = delays[fractions.index(0.3)] if 0.3 in fractions else None
             out[f"{label}/{joint}"] = {
@@ -110,6 +121,7 @@ def detection(identified: Path | None = None,
                 "delay_ms": [None if d is None else round(d * 1e3, 1) for d in delays],
                 "bound_nm": round(float(bound[j]), 3),
                 "bound_frac": round(float(bound[j] / limits[j]), 3),
+                "transient_bound_frac": round(float(bounds[1][j] / limits[j]), 3),
                 "met": at_target is not None and at_target <= DELAY_TARGET_S}
     return out
 
@@ -126,9 +138,7 @@ def false_alarms(scenarios: tuple[str, ...] = SCENARIOS,
             for observer in observers:
                 for drive in drives:
                     config = variant(name, controller, observer, drive)
-                    bound = calibrated_bound(config)
-                    s = run_experiment(config.with_collision_residual(bound.tolist(),
-                                                                      "calibration")).summary
+                    s = run_experiment(calibrated(config, calibrated_bound(config))).summary
                     runs += 1
                     tag = f"{name}/{controller}+{observer}/{drive}"
                     if s["stop_reason"] == "collision":
@@ -151,7 +161,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
         fractions = np.array(r["fractions_of_tau_max"])
         delays = np.array([np.nan if d is None else d for d in r["delay_ms"]], dtype=float)
         ax.plot(fractions, delays, "o-", color=colour, label=f"{name} (bound "
-                f"{r['bound_frac']:.2f} τmax)")
+                f"{r['bound_frac']:.2f} τmax tracking, {r['transient_bound_frac']:.2f} "
+                "in transients)")
         ax.axvline(r["bound_frac"], color=colour, linestyle=":", linewidth=1)
     ax.axhline(DELAY_TARGET_S * 1e3, color="k", linestyle="--", linewidth=1,
                label="target: 20 ms")

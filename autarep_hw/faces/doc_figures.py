@@ -189,11 +189,13 @@ def collision_delays(path: str = RESULTS) -> str:
     d = load(path)["collision_detection"]
     cases = d["delays"]
     sizes = next(iter(cases.values()))["fractions_of_tau_max"]
-    lines = ["| case / joint | bound [τmax] | " + " | ".join(f"{s:g}" for s in sizes) + " |",
+    lines = ["| case / joint | bound [τmax], tracking / transient | "
+             + " | ".join(f"{s:g}" for s in sizes) + " |",
              "|---|---:|" + "---:|" * len(sizes)]
     for key, c in cases.items():
         delays = " | ".join("–" if ms is None else f"{ms:.0f}" for ms in c["delay_ms"])
-        lines.append(f"| {key} | {c['bound_frac']:.3f} | {delays} |")
+        lines.append(f"| {key} | {c['bound_frac']:.3f} / {c['transient_bound_frac']:.3f} | "
+                     f"{delays} |")
     alarms = d["false_alarms"]
     lines += ["", f"False alarms: {len(alarms['false_alarms'])} in {alarms['runs']} healthy "
               f"runs; other stops: {len(alarms['other_stops'])}."]
