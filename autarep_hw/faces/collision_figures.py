@@ -168,7 +168,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
                label="target: 20 ms")
     ax.set_xlabel(f"pulse size [τmax], {PULSE_S * 1e3:.0f} ms long")
     ax.set_ylabel("detection delay [ms] (missing: not caught)")
-    ax.set_title("Collision residual, SMC + momentum DO, DC-servo arm, calibrated bound")
+    ax.set_title("Collision residual, SMC + momentum DO, DC-servo arm, calibrated bounds")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
