@@ -184,6 +184,21 @@ def loaded_host(path: str = RESULTS) -> str:
     return "\n".join(lines) + "\n"
 
 
+def collision_summary(path: str = RESULTS) -> str:
+    """The README's sentence on collision detection: the delay of a 0.3 τmax pulse over the
+    bench's cases, the cases within 20 ms, the false alarms."""
+    d = load(path)["collision_detection"]
+    at = [c["delay_ms"][c["fractions_of_tau_max"].index(0.3)] for c in d["delays"].values()]
+    caught = [ms for ms in at if ms is not None]
+    met = sum(c["met"] for c in d["delays"].values())
+    alarms = d["false_alarms"]
+    delay = f"in {_span(caught, 0)} ms" if caught else "not at all"
+    return (f"A 50 ms push of 0.3 × τmax on the shoulder or elbow is caught {delay} while the "
+            f"arm tracks its reference ({met} of {len(at)} of the bench's cases within 20 ms), "
+            f"and {len(alarms['false_alarms'])} of {alarms['runs']} healthy runs of the "
+            "examples × laws × observers × drives stop for a collision.\n")
+
+
 def collision_delays(path: str = RESULTS) -> str:
     """The collision residual's detection delay [ms] per pulse size (– not caught in time)."""
     d = load(path)["collision_detection"]
