@@ -213,6 +213,8 @@ def autarep_command() -> list[str]:
 
 
 REAL_TIME_FACTOR = re.compile(r"real-time factor ([0-9.]+)")
+# the live loop's UI timeout in the bench [s]: a starved UI is measured, not a ui_lost stop
+BENCH_UI_TIMEOUT_S = 5.0
 
 
 def ideal_drive_example() -> Path:
@@ -391,7 +393,11 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
     directory = tempfile.TemporaryDirectory()
     config = Path(directory.name) / "tolerant.toml"
     config.write_text(tomli_w.dumps(doc))
-    link = LoopProcess(LoopSpec(config_path=config), cpu=cpus[0] if cpus is not None else None)
+    # and riding out a UI starved of the CPU: with a core busy the drawing dashboard went
+    # without a heartbeat past the default 0.5 s, the loop stopped as ui_lost and its "bye",
+    # read by the UI, never reached this function (a loaded make test, once)
+    spec = LoopSpec(config_path=config, ui_timeout_s=BENCH_UI_TIMEOUT_S)
+    link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
     live = FoxgloveLive(default_config().robot, "127.0.0.1", 0) if ui == "foxglove" else None
     received = 0
     try:
@@ -437,7 +443,10 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
                         timing["foxglove_messages"] = received
                     return timing
             time.sleep(0.02)
-        raise RuntimeError("the loop process did not report its timing")
+        seen = app.status if ui != "headless" else {}
+        raise RuntimeError("the loop process did not report its timing ("
+                           f"{link.dead or 'its process alive'}; the UI saw state "
+                           f"{seen.get('state')}, reason {seen.get('reason')})")
     finally:
         link.close()
         if live is not None:
