@@ -52,7 +52,8 @@ def measuring_only(config: ExperimentConfig) -> ExperimentConfig:
     and reported each period, and never stops the run (its envelope is what is measured)."""
     quiet = config.with_tables(safety={**config.doc.get("safety", {}),
                                        "collision_threshold_nm": False,
-                                       "collision_residual_nm": False})
+                                       "collision_residual_nm": False,
+                                       "collision_residual_transient_nm": False})
     unbounded = np.full(config.robot.nq, np.inf)
     return replace(quiet, safety=replace(quiet.safety, collision_residual=unbounded))
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autarep_hw.calibration.collision import FLOOR_FRAC
+from autarep_hw.calibration.collision import FLOOR_FRAC, measuring_only
 from autarep_hw.calibration_file import load_calibration
 from autarep_hw.collision import TRACKING_BAND_RAD, TRANSIENT_HOLD_S, CollisionResidual
 from autarep_hw.config import default_config
@@ -65,6 +65,15 @@ def test_the_phase_is_transient_while_a_joint_is_off_its_reference_and_a_while_a
 def test_a_transient_bound_needs_the_tracking_one_below_it(safety: dict, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         default_config().with_tables(safety=safety)
+
+
+def test_the_collision_step_measures_an_experiment_that_sets_both_bounds() -> None:
+    """Its run checks neither: the file's own bounds are what it is there to replace."""
+    config = default_config().with_tables(safety={"collision_residual_nm": 2.0,
+                                                  "collision_residual_transient_nm": 3.0})
+    quiet = measuring_only(config).safety
+    assert quiet.collision_residual_transient is None and quiet.collision_threshold is None
+    assert np.all(np.isinf(quiet.collision_residual))
 
 
 @pytest.mark.parametrize("scenario,start_s", [("sine_realtime", 2.5), ("default", 3.3)])
