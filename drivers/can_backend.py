@@ -11,8 +11,9 @@ sample on it) and waits for the TPDOs it answers with; ``write`` sends one RPDO 
 which the drive applies as it arrives (event-driven, so the torque acts a computation after
 its sample, not a period later). A period without all TPDOs is counted and the previous state
 kept; ``max_missed`` in a row, or a drive whose heartbeat is older than
-``heartbeat_timeout``, raise LinkLostError. An EMCY makes the state carry a fault naming the
-node, the error code and its meaning (the loop stops: device_fault).
+``heartbeat_timeout`` (in lock-step: that many seconds of SYNCs), raise LinkLostError. An EMCY
+makes the state carry a fault naming the node, the error code and its meaning (the loop stops:
+device_fault).
 
 ``enable``/``disable`` walk the 402 state machine over SDO (shutdown → switch on → enable
 operation; fault reset first with ``clear_faults``); a drive that does not follow names its
@@ -215,11 +216,16 @@ class CanDrivesBackend(Backend):
         for node in self.nodes:
             node.nmt.state = "OPERATIONAL"
         for k, node in enumerate(self.nodes):
+            if self.lockstep and node.nmt.timestamp is not None:
+                continue     # its first beat came with the producer time, the next on a SYNC
             try:
                 node.nmt.wait_for_heartbeat(timeout=max(1.0, 3 * heartbeat_ms / 1000.0))
             except canopen.nmt.NmtError:
                 raise ConfigError(f"{where}: {self._name(k)} sends no heartbeat "
                                   f"(producer time set to {heartbeat_ms} ms)") from None
+        # lock-step: each node's last heartbeat (its bus time stamp) and the SYNC that saw it
+        self._heartbeat_seen = [node.nmt.timestamp or 0.0 for node in self.nodes]
+        self._heartbeat_sync = [self.syncs] * len(self.nodes)
         self._state = JointState(0.0, np.zeros(self.n), np.zeros(self.n))
         if not self._exchange():
             raise ConfigError(f"{where}: no TPDOs answer the first SYNC from "
@@ -394,11 +400,22 @@ class CanDrivesBackend(Backend):
                 raise LinkLostError(f"{self.url}: no TPDO from {self._missing_names()} for "
                                     f"{self.missed} SYNCs in a row")
         now = time.time()
-        for k, node in enumerate(self.nodes):
-            age = now - (node.nmt.timestamp or 0.0)
+        for k in range(len(self.nodes)):
+            age = self._heartbeat_age(k, now)
             if age > self.heartbeat_timeout_s:
                 raise LinkLostError(f"{self.url}: {self._name(k)}: no heartbeat for "
                                     f"{age:.2f} s (the limit is {self.heartbeat_timeout_s:g} s)")
+
+    def _heartbeat_age(self, k: int, now: float) -> float:
+        """How long ago node k's last heartbeat came [s]: by the wall clock (``now``, the bus's
+        clock), in lock-step by the SYNCs since the exchange that first saw it (the drives'
+        heartbeats keep the lock-step clock there, EmulatedDrives)."""
+        stamp = self.nodes[k].nmt.timestamp or 0.0
+        if not self.lockstep:
+            return now - stamp
+        if stamp != self._heartbeat_seen[k]:
+            self._heartbeat_seen[k], self._heartbeat_sync[k] = stamp, self.syncs
+        return (self.syncs - self._heartbeat_sync[k]) / self.rate_hz
 
     def _missing_names(self) -> str:
         with self._lock:

@@ -18,6 +18,10 @@ The gripper's drive (node 6 unless told, ``gripper_node_id=None``: none) has the
 in µm, its closing force per mille of the stall force, 0x6072 the grasp force), powered while
 it and the joints' drives are in "operation enabled".
 
+In lock-step the drives' heartbeats keep the lock-step clock too (``LockstepHeartbeats``): one
+every producer time of the arm's time, sent at the SYNC on which it falls due, so that a host
+or a machine slower than the wall clock sees the same bus as a fast one.
+
 In real time each drive watches its RPDO's deadline (0x1400 sub 5, set by the host): no RPDO
 for that long while enabled is a fault, EMCY 0x8250. Faults can be injected
 (``CanFaultInjection``): a node that goes silent, stops its heartbeat, raises a fault with an
@@ -71,6 +75,58 @@ class CanFaultInjection:
     error_code: int = 0x2310                 # continuous over-current
     drop_rate: float = 0.0                   # every drive's TPDOs lost at this rate
     refuse_enable: bool = False              # no DC-link voltage: it stays switch on disabled
+
+
+class LockstepHeartbeats:
+    """The drives' NMT heartbeat producers on the lock-step clock. canopen's ``NmtSlave`` sends
+    its heartbeat through ``network.send_periodic`` (a thread on the wall clock); in lock-step
+    each drive's NMT slave gets this object as its network: ``send_message`` goes to the bus as
+    it is, ``send_periodic`` sends its frame at once, as a producer starts, and then ``tick``
+    sends it again every period of the arm's time [s] (called on each SYNC)."""
+
+    def __init__(self, network: canopen.Network) -> None:
+        self.network = network
+        self.t = 0.0                                   # the arm's time at the last tick [s]
+        self._tasks: list[_LockstepHeartbeat] = []
+
+    def send_message(self, can_id: int, data: bytes | bytearray | list[int]) -> None:
+        self.network.send_message(can_id, bytes(data))
+
+    def send_periodic(self, can_id: int, data: bytes | bytearray | list[int],
+                      period: float) -> _LockstepHeartbeat:
+        task = _LockstepHeartbeat(self, can_id, bytes(data), period, self.t + period)
+        self._tasks.append(task)
+        self.network.send_message(can_id, task.data)
+        return task
+
+    def tick(self, t: float) -> None:
+        """The arm's time is now t [s]: send every heartbeat that fell due."""
+        self.t = t
+        for task in list(self._tasks):
+            if t >= task.due - 1e-9:
+                task.due += task.period
+                self.network.send_message(task.can_id, task.data)
+
+    def remove(self, task: _LockstepHeartbeat) -> None:
+        if task in self._tasks:
+            self._tasks.remove(task)
+
+
+@dataclass
+class _LockstepHeartbeat:
+    """One producer (the interface of python-can's periodic task that ``NmtSlave`` uses)."""
+
+    beats: LockstepHeartbeats
+    can_id: int
+    data: bytes
+    period: float                                      # [s] of the arm's time
+    due: float                                         # the next one [s]
+
+    def update(self, data: bytes | bytearray | list[int]) -> None:
+        self.data = bytes(data)
+
+    def stop(self) -> None:
+        self.beats.remove(self)
 
 
 class _Drive:
@@ -138,6 +194,7 @@ class EmulatedDrives:
         self.start = time.monotonic()
         self.network = canopen.Network()
         self.network.connect(interface=interface, channel=channel)
+        self._heartbeats = LockstepHeartbeats(self.network) if self.lockstep else None
         self.drives = [_Drive(self._node(nid, k, robot), k) for k, nid in enumerate(node_ids)]
         if gripper_node_id:
             self.drives.append(_Drive(self._gripper_node(gripper_node_id), self.n))
@@ -180,6 +237,8 @@ class EmulatedDrives:
         """Drive k's node from ``eds`` with ``facts`` ((index, sub) → value) and the lock-step
         flag in its dictionary, its live objects read and its writes handled here."""
         node = self.network.create_node(nid, eds)
+        if self._heartbeats is not None:
+            node.nmt.network = self._heartbeats    # type: ignore[assignment]
         own = {(d.IDENTITY, 1): self.vendor_id, (d.IDENTITY, 4): self._serials[k]}
         if self.vendor_id == d.EMULATOR_VENDOR_ID:
             own[(d.LOCKSTEP_EMULATION, 0)] = int(self.lockstep)
@@ -333,7 +392,9 @@ class EmulatedDrives:
             if not self.lockstep:
                 self._apply_synchronous()
             arrived = max([now, *(self._arrival(now, len(payload)) for _, payload in frames)])
-        if not self.lockstep:
+        if self._heartbeats is not None:
+            self._heartbeats.tick(self.plant.t)
+        else:
             time.sleep(max(0.0, arrived - time.monotonic()))     # the TPDOs' time on the wire
         for cob, payload in frames:
             if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:

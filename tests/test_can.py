@@ -4,6 +4,7 @@ virtual bus: the real canopen stack on both sides, the real python-can bus, the 
 import contextlib
 import itertools
 import json
+import os
 import subprocess
 import sys
 import time
@@ -91,11 +92,28 @@ def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):
 
 
 def test_heartbeat_loss_is_link_lost_naming_the_node() -> None:
-    """The PDOs still flow, the heartbeat stops (its thread is wall-clock, so the time is
-    the wall clock's even in lock-step): lost after 3 × 50 ms."""
-    result = run_with(CanFaultInjection(node=2, heartbeat_stop_after_s=0.5), duration_s=60)
+    """The PDOs still flow, the heartbeat stops at 0.5 s: lost after 3 × 50 ms, on the lock-step
+    clock (the last beat at 0.5 s, more than 0.15 s before the period the loop stops in)."""
+    result = run_with(CanFaultInjection(node=2, heartbeat_stop_after_s=0.5), duration_s=2)
     assert result.exit_code == 3 and result.summary["stop_reason"] == "link_lost"
-    assert "node 2 (shoulder): no heartbeat for" in result.summary["message"]
+    assert "node 2 (shoulder): no heartbeat for 0.15" in result.summary["message"]
+    assert 0.64 < result.log.column("t")[-1] < 0.66
+
+
+def test_lockstep_heartbeats_keep_the_lockstep_clock_on_a_stalled_machine() -> None:
+    """A lock-step run does not depend on how fast the machine is: this process (the host and
+    the drives, every thread) stopped for 0.3 s of wall time, twice the 0.15 s a heartbeat may
+    be late, as a loaded machine stalls it (SIGSTOP from a child, SIGCONT 0.3 s later), twice:
+    the run goes on (the heartbeats' wall-clock thread made it link_lost under a loaded suite)."""
+    config = default_config().override(duration_s=0.3)
+    with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
+        arm.enable()
+        for k in range(300):
+            arm.write(config.robot.gravity(arm.read().q))
+            if k in (50, 120):
+                subprocess.run(["sh", "-c", f"kill -STOP {os.getpid()}; sleep 0.3; "
+                                f"kill -CONT {os.getpid()}"], check=True)
+        assert arm.read().status.enabled and not arm.read().status.faults
 
 
 def test_a_silent_node_is_link_lost_after_three_syncs() -> None:
