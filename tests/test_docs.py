@@ -90,3 +90,29 @@ def test_the_map_of_the_tests_names_every_test_file_and_covers_every_module() ->
                                               if c.endswith("/")):   # in a folder's row
                 missing.append(rel)
     assert missing == []
+
+
+def test_the_experiment_file_page_names_every_key_the_program_accepts() -> None:
+    """docs/experiment-file.md: each key of each table that the loader accepts (unknown keys
+    are errors, so a key missing here is one a user cannot find) is in the page's reference
+    block, and each gain and observer parameter in the page (its tables of laws)."""
+    import re
+
+    from autarep_hw import config, controllers, observers, safety, trajectory
+    from autarep_hw.sim_backend import disturbance, plant
+    page = (ROOT / "docs" / "experiment-file.md").read_text()
+    block = page.split("```toml", 1)[1].split("```", 1)[0]
+    tables = {"[loop]": config.LOOP_KEYS, "[safety]": safety.KEYS, "[plant]": plant.PLANT_KEYS,
+              "[controller]": config.CONTROLLER_OPTIONS,
+              "[trajectory]": set().union(*trajectory._KEYS.values()),
+              "[[disturbance]]": set().union(*disturbance._KEYS.values())}
+    missing = [f"{table} {key}" for table, keys in tables.items() for key in keys
+               if not re.search(rf"\b{key}\b", block)]
+    for kind in controllers.KINDS:
+        law = controllers.controller_class(kind)
+        missing += [f"[controller] {kind} {key}" for key in (*law.GAINS, *law.CHOICES)
+                    if f"`{key}`" not in page]
+    for kind in observers.KINDS:
+        missing += [f"[observer] {kind} {key}" for key in observers.observer_class(kind).PARAMS
+                    if f"`{key}`" not in page]
+    assert missing == []
