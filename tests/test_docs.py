@@ -116,3 +116,28 @@ def test_the_experiment_file_page_names_every_key_the_program_accepts() -> None:
         missing += [f"[observer] {kind} {key}" for key in observers.observer_class(kind).PARAMS
                     if f"`{key}`" not in page]
     assert missing == []
+
+
+def test_the_cli_page_names_every_command_and_option() -> None:
+    """docs/cli.md: every subcommand and every option of each (not the hidden ones, whose
+    help is argparse.SUPPRESS: test hooks) is on the page."""
+    import argparse
+
+    from autarep_hw.faces.cli import build_parser
+    page = (ROOT / "docs" / "cli.md").read_text()
+    missing = []
+
+    def walk(parser: argparse.ArgumentParser, command: str) -> None:
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    if f"{command} {name}" not in page:
+                        missing.append(f"{command} {name}")
+                    walk(sub, f"{command} {name}")
+            elif action.help != argparse.SUPPRESS:
+                missing.extend(f"{command} {option}" for option in action.option_strings
+                               if option.startswith("--") and option != "--help"
+                               and option not in page)
+
+    walk(build_parser(), "autarep")
+    assert missing == []
