@@ -14,7 +14,8 @@ STOP_REASONS: dict[str, tuple[str, int]] = {
                        "only an encoder glitch makes", 3),
     "tracking_error": ("|q_d − q| beyond the tracking-error limit: the arm is not following", 3),
     "collision": ("the observer's disturbance estimate beyond collision_threshold_nm on a "
-                  "joint", 3),
+                  "joint, or the collision residual beyond collision_residual_nm "
+                  "(collision_residual_transient_nm in a transient)", 3),
     "nonfinite": ("a NaN or infinite measurement or command, or a device clock going "
                   "backwards", 3),
     "overrun": ("real time lost: one stall past max_stall_s, too many late periods in a row, "
