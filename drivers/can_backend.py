@@ -54,7 +54,6 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from autarep_hw import schema
 from autarep_hw.backend import (
-    LOCKSTEP_REPLY_TIMEOUT_S,
     REPLY_TIMEOUT_S,
     Backend,
     JointState,
@@ -75,12 +74,20 @@ DEFAULT_BITRATE = 1_000_000
 FAULT_HINT = ("a drive is in fault; clear it with autarep run --clear-faults (clear_faults=True) "
               "after checking the arm")
 STATE_WAIT_S = 0.2           # how long a drive may take for one step of the state machine
+# How long the host waits for lock-step drives' TPDOs [s], unless told. Lock-step drives stand
+# still while the host waits, so a wait that ends early only costs the period its sample — and
+# a TPDO carries no SYNC count (unlike the serial protocol's sequence number), so one arriving
+# after its wait ended can be taken for the next SYNC's. Only a stall of this machine makes
+# them late (a 0.2 s SIGSTOP here timed out 3 waits of 6 against the serial backends' 0.1 s),
+# so the wait is long; a test that injects lost TPDOs in lock-step says its own.
+LOCKSTEP_TPDO_TIMEOUT_S = 1.0
 
 
 class CanDrivesBackend(Backend):
     """Options: ``rate_hz`` (1000), ``node_ids`` (1–5, in joint order), ``bitrate`` (for the
     interface and the bus-load check; default 1 Mbit/s, none on ``virtual``), ``reply_timeout_s``
-    (0.01; 0.1 for lock-step drives: ``autarep_hw.backend.REPLY_TIMEOUT_S``), ``max_missed``
+    (0.01, ``autarep_hw.backend.REPLY_TIMEOUT_S``; 1 s for lock-step drives,
+    ``LOCKSTEP_TPDO_TIMEOUT_S``), ``max_missed``
     (3), ``heartbeat_ms`` (50; lost after 3×), ``watchdog_ms`` (30: the
     drives' deadline for the next RPDO), ``clear_faults`` (False), ``robot`` ("autarep"),
     ``eds`` (the drives' EDS; default ``drivers/cia402_servo.eds``), ``trace`` (a file: every
@@ -212,7 +219,7 @@ class CanDrivesBackend(Backend):
         if self.gripper_node_id is not None:
             self._open_gripper(where, heartbeat_ms)
         if self.lockstep and self._default_timeout:
-            self.reply_timeout_s = LOCKSTEP_REPLY_TIMEOUT_S
+            self.reply_timeout_s = LOCKSTEP_TPDO_TIMEOUT_S
         for node in self.nodes:
             node.nmt.state = "OPERATIONAL"
         for k, node in enumerate(self.nodes):

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -19,6 +20,7 @@ import pytest
 from autarep_hw import open_backend, run_experiment
 from autarep_hw.config import default_config, from_dict
 from autarep_hw.drivers import cia402 as d
+from autarep_hw.drivers.can_backend import LOCKSTEP_TPDO_TIMEOUT_S
 from autarep_hw.errors import ConfigError, DeviceFaultError
 from autarep_hw.experiment import worst_error_pct
 from autarep_hw.sim_backend.can_drives import CanFaultInjection, EmulatedDrives
@@ -38,9 +40,9 @@ def drives(config=None, **options) -> Iterator[tuple[EmulatedDrives, str]]:
 
 
 def lockstep_arm(url: str, config=None, **options):
-    """The backend on lock-step drives (its reply timeout then defaults to 100 ms: a lock-step
-    arm stands still while the host waits, and this shared machine may stall the drives'
-    thread; the bound has its own test)."""
+    """The backend on lock-step drives (its reply timeout then defaults to 1 s,
+    LOCKSTEP_TPDO_TIMEOUT_S: a lock-step arm stands still while the host waits, and this shared
+    machine may stall the drives' thread; the bound has its own test)."""
     config = config or default_config()
     return open_backend(url, robot=config.robot, rate_hz=config.rate_hz, **options)
 
@@ -57,7 +59,7 @@ def test_lockstep_tracking_equals_the_simulation() -> None:
     config = default_config().override(duration_s=3.0)
     pure = run_experiment(config).summary
     with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
-        assert arm.lockstep and arm.reply_timeout_s == 0.1
+        assert arm.lockstep and arm.reply_timeout_s == LOCKSTEP_TPDO_TIMEOUT_S
         hil = run_experiment(config, arm).summary
     assert hil["stop_reason"] == "completed" and hil["cycles"] == 3000
     # the same arm, the same laws; only the wire's quantisation between them (torque per
@@ -100,20 +102,35 @@ def test_heartbeat_loss_is_link_lost_naming_the_node() -> None:
     assert 0.64 < result.log.column("t")[-1] < 0.66
 
 
-def test_lockstep_heartbeats_keep_the_lockstep_clock_on_a_stalled_machine() -> None:
-    """A lock-step run does not depend on how fast the machine is: this process (the host and
-    the drives, every thread) stopped for 0.3 s of wall time, twice the 0.15 s a heartbeat may
-    be late, as a loaded machine stalls it (SIGSTOP from a child, SIGCONT 0.3 s later), twice:
-    the run goes on (the heartbeats' wall-clock thread made it link_lost under a loaded suite)."""
-    config = default_config().override(duration_s=0.3)
-    with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
-        arm.enable()
-        for k in range(300):
-            arm.write(config.robot.gravity(arm.read().q))
-            if k in (50, 120):
-                subprocess.run(["sh", "-c", f"kill -STOP {os.getpid()}; sleep 0.3; "
-                                f"kill -CONT {os.getpid()}"], check=True)
-        assert arm.read().status.enabled and not arm.read().status.faults
+@pytest.mark.lockstep
+def test_a_lockstep_run_on_a_stalled_machine_is_the_run_on_a_quiet_one() -> None:
+    """Lock-step does not depend on the machine's speed: this process (the host and the drives,
+    every thread) stopped for 0.3 s, four times mid-run (SIGSTOP from a thread's child, SIGCONT
+    0.3 s later), as a loaded machine stalls it. The log is the quiet run's, bit for bit, with no
+    timeout. Before, the stalls ended the run link_lost (the drives' heartbeats kept the wall
+    clock, limit 0.15 s) or timed TPDO waits out (0.1 s)."""
+    config = default_config().override(duration_s=2.0)
+
+    def stall_four_times() -> None:
+        for _ in range(4):
+            time.sleep(0.25)
+            subprocess.run(["sh", "-c", f"kill -STOP {os.getpid()}; sleep 0.3; "
+                            f"kill -CONT {os.getpid()}"], check=True)
+
+    logs, timeouts = [], []
+    for stalled in (False, True):
+        with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
+            staller = threading.Thread(target=stall_four_times, daemon=True)
+            if stalled:
+                staller.start()
+            result = run_experiment(config, arm)
+            if stalled:
+                staller.join()
+        assert result.summary["stop_reason"] == "completed", result.summary["message"]
+        logs.append(np.column_stack([result.log.column(name) for name in ("t", "q", "tau")]))
+        timeouts.append(result.summary["counters"]["timeouts"])
+    assert timeouts == [0, 0]
+    np.testing.assert_array_equal(logs[0], logs[1])
 
 
 def test_a_silent_node_is_link_lost_after_three_syncs() -> None:
@@ -161,7 +178,8 @@ def test_a_faulted_drive_refuses_enable_until_cleared() -> None:
 
 
 def test_dropped_tpdos_are_counted_not_fatal() -> None:
-    result = run_with(CanFaultInjection(drop_rate=0.001))
+    # each lost TPDO is a wait that runs out: 0.1 s, not the lock-step default of 1 s
+    result = run_with(CanFaultInjection(drop_rate=0.001), reply_timeout_s=0.1)
     summary = result.summary
     assert summary["stop_reason"] == "completed", summary["message"]
     # 10 TPDOs a period, 2000 periods: about 20 lost, each a period without its sample
