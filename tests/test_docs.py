@@ -141,3 +141,16 @@ def test_the_cli_page_names_every_command_and_option() -> None:
 
     walk(build_parser(), "autarep")
     assert missing == []
+
+
+def test_the_dashboard_page_names_every_key() -> None:
+    """docs/dashboard.md's table of keys has every key the dashboard binds (as it shows it)."""
+    import re
+
+    from autarep_hw.faces.dashboard.app import Dashboard
+    page = (ROOT / "docs" / "dashboard.md").read_text()
+    documented = set(re.findall(r"`([^`\s]+)`", "\n".join(
+        line.split("|")[1] for line in page.splitlines() if line.startswith("| `"))))
+    bound = {binding.key_display or binding.key.split(",")[0]
+             for binding in Dashboard.BINDINGS if hasattr(binding, "key")}
+    assert bound and bound <= documented, bound - documented
