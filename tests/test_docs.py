@@ -154,3 +154,21 @@ def test_the_dashboard_page_names_every_key() -> None:
     bound = {binding.key_display or binding.key.split(",")[0]
              for binding in Dashboard.BINDINGS if hasattr(binding, "key")}
     assert bound and bound <= documented, bound - documented
+
+
+def test_the_can_page_names_every_object_the_host_uses() -> None:
+    """docs/can.md's object tables have every object index of ``drivers/cia402.py`` (the ones
+    the host reads, writes or maps), and each is in the drives' EDS."""
+    import re
+
+    from autarep_hw.drivers import cia402
+    page = (ROOT / "docs" / "can.md").read_text()
+    in_tables = {int(index, 16) for line in page.splitlines() if line.startswith("| 0x")
+                 for index in re.findall(r"0x[0-9A-F]{4}\b", line.split("|")[1])}
+    objects = {name: value for name, value in vars(cia402).items()
+               if name.isupper() and isinstance(value, int) and 0x1000 <= value <= 0x6FFF}
+    assert objects
+    assert {name for name, index in objects.items() if index not in in_tables} == set()
+    eds = "\n".join((ROOT / "drivers" / name).read_text() for name in
+                    ("cia402_servo.eds", "cia402_gripper.eds"))
+    assert {name for name, index in objects.items() if f"[{index:04X}]" not in eds} == set()
