@@ -31,7 +31,9 @@ if TYPE_CHECKING:
 # device on its own clock must answer well within a period or two; a lock-step device (an
 # emulator advancing one period per command) stands still while the host waits, so a late reply
 # costs nothing there, and three in a row are only a stall of this machine (the emulator is
-# another process or thread): tens of milliseconds on a shared one, seen in CI
+# another process or thread): tens of milliseconds on a shared one, seen in CI. The lock-step
+# figure is the serial bridge's (a late reply is known by its sequence number); lock-step CAN
+# drives, whose TPDOs carry no SYNC count, get longer: can_backend.LOCKSTEP_TPDO_TIMEOUT_S
 REPLY_TIMEOUT_S = 0.01
 LOCKSTEP_REPLY_TIMEOUT_S = 0.1
 
