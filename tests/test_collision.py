@@ -84,7 +84,7 @@ def test_a_third_of_tau_max_for_50_ms_is_caught_within_20_ms(scenario: str, star
     0.23–0.25 τmax on the shoulder and elbow while it is taken up, the transient phase's; the
     pulse comes once the arm tracks, where the bound is the floor (docs/safety.md)."""
     config = cf.variant(scenario, "smc", "momentum", "dc_servo")
-    bound, transient = cf.calibrated_bound(config)
+    bound, transient = cf.calibrated_bounds(config)
     limits = config.robot.torque_limit
     assert np.all(bound >= FLOOR_FRAC * limits - 1e-12) and np.all(transient >= bound)
     for joint in cf.PULSE_JOINTS:

@@ -53,7 +53,7 @@ def variant(name: str, controller: str, observer: str, drive: str,
 Bounds = tuple[np.ndarray, np.ndarray]     # (tracking, transient) [N·m], shape (n,) each
 
 
-def calibrated_bound(config: ExperimentConfig) -> Bounds:
+def calibrated_bounds(config: ExperimentConfig) -> Bounds:
     """The bounds the collision step finds for ``config`` on the simulated arm without the
     experiment's test signals."""
     quiet = config.with_tables(disturbance=[])
@@ -108,7 +108,7 @@ def detection(identified: Path | None = None,
     out: dict[str, Any] = {}
     for label, name, start_s, model in cases:
         config = variant(name, "smc", "momentum", "dc_servo", model)
-        bounds = calibrated_bound(config)
+        bounds = calibrated_bounds(config)
         bound = bounds[0]
         limits = config.robot.torque_limit
         for joint in PULSE_JOINTS:
@@ -138,7 +138,7 @@ def false_alarms(scenarios: tuple[str, ...] = SCENARIOS,
             for observer in observers:
                 for drive in drives:
                     config = variant(name, controller, observer, drive)
-                    s = run_experiment(calibrated(config, calibrated_bound(config))).summary
+                    s = run_experiment(calibrated(config, calibrated_bounds(config))).summary
                     runs += 1
                     tag = f"{name}/{controller}+{observer}/{drive}"
                     if s["stop_reason"] == "collision":
