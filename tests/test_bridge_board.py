@@ -47,12 +47,12 @@ def enabled_board(now: float = 0.0, **kw) -> EmulatedBoard:
 
 def test_identity_reports_counts_limits_the_gripper_the_uid_and_an_honest_rate() -> None:
     identity = ask(board(), p.Hello(p.PROTOCOL_VERSION), 0.0)
-    assert isinstance(identity, p.Identity) and identity.version == 4
+    assert isinstance(identity, p.Identity) and identity.version == p.PROTOCOL_VERSION
     assert identity.torque_limit_mnm == (10000, 20000, 10000, 4000, 1000)
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
     # 5 joints: 22 + 62 = 84 bytes a cycle, 420 µs at 2 Mbaud, + the 200 µs reply deadline
     assert p.cycle_bytes(N) == 84 and identity.max_rate_hz == 1612
-    assert len(identity.pack_body()) == 26 + 6 * N
+    assert len(identity.pack_body()) == 27 + 6 * N and identity.reset_cause == p.RESET_POWER_ON
     assert identity.capabilities & p.CAP_TORQUE_MEASURED
     assert identity.gripper_full_opening_10um == 6000             # 60 mm
     assert identity.gripper_force_limit_cn == 3000                # the 30 N stall force
@@ -105,6 +105,32 @@ def test_the_gripper_keeps_its_opening_on_enable_disable_and_a_fault() -> None:
     assert ask(b, p.Enable(), 0.2).result == p.ACK_OK
     b.tick(0.240)
     assert gripper.opening_m == pytest.approx(held, abs=1e-5)
+
+
+@pytest.mark.parametrize("cause", [1, 2, 3])
+def test_a_board_that_reset_itself_comes_up_latched_and_says_why(cause: int) -> None:
+    """§3/§4 (v5): after a watchdog, fault-handler or brown-out reset the board reports the
+    cause in Identity and BOARD_RESET latched: Enable is refused until ClearFault."""
+    b = board(faults=FaultInjection(reset_cause=cause))
+    identity = ask(b, p.Hello(p.PROTOCOL_VERSION), 0.0)
+    assert isinstance(identity, p.Identity) and identity.reset_cause == cause
+    refused = ask(b, p.Enable(), 0.001)
+    assert refused.result == p.ACK_REFUSED
+    assert refused.status == p.BOARD_RESET | p.FAULT_LATCHED
+    assert ask(b, p.ClearFault(), 0.002).result == p.ACK_OK
+    assert ask(b, p.Enable(), 0.003).result == p.ACK_OK
+    again = ask(b, p.Hello(p.PROTOCOL_VERSION), 0.004)
+    assert isinstance(again, p.Identity) and again.reset_cause == cause   # a fact of this boot
+
+
+def test_enable_samples_the_fault_inputs_before_it_turns_anything_on() -> None:
+    """A driver fault that came after the last tick: Enable finds it and is refused, and the
+    outputs never came on (on both boards the cause is latched by the Enable itself)."""
+    b = board(faults=FaultInjection(fault_after_s=0.0005))
+    b.tick(0.0001)                                        # the last tick before the fault
+    ack = ask(b, p.Enable(), 0.0009)
+    assert ack.result == p.ACK_REFUSED and ack.status & p.DRIVER_FAULT
+    assert not b.status() & p.ENABLED
 
 
 def test_disable_with_a_fault_latched_is_acked_ok_and_keeps_the_fault() -> None:

@@ -88,7 +88,7 @@ messages = st.one_of(
     st.integers(0, p.MAX_JOINTS).flatmap(lambda n: st.builds(
         p.Identity, st.just(p.PROTOCOL_VERSION), st.integers(0, 255), st.integers(0, 65535),
         st.integers(0, 2**32 - 1), st.binary(min_size=p.UID_BYTES, max_size=p.UID_BYTES),
-        st.integers(0, 65535), st.integers(0, 65535),
+        st.integers(0, 65535), st.integers(0, 65535), st.integers(0, 255),
         st.lists(st.integers(0, 2**32 - 1), min_size=n, max_size=n).map(tuple),
         st.lists(st.integers(0, 65535), min_size=n, max_size=n).map(tuple))),
     st.builds(p.Ack, st.integers(0, 255), st.integers(0, 255), st.integers(0, 65535)),
@@ -163,7 +163,7 @@ def test_an_identity_of_another_version_yields_its_version_only() -> None:
     torque limits) decodes to its version, so the host can name the mismatch."""
     v1_body = struct.pack("<HBBHI5I", 1, 5, 3, 1000, 0x10000, *([4096] * 5))
     assert p.decode_frame(p.encode_payload(bytes([p.Identity.TYPE]) + v1_body)[:-1]) == \
-        p.Identity(1, 0, 0, 0, b"", 0, 0, (), ())
+        p.Identity(1, 0, 0, 0, b"", 0, 0, 0, (), ())
 
 
 def test_the_joint_count_is_bounded_by_the_longest_body() -> None:

@@ -77,7 +77,7 @@ class Link:
 def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) -> None:
     link = Link(qemu_port)
     identity = link.ask(p.Hello(p.PROTOCOL_VERSION))
-    assert isinstance(identity, p.Identity) and identity.version == 4
+    assert isinstance(identity, p.Identity) and identity.version == p.PROTOCOL_VERSION
     assert identity.firmware == 0x01000000 and identity.uid == bytes(12)       # QEMU: no UID
     assert identity.counts_per_rev == (307200, 614400, 409600, 204800, 122880)
     assert identity.capabilities & p.CAP_TORQUE_MEASURED   # the plant link's currents

@@ -3,6 +3,7 @@
 #include <string.h>
 
 #define FAULT_CAUSES (BP_OVERCURRENT | BP_DRIVER_FAULT)
+#define UNMS 1000000                 /* µN·m·µs in a µN·m·s */
 #define GRIPPER_RATE_SPAN_US 1000u   /* the gripper's speed: its opening's change over ≥ 1 ms */
 
 static bool outputs_on(const bridge_t *b) { return b->enabled && b->faults == 0u; }
@@ -53,6 +54,15 @@ static void latch(bridge_t *b, uint16_t bits)
     outputs_off(b);
 }
 
+/* Latches the fault causes present now. */
+static void latch_fault_inputs(bridge_t *b)
+{
+    uint16_t causes = (uint16_t)(hal_fault_inputs(b->hal) & FAULT_CAUSES);
+    if (causes != 0u) {
+        latch(b, causes);
+    }
+}
+
 /* ---- the tick ---------------------------------------------------------------------------- */
 
 static void integrate_torque(bridge_t *b, uint32_t dt_us)
@@ -66,7 +76,14 @@ static void integrate_torque(bridge_t *b, uint32_t dt_us)
         }
     }
     for (size_t i = 0; i < b->cfg.n; i++) {
-        b->impulse_unm_us[i] += (int64_t)torque_unm[i] * (int64_t)dt_us;
+        int64_t sum = b->impulse_rem_unm_us[i] + (int64_t)torque_unm[i] * (int64_t)dt_us;
+        int64_t whole = sum / UNMS, rem = sum % UNMS;
+        if (rem < 0) {                    /* the floor: the remainder in [0, 1 µN·m·s) */
+            rem += UNMS;
+            whole -= 1;
+        }
+        b->impulse_unms[i] += whole;
+        b->impulse_rem_unm_us[i] = (int32_t)rem;
     }
 }
 
@@ -118,10 +135,7 @@ void bridge_tick(bridge_t *b, bool run_watchdog)
 {
     uint32_t now = hal_now_us(b->hal);
     integrate_to(b, now);
-    uint16_t causes = (uint16_t)(hal_fault_inputs(b->hal) & FAULT_CAUSES);
-    if (causes != 0u) {
-        latch(b, causes);
-    }
+    latch_fault_inputs(b);
     if (run_watchdog && b->enabled &&
         now - b->last_command_us > (uint32_t)b->watchdog_ms * 1000u) {
         latch(b, BP_WATCHDOG);
@@ -131,12 +145,12 @@ void bridge_tick(bridge_t *b, bool run_watchdog)
 
 /* ---- requests ---------------------------------------------------------------------------- */
 
-/* The impulse [µN·m·s] rounded half away from zero, as the wrapping i32 of State. */
-static int32_t impulse_wire(int64_t unm_us)
+/* The impulse whole + rem / 10⁶ [µN·m·s] (rem in [0, 10⁶)) rounded half away from zero, as the
+ * wrapping i32 of State: the value is negative exactly when whole is. */
+static int32_t impulse_wire(int64_t whole, int32_t rem)
 {
-    int64_t magnitude = unm_us < 0 ? -unm_us : unm_us;
-    int64_t rounded = (magnitude + 500000) / 1000000;
-    uint32_t bits = (uint32_t)(uint64_t)(unm_us < 0 ? -rounded : rounded);
+    int64_t rounded = whole + (whole < 0 ? rem > UNMS / 2 : rem >= UNMS / 2);
+    uint32_t bits = (uint32_t)(uint64_t)rounded;
     return bits <= 0x7FFFFFFFu ? (int32_t)bits : (int32_t)(bits - 0x80000000u) - 0x7FFFFFFF - 1;
 }
 
@@ -187,7 +201,7 @@ static void send_state(bridge_t *b, uint16_t seq)
     hal_read_encoders(b->hal, s->counts, b->cfg.n);
     integrate_to(b, s->time_us);
     for (size_t i = 0; i < b->cfg.n; i++) {
-        s->impulse_unms[i] = impulse_wire(b->impulse_unm_us[i]);
+        s->impulse_unms[i] = impulse_wire(b->impulse_unms[i], b->impulse_rem_unm_us[i]);
     }
     s->gripper_opening_10um = clamp_u16(tenths(hal_gripper_opening_um(b->hal)));
     s->gripper_force_cn = clamp_i16(tenths(hal_gripper_force_mn(b->hal)));
@@ -223,6 +237,7 @@ static void send_identity(bridge_t *b)
     hal_read_uid(b->hal, id->uid);
     id->gripper_full_opening_10um = c->gripper_full_opening_10um;
     id->gripper_force_limit_cn = c->gripper_force_limit_cn;
+    id->reset_cause = b->reset_cause;
     memcpy(id->counts_per_rev, c->counts_per_rev, sizeof id->counts_per_rev);
     memcpy(id->torque_limit_mnm, c->torque_limit_mnm, sizeof id->torque_limit_mnm);
     send(b, &m);
@@ -255,8 +270,11 @@ static void on_command(bridge_t *b, const bp_command_t *c)
     send_state(b, c->seq);
 }
 
+/* The fault inputs are sampled first: a cause that came since the last tick (the E-stop pressed
+ * a moment ago) is refused here, not found at the next tick with the outputs already on. */
 static void on_enable(bridge_t *b)
 {
+    latch_fault_inputs(b);
     if (b->faults != 0u) {
         send_ack(b, BP_ENABLE, BP_ACK_REFUSED);
         return;
@@ -270,14 +288,12 @@ static void on_enable(bridge_t *b)
     send_ack(b, BP_ENABLE, BP_ACK_OK);
 }
 
-/* Clears what has gone; a cause still present stays latched (and re-latches at once). */
+/* Clears what has gone (BOARD_RESET too: the host has been told); a cause still present stays
+ * latched (and re-latches at once). */
 static void on_clear_fault(bridge_t *b)
 {
-    uint16_t causes = (uint16_t)(hal_fault_inputs(b->hal) & FAULT_CAUSES);
     b->faults = 0u;
-    if (causes != 0u) {
-        latch(b, causes);
-    }
+    latch_fault_inputs(b);
     send_ack(b, BP_CLEAR_FAULT, b->faults != 0u ? BP_ACK_REFUSED : BP_ACK_OK);
 }
 
@@ -372,5 +388,9 @@ bool bridge_init(bridge_t *b, const bridge_config_t *cfg, bridge_hal_t *hal)
     b->gripper_last_us = now;
     b->gripper_last_um = hal_gripper_opening_um(hal);
     outputs_off(b);                        /* power-up: off, the gripper's set-point its opening */
+    b->reset_cause = hal_reset_cause(hal);
+    if (b->reset_cause != BP_RESET_POWER_ON) {
+        b->faults = BP_BOARD_RESET | BP_FAULT_LATCHED;   /* the board reset itself: latched */
+    }
     return true;
 }

@@ -40,7 +40,9 @@ typedef struct {
     uint32_t last_command_us;                      /* the watchdog's timer: Enable, Command */
     uint32_t last_tick_us;
     int16_t setpoint_mnm[BP_MAX_JOINTS];           /* clipped, held until the next Command */
-    int64_t impulse_unm_us[BP_MAX_JOINTS];         /* ∫τ dt [µN·m·µs], exact (§3) */
+    int64_t impulse_unms[BP_MAX_JOINTS];           /* ∫τ dt, exact (§3): whole µN·m·s … */
+    int32_t impulse_rem_unm_us[BP_MAX_JOINTS];     /* … + this [µN·m·µs], in [0, 10⁶) */
+    uint8_t reset_cause;                           /* BP_RESET_*, from the HAL at power-up */
     int32_t gripper_target_um;
     int32_t gripper_last_um;                       /* the opening and the time the gripper's */
     uint32_t gripper_last_us;                      /* speed was last measured from */
@@ -49,7 +51,8 @@ typedef struct {
     uint8_t frame[BP_MAX_FRAME];                   /* the reply being sent */
 } bridge_t;
 
-/* Power-up: disabled, no fault, the default watchdog, the gripper's set-point its opening.
+/* Power-up: disabled, no fault (BOARD_RESET latched if the HAL says the board reset itself), the
+ * default watchdog, the gripper's set-point its opening.
  * Returns false (and the board stays unusable) for a config outside the protocol. */
 bool bridge_init(bridge_t *b, const bridge_config_t *cfg, bridge_hal_t *hal);
 

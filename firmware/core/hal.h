@@ -45,6 +45,10 @@ uint16_t hal_fault_inputs(bridge_hal_t *hal);
 /* The MCU's factory unique ID (STM32: the 96 bits at UID_BASE in address order); zeros: none. */
 void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12]);
 
+/* Why the board last started, BP_RESET_* (protocol.h): anything but BP_RESET_POWER_ON (a
+ * watchdog, the fault handler, a brown-out) comes up with BP_BOARD_RESET latched. */
+uint8_t hal_reset_cause(bridge_hal_t *hal);
+
 /* Queue bytes for the UART; returns once they are queued (the reply deadline counts from the
  * request's delimiter to the first byte on the wire). */
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len);

@@ -98,11 +98,11 @@ static bool decode_identity(const uint8_t *b, size_t len, bp_identity_t *id)
     if (id->version != BP_VERSION) {
         return true;       /* another version: its version only, so a host names it (§7) */
     }
-    if (len < 26u) {
+    if (len < 27u) {
         return false;
     }
     id->n = b[2];
-    if (id->n > BP_MAX_JOINTS || len != 26u + 6u * id->n) {
+    if (id->n > BP_MAX_JOINTS || len != 27u + 6u * id->n) {
         return false;
     }
     id->capabilities = b[3];
@@ -111,9 +111,10 @@ static bool decode_identity(const uint8_t *b, size_t len, bp_identity_t *id)
     memcpy(id->uid, b + 10, BP_UID_BYTES);
     id->gripper_full_opening_10um = bp_get_u16(b + 22);
     id->gripper_force_limit_cn = bp_get_u16(b + 24);
+    id->reset_cause = b[26];
     for (size_t i = 0; i < id->n; i++) {
-        id->counts_per_rev[i] = bp_get_u32(b + 26 + 4 * i);
-        id->torque_limit_mnm[i] = bp_get_u16(b + 26 + 4u * id->n + 2 * i);
+        id->counts_per_rev[i] = bp_get_u32(b + 27 + 4 * i);
+        id->torque_limit_mnm[i] = bp_get_u16(b + 27 + 4u * id->n + 2 * i);
     }
     return true;
 }
@@ -252,6 +253,7 @@ static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
         p += BP_UID_BYTES;
         p = bp_put_u16(p, id->gripper_full_opening_10um);
         p = bp_put_u16(p, id->gripper_force_limit_cn);
+        p = put_u8(p, id->reset_cause);
         for (size_t i = 0; i < id->n; i++) {
             p = bp_put_u32(p, id->counts_per_rev[i]);
         }

@@ -1,4 +1,4 @@
-/* The servo-bridge wire protocol v4 (docs/protocol.md): messages, their codec and the
+/* The servo-bridge wire protocol v5 (docs/protocol.md): messages, their codec and the
  * receiver's framing. Pure functions of bytes: no clock, no hardware. */
 #ifndef BRIDGE_PROTOCOL_H
 #define BRIDGE_PROTOCOL_H
@@ -7,7 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define BP_VERSION 4u
+#define BP_VERSION 5u
 #define BP_MAX_JOINTS 28u      /* State's 15 + 8n body ≤ 240 bytes (§2) */
 #define BP_MAX_BODY 240u
 #define BP_MAX_CHUNK 255u      /* COBS bytes between delimiters; a longer run is garbage */
@@ -29,12 +29,19 @@ enum bp_type {
 #define BP_OVERCURRENT 0x0008u
 #define BP_DRIVER_FAULT 0x0010u
 #define BP_TORQUE_CLIPPED 0x0020u
+#define BP_BOARD_RESET 0x0040u      /* the board reset itself: Identity's reset_cause says how */
 
 /* Identity capability bits (§3) */
 #define BP_CAP_TORQUE 0x01u
 #define BP_CAP_GRIPPER 0x02u
 #define BP_CAP_LOCKSTEP 0x04u
 #define BP_CAP_TORQUE_MEASURED 0x08u
+
+/* Identity's reset_cause (§3): why the board last started */
+enum bp_reset_cause {
+    BP_RESET_POWER_ON = 0, BP_RESET_WATCHDOG = 1, BP_RESET_FAULT_HANDLER = 2,
+    BP_RESET_BROWN_OUT = 3, BP_RESET_SOFTWARE = 4, BP_RESET_LOW_POWER = 5,
+};
 
 enum bp_ack_result { BP_ACK_OK = 0, BP_ACK_REFUSED = 1, BP_ACK_BAD_ARGUMENT = 2 };
 enum bp_nak_reason { BP_NAK_UNKNOWN_TYPE = 1, BP_NAK_BAD_LENGTH = 2, BP_NAK_BAD_JOINT_COUNT = 3 };
@@ -55,6 +62,7 @@ typedef struct {
     uint8_t uid[BP_UID_BYTES];
     uint16_t gripper_full_opening_10um;
     uint16_t gripper_force_limit_cn;
+    uint8_t reset_cause;      /* BP_RESET_* */
     uint32_t counts_per_rev[BP_MAX_JOINTS];
     uint16_t torque_limit_mnm[BP_MAX_JOINTS];
 } bp_identity_t;

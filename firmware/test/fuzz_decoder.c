@@ -50,6 +50,7 @@ static void random_message(bp_message_t *m)
         m->u.identity.version = BP_VERSION;
         m->u.identity.n = n;
         m->u.identity.firmware = next_u32();
+        m->u.identity.reset_cause = (uint8_t)next_u32();
         for (size_t i = 0; i < n; i++) {
             m->u.identity.counts_per_rev[i] = next_u32();
             m->u.identity.torque_limit_mnm[i] = (uint16_t)next_u32();

@@ -52,8 +52,9 @@ static void print_message(const bp_message_t *m)
         for (size_t i = 0; id->version == BP_VERSION && i < BP_UID_BYTES; i++) {
             printf("%02x", id->uid[i]);
         }
-        printf(" gripper_full_opening_10um=%u gripper_force_limit_cn=%u counts_per_rev=",
-               id->gripper_full_opening_10um, id->gripper_force_limit_cn);
+        printf(" gripper_full_opening_10um=%u gripper_force_limit_cn=%u reset_cause=%u"
+               " counts_per_rev=", id->gripper_full_opening_10um, id->gripper_force_limit_cn,
+               id->reset_cause);
         for (size_t i = 0; i < id->n; i++) {
             printf("%s%" PRIu32, i ? "," : "", id->counts_per_rev[i]);
         }

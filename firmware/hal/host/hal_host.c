@@ -42,6 +42,8 @@ uint16_t hal_fault_inputs(bridge_hal_t *hal) { return hal->fault_inputs; }
 
 void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12]) { memcpy(uid, hal->uid, BP_UID_BYTES); }
 
+uint8_t hal_reset_cause(bridge_hal_t *hal) { return hal->reset_cause; }
+
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     size_t room = HOST_TX_CAPACITY - hal->tx_len;

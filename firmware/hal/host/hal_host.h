@@ -21,6 +21,7 @@ struct bridge_hal {
     int32_t gripper_force_mn;
     uint16_t fault_inputs;
     uint8_t uid[BP_UID_BYTES];
+    uint8_t reset_cause;                       /* BP_RESET_*, read once at bridge_init */
     /* outputs: the core sets these */
     uint8_t joint_outputs_on;
     uint8_t gripper_output_on;

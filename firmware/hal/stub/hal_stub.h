@@ -47,6 +47,12 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
     memset(uid, 0, 12);                                  /* no UID: all zeros (§3) */
 }
 
+uint8_t hal_reset_cause(bridge_hal_t *hal)
+{
+    (void)hal;
+    return 0;                                            /* RCC_CSR's reset flags */
+}
+
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal; (void)data; (void)len;
