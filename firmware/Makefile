@@ -8,6 +8,9 @@
 #   make objects   the core's objects alone (-Os), whose sections `autarep bench` reports
 #   make stm32     build/stm32/bridge.elf and .bin for the NUCLEO-F446RE (arm-none-eabi-gcc), sizes
 #   make qemu      build/qemu/bridge.elf: the same sources for QEMU's netduinoplus2 (STM32F405)
+#   make model     build/model/libstm32_model.so: the NUCLEO build's HAL (hal/stm32) and core for
+#                  Linux against the register model of test/stm32_model.c, with UBSan (the tests
+#                  of tests/test_stm32_hal.py)
 #   make size      the NUCLEO binary's flash and RAM use against the STM32F446RE's 512 KiB, 128 KiB
 #   make check     all of these, the spec's vectors and the fuzzer's million frames
 CC ?= cc
@@ -33,7 +36,7 @@ NUCLEO := $(STM32) hal/stm32/joints_nucleo.c
 QEMU := $(STM32) hal/stm32/joints_plant_link.c
 STM32_HEADERS := $(HEADERS) $(wildcard hal/stm32/*.h hal/stm32/*.ld)
 
-.PHONY: all host sanitize stub objects stm32 qemu size check clean
+.PHONY: all host sanitize stub objects stm32 qemu model size check clean
 all: host sanitize stub objects
 objects: $(OBJECTS)
 host: $(B)/host/libbridge.so $(B)/host/bench_exchange
@@ -80,6 +83,16 @@ $(B)/qemu/bridge.elf: $(QEMU) $(STM32_HEADERS)
 	$(ARM_CC) $(WARNINGS) $(ARM) -DBRIDGE_TARGET_QEMU $(ARM_LINK) -Thal/stm32/stm32f405rg.ld \
 	    -o $@ $(QEMU)
 	$(ARM_SIZE) $@
+
+# the register model's build: no ASan (its runtime must be preloaded into the Python process
+# and the model maps fixed addresses), UBSan's runtime loads with the library
+MODEL := $(CORE) hal/stm32/hal_stm32.c hal/stm32/joints_nucleo.c hal/stm32/main.c \
+         test/stm32_model.c
+model: $(B)/model/libstm32_model.so
+$(B)/model/libstm32_model.so: $(MODEL) $(STM32_HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(WARNINGS) -O1 -g -fsanitize=undefined -fno-sanitize-recover=all -fPIC -shared \
+	    -DSTM32_REGISTER_MODEL -o $@ $(MODEL)
 
 FLASH_BYTES := 524288
 RAM_BYTES := 131072

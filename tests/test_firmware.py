@@ -80,8 +80,8 @@ def test_the_c_core_tells_damaged_and_unusable_frames_apart_as_the_spec_does() -
     c = [line for line in c_vectors(frames) if not line.startswith("FRAME")]
     assert c == python
     assert python[-1] == "MESSAGE Identity version=3 capabilities=0 max_rate_hz=0 firmware=0 " \
-                         "uid= gripper_full_opening_10um=0 gripper_force_limit_cn=0 reset_cause=0 " \
-                         "counts_per_rev= torque_limit_mnm="
+                         "uid= gripper_full_opening_10um=0 gripper_force_limit_cn=0 " \
+                         "reset_cause=0 counts_per_rev= torque_limit_mnm="
 
 
 def test_a_million_fuzzed_frames_under_the_sanitizers() -> None:

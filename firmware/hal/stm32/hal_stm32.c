@@ -1,17 +1,22 @@
-/* The HAL on an STM32F4, the parts every build shares: the clock tree, SysTick's 1 kHz tick and
- * µs clock, the host link (USART2: the NUCLEO's ST-LINK virtual COM port) with an
- * interrupt-fed receive ring, the unique ID, the independent watchdog. The joints' side is
- * joints_nucleo.c (the NUCLEO-F446RE's timers, ADC and pins) or joints_plant_link.c (QEMU).
+/* The HAL on an STM32F4, the parts every build shares: the clock tree, the reset cause, the
+ * brown-out level, the interrupt priorities, SysTick's 1 kHz tick (the safety work runs in its
+ * interrupt: docs/firmware.md, "Where the work runs") and µs clock, the host link (USART2: the
+ * NUCLEO's ST-LINK virtual COM port) with interrupt-fed receive and transmit rings, the unique
+ * ID and the independent watchdog. The joints' side is joints_nucleo.c
+ * (the NUCLEO-F446RE's timers, ADC and pins) or joints_plant_link.c (QEMU).
  *
- * Built twice from these sources (docs/firmware.md): for the NUCLEO-F446RE, and with
+ * Built three times from these sources (docs/firmware.md): for the NUCLEO-F446RE; with
  * BRIDGE_TARGET_QEMU for QEMU's netduinoplus2 (STM32F405), which differs only where QEMU models
  * nothing or models differently: no RCC (QEMU's clock is already 168 MHz; a wait on a ready bit
- * would hang), no GPIO, no IWDG, no UID region (reading it would fault: the board reports no
- * UID), and a USART whose TXE never comes back (the QEMU build writes without waiting for it). */
+ * would hang; its reset flags read 0), no GPIO, no IWDG, no flash interface, no DWT, no UID
+ * region (reading it would fault: the board reports no UID), and a USART whose TXE interrupt
+ * never comes (the QEMU build writes each byte as it is queued); and with STM32_REGISTER_MODEL
+ * for the host, against the register model of firmware/test/stm32_model.c (the tests). */
 #include <string.h>
 
 #include "../../core/hal.h"
 #include "../../core/protocol.h"
+#include "cortex_m.h"
 #include "hal_stm32.h"
 #include "stm32f4.h"
 
@@ -21,53 +26,129 @@ struct bridge_hal {
 
 bridge_hal_t stm32_hal;
 
-#define RX_RING 512u                     /* a power of two */
+/* Interrupt priorities (the F4 implements the upper 4 bits; lower is more urgent). The USART
+ * must preempt everything: its receiver holds one byte, 5 µs at 2 Mbaud. The tick is the
+ * least urgent, so that the main loop can mask it alone (BASEPRI) while the core runs there. */
+#define PRIORITY_USART 0x00u
+#define PRIORITY_CURRENT_SENSE 0x40u
+#define PRIORITY_TICK 0x80u
+
+#define RX_RING 512u                     /* powers of two */
+#define TX_RING 512u                     /* two of the longest frames */
 static volatile uint8_t rx_ring[RX_RING];
 static volatile uint32_t rx_head;        /* written by the USART interrupt */
-static uint32_t rx_tail;                 /* read by the main loop */
+static volatile uint32_t rx_tail;        /* written by the main loop */
+static volatile uint32_t rx_overflows;   /* bytes the full ring dropped */
+static volatile uint8_t tx_ring[TX_RING];
+static volatile uint32_t tx_head;        /* written by the main loop */
+static volatile uint32_t tx_tail;        /* written by the USART interrupt */
 
 static volatile uint32_t tick_ms;
-static volatile uint32_t ticks_pending;
+static stm32_tick_fn tick_work;
+static volatile uint32_t main_passes;    /* the main loop's heartbeat, for the IWDG's kick */
+static uint32_t main_passes_seen;
+static volatile uint32_t ticks_without_main;
 
-void SysTick_Handler(void)
-{
-    tick_ms++;
-    ticks_pending++;
-}
+static uint8_t reset_cause;              /* BP_RESET_*, read once at boot */
+static bool hse_running;
 
-void USART2_IRQHandler(void)
+/* Where the fault handler leaves its mark for the next boot: RAM that startup.c does not clear
+ * (.noinit), so an IWDG reset that follows a fault handler is told apart from a hung loop. */
+__attribute__((section(".noinit"))) volatile uint32_t stm32_fault_mark;
+
+/* ---- the reset cause ---------------------------------------------------------------------- */
+
+/* RCC_CSR after a reset: a power-on sets PORRSTF with BORRSTF and PINRSTF, the reset button and
+ * the ST-LINK (after flashing) PINRSTF alone; anything else is the board resetting itself. */
+static uint8_t cause_of(uint32_t csr, uint32_t mark)
 {
-    while (USART_SR(USART2_BASE) & (USART_SR_RXNE | USART_SR_ORE)) {
-        uint8_t byte = (uint8_t)USART_DR(USART2_BASE);     /* reading DR clears RXNE, ORE */
-        if (rx_head - rx_tail < RX_RING) {
-            rx_ring[rx_head % RX_RING] = byte;
-            rx_head++;
-        }
+    if (csr & RCC_CSR_IWDGRSTF) {
+        return mark == STM32_FAULT_MARK ? BP_RESET_FAULT_HANDLER : BP_RESET_WATCHDOG;
     }
+    if (csr & RCC_CSR_PORRSTF) {
+        return BP_RESET_POWER_ON;
+    }
+    if (csr & RCC_CSR_BORRSTF) {
+        return BP_RESET_BROWN_OUT;
+    }
+    if (csr & RCC_CSR_WWDGRSTF) {
+        return BP_RESET_WATCHDOG;
+    }
+    if (csr & RCC_CSR_SFTRSTF) {
+        return BP_RESET_SOFTWARE;
+    }
+    if (csr & RCC_CSR_LPWRRSTF) {
+        return BP_RESET_LOW_POWER;
+    }
+    return BP_RESET_POWER_ON;              /* the pin alone, or no flags at all (QEMU) */
 }
 
-/* HSI 16 MHz → PLL (M 8, N 168, P 2) → SYSCLK 168 MHz (the F446's ceiling without over-drive);
- * AHB 168, APB1 42 (its timers 84), APB2 84 MHz (its timers 168); flash 5 wait states. */
+static void read_reset_cause(void)
+{
+    reset_cause = cause_of(RCC_CSR, stm32_fault_mark);
+    stm32_fault_mark = 0u;
+    RCC_CSR |= RCC_CSR_RMVF;              /* the next reset's flags are its own */
+}
+
+/* ---- clocks, brown-out, priorities -------------------------------------------------------- */
+
+#define HSE_WAIT 100000u                  /* loop passes (≥ 5 ms at 16 MHz) for HSE to start */
+
+/* The NUCLEO's HSE is the ST-LINK's 8 MHz MCO on OSC_IN (bypass; docs/firmware.md's bring-up
+ * checks that solder bridge): PLL M 4 (2 MHz into the VCO), N 168 (336 MHz), P ÷2 → SYSCLK
+ * 168 MHz (the F446's ceiling without over-drive), Q 7; AHB 168, APB1 42 (its timers 84), APB2
+ * 84 MHz (its timers 168); flash 5 wait states. The 2 Mbaud link needs the crystal's accuracy:
+ * the HSI's ±1 % over temperature eats most of a UART's margin. A HSE that does not start falls
+ * back to the HSI (M 8), and Identity's firmware field does not change: docs/firmware.md says
+ * how to see which one runs (the baud rate error, MCO2). */
 static void clock_init(void)
 {
 #ifndef BRIDGE_TARGET_QEMU
     RCC_APB1ENR |= RCC_APB1ENR_PWREN;
     PWR_CR |= PWR_CR_VOS_SCALE1;
-    /* M 8 (2 MHz into the VCO), N 168 (336 MHz), P ÷2 (168 MHz), source HSI, Q 7, R 2 */
-    RCC_PLLCFGR = 8u | (168u << 6) | (0u << 16) | (7u << 24) | (2u << 28);
+    RCC_CR |= RCC_CR_HSEBYP | RCC_CR_HSEON;
+    for (uint32_t i = 0; i < HSE_WAIT && !(RCC_CR & RCC_CR_HSERDY); i++) {
+        STM32_SPIN();
+    }
+    hse_running = (RCC_CR & RCC_CR_HSERDY) != 0u;
+    uint32_t source = hse_running ? RCC_PLLCFGR_SRC_HSE | 4u : 8u;
+    RCC_PLLCFGR = source | (168u << 6) | (0u << 16) | (7u << 24) | (2u << 28);
     RCC_CR |= RCC_CR_PLLON;
     while (!(RCC_CR & RCC_CR_PLLRDY)) {
+        STM32_SPIN();
     }
     FLASH_ACR = FLASH_ACR_LATENCY_5WS | FLASH_ACR_PRFTEN | FLASH_ACR_ICEN | FLASH_ACR_DCEN;
     RCC_CFGR = RCC_CFGR_PPRE1_DIV4 | RCC_CFGR_PPRE2_DIV2 | RCC_CFGR_SW_PLL;
     while ((RCC_CFGR & RCC_CFGR_SWS_MASK) != RCC_CFGR_SWS_PLL) {
+        STM32_SPIN();
     }
+#endif
+}
+
+/* Brown-out reset at level 3 (2.70 V: below it the 168 MHz flash timing is not guaranteed), in
+ * the option bytes, written once (the factory default is off). */
+static void brown_out_init(void)
+{
+#ifndef BRIDGE_TARGET_QEMU
+    if ((FLASH_OPTCR & FLASH_OPTCR_BOR_LEV_MASK) == 0u) {
+        return;                           /* level 3 already */
+    }
+    FLASH_OPTKEYR = FLASH_OPTKEY1;
+    FLASH_OPTKEYR = FLASH_OPTKEY2;
+    FLASH_OPTCR &= ~FLASH_OPTCR_BOR_LEV_MASK;
+    FLASH_OPTCR |= FLASH_OPTCR_OPTSTRT;
+    while (FLASH_SR & FLASH_SR_BSY) {
+        STM32_SPIN();
+    }
+    FLASH_OPTCR |= FLASH_OPTCR_OPTLOCK;
 #endif
 }
 
 void stm32_init(void)
 {
+    read_reset_cause();
     clock_init();
+    brown_out_init();
 #ifndef BRIDGE_TARGET_QEMU
     RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN;
     RCC_APB1ENR |= RCC_APB1ENR_USART2EN;
@@ -79,27 +160,80 @@ void stm32_init(void)
     USART_BRR(USART2_BASE) = (2u << 4) | 5u;
     USART_CR1(USART2_BASE) = USART_CR1_UE | USART_CR1_OVER8 | USART_CR1_TE | USART_CR1_RE |
                              USART_CR1_RXNEIE;
+    NVIC_IPR(USART2_IRQ) = PRIORITY_USART;
+    NVIC_IPR(TIM8_BRK_TIM12_IRQ) = PRIORITY_CURRENT_SENSE;
+    SCB_SHPR3 = (SCB_SHPR3 & 0x00FFFFFFu) | (PRIORITY_TICK << 24);
     NVIC_ISER(USART2_IRQ / 32u) = 1u << (USART2_IRQ % 32u);
-    SYST_RVR = CORE_HZ / TICK_HZ - 1u;
-    SYST_CVR = 0u;
-    SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_TICKINT | SYST_CSR_CLKSOURCE;
 #ifndef BRIDGE_TARGET_QEMU
     IWDG_KR = 0x5555u;                   /* unlock PR and RLR */
-    IWDG_PR = 0u;                        /* LSI 32 kHz / 4: 8 counts a ms */
-    IWDG_RLR = 8u * 50u;                 /* 50 ms without a tick: reset, outputs off */
+    IWDG_PR = 0u;                        /* LSI 32 kHz (17–47) / 4: 8 counts a ms */
+    IWDG_RLR = 8u * 50u;                 /* 50 ms (34–94) without a kick: reset */
     IWDG_KR = 0xCCCCu;                   /* start */
 #endif
 }
 
-bool stm32_take_tick(void)
+bool stm32_hse_running(void) { return hse_running; }
+
+/* ---- the tick ----------------------------------------------------------------------------- */
+
+void stm32_start_tick(stm32_tick_fn work)
 {
-    if (ticks_pending == 0u) {
-        return false;
+    tick_work = work;
+    SYST_RVR = CORE_HZ / TICK_HZ - 1u;
+    SYST_CVR = 0u;
+    SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_TICKINT | SYST_CSR_CLKSOURCE;
+}
+
+/* The IWDG is kicked from the tick only while the main loop also runs (it passes at every
+ * interrupt, the tick's included): a hung tick or a hung loop both reset the chip. */
+#define MAIN_LOOP_SILENT_TICKS 10u
+
+void SysTick_Handler(void)
+{
+    tick_ms++;
+    if (tick_work != NULL) {
+        tick_work();
     }
-    __asm__ volatile("cpsid i");
-    ticks_pending--;
-    __asm__ volatile("cpsie i");
-    return true;
+    uint32_t passes = main_passes;
+    if (passes != main_passes_seen) {
+        main_passes_seen = passes;
+        ticks_without_main = 0u;
+    } else if (ticks_without_main < MAIN_LOOP_SILENT_TICKS) {
+        ticks_without_main++;
+    }
+    if (ticks_without_main < MAIN_LOOP_SILENT_TICKS) {
+        stm32_kick_watchdog();
+    }
+}
+
+void stm32_main_loop_passed(void) { main_passes++; }
+
+void stm32_mask_tick(bool masked) { set_basepri(masked ? PRIORITY_TICK : 0u); }
+
+/* ---- the host link ------------------------------------------------------------------------ */
+
+/* One event a pass (the chip enters again while a flag is still set): a received byte into the
+ * ring (reading DR clears RXNE and, after SR was read, ORE), or the next queued byte out. */
+void USART2_IRQHandler(void)
+{
+    uint32_t sr = USART_SR(USART2_BASE);
+    if (sr & (USART_SR_RXNE | USART_SR_ORE)) {
+        uint8_t byte = (uint8_t)USART_DR(USART2_BASE);
+        if (rx_head - rx_tail < RX_RING) {
+            rx_ring[rx_head % RX_RING] = byte;
+            rx_head++;
+        } else {
+            rx_overflows++;
+        }
+    }
+    if ((sr & USART_SR_TXE) && (USART_CR1(USART2_BASE) & USART_CR1_TXEIE)) {
+        if (tx_tail != tx_head) {
+            USART_DR(USART2_BASE) = tx_ring[tx_tail % TX_RING];
+            tx_tail++;
+        } else {
+            USART_CR1(USART2_BASE) &= ~USART_CR1_TXEIE;
+        }
+    }
 }
 
 bool stm32_take_byte(uint8_t *byte)
@@ -112,15 +246,19 @@ bool stm32_take_byte(uint8_t *byte)
     return true;
 }
 
-void stm32_wait_for_interrupt(void)
+size_t stm32_tx_room(void) { return TX_RING - (tx_head - tx_tail); }
+
+uint32_t stm32_rx_overflows(void) { return rx_overflows; }
+
+void stm32_main_loop_sleep(void)
 {
     /* with interrupts masked, an interrupt that comes between the check and the wfi stays
      * pending and ends the wfi at once; unmasked again, it runs */
-    __asm__ volatile("cpsid i" ::: "memory");
-    if (rx_tail == rx_head) {
-        __asm__ volatile("dsb\n\twfi" ::: "memory");
+    irq_disable();
+    if (rx_tail == rx_head || stm32_tx_room() < BP_MAX_FRAME) {
+        wait_for_interrupt();
     }
-    __asm__ volatile("cpsie i" ::: "memory");
+    irq_enable();
 }
 
 void stm32_kick_watchdog(void)
@@ -162,18 +300,34 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
 #endif
 }
 
+/* A whole frame into the transmit ring, or none of it (main.c starts a request only with room
+ * for the longest reply, so none is never the case there). */
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal;
+#ifdef BRIDGE_TARGET_QEMU
+    /* QEMU 7.2's USART writes synchronously and raises no TXE interrupt: write each byte */
     for (size_t i = 0; i < len; i++) {
-#ifndef BRIDGE_TARGET_QEMU
-        /* QEMU 7.2's USART writes synchronously, clears TXE on a write and sets it again only
-         * when DR is read: waiting for it there would hang after the first byte */
-        while (!(USART_SR(USART2_BASE) & USART_SR_TXE)) {
-        }
-#endif
         USART_DR(USART2_BASE) = data[i];
     }
+#else
+    if (len > stm32_tx_room()) {
+        return;                           /* never: main.c starts a request only with room */
+    }
+    for (size_t i = 0; i < len; i++) {
+        tx_ring[tx_head % TX_RING] = data[i];
+        tx_head++;
+    }
+    irq_disable();                        /* CR1 is also written by the interrupt */
+    USART_CR1(USART2_BASE) |= USART_CR1_TXEIE;
+    irq_enable();
+#endif
+}
+
+uint8_t hal_reset_cause(bridge_hal_t *hal)
+{
+    (void)hal;
+    return reset_cause;
 }
 
 void hal_lockstep_period(bridge_hal_t *hal) { (void)hal; }

@@ -157,10 +157,10 @@ static void exchange(void)
 
 /* The link's folder is the command line (QEMU's -semihosting-config arg=FOLDER); the board
  * powers up once the arm's end of both pipes is open. */
-void stm32_joints_init(uint8_t n)
+void stm32_joints_init(const bridge_config_t *cfg)
 {
     static char folder[128];
-    arm.n = n;
+    arm.n = cfg->n;
     uint32_t args[2] = {(uint32_t)(uintptr_t)folder, sizeof folder};
     if (semihost(SYS_GET_CMDLINE, args) != 0) {
         arm.lost = true;

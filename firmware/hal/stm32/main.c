@@ -1,15 +1,36 @@
-/* The bridge board on an STM32F4: one loop runs both the core's tick (one per SysTick) and its
- * receiver (every byte the USART interrupt queued), so the two never run at once; the joints'
- * side runs before each tick (it samples what the tick reads); the independent watchdog is
- * kicked by the tick, so a hung loop resets the MCU (outputs off). With nothing to do the loop
- * sleeps until the next interrupt. */
+/* The bridge board on an STM32F4 (docs/firmware.md, "Where the work runs"). The safety work —
+ * the joints' sampling, the core's tick (fault latching, the protocol watchdog, the gripper's
+ * loop) and the IWDG's kick — runs in SysTick's interrupt, so nothing the host sends can delay
+ * it. The main loop runs the core's receiver on the bytes the USART interrupt queued, one byte
+ * at a time with the tick masked (the two never run at once, core/hal.h), a bounded number a
+ * pass, and only while the transmit ring has room for the longest reply; then it sleeps until
+ * the next interrupt. */
 #include "../../boards/autarep.h"
 #include "../../core/board.h"
 #include "hal_stm32.h"
 
+#define BYTES_PER_PASS 64u               /* then the loop's heartbeat (the IWDG's condition) */
+
 static bridge_t board;
 
-int main(void)
+static void tick_work(void)
+{
+    stm32_joints_tick();
+    bridge_tick(&board, true);
+}
+
+static void receive_pass(void)
+{
+    uint8_t byte;
+    for (unsigned i = 0; i < BYTES_PER_PASS && stm32_tx_room() >= BP_MAX_FRAME &&
+                         stm32_take_byte(&byte); i++) {
+        stm32_mask_tick(true);
+        bridge_receive(&board, &byte, 1u);
+        stm32_mask_tick(false);
+    }
+}
+
+void stm32_board_start(void)
 {
     stm32_init();
     bridge_config_t cfg = AUTAREP_BOARD;
@@ -18,22 +39,28 @@ int main(void)
      * a request and its answer took 1.0–1.7 ms (p50–p90, measured), so claim what it carries */
     cfg.max_rate_hz = 200u;
 #endif
-    stm32_joints_init(cfg.n);
+    stm32_joints_init(&cfg);
     if (!bridge_init(&board, &cfg, &stm32_hal)) {
-        for (;;) {
+        for (;;) {                        /* a build's config outside the protocol: outputs off,
+                                             the IWDG resets the chip over and over */
         }
     }
+    stm32_start_tick(tick_work);
+}
+
+void stm32_board_pass(void)
+{
+    stm32_main_loop_passed();
+    receive_pass();
+    stm32_main_loop_sleep();
+}
+
+#ifndef STM32_REGISTER_MODEL
+int main(void)
+{
+    stm32_board_start();
     for (;;) {
-        uint8_t byte;
-        while (stm32_take_byte(&byte)) {
-            bridge_receive(&board, &byte, 1u);
-        }
-        if (stm32_take_tick()) {
-            stm32_joints_tick();
-            bridge_tick(&board, true);
-            stm32_kick_watchdog();
-        } else {
-            stm32_wait_for_interrupt();      /* a byte or the next tick */
-        }
+        stm32_board_pass();
     }
 }
+#endif

@@ -10,4 +10,6 @@ SECTIONS
     _sidata = LOADADDR(.data);
     .data : { _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH
     .bss (NOLOAD) : { _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM
+    /* kept across a reset (neither loaded nor zeroed): the fault handler's mark */
+    .noinit (NOLOAD) : { *(.noinit*) . = ALIGN(4); } > RAM
 }

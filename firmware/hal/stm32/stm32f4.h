@@ -7,6 +7,7 @@
 #include <stdint.h>
 
 #define REG32(addr) (*(volatile uint32_t *)(uintptr_t)(addr))
+#define REG8(addr) (*(volatile uint8_t *)(uintptr_t)(addr))
 
 /* Cortex-M4 core (ARMv7-M ARM) */
 #define SYST_CSR REG32(0xE000E010u)          /* SysTick control and status */
@@ -17,12 +18,11 @@
 #define SYST_CSR_CLKSOURCE 0x4u              /* the processor clock */
 #define SYST_CSR_COUNTFLAG 0x10000u
 #define NVIC_ISER(n) REG32(0xE000E100u + 4u * (n))
+#define NVIC_IPR(irq) REG8(0xE000E400u + (irq))      /* priority: the upper 4 bits (F4) */
+#define SCB_SHPR3 REG32(0xE000ED20u)         /* bits 31:24 SysTick's priority */
 #define SCB_ICSR REG32(0xE000ED04u)          /* interrupt control and state */
 #define SCB_ICSR_PENDSTSET (1u << 26)        /* SysTick's exception is pending */
 #define SCB_CPACR REG32(0xE000ED88u)         /* coprocessor access: the FPU (CP10, CP11) */
-#define DWT_CTRL REG32(0xE0001000u)
-#define DWT_CYCCNT REG32(0xE0001004u)
-#define DEMCR REG32(0xE000EDFCu)
 
 /* The clock every build runs at (QEMU's netduinoplus2 has it from reset; the NUCLEO's PLL) */
 #define CORE_HZ 168000000u
@@ -36,6 +36,19 @@
 #define RCC_AHB1ENR REG32(RCC_BASE + 0x30u)
 #define RCC_APB1ENR REG32(RCC_BASE + 0x40u)
 #define RCC_APB2ENR REG32(RCC_BASE + 0x44u)
+#define RCC_CSR REG32(RCC_BASE + 0x74u)      /* the reset flags (§6.3.10) */
+#define RCC_CR_HSEON (1u << 16)
+#define RCC_CR_HSERDY (1u << 17)
+#define RCC_CR_HSEBYP (1u << 18)             /* an external clock on OSC_IN (ST-LINK's MCO) */
+#define RCC_PLLCFGR_SRC_HSE (1u << 22)
+#define RCC_CSR_RMVF (1u << 24)              /* write 1: clear the flags below */
+#define RCC_CSR_BORRSTF (1u << 25)
+#define RCC_CSR_PINRSTF (1u << 26)
+#define RCC_CSR_PORRSTF (1u << 27)
+#define RCC_CSR_SFTRSTF (1u << 28)
+#define RCC_CSR_IWDGRSTF (1u << 29)
+#define RCC_CSR_WWDGRSTF (1u << 30)
+#define RCC_CSR_LPWRRSTF (1u << 31)
 #define RCC_CR_PLLON (1u << 24)
 #define RCC_CR_PLLRDY (1u << 25)
 #define RCC_CFGR_SW_PLL 0x2u
@@ -69,6 +82,15 @@
 #define FLASH_ACR_PRFTEN (1u << 8)
 #define FLASH_ACR_ICEN (1u << 9)
 #define FLASH_ACR_DCEN (1u << 10)
+#define FLASH_OPTKEYR REG32(0x40023C08u)
+#define FLASH_SR REG32(0x40023C0Cu)
+#define FLASH_OPTCR REG32(0x40023C14u)       /* the option bytes (RM0390 §3.9.10) */
+#define FLASH_SR_BSY (1u << 16)
+#define FLASH_OPTCR_OPTLOCK (1u << 0)
+#define FLASH_OPTCR_OPTSTRT (1u << 1)
+#define FLASH_OPTCR_BOR_LEV_MASK (3u << 2)   /* 00: level 3 (2.70 V), 11: off (the default) */
+#define FLASH_OPTKEY1 0x08192A3Bu
+#define FLASH_OPTKEY2 0x4C5D6E7Fu
 
 /* GPIO (RM0390 §7.4) */
 #define GPIOA_BASE 0x40020000u
@@ -78,6 +100,7 @@
 #define GPIO_MODER(base) REG32((base) + 0x00u)
 #define GPIO_PUPDR(base) REG32((base) + 0x0Cu)
 #define GPIO_IDR(base) REG32((base) + 0x10u)
+#define GPIO_ODR(base) REG32((base) + 0x14u)
 #define GPIO_BSRR(base) REG32((base) + 0x18u)
 #define GPIO_AFR(base, pin) REG32((base) + 0x20u + 4u * ((pin) / 8u))
 #define GPIO_MODE_INPUT 0u
@@ -102,10 +125,30 @@ static inline void gpio_pull_up(uint32_t base, uint32_t pin)
     GPIO_PUPDR(base) = (GPIO_PUPDR(base) & ~(3u << (2u * pin))) | (1u << (2u * pin));
 }
 
+/* The host build of the HAL (firmware/test/stm32_model.c) has the registers as plain memory; a
+ * write to BSRR, which the chip turns into ODR's bits, is handed to that model, and a loop that
+ * waits on a ready bit lets the model set it (STM32_SPIN: nothing on the chip). */
+#ifdef STM32_REGISTER_MODEL
+void stm32_model_bsrr_written(uint32_t base);
+void stm32_model_spin(void);
+void stm32_model_halt(void) __attribute__((noreturn));
+#define GPIO_BSRR_WRITTEN(base) stm32_model_bsrr_written(base)
+#define STM32_SPIN() stm32_model_spin()
+#define STM32_HALT() stm32_model_halt()
+#else
+#define GPIO_BSRR_WRITTEN(base) ((void)0)
+#define STM32_SPIN() ((void)0)
+#define STM32_HALT() for (;;) {}
+#endif
+
 static inline void gpio_write(uint32_t base, uint32_t pin, bool high)
 {
     GPIO_BSRR(base) = high ? 1u << pin : 1u << (pin + 16u);    /* atomic set / reset */
+    GPIO_BSRR_WRITTEN(base);
 }
+
+/* A pin low with one store (the fault handler's: no call, no stack). */
+#define GPIO_RESET(base, pin) (GPIO_BSRR(base) = 1u << ((pin) + 16u), GPIO_BSRR_WRITTEN(base))
 
 static inline bool gpio_read(uint32_t base, uint32_t pin)
 {
@@ -125,6 +168,7 @@ static inline bool gpio_read(uint32_t base, uint32_t pin)
 #define USART_CR1_UE (1u << 13)
 #define USART_CR1_OVER8 (1u << 15)
 #define USART_CR1_RXNEIE (1u << 5)
+#define USART_CR1_TXEIE (1u << 7)
 #define USART_CR1_TE (1u << 3)
 #define USART_CR1_RE (1u << 2)
 #define USART2_IRQ 38u
