@@ -1,4 +1,4 @@
-"""Servo-bridge wire protocol v4: a pure codec, bytes in → messages out (docs/protocol.md).
+"""Servo-bridge wire protocol v5: a pure codec, bytes in → messages out (docs/protocol.md).
 
 Frame on the wire: COBS( payload ‖ CRC-32(payload) little-endian ) ‖ 0x00, where payload =
 type (u8) ‖ body (little-endian fields). CRC-32 is the ISO-HDLC / IEEE 802.3 CRC (zlib.crc32:
@@ -16,7 +16,7 @@ from typing import ClassVar
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 BAUDRATE = 2_000_000        # a UART's rate, 8N1 (docs/protocol.md §1); USB-CDC ignores it
 MAX_FRAME = 255            # bytes between delimiters (COBS-encoded); longer runs are garbage
 # the body limit (240 bytes) bounds the joint count by the longest body: State's 15 + 8n ≤ 240
@@ -38,7 +38,15 @@ WATCHDOG = 1 << 2
 OVERCURRENT = 1 << 3
 DRIVER_FAULT = 1 << 4
 TORQUE_CLIPPED = 1 << 5
-FAULT_NAMES = {WATCHDOG: "watchdog", OVERCURRENT: "overcurrent", DRIVER_FAULT: "driver_fault"}
+BOARD_RESET = 1 << 6       # the board reset itself (v5): Identity's reset_cause says how
+FAULT_NAMES = {WATCHDOG: "watchdog", OVERCURRENT: "overcurrent", DRIVER_FAULT: "driver_fault",
+               BOARD_RESET: "board_reset"}
+
+# Identity's reset_cause (v5): why the board last started; anything but power-on latches
+# BOARD_RESET
+RESET_POWER_ON = 0
+RESET_CAUSES = {RESET_POWER_ON: "power-on", 1: "watchdog", 2: "fault handler", 3: "brown-out",
+                4: "software reset", 5: "low-power reset"}
 
 # capability bits (u8) in Identity
 CAP_TORQUE = 1 << 0
@@ -156,7 +164,8 @@ class Poll(Message):
 class Identity(Message):
     """Device → host, reply to Hello: the board's version, capabilities, the exchange rate it
     meets its reply deadline at, firmware, its unique ID (96 bits), the gripper's full opening
-    [0.01 mm] and the force its drive is clipped to [0.01 N], and per joint its encoder counts
+    [0.01 mm] and the force its drive is clipped to [0.01 N], why it last started
+    (``RESET_CAUSES``), and per joint its encoder counts
     per revolution and the torque limit it clips to [mN·m]."""
     TYPE = 0x81
     version: int
@@ -166,17 +175,18 @@ class Identity(Message):
     uid: bytes
     gripper_full_opening_10um: int
     gripper_force_limit_cn: int
+    reset_cause: int
     counts_per_rev: tuple[int, ...]
     torque_limit_mnm: tuple[int, ...]
 
-    HEAD: ClassVar[str] = f"<HBBHI{UID_BYTES}sHH"
+    HEAD: ClassVar[str] = f"<HBBHI{UID_BYTES}sHHB"
 
     def pack_body(self) -> bytes:
         n = len(self.counts_per_rev)
         return struct.pack(f"{self.HEAD}{n}I{n}H", self.version, n, self.capabilities,
                            self.max_rate_hz, self.firmware, self.uid,
                            self.gripper_full_opening_10um, self.gripper_force_limit_cn,
-                           *self.counts_per_rev, *self.torque_limit_mnm)
+                           self.reset_cause, *self.counts_per_rev, *self.torque_limit_mnm)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> Identity:
@@ -184,14 +194,16 @@ class Identity(Message):
         Identity yields just its version (the rest empty), so a host can name the mismatch."""
         (version,) = struct.unpack_from("<H", body)
         if version != PROTOCOL_VERSION:
-            return cls(version, 0, 0, 0, b"", 0, 0, (), ())
+            return cls(version, 0, 0, 0, b"", 0, 0, 0, (), ())
         head_size = struct.calcsize(cls.HEAD)
-        (_, n, caps, rate, firmware, uid, opening, force) = struct.unpack_from(cls.HEAD, body)
+        (_, n, caps, rate, firmware, uid, opening, force, reset) = struct.unpack_from(cls.HEAD,
+                                                                                    body)
         layout = f"<{n}I{n}H"
         if n > MAX_JOINTS or len(body) != head_size + struct.calcsize(layout):
             raise struct.error("length does not match the count")
         values = struct.unpack_from(layout, body, head_size)
-        return cls(version, caps, rate, firmware, uid, opening, force, values[:n], values[n:])
+        return cls(version, caps, rate, firmware, uid, opening, force, reset, values[:n],
+                   values[n:])
 
 
 @dataclass(frozen=True)

@@ -146,6 +146,7 @@ class SerialBridgeBackend(Backend):
         self._velocity = VelocityEstimator(model.nq, self.rate_hz, velocity_cutoff_hz)
         self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
         self._time_us = 0
+        self.identity: p.Identity | None = None      # the board's, from the handshake
         self._impulse: tuple[int, ...] = ()          # the last sample's torque impulses [µN·m·s]
         self._time_s = 0.0                           # the board's clock, unwrapped [s]
         try:
@@ -276,13 +277,22 @@ class SerialBridgeBackend(Backend):
         joint_loops.drive_clamp(tau, qd, self.torque_limit, no_load, tau)
         return tau
 
-    @staticmethod
-    def _status(bits: int) -> Status:
+    def _status(self, bits: int) -> Status:
         faults = tuple(name for bit, name in p.FAULT_NAMES.items() if bits & bit)
         if bits & p.FAULT_LATCHED and not faults:
             faults = ("latched",)
         return Status(enabled=bool(bits & p.ENABLED), faults=faults,
-                      message=LATCHED_HINT if faults else "")
+                      message=self._fault_message(bits) if faults else "")
+
+    def _fault_message(self, bits: int) -> str:
+        """What a latched fault means, in one line: a board that reset itself says how
+        (Identity's reset_cause)."""
+        if not bits & p.BOARD_RESET or self.identity is None:
+            return LATCHED_HINT
+        cause = p.RESET_CAUSES.get(self.identity.reset_cause,
+                                   f"cause {self.identity.reset_cause}")
+        return f"the board reset itself ({cause}); {LATCHED_HINT}"
+
 
     def counters(self) -> dict[str, int]:
         stats = self.decoder.stats
@@ -301,9 +311,11 @@ class SerialBridgeBackend(Backend):
     def _enable(self) -> None:
         """Enable, then Poll: the next read is a sample taken after enabling (the board zeroes
         its set-points, so zero torque acts from then until the first Command)."""
-        if self._ack(p.Enable()).result == p.ACK_REFUSED:
+        refusal = self._ack(p.Enable())
+        if refusal.result == p.ACK_REFUSED:
             if not self.clear_faults:
-                raise DeviceFaultError(f"{self.url}: the bridge refuses to enable: {LATCHED_HINT}")
+                raise DeviceFaultError(f"{self.url}: the bridge refuses to enable: "
+                                       f"{self._fault_message(refusal.status)}")
             self._clear_fault()
             if self._ack(p.Enable()).result != p.ACK_OK:
                 raise DeviceFaultError(f"{self.url}: the bridge refuses to enable")

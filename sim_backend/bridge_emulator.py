@@ -53,6 +53,8 @@ class FaultInjection:
     spike_every_s: float | None = None   # one reply this often delayed by …
     spike_ms: float = 0.0                # … this much more (a delay spike on the link)
     protocol_version: int = p.PROTOCOL_VERSION
+    reset_cause: int = p.RESET_POWER_ON  # the board starts as if it had reset itself so
+                                         # (p.RESET_CAUSES): BOARD_RESET latched
     link_seed: int | None = None         # which frames the rates above hit (None: the arm's
                                          # [plant] seed + 1, the same frames in every run)
 
@@ -293,7 +295,8 @@ class BridgeBoard(EmulatedBoard):
         super().__init__(config, **kwargs)
         self.decoder = p.Decoder()
         self.enabled = False
-        self.fault_bits = 0
+        self.fault_bits = (p.BOARD_RESET | p.FAULT_LATCHED
+                           if self.faults.reset_cause != p.RESET_POWER_ON else 0)
         self.watchdog_s = p.DEFAULT_WATCHDOG_MS / 1000.0
         self.last_command = self.start
         self.setpoint = np.zeros(self.n)
@@ -382,7 +385,7 @@ class BridgeBoard(EmulatedBoard):
             return p.Identity(self.faults.protocol_version, self.capabilities(),
                               self.max_rate_hz, FIRMWARE, self.uid,
                               round(gripper.max_opening_m * 1e5),
-                              round(gripper.stall_force_n * 100),
+                              round(gripper.stall_force_n * 100), self.faults.reset_cause,
                               tuple(int(c) for c in self.arm.counts_per_rev),
                               self.torque_limit_mnm)
         if isinstance(message, p.Enable):

@@ -71,6 +71,7 @@ class HostHal(ctypes.Structure):
         ("gripper_force_mn", ctypes.c_int32),
         ("fault_inputs", ctypes.c_uint16),
         ("uid", ctypes.c_uint8 * p.UID_BYTES),
+        ("reset_cause", ctypes.c_uint8),
         ("joint_outputs_on", ctypes.c_uint8),
         ("gripper_output_on", ctypes.c_uint8),
         ("torque_mnm", ctypes.c_int16 * MAX_JOINTS),
@@ -172,6 +173,7 @@ class CBridgeBoard(EmulatedBoard):
         self.lib = load_library()
         self.hal = HostHal()
         self.hal.uid[:] = list(self.uid)
+        self.hal.reset_cause = self.faults.reset_cause
         # the callbacks must outlive every call into the core: kept here
         self._read_encoders = READ_ENCODERS(self._on_read_encoders)
         self._lockstep_period = LOCKSTEP_PERIOD(self._on_lockstep_period)
