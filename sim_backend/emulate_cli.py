@@ -21,7 +21,11 @@ CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the a
 # brakes) are the arm's, on every board.
 BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "link_seed", "uid",
               "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms", "stop_after",
-              "delay_spike_ms", "delay_spike_every", "protocol_version", "priority")
+              "delay_spike_ms", "delay_spike_every", "protocol_version", "priority",
+              "reset_cause")
+# --reset-cause's names for Identity's reset causes (drivers/protocol.py RESET_CAUSES)
+RESET_CAUSE_NAMES = {"power-on": 0, "watchdog": 1, "fault-handler": 2, "brown-out": 3,
+                     "software": 4, "low-power": 5}
 
 if TYPE_CHECKING:
     from autarep_hw.sim_backend.bridge_emulator import EmulatedBoard, FaultInjection
@@ -85,6 +89,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--delay-spike-ms", type=float, default=0.0, metavar="MS",
                     help="every --delay-spike-every S, one reply MS later")
     em.add_argument("--delay-spike-every", type=float, metavar="S")
+    em.add_argument("--reset-cause", choices=list(RESET_CAUSE_NAMES), default="power-on",
+                    help="come up as a board that reset itself so (Identity's reset_cause; "
+                    "BOARD_RESET latched until ClearFault; default power-on)")
     em.add_argument("--protocol-version", type=int, default=None, help=argparse.SUPPRESS)
     # what "given" means for a board-only option: a value other than the parser's default
     # (`--link-seed 0` is given; a flag left off is not)
@@ -110,7 +117,8 @@ def faults_from(args: argparse.Namespace) -> FaultInjection:
                           glitch_at_s=args.glitch_at, glitch_counts=args.glitch_counts,
                           glitch_joint=args.glitch_joint, freeze_at_s=args.freeze_encoder_at,
                           spike_every_s=args.delay_spike_every, spike_ms=args.delay_spike_ms,
-                          link_seed=args.link_seed, **extra)
+                          link_seed=args.link_seed,
+                          reset_cause=RESET_CAUSE_NAMES[args.reset_cause], **extra)
 
 
 def uid_from(text: str | None) -> bytes | None:

@@ -272,6 +272,11 @@ def test_clear_faults_from_the_cli_and_a_fault_that_persists() -> None:
     with emulator("--lockstep", "--fault-after", "0.0", "--fault-persists") as (_, port), \
             pytest.raises(DeviceFaultError, match=r"persists after ClearFault \(driver_fault"):
         open_backend(f"serial:{port}", clear_faults=True)
+    with emulator("--lockstep", "--reset-cause", "watchdog") as (_, port):   # protocol v5
+        refused = run(port)
+        assert refused.returncode == 3
+        assert "the board reset itself (watchdog)" in refused.stdout, refused.stdout
+        assert run(port, "--clear-faults").returncode == 0
     out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend", "sim",
                           "--clear-faults"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "--clear-faults needs --backend serial" in out.stderr
