@@ -154,6 +154,13 @@ class Command(Message):
 
 
 @dataclass(frozen=True)
+class GetTiming(Message):
+    """Host → device (v5): reply with Timing, the board's measurement of itself since the
+    previous GetTiming, and restart it."""
+    TYPE = 0x08
+
+
+@dataclass(frozen=True)
 class Poll(Message):
     """Host → device: reply with State (seq 0) without applying a set-point or feeding the
     watchdog; how the host reads the arm before it commands anything."""
@@ -224,6 +231,27 @@ class Pong(Message):
 
 
 @dataclass(frozen=True)
+class Timing(Message):
+    """Device → host (v5), reply to GetTiming: the control tick's work and a request's handling
+    (its last byte to its reply queued), max and mean since the previous GetTiming, in cycles of
+    ``clock_hz`` (0: the board does not measure itself, as the emulators)."""
+    TYPE = 0x88
+    FORMAT = "IIIII"
+    clock_hz: int
+    tick_max: int
+    tick_mean: int
+    exchange_max: int
+    exchange_mean: int
+
+    def microseconds(self) -> dict[str, float]:
+        """The four figures in µs (empty when the board does not measure itself)."""
+        if self.clock_hz == 0:
+            return {}
+        return {name: getattr(self, name) * 1e6 / self.clock_hz
+                for name in ("tick_max", "tick_mean", "exchange_max", "exchange_mean")}
+
+
+@dataclass(frozen=True)
 class State(Message):
     """Device → host, reply to Command and Poll: sequence echo, device time [µs], encoder
     counts (i32), each joint's torque impulse — the running ∫τ dt of the torque its drive gave
@@ -282,8 +310,8 @@ class Unusable:
 
 
 MESSAGES: dict[int, type[Message]] = {m.TYPE: m for m in (
-    Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, SetGripperForce, Command, Poll,
-    Identity, Ack, Pong, State, Nak)}
+    Hello, Enable, Disable, SetWatchdog, ClearFault, Ping, SetGripperForce, GetTiming, Command,
+    Poll, Identity, Ack, Pong, Timing, State, Nak)}
 
 
 def _state_bytes(n: int) -> int:

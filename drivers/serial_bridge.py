@@ -147,6 +147,7 @@ class SerialBridgeBackend(Backend):
         self._state = JointState(0.0, np.zeros(model.nq), np.zeros(model.nq))   # until Poll
         self._time_us = 0
         self.identity: p.Identity | None = None      # the board's, from the handshake
+        self.board_timing: p.Timing | None = None    # the board's own, over the last run
         self._impulse: tuple[int, ...] = ()          # the last sample's torque impulses [µN·m·s]
         self._time_s = 0.0                           # the board's clock, unwrapped [s]
         try:
@@ -230,6 +231,7 @@ class SerialBridgeBackend(Backend):
         ack = self._ack(p.SetWatchdog(watchdog_ms))
         if ack.result != p.ACK_OK:
             raise ConfigError(f"{where}: the bridge refused watchdog_ms={watchdog_ms}")
+        self._transact(p.GetTiming(), p.Timing)      # the board's timing restarts: the run's
         state = self._transact(p.Poll(), p.State)
         assert isinstance(state, p.State)
         if self.clear_faults and state.status & p.FAULT_LATCHED:
@@ -295,10 +297,18 @@ class SerialBridgeBackend(Backend):
 
 
     def counters(self) -> dict[str, int]:
+        """The link's counters and, once a run has ended on a board that measures itself, its
+        own timing over the run (``board_*_ns``: the tick's work and a request's handling, max and
+        mean; ``board_clock_hz``)."""
         stats = self.decoder.stats
+        board = {}
+        if self.board_timing is not None and self.board_timing.clock_hz:
+            board = {"board_clock_hz": self.board_timing.clock_hz,
+                     **{f"board_{name}_ns": round(us * 1000)
+                        for name, us in self.board_timing.microseconds().items()}}
         return {**self.counters_, "frames_received": stats.frames,
                 "crc_errors": stats.crc_errors, "framing_errors": stats.framing_errors,
-                "unusable_frames": stats.unusable}
+                "unusable_frames": stats.unusable, **board}
 
     # -- the Backend core -------------------------------------------------------------------
     def _ack(self, message: p.Message) -> p.Ack:
@@ -331,7 +341,11 @@ class SerialBridgeBackend(Backend):
                                    f"({faults}): its cause is still there; check the arm")
 
     def _disable(self) -> None:
+        """Disable, then read the board's own timing since the handshake (GetTiming)."""
         self._ack(p.Disable())
+        timing = self._transact(p.GetTiming(), p.Timing)
+        assert isinstance(timing, p.Timing)
+        self.board_timing = timing
 
     def _read(self) -> JointState:
         """With ``sample_on_read`` the first read after a write Polls: the period's sample is

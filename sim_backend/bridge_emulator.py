@@ -416,6 +416,8 @@ class BridgeBoard(EmulatedBoard):
             return self._ack(message)
         if isinstance(message, p.Ping):
             return p.Pong(message.token)
+        if isinstance(message, p.GetTiming):
+            return p.Timing(0, 0, 0, 0, 0)          # an emulator's time is the host's
         return p.Nak(message.TYPE, p.NAK_UNKNOWN_TYPE)   # a device-to-host message
 
     def _answer(self, data: bytes, now: float) -> list[bytes]:

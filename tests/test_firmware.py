@@ -48,7 +48,7 @@ def c_vectors(frames: list[bytes]) -> list[str]:
 
 def test_the_c_core_decodes_and_encodes_every_vector_of_the_spec() -> None:
     vectors = spec_vectors()
-    assert len(vectors) == 16
+    assert len(vectors) == 18
     lines = iter(c_vectors([frame for _, _, _, frame in vectors]))
     for name, _, _, frame in vectors:
         decoded = p.decode_frame(frame[:-1])

@@ -31,7 +31,7 @@ def test_crc_is_the_one_the_spec_names() -> None:
 
 def test_codec_matches_every_vector_in_the_spec() -> None:
     vectors = spec_vectors()
-    assert len(vectors) == 16               # every message type and every Nak reason has one
+    assert len(vectors) == 18               # every message type and every Nak reason has one
     types = set()
     for name, payload, crc, frame in vectors:
         assert p.crc32(payload) == crc, name

@@ -97,6 +97,14 @@ def test_the_arm_binary_answers_the_spec_and_trips_its_watchdog(qemu_port: str) 
     assert link.ask(p.Enable()).result == p.ACK_REFUSED
     assert link.ask(p.ClearFault()).result == p.ACK_OK
     assert link.ask(p.Ping(0xDEADBEEF)) == p.Pong(0xDEADBEEF)
+    # the board's measurement of itself: QEMU models no DWT, so the QEMU build counts its
+    # SysTick clock's µs × 168; QEMU's own speed, not a chip's (docs/firmware.md)
+    timing = link.ask(p.GetTiming())
+    assert isinstance(timing, p.Timing) and timing.clock_hz == 168_000_000
+    assert 0 < timing.tick_mean <= timing.tick_max and timing.tick_max % 168 == 0
+    assert 0 < timing.exchange_mean <= timing.exchange_max
+    again = link.ask(p.GetTiming())      # restarted by the read: one request since, its own
+    assert isinstance(again, p.Timing) and 0 < again.exchange_mean == again.exchange_max
 
 
 def test_the_host_driver_opens_the_arm_binary_like_a_board(qemu_port: str) -> None:

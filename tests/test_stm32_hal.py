@@ -488,3 +488,23 @@ def test_the_fault_handler_uses_no_stack_and_calls_nothing() -> None:
     last = body.group(1).splitlines()[-1 - sum(1 for x in lines if x.startswith(".word"))]
     address, target = last.split(":")[0].strip(), code[-1].split()[1]
     assert int(address, 16) == int(target, 16)            # b . : waits for the IWDG
+
+
+def test_the_board_measures_its_tick_and_its_requests_for_the_host(nucleo: Nucleo) -> None:
+    """GetTiming (v5): the DWT's cycles at 168 MHz, max and mean since the last read. The
+    model's counter advances 10 cycles a pin write, so the figures are known: a tick with the
+    outputs off writes 13 pins (INA and INB of six motors, the brake release) — 130 cycles; a
+    Poll writes none; a Command with the outputs on refreshes them (13 writes, twice: the joints,
+    then the gripper's loop)."""
+    nucleo.tick(10)
+    timing = nucleo.ask(p.GetTiming())
+    assert isinstance(timing, p.Timing) and timing.clock_hz == 168_000_000
+    assert timing.tick_max == timing.tick_mean == 130
+    nucleo.ask(p.Poll())
+    polled = nucleo.ask(p.GetTiming())                 # since the last read: its own handling
+    assert isinstance(polled, p.Timing)                # and the Poll's, no tick
+    assert (polled.tick_max, polled.exchange_max, polled.exchange_mean) == (0, 0, 0)
+    nucleo.enable_and_drive()
+    driven = nucleo.ask(p.GetTiming())
+    assert isinstance(driven, p.Timing)
+    assert driven.exchange_max == 260 and 0 < driven.exchange_mean < 260

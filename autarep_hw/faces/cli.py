@@ -216,6 +216,15 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
             else default_config(**overrides))
 
 
+def board_timing_line(counters: dict[str, int], rate_hz: float) -> str:
+    """The board's measurement of itself over the run (GetTiming), against the period."""
+    c = counters
+    return (f"board ({c['board_clock_hz'] / 1e6:.0f} MHz clock): tick max "
+            f"{c['board_tick_max_ns'] / 1e3:.1f} µs, mean {c['board_tick_mean_ns'] / 1e3:.1f} µs; "
+            f"a request's handling max {c['board_exchange_max_ns'] / 1e3:.1f} µs, mean "
+            f"{c['board_exchange_mean_ns'] / 1e3:.1f} µs; of a {1e6 / rate_hz:.0f} µs period")
+
+
 def _print_run(result: ExperimentResult) -> None:
     s = result.summary
     pct = ", ".join(f"{j} {v:.3f}" if v is not None else f"{j} -"
@@ -228,8 +237,11 @@ def _print_run(result: ExperimentResult) -> None:
               f"max {s['period_jitter_max_us']:.0f} µs; "
               f"{s['overruns']} overruns, {s['skipped_periods']} periods skipped, longest "
               f"stall {s['longest_stall_ms']:.1f} ms")
-    if s["counters"]:
-        print("link: " + ", ".join(f"{k} {v}" for k, v in s["counters"].items()))
+    link = {k: v for k, v in s["counters"].items() if not k.startswith("board_")}
+    if link:
+        print("link: " + ", ".join(f"{k} {v}" for k, v in link.items()))
+    if "board_clock_hz" in s["counters"]:
+        print(board_timing_line(s["counters"], s["rate_hz"]))
     if s["message"]:
         print(f"stop: {s['message']}")
 

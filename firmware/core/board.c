@@ -336,6 +336,12 @@ static void on_message(bridge_t *b, const bp_message_t *m)
                                   ? m->u.force_cn : b->cfg.gripper_force_limit_cn;
         send_ack(b, BP_SET_GRIPPER_FORCE, BP_ACK_OK);
         return;
+    case BP_GET_TIMING: {
+        bp_message_t timing = message_of(BP_TIMING);
+        hal_take_timing(b->hal, &timing.u.timing);
+        send(b, &timing);
+        return;
+    }
     case BP_PING: {
         bp_message_t pong = message_of(BP_PONG);
         pong.u.token = m->u.token;

@@ -10,6 +10,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "protocol.h"
+
 /* A target's own state (registers, an emulator's plant link); opaque to the core. */
 typedef struct bridge_hal bridge_hal_t;
 
@@ -48,6 +50,11 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12]);
 /* Why the board last started, BP_RESET_* (protocol.h): anything but BP_RESET_POWER_ON (a
  * watchdog, the fault handler, a brown-out) comes up with BP_BOARD_RESET latched. */
 uint8_t hal_reset_cause(bridge_hal_t *hal);
+
+/* The board's own timing since the previous call (GetTiming, §3), then restarted: the control
+ * tick's work and a request's handling, max and mean, in cycles of timing->clock_hz; a board
+ * that does not measure itself sets clock_hz (and the rest) to 0. */
+void hal_take_timing(bridge_hal_t *hal, bp_timing_t *timing);
 
 /* Queue bytes for the UART; returns once they are queued (the reply deadline counts from the
  * request's delimiter to the first byte on the wire). */

@@ -54,12 +54,14 @@ uint8_t *bp_put_u32(uint8_t *p, uint32_t v)
 static int fixed_body_length(uint8_t type)
 {
     switch (type) {
-    case BP_ENABLE: case BP_DISABLE: case BP_CLEAR_FAULT: case BP_POLL:
+    case BP_ENABLE: case BP_DISABLE: case BP_CLEAR_FAULT: case BP_POLL: case BP_GET_TIMING:
         return 0;
     case BP_HELLO: case BP_SET_WATCHDOG: case BP_SET_GRIPPER_FORCE: case BP_NAK:
         return 2;
     case BP_PING: case BP_PONG: case BP_ACK:
         return 4;
+    case BP_TIMING:
+        return 20;
     default:
         return -1;
     }
@@ -163,10 +165,14 @@ static bool decode_body(uint8_t type, const uint8_t *b, size_t len, bp_message_t
         msg->u.nak.request = b[0];
         msg->u.nak.reason = b[1];
         return true;
+    case BP_TIMING:
+        msg->u.timing = (bp_timing_t){bp_get_u32(b), bp_get_u32(b + 4), bp_get_u32(b + 8),
+                                      bp_get_u32(b + 12), bp_get_u32(b + 16)};
+        return true;
     case BP_COMMAND: return decode_command(b, len, &msg->u.command);
     case BP_IDENTITY: return decode_identity(b, len, &msg->u.identity);
     case BP_STATE: return decode_state(b, len, &msg->u.state);
-    default: return true;      /* Enable, Disable, ClearFault, Poll: no body */
+    default: return true;      /* Enable, Disable, ClearFault, Poll, GetTiming: no body */
     }
 }
 
@@ -214,7 +220,7 @@ bp_frame_result_t bp_decode_chunk(const uint8_t *chunk, size_t len, bp_message_t
 static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
 {
     switch (msg->type) {
-    case BP_ENABLE: case BP_DISABLE: case BP_CLEAR_FAULT: case BP_POLL:
+    case BP_ENABLE: case BP_DISABLE: case BP_CLEAR_FAULT: case BP_POLL: case BP_GET_TIMING:
         return p;
     case BP_HELLO: return bp_put_u16(p, msg->u.version);
     case BP_SET_WATCHDOG: return bp_put_u16(p, msg->u.timeout_ms);
@@ -227,6 +233,14 @@ static uint8_t *encode_body(const bp_message_t *msg, uint8_t *p)
     case BP_NAK:
         p = put_u8(p, msg->u.nak.request);
         return put_u8(p, msg->u.nak.reason);
+    case BP_TIMING: {
+        const bp_timing_t *t = &msg->u.timing;
+        p = bp_put_u32(p, t->clock_hz);
+        p = bp_put_u32(p, t->tick_max);
+        p = bp_put_u32(p, t->tick_mean);
+        p = bp_put_u32(p, t->exchange_max);
+        return bp_put_u32(p, t->exchange_mean);
+    }
     case BP_COMMAND: {
         const bp_command_t *c = &msg->u.command;
         if (c->n > BP_MAX_JOINTS) {

@@ -17,9 +17,10 @@
 
 enum bp_type {
     BP_HELLO = 0x01, BP_ENABLE = 0x02, BP_DISABLE = 0x03, BP_SET_WATCHDOG = 0x04,
-    BP_CLEAR_FAULT = 0x05, BP_PING = 0x06, BP_SET_GRIPPER_FORCE = 0x07,
+    BP_CLEAR_FAULT = 0x05, BP_PING = 0x06, BP_SET_GRIPPER_FORCE = 0x07, BP_GET_TIMING = 0x08,
     BP_COMMAND = 0x10, BP_POLL = 0x11,
-    BP_ACK = 0x80, BP_IDENTITY = 0x81, BP_PONG = 0x86, BP_STATE = 0x90, BP_NAK = 0xFF,
+    BP_ACK = 0x80, BP_IDENTITY = 0x81, BP_PONG = 0x86, BP_TIMING = 0x88, BP_STATE = 0x90,
+    BP_NAK = 0xFF,
 };
 
 /* status bits (§4) */
@@ -90,6 +91,13 @@ typedef struct {
     uint8_t reason;
 } bp_nak_t;
 
+/* The board's own timing since the previous GetTiming (§3), in its clock's cycles. */
+typedef struct {
+    uint32_t clock_hz;         /* the cycles' rate; 0: the board does not measure itself */
+    uint32_t tick_max, tick_mean;            /* the control tick's work */
+    uint32_t exchange_max, exchange_mean;    /* a request's last byte to its reply queued */
+} bp_timing_t;
+
 /* One message; `type` says which member holds it (none for the bodiless requests). */
 typedef struct {
     uint8_t type;
@@ -103,6 +111,7 @@ typedef struct {
         bp_state_t state;
         bp_ack_t ack;
         bp_nak_t nak;
+        bp_timing_t timing;
     } u;
 } bp_message_t;
 

@@ -29,6 +29,7 @@ static uint32_t below(uint32_t n) { return next_u32() % n; }
 static const uint8_t TYPES[] = {
     BP_HELLO, BP_ENABLE, BP_DISABLE, BP_SET_WATCHDOG, BP_CLEAR_FAULT, BP_PING,
     BP_SET_GRIPPER_FORCE, BP_COMMAND, BP_POLL, BP_ACK, BP_IDENTITY, BP_PONG, BP_STATE, BP_NAK,
+    BP_GET_TIMING, BP_TIMING,
 };
 
 static void random_message(bp_message_t *m)
@@ -67,6 +68,9 @@ static void random_message(bp_message_t *m)
         break;
     case BP_SET_WATCHDOG: case BP_HELLO: case BP_SET_GRIPPER_FORCE:
         m->u.token &= 0xFFFFu;
+        break;
+    case BP_TIMING:
+        m->u.timing = (bp_timing_t){next_u32(), next_u32(), next_u32(), next_u32(), next_u32()};
         break;
     case BP_ACK: case BP_NAK: case BP_PING: case BP_PONG:
         break;

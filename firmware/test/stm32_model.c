@@ -2,7 +2,8 @@
  * at their reference-manual addresses (the UID page, the APB/AHB1 peripherals, the Cortex-M
  * system space), owned by the test (tests/test_stm32_hal.py, through ctypes). The few
  * behaviours the HAL relies on are modelled here — BSRR's set/reset into ODR, the RCC's ready
- * bits, PRIMASK and BASEPRI, WFI, the halt at the end of the fault handler — and the rest by the
+ * bits, PRIMASK and BASEPRI, WFI, the halt at the end of the fault handler, a cycle counter that
+ * advances with each pin write — and the rest by the
  * test: an ADC result, an encoder counter, RXNE/TXE and the data register.
  *
  * Built with STM32_REGISTER_MODEL (firmware/Makefile, `make model`): the same hal/stm32 sources
@@ -29,6 +30,9 @@ static const struct {
     {0xE0000000u, 0x10000u},              /* the Cortex-M's private peripherals: SysTick, NVIC, SCB */
 };
 #define MAPPED_ENV "AUTAREP_STM32_MODEL_MAPPED"
+/* The model's cycle counter: the DWT's CYCCNT advances only with the work the test can count,
+ * this many cycles a pin write (so a tick's and a request's measured cycles are known). */
+#define MODEL_CYCLES_PER_PIN_WRITE 10u
 
 /* What the test reads and sets. */
 int model_mapped;                         /* 1: the registers are there (else nothing may run) */
@@ -72,6 +76,7 @@ void stm32_model_bsrr_written(uint32_t base)
                                                                          §7.4.7) */
     GPIO_BSRR(base) = 0u;                 /* write-only: reads 0 */
     model_bsrr_sets[(base - GPIOA_BASE) / 0x400u & 3u] |= v & 0xFFFFu;
+    DWT_CYCCNT += MODEL_CYCLES_PER_PIN_WRITE;
 }
 
 void stm32_model_spin(void)

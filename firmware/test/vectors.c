@@ -29,6 +29,13 @@ static void print_message(const bp_message_t *m)
     case BP_PING: printf("Ping token=%" PRIu32, m->u.token); break;
     case BP_SET_GRIPPER_FORCE: printf("SetGripperForce force_cn=%u", m->u.force_cn); break;
     case BP_POLL: printf("Poll"); break;
+    case BP_GET_TIMING: printf("GetTiming"); break;
+    case BP_TIMING:
+        printf("Timing clock_hz=%" PRIu32 " tick_max=%" PRIu32 " tick_mean=%" PRIu32
+               " exchange_max=%" PRIu32 " exchange_mean=%" PRIu32, m->u.timing.clock_hz,
+               m->u.timing.tick_max, m->u.timing.tick_mean, m->u.timing.exchange_max,
+               m->u.timing.exchange_mean);
+        break;
     case BP_PONG: printf("Pong token=%" PRIu32, m->u.token); break;
     case BP_ACK:
         printf("Ack request=%u result=%u status=%u", m->u.ack.request, m->u.ack.result,

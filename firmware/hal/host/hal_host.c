@@ -44,6 +44,13 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12]) { memcpy(uid, hal->uid, BP
 
 uint8_t hal_reset_cause(bridge_hal_t *hal) { return hal->reset_cause; }
 
+/* The emulators do not measure the core: their time is the host's, not a board's. */
+void hal_take_timing(bridge_hal_t *hal, bp_timing_t *timing)
+{
+    (void)hal;
+    memset(timing, 0, sizeof *timing);
+}
+
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     size_t room = HOST_TX_CAPACITY - hal->tx_len;

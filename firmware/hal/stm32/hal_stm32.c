@@ -2,7 +2,8 @@
  * brown-out level, the interrupt priorities, SysTick's 1 kHz tick (the safety work runs in its
  * interrupt: docs/firmware.md, "Where the work runs") and µs clock, the host link (USART2: the
  * NUCLEO's ST-LINK virtual COM port) with interrupt-fed receive and transmit rings, the unique
- * ID and the independent watchdog. The joints' side is joints_nucleo.c
+ * ID, the independent watchdog and the board's measurement of itself (the DWT's cycle counter;
+ * in QEMU, which models no DWT, the SysTick clock's µs × 168). The joints' side is joints_nucleo.c
  * (the NUCLEO-F446RE's timers, ADC and pins) or joints_plant_link.c (QEMU).
  *
  * Built three times from these sources (docs/firmware.md): for the NUCLEO-F446RE; with
@@ -50,6 +51,11 @@ static uint32_t main_passes_seen;
 static volatile uint32_t ticks_without_main;
 
 static uint8_t reset_cause;              /* BP_RESET_*, read once at boot */
+static volatile uint32_t frames_queued;  /* replies written (main.c times each request's) */
+static struct {
+    uint32_t tick_max, tick_sum, ticks;
+    uint32_t exchange_max, exchange_sum, exchanges;
+} timing;                                /* cycles since the last GetTiming */
 static bool hse_running;
 
 /* Where the fault handler leaves its mark for the next boot: RAM that startup.c does not clear
@@ -150,6 +156,11 @@ void stm32_init(void)
     clock_init();
     brown_out_init();
 #ifndef BRIDGE_TARGET_QEMU
+    DEMCR |= DEMCR_TRCENA;
+    DWT_CYCCNT = 0u;
+    DWT_CTRL |= DWT_CTRL_CYCCNTENA;
+#endif
+#ifndef BRIDGE_TARGET_QEMU
     RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN;
     RCC_APB1ENR |= RCC_APB1ENR_USART2EN;
     gpio_alternate(GPIOA_BASE, 2u, 7u);  /* PA2 TX, PA3 RX: AF7 (USART2) */
@@ -188,9 +199,30 @@ void stm32_start_tick(stm32_tick_fn work)
  * interrupt, the tick's included): a hung tick or a hung loop both reset the chip. */
 #define MAIN_LOOP_SILENT_TICKS 10u
 
+uint32_t stm32_cycles(void)
+{
+#ifdef BRIDGE_TARGET_QEMU
+    return hal_now_us(&stm32_hal) * (CORE_HZ / 1000000u);
+#else
+    return DWT_CYCCNT;
+#endif
+}
+
+static void add_sample(uint32_t cycles, uint32_t *max, uint32_t *sum, uint32_t *samples)
+{
+    if (cycles > *max) {
+        *max = cycles;
+    }
+    if (*sum + cycles >= *sum) {          /* saturating: 2^32 cycles are 25 s of work */
+        *sum += cycles;
+        ++*samples;
+    }
+}
+
 void SysTick_Handler(void)
 {
-    tick_ms++;
+    tick_ms++;                            /* first: the QEMU build's cycles are this clock's */
+    uint32_t start = stm32_cycles();
     if (tick_work != NULL) {
         tick_work();
     }
@@ -204,6 +236,26 @@ void SysTick_Handler(void)
     if (ticks_without_main < MAIN_LOOP_SILENT_TICKS) {
         stm32_kick_watchdog();
     }
+    add_sample(stm32_cycles() - start, &timing.tick_max, &timing.tick_sum, &timing.ticks);
+}
+
+void stm32_record_exchange(uint32_t cycles)
+{
+    add_sample(cycles, &timing.exchange_max, &timing.exchange_sum, &timing.exchanges);
+}
+
+uint32_t stm32_frames_queued(void) { return frames_queued; }
+
+/* Called from bridge_receive, so with the tick masked: the tick's sums are not changing. */
+void hal_take_timing(bridge_hal_t *hal, bp_timing_t *t)
+{
+    (void)hal;
+    t->clock_hz = CORE_HZ;
+    t->tick_max = timing.tick_max;
+    t->tick_mean = timing.ticks ? timing.tick_sum / timing.ticks : 0u;
+    t->exchange_max = timing.exchange_max;
+    t->exchange_mean = timing.exchanges ? timing.exchange_sum / timing.exchanges : 0u;
+    memset(&timing, 0, sizeof timing);
 }
 
 void stm32_main_loop_passed(void) { main_passes++; }
@@ -274,18 +326,22 @@ uint32_t hal_now_us(bridge_hal_t *hal)
 {
     (void)hal;
     uint32_t ms, down;
-    bool pending;
-    do {                                  /* a SysTick between the reads: read again */
+    bool pending_before, pending_after;
+    /* The counter may have reloaded while SysTick's interrupt cannot run (this is the tick's own
+     * interrupt, or the main loop with the tick masked; in QEMU a plant-link exchange holds the
+     * CPU for a millisecond or more): that millisecond is not in tick_ms yet. The pending bit
+     * read on both sides of the counter says which side of the reload the counter was read on;
+     * a reload between the two reads, or a tick between them, reads again. (A guess from the
+     * counter's value, "just reloaded if above half its count", stepped the clock back by a ms
+     * whenever the interrupt waited longer than half a ms: seen in QEMU as a negative tick.) */
+    do {
         ms = tick_ms;
+        pending_before = (SCB_ICSR & SCB_ICSR_PENDSTSET) != 0u;
         down = SYST_CVR;
-        pending = (SCB_ICSR & SCB_ICSR_PENDSTSET) != 0u;
-    } while (ms != tick_ms);
-    /* the counter reloaded but its interrupt has not run yet (interrupts masked; in QEMU, the
-     * CPU held in a semihosting call): that millisecond is not in tick_ms. A counter still near
-     * the end of its count was read before that reload. Without this the clock stepped back by
-     * a millisecond, the tick's interval wrapped and the torque impulse jumped (seen in QEMU). */
-    if (pending && down > SYST_RVR / 2u) {
-        ms++;
+        pending_after = (SCB_ICSR & SCB_ICSR_PENDSTSET) != 0u;
+    } while (ms != tick_ms || pending_before != pending_after);
+    if (pending_before) {
+        ms++;                             /* one reload not yet counted (two: a ms is lost) */
     }
     return ms * 1000u + (SYST_RVR - down) / (CORE_HZ / 1000000u);
 }
@@ -305,6 +361,7 @@ void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal;
+    frames_queued++;
 #ifdef BRIDGE_TARGET_QEMU
     /* QEMU 7.2's USART writes synchronously and raises no TXE interrupt: write each byte */
     for (size_t i = 0; i < len; i++) {

@@ -41,6 +41,12 @@ size_t stm32_tx_room(void);              /* bytes the transmit ring can take now
 uint32_t stm32_rx_overflows(void);       /* bytes a full receive ring dropped since boot */
 void stm32_kick_watchdog(void);
 
+/* The board's measurement of itself (GetTiming): a cycle count at CORE_HZ, the replies written
+ * so far, and one request's handling [cycles] (the tick's own is measured in its interrupt). */
+uint32_t stm32_cycles(void);
+uint32_t stm32_frames_queued(void);
+void stm32_record_exchange(uint32_t cycles);
+
 /* The joints' side of the board (joints_nucleo.c on the NUCLEO; joints_plant_link.c in QEMU,
  * the simulated arm over the plant link): set up once with every output off, then run once a
  * tick before the core's. The config gives the joint count, counts per revolution and the

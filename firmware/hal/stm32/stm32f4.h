@@ -23,6 +23,11 @@
 #define SCB_ICSR REG32(0xE000ED04u)          /* interrupt control and state */
 #define SCB_ICSR_PENDSTSET (1u << 26)        /* SysTick's exception is pending */
 #define SCB_CPACR REG32(0xE000ED88u)         /* coprocessor access: the FPU (CP10, CP11) */
+#define DEMCR REG32(0xE000EDFCu)             /* debug exception and monitor control */
+#define DEMCR_TRCENA (1u << 24)              /* the DWT on */
+#define DWT_CTRL REG32(0xE0001000u)
+#define DWT_CYCCNT REG32(0xE0001004u)        /* the core's cycles, wrapping */
+#define DWT_CTRL_CYCCNTENA (1u << 0)
 
 /* The clock every build runs at (QEMU's netduinoplus2 has it from reset; the NUCLEO's PLL) */
 #define CORE_HZ 168000000u

@@ -53,6 +53,12 @@ uint8_t hal_reset_cause(bridge_hal_t *hal)
     return 0;                                            /* RCC_CSR's reset flags */
 }
 
+void hal_take_timing(bridge_hal_t *hal, bp_timing_t *timing)
+{
+    (void)hal;
+    memset(timing, 0, sizeof *timing);                   /* the DWT's cycle counter */
+}
+
 void hal_uart_write(bridge_hal_t *hal, const uint8_t *data, size_t len)
 {
     (void)hal; (void)data; (void)len;
