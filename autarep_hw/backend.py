@@ -111,6 +111,14 @@ class Backend(ABC):
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def replies_missing(self) -> bool:
+        """True while the device's latest reply is missing: the backend waited out its reply
+        timeout, so a period that starts late now is the link's lateness, not the host's. The
+        loop does not count such periods toward [safety]'s overrun stop; the backend's own
+        bound ends a silent link as link_lost (docs/protocol.md §6, host supervision)."""
+        return False
+
     def enable(self) -> None:
         self._check_open("enable")
         self._enable()

@@ -392,7 +392,10 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     k = clock.wait(k, cycles)
                     if k >= cycles:
                         break
-                    supervisor.period_timing(clock.overruns > overruns)
+                    # a period late because the device's reply is missing is the link's: its
+                    # own bound names it link_lost (at 1 kHz the overrun rule came first)
+                    supervisor.period_timing(clock.overruns > overruns
+                                             and not backend.replies_missing)
                 if result.cycles > 0:
                     state = backend.read()
                     interval = sample_interval(state.t - law.t_sample, dt,

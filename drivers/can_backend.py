@@ -548,6 +548,10 @@ class CanDrivesBackend(Backend):
     def _close(self) -> None:
         self.network.disconnect()
 
+    @property
+    def replies_missing(self) -> bool:
+        return self.missed > 0
+
     def counters(self) -> dict[str, int]:
         with self._lock:
             return dict(self.counters_)

@@ -139,6 +139,7 @@ class SerialBridgeBackend(Backend):
         self.decoder = p.Decoder()
         self.seq = 0
         self.missed = 0
+        self._last_reply_s = time.monotonic()        # when the latest awaited reply came
         self._gripper = 65535        # 0 … 65535; the handshake sets it to the fingers' opening
         self._model = model
         self.counters_ = {"frames_sent": 0, "timeouts": 0, "stale_replies": 0,
@@ -187,6 +188,7 @@ class SerialBridgeBackend(Backend):
                 if seq is not None and isinstance(message, p.State) and message.seq != seq:
                     self.counters_["stale_replies"] += 1
                     continue
+                self._last_reply_s = time.monotonic()
                 return message
 
     def _transact(self, message: p.Message, wanted: type[p.Message], attempts: int = 3,
@@ -296,6 +298,10 @@ class SerialBridgeBackend(Backend):
         return f"the board reset itself ({cause}); {LATCHED_HINT}"
 
 
+    @property
+    def replies_missing(self) -> bool:
+        return self.missed > 0
+
     def counters(self) -> dict[str, int]:
         """The link's counters and, once a run has ended on a board that measures itself, its
         own timing over the run (``board_*_ns``: the tick's work and a request's handling, max and
@@ -376,8 +382,9 @@ class SerialBridgeBackend(Backend):
             self.counters_["timeouts"] += 1
             self.missed += 1
             if self.missed >= self.max_missed:
-                raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing "
-                                    f"({self.missed * self.reply_timeout_s * 1e3:.0f} ms)")
+                silent_ms = (time.monotonic() - self._last_reply_s) * 1e3
+                raise LinkLostError(f"{self.url}: {self.missed} consecutive replies missing, "
+                                    f"none for {silent_ms:.0f} ms")
             return None
         assert isinstance(reply, p.State)
         self.missed = 0

@@ -143,6 +143,24 @@ def test_a_silent_node_is_link_lost_after_three_syncs() -> None:
     assert 0.99 < result.log.column("t")[-1] < 1.01
 
 
+@pytest.mark.parametrize("rate_hz", [200, 500])
+def test_a_silent_node_in_real_time_is_link_lost_not_overrun(rate_hz: int) -> None:
+    """On the wall clock at the CAN users' rates: a node that stops answering ends the run as
+    link_lost after three SYNCs unanswered (the default 10 ms reply timeout each), not as an
+    overrun of the periods the host spent waiting for its TPDOs."""
+    loose = tolerant(default_config())
+    # the overrun rule it must beat: two late periods in a row (the third SYNC is the loss)
+    config = from_dict({**loose.doc, "safety": {**loose.doc["safety"],
+                                                "max_consecutive_overruns": 2}},
+                       loose.source).override(duration_s=3.0, rate_hz=float(rate_hz))
+    with drives(config, faults=CanFaultInjection(node=4, silent_after_s=0.8)) as (_, url), \
+            open_backend(url, robot=config.robot, rate_hz=float(rate_hz), watchdog_ms=500) as arm:
+        result = run_experiment(config, arm)
+    summary = result.summary
+    assert summary["stop_reason"] == "link_lost", summary["message"]
+    assert "no TPDO from node 4 (wrist_pitch) for 3 SYNCs in a row" in summary["message"]
+
+
 def test_emcy_is_a_device_fault_with_its_code_and_meaning() -> None:
     result = run_with(CanFaultInjection(node=3, fault_after_s=1.0, error_code=0x2310))
     summary = result.summary

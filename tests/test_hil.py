@@ -2,6 +2,7 @@
 a separate process on a real pseudo-terminal."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -206,6 +207,30 @@ def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> 
     lines = (tmp_path / "log.csv").read_text().splitlines()
     assert len(lines) == 1 + summary["cycles"] and 500 < summary["cycles"] < 1500
     assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines)
+
+
+@pytest.mark.parametrize("rate_hz", [200, 500, 1000])
+def test_a_board_that_falls_silent_is_link_lost_within_the_bound_at_every_rate(
+        rate_hz: int) -> None:
+    """The board alive but answering nothing any more (a hung MCU behind a live USB-serial
+    adapter: the port stays open): link_lost, not overrun, within protocol.md's bound — no reply
+    for 30 ms (LINK_TIMEOUT_S) — plus one reply timeout's rounding, at every rate (at 1 kHz the
+    overrun rule used to fire first: the periods were late because the host waited for the
+    missing replies). Real time, a moving reference (the default step and sines)."""
+    config = tolerant(default_config()).override(duration_s=4.0, rate_hz=float(rate_hz))
+    with emulator("--stop-after", "0.8") as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=float(rate_hz)) as arm:
+        result = run_experiment(config, arm)
+        timeout_ms = arm.reply_timeout_s * 1e3
+    summary = result.summary
+    assert summary["stop_reason"] == "link_lost", summary["message"]
+    match = re.search(r"none for (\d+) ms", summary["message"])
+    assert match is not None, summary["message"]
+    silent_ms = int(match.group(1))
+    # the misses in a row that make 30 ms, each a reply timeout and the period's own work:
+    # stopped once 30 ms passed, and no more than a timeout and a period after that
+    assert 30 <= silent_ms <= 30 + timeout_ms + 1000 / rate_hz + 5, (silent_ms, timeout_ms)
+    assert summary["cycles"] > 0.2 * rate_hz        # it ran before the board fell silent
 
 
 @pytest.mark.lockstep
