@@ -337,7 +337,8 @@ def test_a_board_that_disagrees_with_the_robot_file_is_refused(tmp_path: Path) -
 
 def test_version_mismatch_is_a_clear_error() -> None:
     with emulator("--protocol-version", "1") as (_, port):
-        with pytest.raises(ConfigError, match="protocol v1, this host speaks v4"):
+        with pytest.raises(ConfigError,
+                           match=f"protocol v1, this host speaks v{p.PROTOCOL_VERSION}"):
             open_backend(f"serial:{port}")
         out = subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", "run", "--backend",
                               f"serial:{port}", "--duration", "1"], capture_output=True,

@@ -34,14 +34,15 @@ def exchange(port: serial.Serial, request: bytes) -> tuple[int, bytes]:
 def test_client_from_the_spec_runs_a_few_cycles() -> None:
     with emulator("--lockstep") as (_, path), serial.Serial(path, 2_000_000, timeout=0.05) as port:
         port.write(b"\x00")
-        kind, body = exchange(port, frame(0x01, struct.pack("<H", 4)))          # Hello
+        kind, body = exchange(port, frame(0x01, struct.pack("<H", 5)))          # Hello
         assert kind == 0x81
         version, n, caps, max_rate, _firmware = struct.unpack_from("<HBBHI", body)
         uid = body[10:22]
-        full_opening, force_limit = struct.unpack_from("<HH", body, 22)
-        counts_per_rev = struct.unpack_from(f"<{n}I", body, 26)
-        torque_limit_mnm = struct.unpack_from(f"<{n}H", body, 26 + 4 * n)
-        assert (version, n) == (4, 5) and len(body) == 26 + 6 * n and caps & 1 and caps & 8
+        full_opening, force_limit, reset_cause = struct.unpack_from("<HHB", body, 22)
+        counts_per_rev = struct.unpack_from(f"<{n}I", body, 27)
+        torque_limit_mnm = struct.unpack_from(f"<{n}H", body, 27 + 4 * n)
+        assert (version, n) == (5, 5) and len(body) == 27 + 6 * n and caps & 1 and caps & 8
+        assert reset_cause == 0                             # a power-on
         assert any(uid) and full_opening == 6000 and force_limit == 3000
         assert all(c > 0 for c in counts_per_rev) and max_rate >= 1000
         assert torque_limit_mnm[1] == 20000                 # the shoulder's 20 N·m
