@@ -90,10 +90,16 @@ def unpack_counted(body: bytes, head: str, count_at: int, items: str, tail: str
 
 @dataclass(frozen=True)
 class Hello(Message):
-    """Host → device, first message: the host's protocol version."""
+    """Host → device, first message: the host's protocol version. A longer body is a later
+    host's (v5, §2): the bytes after the version are ignored, so it still learns the board's."""
     TYPE = 0x01
     FORMAT = "H"
     version: int
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> Hello:
+        (version,) = struct.unpack_from("<H", body)     # struct.error: fewer than 2 bytes
+        return cls(version)
 
 
 @dataclass(frozen=True)

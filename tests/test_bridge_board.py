@@ -174,7 +174,7 @@ def spec_exchanges() -> list[tuple[bytes, bytes]]:
 
 def test_the_board_answers_the_spec_exchanges_byte_for_byte() -> None:
     exchanges = spec_exchanges()
-    assert len(exchanges) == 2
+    assert len(exchanges) == 7                  # v4's two and v5's five settled questions
     for request, reply in exchanges:
         assert enabled_board().receive(request, 0.001) == [reply]
     # the over-long run of the same section: counted once, then a Poll is answered
@@ -183,6 +183,46 @@ def test_the_board_answers_the_spec_exchanges_byte_for_byte() -> None:
     after = ask(b, b"\x01" * 300 + b"\x00" + p.encode(p.Poll()), 0.002)
     assert isinstance(before, p.State) and isinstance(after, p.State)
     assert after.rx_errors == before.rx_errors + 1
+
+
+def test_a_longer_hello_is_a_later_hosts_and_still_answered_with_identity() -> None:
+    """v5 (§2): a Hello's bytes after the version are ignored, so a later host with a longer
+    Hello learns the board's version."""
+    b = board()
+    identity = ask(b, p.encode_payload(bytes([p.Hello.TYPE, 9, 0, 0xAA, 0xBB, 0xCC])), 0.0)
+    assert isinstance(identity, p.Identity) and identity.version == p.PROTOCOL_VERSION
+
+
+def test_enable_leaves_torque_clipped_and_a_commands_state_is_after_it() -> None:
+    """v5 settles (9, 10): a Command's State reports that Command's clipping; Enable does not
+    clear it (only a valid Command sets or clears it)."""
+    b = enabled_board()
+    clipped = ask(b, command(1, (30000, 0, 0, 0, 0)), 0.001)
+    assert isinstance(clipped, p.State) and clipped.status & p.TORQUE_CLIPPED
+    ack = ask(b, p.Enable(), 0.002)
+    assert isinstance(ack, p.Ack) and ack.status & p.TORQUE_CLIPPED
+    within = ask(b, command(2), 0.003)
+    assert isinstance(within, p.State) and not within.status & p.TORQUE_CLIPPED
+
+
+def test_the_watchdog_trips_only_when_the_time_is_past_the_timeout() -> None:
+    """v5 settles (11): elapsed > timeout_ms trips at a tick; elapsed = timeout_ms does not."""
+    b = enabled_board()                                  # watchdog 50 ms
+    ask(b, command(1), 0.010)
+    b.tick(0.060)                                        # exactly 50 ms: not yet
+    assert not b.status() & p.WATCHDOG
+    b.tick(0.0601)
+    assert b.status() & p.WATCHDOG
+
+
+def test_a_bad_argument_changes_nothing_and_a_force_above_the_limit_is_clipped_ok() -> None:
+    """v5 settles (12, 13)."""
+    b = enabled_board()
+    assert ask(b, p.SetWatchdog(5), 0.001).result == p.ACK_BAD_ARGUMENT
+    ask(b, command(1), 0.002)
+    b.tick(0.040)                                        # the 50 ms timeout still holds
+    assert not b.status() & p.WATCHDOG
+    assert ask(b, p.SetGripperForce(60000), 0.041).result == p.ACK_OK     # 600 N: clipped
 
 
 def test_a_command_of_wrong_length_and_wrong_count_is_nakd_for_its_length_first() -> None:

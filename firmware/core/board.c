@@ -374,8 +374,8 @@ void bridge_receive(bridge_t *b, const uint8_t *data, size_t len)
 bool bridge_init(bridge_t *b, const bridge_config_t *cfg, bridge_hal_t *hal)
 {
     memset(b, 0, sizeof *b);
-    if (cfg->n == 0u || cfg->n > BP_MAX_JOINTS) {
-        return false;
+    if (cfg->n == 0u || cfg->n > BP_MAX_JOINTS || cfg->gripper_force_limit_cn > 32767u) {
+        return false;                      /* every force the board reports fits State's i16 */
     }
     for (size_t i = 0; i < cfg->n; i++) {
         if (cfg->counts_per_rev[i] == 0u || cfg->torque_limit_mnm[i] > 32767u) {

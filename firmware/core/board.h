@@ -23,7 +23,8 @@ typedef struct {
     uint32_t counts_per_rev[BP_MAX_JOINTS];
     uint16_t torque_limit_mnm[BP_MAX_JOINTS];     /* each joint's clip, ≤ 32767 */
     uint16_t gripper_full_opening_10um;           /* the opening at the set-point 65535 */
-    uint16_t gripper_force_limit_cn;              /* the stall force: SetGripperForce's clip */
+    uint16_t gripper_force_limit_cn;              /* the stall force: SetGripperForce's clip,
+                                                     ≤ 32767 (State's i16) */
     uint16_t gripper_force_cn;                    /* the grasp force at power-up */
     float gripper_kp_n_per_m;                     /* the position loop: closing force … */
     float gripper_kd_n_s_per_m;                   /* … = kp (w − w_set) + kd ẇ */

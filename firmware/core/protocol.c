@@ -144,11 +144,12 @@ static bool decode_state(const uint8_t *b, size_t len, bp_state_t *s)
     return true;
 }
 
-/* The body of a known type into msg; false: not the length its type defines. */
+/* The body of a known type into msg; false: not the length its type defines. A Hello may be
+ * longer than its 2 bytes (§2: a later host's; the bytes after its version are ignored). */
 static bool decode_body(uint8_t type, const uint8_t *b, size_t len, bp_message_t *msg)
 {
     int fixed = fixed_body_length(type);
-    if (fixed >= 0 && len != (size_t)fixed) {
+    if (fixed >= 0 && (type == BP_HELLO ? len < (size_t)fixed : len != (size_t)fixed)) {
         return false;
     }
     switch (type) {
