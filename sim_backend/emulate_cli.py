@@ -15,11 +15,11 @@ from autarep_hw.scheduling import DEFAULT_PRIORITY, MAX_PRIORITY, fifo_priority
 
 BOARDS = ("python", "c")                 # the boards on the simulated arm
 CLI_BOARDS = (*BOARDS, "qemu")           # … and the ARM binary in QEMU, the arm on its plant link
-# the options of the emulated boards themselves — their link's faults, lock-step, what their
-# Identity claims (all false-y by default); the ARM binary in QEMU is the firmware itself and
-# takes none. The arm's faults (an encoder glitch or freeze, the drivers' fault line, no
-# brakes) are the arm's, on every board.
-BOARD_ONLY = ("lockstep", "max_rate_hz", "drop_rate", "drop_reply_rate", "link_seed", "uid",
+# the options of the emulated boards themselves — their link's faults, what their Identity
+# claims (all false-y by default); the ARM binary in QEMU is the firmware itself and takes none.
+# The arm's faults (an encoder glitch or freeze, the drivers' fault line, no brakes) and
+# lock-step (the arm then steps one period per Command) are the arm's, on every board.
+BOARD_ONLY = ("max_rate_hz", "drop_rate", "drop_reply_rate", "link_seed", "uid",
               "no_current_sense", "clock_start_us", "corrupt_rate", "delay_ms", "stop_after",
               "delay_spike_ms", "delay_spike_every", "protocol_version", "priority",
               "reset_cause")
@@ -150,7 +150,8 @@ def run(args: argparse.Namespace) -> int:
                               "board's; the ARM binary is the firmware itself (boards python "
                               "and c take it)")
         from autarep_hw.sim_backend import qemu_board
-        return qemu_board.serve(config, faults_from(args), brake=not args.no_brake)
+        return qemu_board.serve(config, faults_from(args), brake=not args.no_brake,
+                                lockstep=args.lockstep)
     from autarep_hw.sim_backend.bridge_emulator import make_board
     if not 0 <= args.clock_start_us < 2**32:
         raise ConfigError(f"--clock-start-us must be in 0 … 4294967295, got {args.clock_start_us}")

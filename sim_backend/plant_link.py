@@ -7,8 +7,11 @@ Every exchange is one Outputs frame from the board — its µs clock, the joints
 outputs as they are now — answered by one Inputs frame: the arm advanced from the previous
 frame's time to this one's under the outputs it had, then given these, and sampled (encoder
 counts, each joint's torque from its current, the gripper's opening and force, the fault lines).
-So the arm's time is the firmware's clock, whatever QEMU's pace. Framing is the host link's
-(COBS, payload ‖ CRC-32, 0x00).
+So the arm's time is the firmware's clock, whatever QEMU's pace. In lock-step the arm keeps its
+own clock instead (the Inputs' time is the arm's, which the binary takes as its own): an
+exchange samples it where it is, and one flagged ADVANCE takes the outputs and advances one
+control period under them, in one stretch as the C board's emulator does. Framing is the host
+link's (COBS, payload ‖ CRC-32, 0x00).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ OUTPUTS = 0x01
 INPUTS = 0x81
 JOINTS_ON = 0x01
 GRIPPER_ON = 0x02
+ADVANCE = 0x04                           # lock-step: advance one period under these outputs
 MAX_STRETCH_US = 1000                    # the arm advances in pieces of at most a tick
 
 
@@ -38,11 +42,13 @@ class Outputs:
     gripper_on: bool
     torque_mnm: tuple[int, ...]          # per joint [mN·m, joint side]
     gripper_force_mn: int                # closing force [mN]; negative opens
+    advance: bool = False                # lock-step: one period under these outputs
 
     def pack(self) -> bytes:
         """The frame (delimiter included): what the firmware sends (tests build it here)."""
         n = len(self.torque_mnm)
-        flags = (JOINTS_ON if self.joints_on else 0) | (GRIPPER_ON if self.gripper_on else 0)
+        flags = ((JOINTS_ON if self.joints_on else 0) | (GRIPPER_ON if self.gripper_on else 0)
+                 | (ADVANCE if self.advance else 0))
         return p.encode_payload(struct.pack(f"<BIBB{n}hi", OUTPUTS, self.time_us, flags, n,
                                             *self.torque_mnm, self.gripper_force_mn))
 
@@ -56,7 +62,7 @@ def unpack_outputs(payload: bytes) -> Outputs:
         raise ValueError(f"an Outputs frame for {n} joints of {len(payload)} bytes")
     *torque, force = struct.unpack_from(f"<{n}hi", payload, 7)
     return Outputs(time_us, bool(flags & JOINTS_ON), bool(flags & GRIPPER_ON), tuple(torque),
-                   force)
+                   force, bool(flags & ADVANCE))
 
 
 class PlantLinkArm:
@@ -67,8 +73,10 @@ class PlantLinkArm:
     test)."""
 
     def __init__(self, config: ExperimentConfig, faults: FaultInjection | None = None,
-                 brake: bool = True) -> None:
+                 brake: bool = True, lockstep: bool = False) -> None:
         self.faults = faults or FaultInjection()
+        self.lockstep = lockstep
+        self.dt = 1.0 / config.rate_hz
         self.arm = BoardArm(config, self.faults, brake)
         self._fault_fired = False
         self.plant = self.arm.plant
@@ -83,6 +91,11 @@ class PlantLinkArm:
         if len(outputs.torque_mnm) != self.n:
             raise ValueError(f"the board sends {len(outputs.torque_mnm)} joints, the arm has "
                              f"{self.n}")
+        if self.lockstep:
+            self._outputs = outputs
+            if outputs.advance:
+                self._step(self.dt)
+            return self._inputs(self.arm.clock_us() % 2**32)
         if self._last_us is not None:
             self._advance((outputs.time_us - self._last_us) % 2**32)
         self._last_us = outputs.time_us
@@ -90,13 +103,17 @@ class PlantLinkArm:
         return self._inputs(outputs.time_us)
 
     def _advance(self, elapsed_us: int) -> None:
-        held = self._outputs
-        torque = np.array(held.torque_mnm, dtype=float) / 1000.0
-        self.plant.gripper.board_force_n = held.gripper_force_mn / 1000.0
         while elapsed_us > 0:
             step = min(elapsed_us, MAX_STRETCH_US)
-            self.arm.advance(step * 1e-6, torque, held.joints_on, held.gripper_on)
+            self._step(step * 1e-6)
             elapsed_us -= step
+
+    def _step(self, dt: float) -> None:
+        """One stretch of dt [s] under the outputs held."""
+        held = self._outputs
+        self.plant.gripper.board_force_n = held.gripper_force_mn / 1000.0
+        self.arm.advance(dt, np.array(held.torque_mnm, dtype=float) / 1000.0, held.joints_on,
+                         held.gripper_on)
 
     def _inputs(self, time_us: int) -> bytes:
         plant = self.plant

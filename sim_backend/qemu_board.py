@@ -71,17 +71,18 @@ def _die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
 
-def start_qemu(plant_folder: Path) -> tuple[subprocess.Popen[str], str]:
+def start_qemu(plant_folder: Path, lockstep: bool = False) -> tuple[subprocess.Popen[str], str]:
     """Build the binary (if needed) and start QEMU with it; returns QEMU and the pty of the
     board's USART2 (QEMU's second serial port; the first, USART1, goes nowhere). The plant
-    link's pipes are in ``plant_folder`` (the binary's semihosting command line)."""
+    link's pipes are in ``plant_folder`` (the binary's semihosting command line, then
+    ``lockstep`` for a lock-step arm)."""
     check_tools()
     build_firmware("qemu")
+    args = f"arg={plant_folder}" + (",arg=lockstep" if lockstep else "")
     qemu = subprocess.Popen(["qemu-system-arm", "-M", "netduinoplus2", "-nographic",
                              "-monitor", "none", "-kernel", str(ELF),
                              "-serial", "null", "-serial", "pty",
-                             "-semihosting-config",
-                             f"enable=on,target=native,arg={plant_folder}"],
+                             "-semihosting-config", f"enable=on,target=native,{args}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             preexec_fn=_die_with_parent)
     assert qemu.stdout is not None
@@ -125,20 +126,22 @@ def check_rate(config: ExperimentConfig) -> None:
                           f"{MAX_RATE_HZ} Hz")
 
 
-def serve(config: ExperimentConfig, faults: FaultInjection, brake: bool = True) -> int:
+def serve(config: ExperimentConfig, faults: FaultInjection, brake: bool = True,
+          lockstep: bool = False) -> int:
     """``autarep emulate serial --pty --board qemu``: QEMU with the binary, the arm of
     ``config`` on its plant link (with the arm's injected ``faults``: the encoders', the
-    drivers' fault line); print ``PTY <path>`` once the binary answers, then wait until QEMU
-    ends or this process is stopped (which stops QEMU)."""
+    drivers' fault line; ``lockstep``: one period per Command, the arm's clock the board's);
+    print ``PTY <path>`` once the binary answers, then wait until QEMU ends or this process is
+    stopped (which stops QEMU)."""
     if config.robot.nq != FIRMWARE_JOINTS:
         raise ConfigError(f"--board qemu: the binary drives {FIRMWARE_JOINTS} joints "
                           f"(firmware/boards/autarep.h), {config.source}'s arm has "
                           f"{config.robot.nq}")
-    arm = plant_link.PlantLinkArm(config, faults, brake)
+    arm = plant_link.PlantLinkArm(config, faults, brake, lockstep=lockstep)
     with tempfile.TemporaryDirectory(prefix="autarep-qemu-") as name:
         folder = Path(name)
         plant_link.make_pipes(folder)
-        qemu, pty = start_qemu(folder)
+        qemu, pty = start_qemu(folder, lockstep)
         try:
             threading.Thread(target=plant_link.serve, args=(arm, folder), daemon=True).start()
             hold_and_probe(pty)

@@ -155,6 +155,27 @@ def test_the_default_experiment_closes_the_loop_through_the_arm_binary() -> None
     assert worst_error_pct(summary) <= 5 * simulated + 0.5, (worst_error_pct(summary), simulated)
 
 
+@pytest.mark.lockstep
+def test_a_lockstep_run_of_the_arm_binary_is_the_c_cores_to_the_count_and_the_unms() -> None:
+    """``--board qemu --lockstep`` and ``--board c --lockstep``: the same experiment (the
+    default, 0.3 s at 1 kHz: the step and both disturbances) gives the same log, bit for bit —
+    every State's counts (q) and every impulse difference (tau) — so the cross compiler, the
+    M4F's single-precision FPU (the gripper's loop) and the target's integer widths compute
+    what the host build computes."""
+    from autarep_hw.config import default_config
+    config = default_config().override(duration_s=0.3)
+    logs = []
+    for board in ("c", "qemu"):
+        result = run_over_emulator(config, ["--board", board, "--lockstep"],
+                                   reply_timeout_s=qemu_board.REPLY_TIMEOUT_S * 5)
+        assert result.summary["stop_reason"] == "completed", (board, result.summary["message"])
+        assert result.summary["counters"]["timeouts"] == 0, board
+        logs.append({name: result.log.column(name) for name in ("t", "q", "qd", "tau", "d_hat")})
+    for name in logs[0]:
+        np.testing.assert_array_equal(logs[0][name], logs[1][name], err_msg=name)
+    assert np.abs(logs[0]["tau"]).max() > 1.0             # the arm was driven
+
+
 @pytest.mark.parametrize("persists", [False, True])
 def test_a_drivers_fault_on_the_arm_latches_in_the_binary(persists: bool) -> None:
     """``--fault-after 1.5``: the simulated arm's drivers pull their fault line (for one

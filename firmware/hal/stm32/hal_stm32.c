@@ -325,6 +325,12 @@ void stm32_kick_watchdog(void)
 uint32_t hal_now_us(bridge_hal_t *hal)
 {
     (void)hal;
+#ifdef BRIDGE_TARGET_QEMU
+    uint32_t arm_us;
+    if (stm32_plant_clock_us(&arm_us)) {
+        return arm_us;                    /* lock-step: the board's clock is the arm's */
+    }
+#endif
     uint32_t ms, down;
     bool pending_before, pending_after;
     /* The counter may have reloaded while SysTick's interrupt cannot run (this is the tick's own
@@ -343,7 +349,21 @@ uint32_t hal_now_us(bridge_hal_t *hal)
     if (pending_before) {
         ms++;                             /* one reload not yet counted (two: a ms is lost) */
     }
-    return ms * 1000u + (SYST_RVR - down) / (CORE_HZ / 1000000u);
+    uint32_t now = ms * 1000u + (SYST_RVR - down) / (CORE_HZ / 1000000u);
+#ifdef BRIDGE_TARGET_QEMU
+    /* QEMU computes the counter from its clock but sets the pending bit from a timer callback
+     * its main loop runs later: a counter read just after the reload, before the bit, is a ms
+     * behind. Hold the clock at its last value until the bit comes (the contexts that read it,
+     * the tick and the main loop with the tick masked, never run at once). Seen as a protocol
+     * watchdog trip 0.8 s into a run with a 1 s timeout: an Enable stamped a ms ahead of the
+     * next tick. */
+    static uint32_t last;
+    if (now - last > 0x7FFFFFFFu) {
+        now = last;
+    }
+    last = now;
+#endif
+    return now;
 }
 
 void hal_read_uid(bridge_hal_t *hal, uint8_t uid[12])
@@ -387,4 +407,3 @@ uint8_t hal_reset_cause(bridge_hal_t *hal)
     return reset_cause;
 }
 
-void hal_lockstep_period(bridge_hal_t *hal) { (void)hal; }

@@ -53,6 +53,13 @@ void stm32_record_exchange(uint32_t cycles);
  * torque limits (the drives' stall torques). */
 void stm32_joints_init(const bridge_config_t *cfg);
 void stm32_joints_tick(void);
+/* True for an emulated arm that advances one period per Command (the QEMU build's plant link
+ * in lock-step); the board then claims BP_CAP_LOCKSTEP and runs no tick of its own. */
+bool stm32_joints_lockstep(void);
+#ifdef BRIDGE_TARGET_QEMU
+/* The QEMU build in lock-step: the arm's clock [µs] (true), else false (SysTick's clock). */
+bool stm32_plant_clock_us(uint32_t *now_us);
+#endif
 
 /* Every fault exception (startup.c's vectors): the outputs made safe with register writes
  * alone (no stack: it may be what failed), the mark left for the next boot, then wait for the

@@ -381,6 +381,10 @@ uint16_t hal_fault_inputs(bridge_hal_t *hal)
     return bits;
 }
 
+bool stm32_joints_lockstep(void) { return false; }       /* a real arm keeps its own time */
+
+void hal_lockstep_period(bridge_hal_t *hal) { (void)hal; }  /* never: no BP_CAP_LOCKSTEP */
+
 /* ---- the fault handler ------------------------------------------------------------------ */
 
 /* One motor off with stores to constant addresses: the table is const, so each line folds to

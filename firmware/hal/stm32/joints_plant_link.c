@@ -19,7 +19,13 @@
  *                         ‖ n × torque i32 [µN·m] ‖ opening i32 [µm] ‖ force i32 [mN]
  *                         ‖ fault bits u16
  * A link that ends or answers wrongly is the drivers' fault line: BP_DRIVER_FAULT until an
- * exchange succeeds. */
+ * exchange succeeds.
+ *
+ * Lock-step (the command line's second word `lockstep`: `autarep emulate serial --board qemu
+ * --lockstep`): the board's clock is the arm's, the Inputs' time_us; an exchange samples the arm
+ * where it is, and the core's hal_lockstep_period sends flag 4 (advance): the arm takes the
+ * outputs and advances one control period under them, as the C board's emulator does — so a
+ * lock-step run of the ARM binary is the C board's, to the count and the µN·m·s. */
 #include <string.h>
 
 #include "../../core/cobs.h"
@@ -29,6 +35,9 @@
 
 #define PLANT_OUTPUTS 0x01u
 #define PLANT_INPUTS 0x81u
+#define FLAG_JOINTS_ON 0x01u
+#define FLAG_GRIPPER_ON 0x02u
+#define FLAG_ADVANCE 0x04u                /* lock-step: advance one period under these outputs */
 #define INPUTS_LEN(n) (1u + 4u + 8u * (n) + 4u + 4u + 2u)
 #define CHUNK_MAX COBS_ENCODED_MAX(INPUTS_LEN(BP_MAX_JOINTS) + 4u)
 
@@ -49,6 +58,8 @@ static struct {
     int32_t opening_um, force_mn;
     uint16_t faults;
     bool lost;                           /* the latest exchange failed */
+    bool lockstep;                       /* the arm steps one period per Command */
+    uint32_t clock_us;                   /* lock-step: the arm's clock, the latest Inputs' */
     bool exchanged;                      /* since the last tick */
     int to_arm, from_arm;                /* semihosting handles */
 } arm;
@@ -80,13 +91,14 @@ static int open_pipe(const char *folder, size_t folder_len, const char *name, in
     return (int)semihost(SYS_OPEN, args);
 }
 
-static void send_outputs(uint32_t now_us)
+static void send_outputs(uint32_t now_us, uint8_t extra_flags)
 {
     uint8_t raw[1u + 4u + 1u + 1u + 2u * BP_MAX_JOINTS + 4u + 4u];
     uint8_t *p = raw;
     *p++ = PLANT_OUTPUTS;
     p = bp_put_u32(p, now_us);
-    *p++ = (uint8_t)((arm.joints_on ? 1u : 0u) | (arm.gripper_on ? 2u : 0u));
+    *p++ = (uint8_t)((arm.joints_on ? FLAG_JOINTS_ON : 0u) |
+                     (arm.gripper_on ? FLAG_GRIPPER_ON : 0u) | extra_flags);
     *p++ = arm.n;
     for (size_t i = 0; i < arm.n; i++) {
         p = bp_put_u16(p, (uint16_t)arm.torque_mnm[i]);
@@ -100,15 +112,18 @@ static void send_outputs(uint32_t now_us)
     }
 }
 
-/* A complete chunk: true when it is the Inputs answering now_us (stored). */
+/* A complete chunk: true when it is the Inputs answering now_us (stored); in lock-step any
+ * time, the arm's clock. */
 static bool take_inputs(uint32_t now_us)
 {
     uint8_t raw[CHUNK_MAX];
     size_t len;
     if (bp_unframe(chunk, chunk_len, raw, &len) != BP_FRAME_MESSAGE ||
-        len != INPUTS_LEN(arm.n) || raw[0] != PLANT_INPUTS || bp_get_u32(&raw[1]) != now_us) {
+        len != INPUTS_LEN(arm.n) || raw[0] != PLANT_INPUTS ||
+        (!arm.lockstep && bp_get_u32(&raw[1]) != now_us)) {
         return false;
     }
+    arm.clock_us = bp_get_u32(&raw[1]);
     const uint8_t *p = &raw[5];
     for (size_t i = 0; i < arm.n; i++, p += 4) {
         arm.counts[i] = (int32_t)bp_get_u32(p);
@@ -124,12 +139,12 @@ static bool take_inputs(uint32_t now_us)
 
 /* Send the outputs, read until the answer (the pipe's read returns what the arm wrote: the
  * whole frame, or its first part). */
-static void exchange(void)
+static void exchange(uint8_t extra_flags)
 {
     uint32_t now_us = hal_now_us(&stm32_hal);
     arm.exchanged = true;
     arm.lost = false;
-    send_outputs(now_us);
+    send_outputs(now_us, extra_flags);
     uint8_t got[CHUNK_MAX];
     while (!arm.lost) {
         uint32_t args[3] = {(uint32_t)arm.from_arm, (uint32_t)(uintptr_t)got, sizeof got};
@@ -155,25 +170,55 @@ static void exchange(void)
     }
 }
 
-/* The link's folder is the command line (QEMU's -semihosting-config arg=FOLDER); the board
- * powers up once the arm's end of both pipes is open. */
+/* The command line (QEMU's -semihosting-config arg=FOLDER[,arg=lockstep]): the link's folder,
+ * then `lockstep` or nothing. Read once, at the first call (before the HAL's clock is used). */
+static const char *command_line(size_t *folder_len)
+{
+    static char line[160];
+    static bool read;
+    static bool ok;
+    if (!read) {
+        read = true;
+        uint32_t args[2] = {(uint32_t)(uintptr_t)line, sizeof line};
+        ok = semihost(SYS_GET_CMDLINE, args) == 0;
+        char *space = strchr(line, ' ');
+        arm.lockstep = ok && space != NULL && strcmp(space + 1, "lockstep") == 0;
+    }
+    const char *space = strchr(line, ' ');
+    *folder_len = space != NULL ? (size_t)(space - line) : strlen(line);
+    return ok ? line : NULL;
+}
+
+bool stm32_joints_lockstep(void)
+{
+    size_t len;
+    (void)command_line(&len);
+    return arm.lockstep;
+}
+
+bool stm32_plant_clock_us(uint32_t *now_us)
+{
+    *now_us = arm.clock_us;
+    return arm.lockstep;
+}
+
+/* The board powers up once the arm's end of both pipes is open. */
 void stm32_joints_init(const bridge_config_t *cfg)
 {
-    static char folder[128];
     arm.n = cfg->n;
-    uint32_t args[2] = {(uint32_t)(uintptr_t)folder, sizeof folder};
-    if (semihost(SYS_GET_CMDLINE, args) != 0) {
+    size_t len;
+    const char *folder = command_line(&len);
+    if (folder == NULL) {
         arm.lost = true;
         return;
     }
-    size_t len = strlen(folder);
     arm.to_arm = open_pipe(folder, len, "to_arm", OPEN_WRITE);
     arm.from_arm = open_pipe(folder, len, "from_arm", OPEN_READ);
     if (arm.to_arm < 0 || arm.from_arm < 0) {
         arm.lost = true;
         return;
     }
-    exchange();
+    exchange(0u);
 }
 
 /* At a tick with no exchange since the last (a Command's sample is one): the arm brought to
@@ -181,7 +226,7 @@ void stm32_joints_init(const bridge_config_t *cfg)
 void stm32_joints_tick(void)
 {
     if (!arm.exchanged) {
-        exchange();
+        exchange(0u);
     }
     arm.exchanged = false;
 }
@@ -192,7 +237,7 @@ void hal_read_encoders(bridge_hal_t *hal, int32_t *counts, uint8_t n)
 {
     (void)hal;
     (void)n;                              /* the board's, as given to stm32_joints_init */
-    exchange();
+    exchange(0u);
     memcpy(counts, arm.counts, (size_t)n * sizeof *counts);
 }
 
@@ -223,4 +268,10 @@ uint16_t hal_fault_inputs(bridge_hal_t *hal)
 {
     (void)hal;
     return (uint16_t)(arm.faults | (arm.lost ? BP_DRIVER_FAULT : 0u));
+}
+
+void hal_lockstep_period(bridge_hal_t *hal)
+{
+    (void)hal;
+    exchange(FLAG_ADVANCE);
 }

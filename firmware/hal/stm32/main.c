@@ -43,13 +43,18 @@ void stm32_board_start(void)
      * a request and its answer took 1.0–1.7 ms (p50–p90, measured), so claim what it carries */
     cfg.max_rate_hz = 200u;
 #endif
+    bool lockstep = stm32_joints_lockstep();
+    if (lockstep) {                       /* the host waits for each State: no rate to claim */
+        cfg.capabilities |= BP_CAP_LOCKSTEP;
+        cfg.max_rate_hz = 5000u;
+    }
     stm32_joints_init(&cfg);
     if (!bridge_init(&board, &cfg, &stm32_hal)) {
         for (;;) {                        /* a build's config outside the protocol: outputs off,
                                              the IWDG resets the chip over and over */
         }
     }
-    stm32_start_tick(tick_work);
+    stm32_start_tick(lockstep ? NULL : tick_work);   /* lock-step: the core ticks per period */
 }
 
 void stm32_board_pass(void)
