@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test docs bench profile firmware-host firmware flash clean
+.PHONY: run test bench-smoke docs bench profile firmware-host firmware flash clean
 
 # the Markdown files whose figures are generated from the committed outputs (cog blocks)
 GENERATED = $(shell grep -l "\[\[\[cog" README.md docs/*.md)
@@ -25,6 +25,11 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/pytest -q -n 2 --dist loadgroup --durations=10
+
+# the bench's quick run end to end, every key of its contract checked (tests/bench_smoke.py):
+# not in `make test` (a minute of real-time runs); .ci/run runs it before the suite
+bench-smoke: $(STAMP)
+	$(BIN)/pytest -q tests/bench_smoke.py
 
 # regenerate the figures the docs quote from the committed outputs, then build the site into
 # out/site (warnings are errors: a broken link, anchor or API reference fails)

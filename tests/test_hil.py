@@ -24,10 +24,19 @@ from tests.backend_contract import check_lifecycle
 from tests.hil import assert_tracks_like_the_simulation, emulator
 
 
-@pytest.fixture(autouse=True, params=hil.BOARDS)
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """Which boards a test runs against (the project's decision, issue 38): a lock-step test
+    on both, the Python emulator and the firmware's C core (its sanitizer build) — the two must
+    stay one behaviour, and lock-step equality is what shows it; a real-time test once, on the
+    C board, the firmware a lab flashes — except those marked ``python_board_too`` (the Python
+    board's own real-time closed loop)."""
+    both = (metafunc.definition.get_closest_marker("lockstep") is not None
+            or metafunc.definition.get_closest_marker("python_board_too") is not None)
+    metafunc.parametrize("board", hil.BOARDS if both else ("c",), indirect=True)
+
+
+@pytest.fixture(autouse=True)
 def board(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """Every test here runs against both boards: the Python emulator and the firmware's C
-    core (its sanitizer build)."""
     monkeypatch.setattr(hil, "BOARD", request.param)
     return request.param
 
@@ -109,6 +118,7 @@ def test_the_reply_timeout_defaults_by_the_boards_clock() -> None:
     assert device_options(args, "serial:x") == {"reply_timeout_s": 0.05}
 
 
+@pytest.mark.python_board_too
 def test_real_time_board_over_the_pty() -> None:
     config = tolerant(default_config()).override(duration_s=1.5, controller="pbc")
     # a tracking test, not a watchdog or link test (those are below): a 500 ms watchdog, stall
@@ -209,6 +219,7 @@ def test_emulator_killed_mid_run_is_link_lost_and_log_intact(tmp_path: Path) -> 
     assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines)
 
 
+@pytest.mark.python_board_too                     # issue 39: both boards, at every rate
 @pytest.mark.parametrize("rate_hz", [200, 500, 1000])
 def test_a_board_that_falls_silent_is_link_lost_within_the_bound_at_every_rate(
         rate_hz: int) -> None:
