@@ -441,6 +441,70 @@ def test_autarep_dashboard_on_a_real_terminal() -> None:
         terminal.close()
 
 
+def cpu_seconds(pid: int) -> float:
+    """The CPU time [s] a process has used so far (its threads' user + system)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def loop_process_of(pid: int) -> int:
+    """The dashboard's loop process: its child started by multiprocessing's spawn (not the
+    resource tracker)."""
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    for child in map(int, children):
+        command = Path(f"/proc/{child}/cmdline").read_bytes()
+        if b"multiprocessing.spawn" in command:
+            return child
+    raise AssertionError(f"no loop process among {children}")
+
+
+@pytest.mark.parametrize(("stop", "shown", "leave", "code"), [
+    ("ui_lost", "ui_lost", b"q", 0),            # the app frozen 1.2 s (SIGSTOP, SIGCONT)
+    ("estop", "E-STOP", b"\x03", 0),            # the E-stop key, then Ctrl-C
+    ("loop_died", "loop_died", "SIGTERM", 1),   # the loop process killed, then SIGTERM
+])
+def test_after_a_stop_the_dashboard_idles_and_ends_at_once(stop: str, shown: str,
+                                                           leave: bytes | str,
+                                                           code: int) -> None:
+    """Issue 41: after a stop the dashboard renders nothing without a change — at most 2 % of a
+    core over 3 s (measured: 0 ticks of the process's CPU clock; before, 50–80 % after a
+    ui_lost, 14 % after an E-stop) — and `q`, Ctrl-C and SIGTERM end it (measured 0.6–0.75 s;
+    bound here 2 s for a loaded machine). After a frozen terminal (a SIGSTOP that did not come
+    through Textual's own suspend) the app used to keep two writer threads and two input
+    threads, burn a core and never exit (dashboard/terminal_driver.py)."""
+    terminal = Terminal([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard"], 140, 45)
+    pid = terminal.process.pid
+    try:
+        terminal.read_until(lambda s: "RUNNING" in s, "RUNNING")
+        if stop == "ui_lost":
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(1.2)
+            os.kill(pid, signal.SIGCONT)
+        elif stop == "estop":
+            terminal.type(b"e")
+        else:
+            os.kill(loop_process_of(pid), signal.SIGKILL)
+        terminal.read_until(lambda s: shown in s[-4000:], shown)
+        settle = time.monotonic() + 1.0               # the stop's last redraws
+        terminal.read_until(lambda s: time.monotonic() > settle, "a second")
+        before, start = cpu_seconds(pid), time.monotonic()
+        terminal.read_until(lambda s: time.monotonic() - start > 3.0, "three idle seconds")
+        share = (cpu_seconds(pid) - before) / (time.monotonic() - start)
+        assert share <= 0.02, f"{share:.1%} of a core after {stop}"
+        asked = time.monotonic()
+        if isinstance(leave, bytes):
+            terminal.type(leave)
+        else:
+            os.kill(pid, signal.SIGTERM)
+        terminal.read_until(lambda s: terminal.process.poll() is not None, "the exit")
+        took = time.monotonic() - asked
+        assert terminal.process.wait(10) == code
+        assert took < 2.0, f"{took:.2f} s to exit after {stop}"
+        print(f"{stop}: {share:.1%} of a core idle, exit {took:.2f} s after {leave!r}")
+    finally:
+        terminal.close()
+
+
 def test_the_live_loop_over_foxglove_websocket() -> None:
     """`--foxglove`: a client of Foxglove's WebSocket protocol subscribes while the loop runs
     and receives the joint states (the five joints, times increasing with their log times),

@@ -9,7 +9,9 @@ process reported, never a guess of its own.
 
 from __future__ import annotations
 
+import asyncio
 import math
+import signal
 import time
 from collections import deque
 from typing import Any, ClassVar, Protocol
@@ -19,6 +21,7 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
 from textual.coordinate import Coordinate
+from textual.driver import Driver
 from textual.widgets import DataTable, Footer, Log, Static
 from textual_plotext import PlotextPlot
 
@@ -98,6 +101,7 @@ class Dashboard(App[int]):
         Binding("g", "send('gripper')", "Grip"),
         Binding("d", "send('disturbance')", "Dist"),
         Binding("q", "quit_safely", "Quit"),
+        Binding("ctrl+c", "quit_safely", "Quit", show=False, priority=True),
     ]
 
     def __init__(self, link: Link, hello: dict[str, Any], *, autostart: bool = True,
@@ -114,6 +118,18 @@ class Dashboard(App[int]):
         self.n = n
         self.quitting_since: float | None = None
         self.loop_ended = False
+        self._rows_plotted = -1           # the history's rows at the last plot (-1: never)
+        self._rows_seen = 0
+
+    def get_driver_class(self) -> type[Driver]:
+        """In a Linux terminal, Textual's driver without its restart at a stray SIGCONT
+        (``terminal_driver``); any other (the browser's, through textual-serve) as Textual
+        chooses."""
+        from textual.drivers.linux_driver import LinuxDriver
+
+        from autarep_hw.faces.dashboard.terminal_driver import TerminalDriver
+        chosen = super().get_driver_class()
+        return TerminalDriver if chosen is LinuxDriver else chosen
 
     # -- layout ---------------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -133,20 +149,28 @@ class Dashboard(App[int]):
             table.add_row(name, "", "", "", "", "", "", "", key=name)
         self.set_interval(1.0 / self.poll_hz, self.poll_loop)
         self.set_interval(1.0 / PLOT_HZ, self._update_plots)
+        # SIGTERM (a session's end, `kill`) quits as `q` does: the loop's safe stop, then exit
+        asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, self.action_quit_safely)
         if self.autostart:
             self.link.send("start_stop")
         self.poll_loop()
 
     # -- the loop's reports ---------------------------------------------------------------------
     def poll_loop(self) -> None:
-        """Read what the loop published, send the heartbeat, redraw. Nothing once the app is
-        shutting down (a timer can fire while the screen's widgets are being removed)."""
+        """Read what the loop published, send the heartbeat, redraw what changed (after the
+        loop has ended nothing does: the dashboard idles). Nothing once the app is shutting down
+        (a timer can fire while the screen's widgets are being removed)."""
         if not self.is_running:
             return
+        was_dead = self.link.dead is not None
+        changed = False
         for message in self.link.receive():
             if message[0] == "telemetry":
-                _, self.status, rows, events = message
+                _, status, rows, events = message
+                changed = changed or bool(rows or events) or status != self.status
+                self.status = status
                 self.history.extend(rows)
+                self._rows_seen += len(rows)
                 if self.publisher is not None:
                     self.publisher.publish(rows)
                     self.publisher.events(events)
@@ -154,7 +178,7 @@ class Dashboard(App[int]):
                 for event in events:
                     log.write_line(event)
             elif message[0] == "bye":
-                self.status, self.loop_ended = message[1], True
+                self.status, self.loop_ended, changed = message[1], True, True
         if self.quitting_since is not None and (
                 self.loop_ended or self.link.dead is not None
                 or time.monotonic() - self.quitting_since > QUIT_TIMEOUT_S):
@@ -166,7 +190,8 @@ class Dashboard(App[int]):
                            "message": self.link.dead}
         else:
             self.link.send("heartbeat")
-        self.redraw()
+        if changed or (self.link.dead is not None) != was_dead:
+            self.redraw()
 
     def redraw(self) -> None:
         """Header and table (the plots have their own, slower timer)."""
@@ -213,8 +238,9 @@ class Dashboard(App[int]):
     def _update_plots(self) -> None:
         """The selected joint's q, q_d and τ, d̂ (and the true disturbance where there is
         one) over the history; nothing once the app is shutting down."""
-        if not self.is_running:
-            return
+        if not self.is_running or self._rows_plotted == self._rows_seen:
+            return                        # nothing new since the last plot
+        self._rows_plotted = self._rows_seen
         rows = list(self.history)[::PLOT_EVERY]
         j, n = self.selected, self.n
         name = self.joints[j]
@@ -255,12 +281,16 @@ class Dashboard(App[int]):
     def action_joint(self, step: int) -> None:
         self.selected = (self.selected + step) % self.n
         self.query_one("#joints", DataTable).move_cursor(row=self.selected)
-        self.redraw()
-        self._update_plots()
+        self._show_selected()
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         self.selected = event.cursor_row
+        self._show_selected()
+
+    def _show_selected(self) -> None:
+        """The header and the plots of the newly selected joint, at once."""
         self.redraw()
+        self._rows_plotted = -1
         self._update_plots()
 
     def action_jog(self, sign: int) -> None:
