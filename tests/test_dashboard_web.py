@@ -176,6 +176,60 @@ def test_the_dashboard_in_a_browser_one_session_at_a_time(
     assert code == 200 and "textual.js" in body
 
 
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux's /proc)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in map(int, (task / "children").read_text().split()):
+            found += [child, *descendants(child)]
+    return found
+
+
+@pytest.mark.timing
+def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_opens(
+        chromium: str, tmp_path: Path) -> None:
+    """Issue 41: a session's app frozen 1.2 s (SIGSTOP/SIGCONT: its loop stops as ui_lost, the
+    default 0.5 s), then its tab closed: the app, its loop process and the rest end within 2 s
+    (measured 0.40 s; a plain close 0.70 s), nothing is left below the server, and the next
+    browser gets a running dashboard. Before, such an app kept rendering at 85–90 % of a core
+    for minutes, ignored SIGTERM, and a second session was accepted beside it."""
+    port = free_port()
+    process = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
+                                "--web", "--port", str(port)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert process.stdout is not None
+    assert process.stdout.readline().startswith("autarep dashboard: serving on")
+    url = f"http://localhost:{port}/"
+    try:
+        with off_the_loops_core(), sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=chromium)
+            page, text = open_dashboard(browser, url)
+            wait_for(page, lambda: "RUNNING" in text(), "RUNNING", text)
+            apps = [pid for pid in descendants(process.pid)
+                    if b"faces.cli\x00dashboard" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+            assert apps, "no app process below the server"
+            for pid in apps:
+                os.kill(pid, signal.SIGSTOP)
+            time.sleep(1.2)
+            for pid in apps:
+                os.kill(pid, signal.SIGCONT)
+            wait_for(page, lambda: "ui_lost" in text(), "the ui_lost stop", text)
+            page.close()
+            closed = time.monotonic()
+            while descendants(process.pid) and time.monotonic() - closed < 10.0:
+                time.sleep(0.05)
+            took = time.monotonic() - closed
+            assert descendants(process.pid) == [], "processes left after the tab closed"
+            assert took < 2.0, f"{took:.2f} s to end the closed tab's app and loop"
+            page, text = open_dashboard(browser, url)
+            wait_for(page, lambda: "RUNNING" in text(), "the next session RUNNING", text)
+            browser.close()
+        print(f"the closed tab's app and loop ended {took:.2f} s after the close")
+    finally:
+        process.terminate()
+        process.wait(10)
+
+
 @pytest.mark.timing
 def test_ctrl_c_on_the_server_ends_the_open_session_with_the_safe_stop(
         chromium: str, server: tuple[str, Path, subprocess.Popen[str]]) -> None:

@@ -2,9 +2,10 @@
 textual-serve (Textual's own server: each browser session runs the app as a child process
 whose terminal is the page).
 
-One session at a time against one arm: while a browser holds the session, another gets an
-"in use" page (HTTP 409) and its WebSocket is closed before any app starts, so there is never
-a second loop on the same arm. The session ends when its app exits (``q``: after the loop's
+One session at a time against one arm: while a browser holds the session — or the previous
+session's app process still lives, whatever became of its WebSocket — another gets an "in use"
+page (HTTP 409) and its WebSocket is closed before any app starts, so there is never a second
+loop on the same arm. The session ends when its app exits (``q``: after the loop's
 safe stop) or when the browser goes away (the app is told to quit, and its loop makes the
 same safe stop, ``LoopProcess.close``); only then may the next browser start one.
 """
@@ -13,7 +14,9 @@ from __future__ import annotations
 
 import asyncio
 import ipaddress
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from aiohttp import web
@@ -28,6 +31,21 @@ ended (its user pressed <b>q</b> or closed the page).</p>
 </body></html>
 """
 IN_USE_CLOSE_CODE = 4409          # the WebSocket's close code for a session refused as in use
+
+
+def live_children() -> list[int]:
+    """This process's children that have not ended (Linux's /proc; a zombie has ended): the
+    server's only children are its sessions' app processes."""
+    alive = []
+    for task in Path(f"/proc/{os.getpid()}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            try:
+                state = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except (FileNotFoundError, IndexError):
+                continue                      # it ended between the two reads
+            if state != "Z":
+                alive.append(int(child))
+    return alive
 
 
 def is_loopback(host: str) -> bool:
@@ -51,7 +69,9 @@ class OneSessionServer(Server):
 
     @property
     def in_use(self) -> bool:
-        return self._session is not None
+        """A session is open, or the last one's app has not ended yet (it ends with its loop's
+        safe stop, at most ``LoopProcess.close``'s 5 s after its page went away)."""
+        return self._session is not None or bool(live_children())
 
     async def handle_index(self, request: web.Request) -> Any:
         if self.in_use:
