@@ -18,6 +18,7 @@ from textual.drivers.linux_driver import LinuxDriver
 
 class TerminalDriver(LinuxDriver):
     def _sigcont_application(self, *_: Any) -> None:
-        if self._must_signal_resume:          # set by Textual's SIGTSTP handler's suspend
+        # set by Textual's SIGTSTP handler's suspend (a Textual without it: its own behaviour)
+        if getattr(self, "_must_signal_resume", True):
             super()._sigcont_application()
         # else the terminal kept the screen as it was, and the app's next update redraws it

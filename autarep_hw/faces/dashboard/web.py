@@ -38,7 +38,11 @@ def live_children() -> list[int]:
     server's only children are its sessions' app processes."""
     alive = []
     for task in Path(f"/proc/{os.getpid()}/task").iterdir():
-        for child in (task / "children").read_text().split():
+        try:
+            children = (task / "children").read_text().split()
+        except OSError:                       # the thread ended, or a kernel without the file
+            continue
+        for child in children:
             try:
                 state = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()[0]
             except (FileNotFoundError, IndexError):
