@@ -93,6 +93,7 @@ def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):
         return run_experiment(config, arm)
 
 
+@pytest.mark.lockstep                     # run_with's lock-step drives: out of the timing group
 def test_heartbeat_loss_is_link_lost_naming_the_node() -> None:
     """The PDOs still flow, the heartbeat stops at 0.5 s: lost after 3 × 50 ms, on the lock-step
     clock (the last beat at 0.5 s, more than 0.15 s before the period the loop stops in)."""
@@ -161,6 +162,7 @@ def test_a_silent_node_in_real_time_is_link_lost_not_overrun(rate_hz: int) -> No
     assert "no TPDO from node 4 (wrist_pitch) for 3 SYNCs in a row" in summary["message"]
 
 
+@pytest.mark.lockstep                     # run_with's lock-step drives: out of the timing group
 def test_emcy_is_a_device_fault_with_its_code_and_meaning() -> None:
     result = run_with(CanFaultInjection(node=3, fault_after_s=1.0, error_code=0x2310))
     summary = result.summary
@@ -170,6 +172,7 @@ def test_emcy_is_a_device_fault_with_its_code_and_meaning() -> None:
     assert result.log.column("t")[-1] < 1.01
 
 
+@pytest.mark.lockstep                     # run_with's lock-step drives: out of the timing group
 def test_a_drive_that_refuses_enable_is_named_with_its_statusword() -> None:
     result = run_with(CanFaultInjection(node=5, refuse_enable=True))
     assert result.exit_code == 3 and result.summary["cycles"] == 0

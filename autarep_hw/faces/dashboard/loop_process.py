@@ -4,7 +4,8 @@ times a second went from jitter p99 22 µs to 7.3 ms.
 
 The loop process (``serve``) opens the backend, runs ``LiveLoop`` and talks to the UI over one
 ``multiprocessing`` pipe: the UI sends commands (tuples) and a heartbeat; the loop sends
-``("hello", describe)`` once, then ``("telemetry", status, rows, events)`` at ``PUBLISH_HZ``,
+``("hello", describe)`` once, then ``("telemetry", status, rows, events)`` at ``PUBLISH_HZ``
+when something changed (a stopped arm sends nothing: the UI then idles),
 and ``("bye", status, timing)`` when it ends, or ``("error", message, exit code)`` when it
 cannot start.
 It polls the pipe once per period, so a command takes effect at the next period boundary.
@@ -127,6 +128,7 @@ def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
     from autarep_hw.loop import collector_frozen
     heard = time.monotonic()
     next_publish = heard
+    published: dict[str, Any] | None = None     # the status last sent
     with collector_frozen(spec.realtime):
         while not live.finished:
             live.step()
@@ -146,7 +148,10 @@ def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
                 if now >= next_publish:
                     next_publish = now + 1.0 / PUBLISH_HZ
                     rows, events = live.drain()
-                    conn.send(("telemetry", live.status(), rows, events))
+                    status = live.status()
+                    if rows or events or status != published:    # stopped: nothing new
+                        conn.send(("telemetry", status, rows, events))
+                        published = status
             except (EOFError, OSError):
                 _lose_ui(live, "the dashboard's pipe closed (its process died)")
                 return
