@@ -494,8 +494,9 @@ def test_the_board_measures_its_tick_and_its_requests_for_the_host(nucleo: Nucle
     """GetTiming (v5): the DWT's cycles at 168 MHz, max and mean since the last read. The
     model's counter advances 10 cycles a pin write, so the figures are known: a tick with the
     outputs off writes 13 pins (INA and INB of six motors, the brake release) — 130 cycles; a
-    Poll writes none; a Command with the outputs on refreshes them (13 writes, twice: the joints,
-    then the gripper's loop)."""
+    Poll writes none; an Enable drives every output (13 writes), then the gripper's loop the
+    gripper alone (2): 150; a Command every output: 130 (the gripper's loop no longer drives the
+    joints again)."""
     nucleo.tick(10)
     timing = nucleo.ask(p.GetTiming())
     assert isinstance(timing, p.Timing) and timing.clock_hz == 168_000_000
@@ -507,4 +508,5 @@ def test_the_board_measures_its_tick_and_its_requests_for_the_host(nucleo: Nucle
     nucleo.enable_and_drive()
     driven = nucleo.ask(p.GetTiming())
     assert isinstance(driven, p.Timing)
-    assert driven.exchange_max == 260 and 0 < driven.exchange_mean < 260
+    # since the last read: that GetTiming's own handling (0), the Enable (150), the Command (130)
+    assert (driven.exchange_max, driven.exchange_mean) == (150, (0 + 150 + 130) // 3)

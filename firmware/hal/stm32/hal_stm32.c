@@ -156,11 +156,9 @@ void stm32_init(void)
     clock_init();
     brown_out_init();
 #ifndef BRIDGE_TARGET_QEMU
-    DEMCR |= DEMCR_TRCENA;
+    DEMCR |= DEMCR_TRCENA;               /* the cycle counter, for GetTiming */
     DWT_CYCCNT = 0u;
     DWT_CTRL |= DWT_CTRL_CYCCNTENA;
-#endif
-#ifndef BRIDGE_TARGET_QEMU
     RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN;
     RCC_APB1ENR |= RCC_APB1ENR_USART2EN;
     gpio_alternate(GPIOA_BASE, 2u, 7u);  /* PA2 TX, PA3 RX: AF7 (USART2) */
@@ -195,10 +193,6 @@ void stm32_start_tick(stm32_tick_fn work)
     SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_TICKINT | SYST_CSR_CLKSOURCE;
 }
 
-/* The IWDG is kicked from the tick only while the main loop also runs (it passes at every
- * interrupt, the tick's included): a hung tick or a hung loop both reset the chip. */
-#define MAIN_LOOP_SILENT_TICKS 10u
-
 uint32_t stm32_cycles(void)
 {
 #ifdef BRIDGE_TARGET_QEMU
@@ -218,6 +212,10 @@ static void add_sample(uint32_t cycles, uint32_t *max, uint32_t *sum, uint32_t *
         ++*samples;
     }
 }
+
+/* The IWDG is kicked from the tick only while the main loop also runs (it passes at every
+ * interrupt, the tick's included): a hung tick or a hung loop both reset the chip. */
+#define MAIN_LOOP_SILENT_TICKS 10u
 
 void SysTick_Handler(void)
 {

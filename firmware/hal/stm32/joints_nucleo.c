@@ -227,14 +227,28 @@ static float joint_duty(size_t i)
            io.rate_rad_s[i] / MOTOR[i].no_load_rad_s;
 }
 
-/* The outputs as the core last set them, at this tick's speeds and E-stop input. */
-static void refresh_outputs(void)
+/* The joints' outputs and the brake release as the core last set them, at this tick's speeds
+ * and E-stop input. */
+static void refresh_joints(void)
 {
     for (size_t i = 0; i < io.joints; i++) {
         drive(i, io.joints_on, joint_duty(i));
     }
     gpio_write(BRAKE_RELEASE.port, BRAKE_RELEASE.pin, io.joints_on && !estop_open());
+}
+
+static void refresh_gripper(void)
+{
     drive(GRIPPER, io.gripper_on, share((float)io.gripper_force_mn, io.stall[GRIPPER]));
+}
+
+/* Every output: at each tick, and at each joints' update (a Command, a fault), so that an
+ * E-stop opened since the tick cuts the gripper too at once. The gripper's own loop, which
+ * sets its output at every tick, refreshes the gripper alone. */
+static void refresh_outputs(void)
+{
+    refresh_joints();
+    refresh_gripper();
 }
 
 void stm32_joints_init(const bridge_config_t *cfg)
@@ -365,7 +379,7 @@ void hal_set_gripper_output(bridge_hal_t *hal, bool on, int32_t force_mn)
     (void)hal;
     io.gripper_on = on;
     io.gripper_force_mn = on ? force_mn : 0;
-    refresh_outputs();
+    refresh_gripper();
 }
 
 uint16_t hal_fault_inputs(bridge_hal_t *hal)

@@ -24,8 +24,9 @@ static void receive_pass(void)
     uint8_t byte;
     for (unsigned i = 0; i < BYTES_PER_PASS && stm32_tx_room() >= BP_MAX_FRAME &&
                          stm32_take_byte(&byte); i++) {
+        stm32_mask_tick(true);            /* first: the QEMU build's cycles are the tick's
+                                             clock, which the tick must not change meanwhile */
         uint32_t frames = stm32_frames_queued(), start = stm32_cycles();
-        stm32_mask_tick(true);
         bridge_receive(&board, &byte, 1u);
         if (stm32_frames_queued() != frames) {            /* this byte ended a request */
             stm32_record_exchange(stm32_cycles() - start);
