@@ -39,6 +39,9 @@ if TYPE_CHECKING:
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
 LOOP_KEYS = ("rate_hz", "duration_s", "realtime", "priority")
+# the lowest [loop] rate_hz: the defaults follow the period down to here (docs/rates.md); below
+# it they track more than 10× worse than at 1 kHz (75 Hz: 26× on the default experiment)
+MIN_RATE_HZ = 100.0
 DEFAULT_TYPES = {"controller": "smc", "observer": "momentum"}
 # [controller] keys beside the type and the gains
 CONTROLLER_OPTIONS = ("model", "friction_feedforward")
@@ -93,6 +96,25 @@ class ExperimentConfig:
         return cls(self.control_robot, 1.0 / self.rate_hz,
                    self._gains("observer", self.observer_type),
                    self.where("observer"))
+
+    def rate_defaults(self) -> str | None:
+        """The defaults this configuration's rate changed and the file leaves to it, as one line
+        ("at 200 Hz the defaults follow the period …"); None where there are none (at 1 kHz)."""
+        dt = 1.0 / self.rate_hz
+        law, observer = controller_class(self.controller_type), observer_class(self.observer_type)
+        changed = []
+        for table, kind, shipped, at_rate in (
+                ("controller", self.controller_type, law.GAINS, law.defaults(dt)),
+                ("observer", self.observer_type, observer.PARAMS, observer.defaults(dt))):
+            given = self._gains(table, kind)
+            keys = [f"{key} {value:.4g} (shipped {shipped[key]:g})"
+                    for key, value in at_rate.items() if value != shipped[key] and key not in given]
+            if keys:
+                changed.append(f"[{table}] {kind} " + ", ".join(keys))
+        if not changed:
+            return None
+        return (f"at {self.rate_hz:g} Hz the defaults follow the period (docs/rates.md): "
+                + "; ".join(changed))
 
     def sim_options(self) -> dict[str, Any]:
         """Options for ``open_backend("sim", …)`` from [plant] and [[disturbance]]."""
@@ -206,6 +228,12 @@ def from_dict(doc: dict[str, Any], source: str = "<config>",
     schema.check_keys(loop, LOOP_KEYS, f"{source}: [loop]")
     rate = schema.number(loop.get("rate_hz", 1000.0), "rate_hz", f"{source}: [loop]",
                          positive=True)
+    if rate < MIN_RATE_HZ:
+        where = (origins or {}).get("loop.rate_hz", f"{source}: [loop] rate_hz")
+        raise ConfigError(f"{where}: {rate:g} Hz is below {MIN_RATE_HZ:g} Hz, the lowest rate "
+                          "the laws' and observers' defaults serve (below it they track more "
+                          f"than 10× worse than at 1 kHz; docs/rates.md); use {MIN_RATE_HZ:g} Hz "
+                          "or more")
     duration = schema.number(loop.get("duration_s", 6.0), "duration_s", f"{source}: [loop]",
                              positive=True)
     realtime = schema.boolean(loop.get("realtime", False), "realtime", f"{source}: [loop]")

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from autarep_hw import open_backend, run_experiment
-from autarep_hw.config import default_config, from_dict
+from autarep_hw.config import default_config, from_dict, load_config
 from autarep_hw.drivers import cia402 as d
 from autarep_hw.drivers.can_backend import LOCKSTEP_TPDO_TIMEOUT_S
 from autarep_hw.errors import ConfigError, DeviceFaultError
@@ -84,6 +84,25 @@ def test_real_time_tracking_on_the_virtual_bus_like_the_simulation() -> None:
         result = run_experiment(config, arm)
     assert 0.5 < result.summary["real_time_factor"] < 1.2
     assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.5)
+
+
+@pytest.mark.lockstep
+@pytest.mark.parametrize("rate_hz", [200.0, 500.0])
+def test_at_can_rates_the_defaults_run_with_collision_detection_on(rate_hz) -> None:
+    """Issue 40: CAN users run at 200–500 Hz; on the emulated drives (lock-step) a sine on
+    every joint with each law on the rate's defaults (docs/rates.md) and the supervisor as
+    shipped: no false collision stop, and the error within the issue's bound, 5 × the
+    simulated arm's at 1 kHz (measured 0.40–0.54 % against 0.21–0.40; it differs from the
+    simulated run at the same rate, 0.44–0.66 %, either way: the wire carries the torque in ‰
+    of the rated torque and the velocity in increments per second)."""
+    moving = Path(__file__).parents[1] / "autarep_hw" / "examples" / "moving_sines.toml"
+    for controller in ("smc", "pbc"):
+        config = load_config(moving, controller=controller, rate_hz=rate_hz, duration_s=3.0)
+        fast = worst_error_pct(run_experiment(config.override(rate_hz=1000.0)).summary)
+        with drives(config, lockstep=True) as (_, url), lockstep_arm(url, config) as arm:
+            hil = run_experiment(config, arm).summary
+        assert hil["stop_reason"] == "completed", hil["message"]
+        assert worst_error_pct(hil) <= 5 * fast, (controller, worst_error_pct(hil), fast)
 
 
 def run_with(faults: CanFaultInjection, duration_s: float = 2.0, **options):

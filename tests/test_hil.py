@@ -181,7 +181,7 @@ def test_garbage_on_the_line_then_a_normal_run() -> None:
         assert summary["counters"]["device_rx_errors"] > 0       # the board saw the junk
 
 
-def tolerant(config):
+def tolerant(config, collision_detection: bool = False):
     """The same experiment file riding out stalls up to 0.5 s and any number of late periods:
     for tests of something else than real-time bounds, so that this shared machine (a 69 ms stall
     was seen once; with a core busy, runs of late periods; its slow phases end a 1 kHz run as
@@ -189,9 +189,9 @@ def tolerant(config):
     and without collision detection (a stall's d̂ spike is no collision: with a core busy a
     real-time sine run stopped on −21.5 N·m on the elbow; the collision stop has its own tests).
     Rebuilt from the file's document, so apply command-line overrides (controller, observer)
-    after it."""
-    return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}),
-                                               "collision_threshold_nm": False,
+    after it. ``collision_detection``: keep the file's (the test of a rate's defaults)."""
+    collision = {} if collision_detection else {"collision_threshold_nm": False}
+    return from_dict({**config.doc, "safety": {**config.doc.get("safety", {}), **collision,
                                                "max_stall_s": 0.5,
                                                "max_consecutive_overruns": 1_000_000,
                                                "max_overrun_share": 1.0}}, config.source)
@@ -497,6 +497,27 @@ def test_real_time_sine_over_the_pty_tracks_like_the_simulation(controller, rate
     assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.3)
     hil = result.summary
     assert hil["cycles"] + hil["skipped_periods"] == round(3.0 * rate_hz)
+
+
+MOVING = SINE.parent / "moving_sines.toml"
+
+
+@pytest.mark.parametrize("controller", ["smc", "pbc"])
+def test_at_200_hz_the_rates_defaults_track_over_the_pty_with_collision_detection_on(
+        controller) -> None:
+    """Issue 40: at 200 Hz the 1 kHz gains chattered and stopped healthy runs as collisions
+    (over the pty too: "shoulder: disturbance estimate +18.11 N·m beyond 18"); the rate's own
+    defaults (docs/rates.md) keep the supervisor as shipped, collision bound included. A sine
+    on every joint in real time on the C board, scored as the other real-time runs."""
+    config = tolerant(load_config(MOVING), collision_detection=True).override(
+        controller=controller, rate_hz=200.0, duration_s=3.0)
+    assert config.safety.collision_threshold is not None
+    pure = worst_error_pct(run_experiment(config).summary)
+    with emulator(config=MOVING) as (_, port), \
+            open_backend(f"serial:{port}", rate_hz=200.0, watchdog_ms=500,
+                         reply_timeout_s=0.2) as arm:
+        result = run_experiment(config, arm)
+    assert_tracks_like_the_simulation(result, pure, amplitude_rad=0.2)
 
 
 def test_two_busy_cores_beside_the_loop_and_it_still_tracks_in_real_time() -> None:

@@ -14,6 +14,11 @@ Sign convention everywhere: tracking error e = q_d − q, ė = q̇_d − q̇.
 Gains are in *acceleration units* and act inside M(q)[…] (or, for PID, are multiplied by each
 joint's nominal inertia M_ii at the start pose), so one set of numbers suits a 20 N·m shoulder and
 a 1 N·m wrist roll alike.
+
+The defaults follow the period: ``defaults(dt)`` is ``GAINS`` where the period does not limit
+them, and a law whose loop gain times Δt would pass what a sampled loop with one period of delay
+carries scales its fast gains down below a break rate its module names (docs/rates.md). A gain the
+experiment file sets is used as set, at any rate.
 """
 
 from __future__ import annotations
@@ -44,12 +49,17 @@ class Controller(ABC):
         self.robot = robot.clone()
         self.dt = dt
         self.gains = {k: schema.per_joint(table.get(k, v), k, where, robot.nq, minimum=0.0)
-                      for k, v in self.GAINS.items()}
+                      for k, v in self.defaults(dt).items()}
         self.choices = {k: schema.choice(table.get(k, v[0]), k, where, v)
                         for k, v in self.CHOICES.items()}
         self.integral = np.zeros(robot.nq)     # ∫e dt [rad·s]
         self.error = np.zeros(robot.nq)        # e of the last torque() call [rad]
         self.reset(np.zeros(robot.nq))
+
+    @classmethod
+    def defaults(cls, dt: float) -> dict[str, float]:
+        """The default gains at the control period dt [s] (the keys of ``GAINS``)."""
+        return dict(cls.GAINS)
 
     def reset(self, q: np.ndarray) -> None:
         """Start a run from pose q [rad]: clear the integral."""

@@ -7,6 +7,10 @@ V = ½ sᵀMs gives V̇ = −sᵀK_d s with the Christoffel C (Ṁ − 2C skew).
 the proof holds; scaling it by diag(M) makes one kd [1/s] right for every joint.
 
 Gains: lambda [1/s], kd [1/s].
+
+Defaults at the period Δt: the error obeys ṡ ≈ −kd·s, sampled with one period of delay
+(s⁺ = s − kd·Δt·s⁻), and ``defaults`` keeps kd·Δt ≤ MAX_DAMPING_STEP: the shipped kd down to
+250 Hz, 80 at 200 Hz, 40 at 100 Hz. λ (30 1/s, 0.3 of a period at 100 Hz) stays.
 """
 
 from __future__ import annotations
@@ -22,6 +26,15 @@ from autarep_hw.model import DynamicsTerms
 class PassivityBased(Controller):
     name = "pbc"
     GAINS: ClassVar[dict[str, float]] = {"lambda": 30.0, "kd": 100.0}
+    # kd·Δt at most this: a grid at 100 and 200 Hz (docs/rates.md) put the smallest errors at
+    # kd·Δt 0.35–0.5; at 1.0 (100 Hz, the shipped kd) the runs stop on collision or track 10 %
+    MAX_DAMPING_STEP = 0.4
+
+    @classmethod
+    def defaults(cls, dt: float) -> dict[str, float]:
+        gains = dict(cls.GAINS)
+        gains["kd"] = min(gains["kd"], cls.MAX_DAMPING_STEP / dt)
+        return gains
 
     def torque(self, terms: DynamicsTerms, q_d: np.ndarray, qd_d: np.ndarray,
                qdd_d: np.ndarray) -> np.ndarray:

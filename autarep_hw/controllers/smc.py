@@ -8,6 +8,15 @@ enter with a plus sign (eq. 15 prints a minus, which pushes the wrong way for th
 control-notes.md). sw = sign (the paper, chatters), sat or tanh (boundary layer φ).
 
 Gains: lambda [1/s], integral [1/s²], k [rad/s²], zeta [1/s], phi [rad/s].
+
+Defaults at the period Δt: inside the boundary layer Ṡ = −a·S with a = ζ + k/φ (230 1/s with
+the shipped gains). Sampled, with the torque of sample k acting until sample k + 1 and ė a
+backward difference, S obeys about S⁺ = S − aΔt·S⁻ (z² − z + aΔt = 0): stable for aΔt < 1,
+ringing on the way there. ``defaults`` scales ζ and k together so that aΔt ≤ MAX_REACHING_STEP:
+the shipped gains down to 329 Hz, 0.61 × at 200 Hz, 0.30 × at 100 Hz. λ and the integral (poles
+at 20 rad/s, 0.2 of a period at 100 Hz) and φ stay: the boundary layer's width is set against
+S's encoder quantisation, which a longer period only lowers (one count per period is
+Δq/Δt rad/s of ė). docs/rates.md has the measurements behind MAX_REACHING_STEP.
 """
 
 from __future__ import annotations
@@ -25,6 +34,18 @@ class SlidingMode(Controller):
     GAINS: ClassVar[dict[str, float]] = {"lambda": 40.0, "integral": 400.0, "k": 40.0,
                                          "zeta": 30.0, "phi": 0.2}
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"switching": ("sat", "tanh", "sign")}
+    # aΔt at most this (a = ζ + k/φ): a grid at 100 and 200 Hz (both scenarios of docs/rates.md,
+    # the three observers) put the smallest errors at aΔt 0.6–0.8; from 1.0 runs chatter and stop
+    MAX_REACHING_STEP = 0.7
+
+    @classmethod
+    def defaults(cls, dt: float) -> dict[str, float]:
+        gains = dict(cls.GAINS)
+        reaching = gains["zeta"] + gains["k"] / gains["phi"]                 # a [1/s]
+        scale = min(1.0, cls.MAX_REACHING_STEP / (reaching * dt))
+        gains["zeta"] *= scale
+        gains["k"] *= scale
+        return gains
 
     def reset(self, q: np.ndarray) -> None:
         super().reset(q)

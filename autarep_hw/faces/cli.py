@@ -290,6 +290,9 @@ def cmd_run(args: argparse.Namespace, url: str) -> int:
     calibration = (load_calibration(args.calibration, config.robot.joint_names)
                    if args.calibration else None)
     config = config.with_calibration(calibration, args.calibration or "")
+    adapted = config.rate_defaults()
+    if adapted is not None:
+        print(adapted)
     emulate = getattr(args, "emulate", False)
     options = (config.sim_options() if url == "sim"
                else {"rate_hz": config.rate_hz, "robot": config.robot})

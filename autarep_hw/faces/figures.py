@@ -112,6 +112,33 @@ def fig10(out: Path, margin: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def fig13(out: Path, rates: dict[str, Any]) -> None:
+    """Max error against the loop rate, per law and observer, on both scenarios
+    (``rate_sweep.table``); a run that stopped is a cross at its error so far."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    hz = np.array(rates["rates_hz"])
+    for row, (scenario, file) in enumerate(rates["scenarios"].items()):
+        for col, controller in enumerate(("smc", "pbc")):
+            ax = axes[row, col]
+            for obs, style in (("none", "C3"), ("paper", "C1"), ("ndob", "C2"),
+                               ("momentum", "C0")):
+                key = f"{scenario} {controller}+{obs}"
+                errors = np.array(rates["runs"][key])
+                ax.loglog(hz, errors, style, marker="o", ms=4,
+                          label="without DO" if obs == "none" else f"with DO: {obs}")
+                stopped = np.array([s != "completed" for s in rates["stops"][key]])
+                ax.plot(hz[stopped], errors[stopped], "kx", ms=9)
+            ax.set(title=f"Fig. 13 — {controller.upper()}, {file}", xticks=hz,
+                   xticklabels=[f"{r:g}" for r in hz])
+            ax.legend(fontsize=8, loc="center right")
+    for ax in axes[1]:
+        ax.set_xlabel("loop rate [Hz]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("max error %")
+    fig.savefig(out / "fig13_error_vs_rate.png")
+    plt.close(fig)
+
+
 def fig11(out: Path, ideal: JobResult, servo: JobResult, robot: Any) -> None:
     """A 0.9 rad waist step (SMC, momentum DO) on the ideal drive and on the DC-servo drive:
     angle, speed against the no-load speed, torque inside the speed envelope."""

@@ -1,6 +1,7 @@
 """``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario,
-the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json), and Fig. 11: a step on
-the ideal and on the DC-servo drive.
+the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json), Fig. 11: a step on
+the ideal and on the DC-servo drive, and what a rate costs (``rate_sweep.py``: Fig. 13 and
+rates.json).
 
 The scenario is ``examples/default.toml`` (also recorded in table1.json); the figure runs are the
 ``examples/fig*.toml`` files. All runs are independent and go to one process per core.
@@ -18,7 +19,7 @@ import numpy as np
 
 from autarep_hw import metrics
 from autarep_hw.config import ExperimentConfig, default_config
-from autarep_hw.faces import delay_margin
+from autarep_hw.faces import delay_margin, rate_sweep
 from autarep_hw.faces.jobs import Job, JobResult, run_jobs
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
@@ -153,16 +154,20 @@ def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tjobs, fjobs = table_jobs(), figure_jobs()
-    djobs = delay_margin.jobs(tjobs)
-    results = run_jobs(tjobs + fjobs + djobs, workers=workers)
+    djobs, rjobs = delay_margin.jobs(tjobs), rate_sweep.jobs()
+    results = run_jobs(tjobs + fjobs + djobs + rjobs, workers=workers)
     table_results = results[: len(tjobs)]
     figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
+    delay_results = results[len(tjobs) + len(fjobs) : len(tjobs) + len(fjobs) + len(djobs)]
     t = table(table_results)
     (out_dir / "table1.json").write_text(json.dumps(t, indent=2) + "\n")
     (out_dir / "table1.md").write_text(markdown(t))
-    margin = delay_margin.table(results[len(tjobs) + len(fjobs) :])
+    margin = delay_margin.table(delay_results)
     (out_dir / "delay_margin.json").write_text(json.dumps(margin, indent=2) + "\n")
     figures.fig10(out_dir, margin)
+    rates = rate_sweep.table(results[len(results) - len(rjobs) :])
+    (out_dir / "rates.json").write_text(json.dumps(rates, indent=2) + "\n")
+    figures.fig13(out_dir, rates)
     by_figure = {r.job.tag["figure"]: r for r in figure_results}
     by_run = {(r.job.tag["controller"], r.job.tag["observer"]): r for r in table_results}
     config = default_config()

@@ -83,12 +83,14 @@ class Gain:
 
 
 def default_gains(config: ExperimentConfig) -> list[Gain]:
-    """The configuration's controller's and observer's gains, each over its default range."""
+    """The configuration's controller's and observer's gains, each over its default range
+    around the law's default at the configuration's rate."""
+    dt = 1.0 / config.rate_hz
     out = [Gain("controller", config.controller_type, key, v / RANGE_FACTOR, v * RANGE_FACTOR)
-           for key, v in controller_class(config.controller_type).GAINS.items()]
+           for key, v in controller_class(config.controller_type).defaults(dt).items()]
     if config.observer_type != "none":
         out += [Gain("observer", config.observer_type, key, v / RANGE_FACTOR, v * RANGE_FACTOR)
-                for key, v in observer_class(config.observer_type).PARAMS.items()]
+                for key, v in observer_class(config.observer_type).defaults(dt).items()]
     return out
 
 
@@ -102,12 +104,6 @@ def own_values(config: ExperimentConfig, gains: Sequence[Gain]) -> dict[str, flo
         value = described[g.table][g.key]
         out[g.name] = float(value[0] if isinstance(value, list) else value)
     return out
-
-
-def builtin_values(gains: Sequence[Gain]) -> dict[str, float]:
-    """Each gain's built-in default (the law's own)."""
-    return {g.name: float(controller_class(g.kind).GAINS[g.key] if g.table == "controller"
-                          else observer_class(g.kind).PARAMS[g.key]) for g in gains}
 
 
 def with_gains(doc: dict[str, Any], gains: Sequence[Gain], values: dict[str, float]

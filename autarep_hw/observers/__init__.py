@@ -10,10 +10,18 @@ between the two samples (the nominal period in lockstep; in real time the device
 interval stretched by a stall is integrated as long as it really was). The returned d̂ is a new
 array each period that the observer never mutates afterwards (callers must not mutate it
 either). Gains act per joint with the same bandwidth, so observers compare fairly.
+
+The default bandwidth follows the period: at most 1/(2π·Δt), i.e. K·Δt ≤ 1 with K = 2π·bandwidth
+(``MAX_BANDWIDTH_STEP``): the estimate's time constant no shorter than one period. Each observer
+is stable alone at any K·Δt (exact or implicit discretisation), but its estimate is fed back one
+period late through the law (τ = τ_ctrl − d̂), and that loop rings and swings d̂ towards the
+collision bound once K·Δt passes about 1.5 (at 200 Hz the momentum observer's 46 Hz is 1.45;
+docs/rates.md has the measurements). At 1 kHz the cap is 159 Hz, above every default.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -21,6 +29,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from autarep_hw import schema
+
+# K·Δt at most this for a default bandwidth (K = 2π·bandwidth [rad/s], Δt the period [s])
+MAX_BANDWIDTH_STEP = 1.0
 
 if TYPE_CHECKING:     # not at run time: `autarep --help` lists the kinds without Pinocchio
     from autarep_hw.model import DynamicsTerms, RobotModel
@@ -30,7 +41,16 @@ class Observer(ABC):
     """Base: validated parameters from a table (defaults in ``PARAMS``)."""
 
     PARAMS: ClassVar[dict[str, float]] = {}
+    # the keys of PARAMS that are a bandwidth [Hz], capped by the period in ``defaults``
+    BANDWIDTHS: ClassVar[tuple[str, ...]] = ()
     name: ClassVar[str] = ""
+
+    @classmethod
+    def defaults(cls, dt: float) -> dict[str, float]:
+        """The default parameters at the sample period dt [s]: ``PARAMS`` with each bandwidth
+        at most MAX_BANDWIDTH_STEP / (2π·dt) [Hz]."""
+        cap = MAX_BANDWIDTH_STEP / (2 * math.pi * dt)
+        return {k: min(v, cap) if k in cls.BANDWIDTHS else v for k, v in cls.PARAMS.items()}
 
     def __init__(self, robot: RobotModel, dt: float, params: Mapping[str, Any] | None = None,
                  where: str = "[observer]") -> None:
@@ -39,7 +59,7 @@ class Observer(ABC):
         self.robot = robot.clone()
         self.dt = dt
         self.params = {k: schema.per_joint(table.get(k, v), k, where, robot.nq, positive=True)
-                       for k, v in self.PARAMS.items()}
+                       for k, v in self.defaults(dt).items()}
         self.d_hat = np.zeros(robot.nq)
 
     def describe(self) -> dict[str, Any]:

@@ -32,6 +32,7 @@ from autarep_hw.observers import Observer
 class MomentumObserver(Observer):
     name = "momentum"
     PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 46.0}
+    BANDWIDTHS = ("bandwidth_hz",)
 
     @staticmethod
     def _beta(terms: DynamicsTerms) -> np.ndarray:

@@ -32,6 +32,7 @@ from autarep_hw.observers import Observer
 class NonlinearObserver(Observer):
     name = "ndob"
     PARAMS: ClassVar[dict[str, float]] = {"bandwidth_hz": 40.0}
+    BANDWIDTHS = ("bandwidth_hz",)
 
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.x_inv = 2 * math.pi * self.params["bandwidth_hz"] * terms.mass.diagonal()  # [N·m·s]

@@ -23,6 +23,7 @@ from autarep_hw.observers import Observer
 class PaperObserver(Observer):
     name = "paper"
     PARAMS: ClassVar[dict[str, float]] = {"cutoff_hz": 40.0}
+    BANDWIDTHS = ("cutoff_hz",)
 
     def reset(self, terms: DynamicsTerms) -> np.ndarray:
         self.alpha = self._alpha(self.dt)                               # at the nominal period
