@@ -17,6 +17,7 @@ nav:
   - The simulated arm: simulation.md
   - Calibration: calibration.md
   - Safety: safety.md
+  - Rates: rates.md
   - The bench:
       - Servo bridge and HIL: serial.md
       - The protocol: protocol.md

@@ -61,6 +61,17 @@ def test_reproduce_beats_the_paper(reproduced: tuple[Path, str]) -> None:
         assert all(margin["stable"][key])
         assert margin["ratio_at_one_period"][key] <= 2.0
     assert (tmp_path / "fig10_delay_margin.png").read_bytes()[:4] == b"\x89PNG"
+    # what a rate costs (issue 40): no run stops at any rate, and at 200 Hz every error is
+    # within 5 × (the ratio of the periods) of its 1 kHz figure; the 1 kHz end is Table 1
+    rates = json.loads((tmp_path / "rates.json").read_text())
+    assert rates["rates_hz"] == [100.0, 200.0, 500.0, 1000.0]
+    assert len(rates["runs"]) == 2 * len(table["rows"])
+    assert all(stop == "completed" for stops in rates["stops"].values() for stop in stops)
+    assert max(rates["ratio_200_to_1000"].values()) <= 5.0
+    for r in table["rows"]:
+        assert rates["runs"][f"default {r['controller']}+{r['observer']}"][-1] == \
+            r["max_error_pct"]
+    assert (tmp_path / "fig13_error_vs_rate.png").read_bytes()[:4] == b"\x89PNG"
     assert "improvement" in printed
 
 

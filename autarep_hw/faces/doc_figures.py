@@ -17,6 +17,7 @@ from typing import Any
 
 TABLE1 = "docs/figures/table1.json"
 DELAY_MARGIN = "docs/figures/delay_margin.json"
+RATES = "docs/figures/rates.json"
 RESULTS = "benchmarks/results.json"
 
 
@@ -72,6 +73,23 @@ def delay_margin(path: str = DELAY_MARGIN) -> str:
             f"the worst run with a DO is {worst_end} at {runs[worst_end][last]:.3f} % "
             f"(smc+momentum {runs['smc+momentum'][last]:.3f} %). The zero-delay end is "
             f"Table 1 exactly.\n")
+
+
+def rate_table(path: str = RATES) -> str:
+    """Max error % at each rate per scenario, law and observer, with the 200 Hz : 1 kHz ratio
+    (``rate_sweep.table``); a run that stopped shows its reason."""
+    t = load(path)
+    rates = t["rates_hz"]
+    lines = ["| scenario | law + observer | " + " | ".join(f"{r:g} Hz" for r in rates)
+             + " | 200 Hz ÷ 1 kHz |", "|---|---|" + "---:|" * (len(rates) + 1)]
+    for key, errors in t["runs"].items():
+        scenario, run = key.split(" ")
+        law, observer = run.split("+")
+        cells = [f"{e:.3f}" if stop == "completed" else f"{stop} ({e:.3f})"
+                 for e, stop in zip(errors, t["stops"][key], strict=True)]
+        lines.append(f"| {scenario} | {law.upper()} + {observer} | " + " | ".join(cells)
+                     + f" | {t['ratio_200_to_1000'][key]:.1f}× |")
+    return "\n".join(lines) + "\n"
 
 
 def pct(value: float | None) -> str:
