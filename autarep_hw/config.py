@@ -36,6 +36,8 @@ from autarep_hw.trajectory import TrajectorySpec
 if TYPE_CHECKING:
     from autarep_hw.calibration_file import Calibration
 
+# the experiment files shipped in the package (examples/ in the repository)
+EXAMPLES = Path(__file__).parent / "examples"
 TABLES = ("robot", "controller", "observer", "trajectory", "disturbance", "plant", "loop",
           "safety")
 LOOP_KEYS = ("rate_hz", "duration_s", "realtime", "priority")
@@ -310,4 +312,4 @@ def load_config(path: str | Path, **overrides: Any) -> ExperimentConfig:
 def default_config(**overrides: Any) -> ExperimentConfig:
     """The built-in default experiment: ``examples/default.toml`` as shipped in the package
     (with ``overrides``, as ``load_config``)."""
-    return load_config(Path(__file__).parent / "examples" / "default.toml", **overrides)
+    return load_config(EXAMPLES / "default.toml", **overrides)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from autarep_hw.faces.bench.lost_frames import HOST_STOPS
 from autarep_hw.faces.cli import main
-from autarep_hw.faces.lost_frames import HOST_STOPS
 
 
 def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
@@ -71,9 +71,9 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert budget["periods"] == 1000 and budget["period_over_floor"] > 1.0
     assert result["mcap"]["bytes_per_run_s"] > 0 and result["mcap"]["write_s_per_run_s"] > 0
     # the docs' tables render from what the bench writes (the benchmarks page is generated)
-    from autarep_hw.faces import bench_report
-    assert "the whole period" in bench_report.budget_table(str(out))
-    assert "| **Speed** |" in bench_report.table(str(out))
+    from autarep_hw.faces.docs import benchmarks
+    assert "the whole period" in benchmarks.budget_table(str(out))
+    assert "| **Speed** |" in benchmarks.table(str(out))
     for run in ("headless", "dashboard", "foxglove"):      # each ran the arm (how long: timing)
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live

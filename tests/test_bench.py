@@ -1,7 +1,7 @@
 """The bench's arithmetic on known timings (its end-to-end quick run is `make bench-smoke`,
 tests/bench_smoke.py)."""
 
-from autarep_hw.faces.bench import ratios
+from autarep_hw.faces.bench.speed import ratios
 
 
 def test_ratios_from_known_timings() -> None:

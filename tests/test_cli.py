@@ -178,7 +178,8 @@ def test_each_package_module_imports_first_in_a_fresh_interpreter(module: str) -
 def test_help_and_version_import_no_dynamics() -> None:
     """The start-up budget of `--help`/`--version` (docs/benchmarks.md) rests on importing neither
     Pinocchio nor the loop; a module-level import that pulls them in fails here."""
-    code = ("import sys; from autarep_hw.faces.cli import build_parser; build_parser(); "
+    code = ("import sys; import autarep_hw.faces.cli; from autarep_hw.faces.cli_parser import "
+            "build_parser; build_parser(); "
             "print(sorted(m for m in ('pinocchio', 'autarep_hw.loop', 'serial', 'matplotlib') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -15,7 +15,7 @@ from autarep_hw.collision import TRACKING_BAND_RAD, TRANSIENT_HOLD_S, CollisionR
 from autarep_hw.config import default_config
 from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment
-from autarep_hw.faces import collision_figures as cf
+from autarep_hw.faces.bench import collision as cf
 from autarep_hw.model import load_robot
 
 

@@ -1,5 +1,5 @@
 """The documentation: the numbers it quotes are the committed outputs' (cog blocks,
-``autarep_hw.faces.doc_figures``), the site builds with warnings as errors, and the README
+``autarep_hw.faces.docs.figures``), the site builds with warnings as errors, and the README
 stays a front door."""
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def test_the_cli_page_names_every_command_and_option() -> None:
     help is argparse.SUPPRESS: test hooks) is on the page."""
     import argparse
 
-    from autarep_hw.faces.cli import build_parser
+    from autarep_hw.faces.cli_parser import build_parser
     page = (ROOT / "docs" / "cli.md").read_text()
     missing = []
 

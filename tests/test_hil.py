@@ -113,7 +113,8 @@ def test_the_reply_timeout_defaults_by_the_boards_clock() -> None:
             assert arm.reply_timeout_s == 0.05 and arm.max_missed == 3
     with emulator("--lockstep") as (_, port), open_backend(f"serial:{port}") as arm:
         assert arm.lockstep and arm.reply_timeout_s == 0.1
-    from autarep_hw.faces.cli import build_parser, device_options
+    from autarep_hw.faces.cli_parser import build_parser
+    from autarep_hw.faces.device_options import device_options
     args = build_parser().parse_args(["run", "--backend", "serial:x", "--reply-timeout-ms", "50"])
     assert device_options(args, "serial:x") == {"reply_timeout_s": 0.05}
 
@@ -527,7 +528,7 @@ def test_two_busy_cores_beside_the_loop_and_it_still_tracks_in_real_time() -> No
     2 × the simulated error + 0.1 % (in the normal class the same runs skipped 10–19 % of their
     periods and tracked at 0.32–1.07 % against 0.47). Without the privilege the summary says
     what it needs, and a run never ends with a stop that blames the arm."""
-    from autarep_hw.faces.lost_frames import HOST_STOPS, cpu_hogs, figures
+    from autarep_hw.faces.bench.lost_frames import HOST_STOPS, cpu_hogs, figures
     from autarep_hw.scheduling import DEFAULT_PRIORITY
     config = load_config(SINE).override(duration_s=2.5)
     bound = 2 * worst_error_pct(run_experiment(config).summary) + 0.1
@@ -866,7 +867,7 @@ def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_disturbance(
     a gap is at most 1.5× the 99.9th percentile of its jumps elsewhere (measured: error ratios
     0.99–1.00, jump ratios 0.61–0.87; before the observer took the interval from the board's
     clock, a 10 ms reply timeout swung d̂ by 3–11 N·m and ended such runs as collisions)."""
-    from autarep_hw.faces.lost_frames import (
+    from autarep_hw.faces.bench.lost_frames import (
         ERROR_RATIO_TARGET,
         JUMP_RATIO_TARGET,
         figures,
@@ -894,7 +895,7 @@ def test_lost_frames_over_the_real_time_emulator_end_no_run(direction: str) -> N
     machine a slow phase ends a 1 kHz run as "overrun" (the host's own stop) or spikes d̂ at a
     stall whether frames are lost or not; how well real-time runs track across losses is the
     bench's figure (``autarep bench``, "lost frames"), over several runs."""
-    from autarep_hw.faces.lost_frames import figures, run_over_emulator, scenario
+    from autarep_hw.faces.bench.lost_frames import figures, run_over_emulator, scenario
     config = tolerant(scenario("sine_realtime", "smc", 3.0))
     seen = figures(run_over_emulator(config, [direction, "0.01"]), config)
     assert seen["stop_reason"] == "completed", seen["message"]

@@ -8,8 +8,8 @@ import pytest
 
 from autarep_hw import metrics
 from autarep_hw.config import default_config
-from autarep_hw.faces import reproduce
 from autarep_hw.faces.jobs import Job, JobResult
+from autarep_hw.faces.reproduce import run as reproduce
 from autarep_hw.sim_backend.disturbance import Disturbance
 
 T = np.array([0.0, 0.5, 1.0, 1.5, 2.0])

@@ -14,11 +14,11 @@ import pytest
 import serial
 
 from autarep_hw import open_backend
-from autarep_hw.config import load_config
+from autarep_hw.config import EXAMPLES, load_config
 from autarep_hw.drivers import protocol as p
 from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment, worst_error_pct
-from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
+from autarep_hw.faces.bench.lost_frames import run_over_emulator
 from autarep_hw.sim_backend import qemu_board
 from autarep_hw.sim_backend.c_board import FIRMWARE_DIR, build_firmware
 from autarep_hw.sim_backend.emulate_cli import start_on_pty

@@ -326,7 +326,7 @@ def test_the_stop_action_keeps_the_arm_where_outputs_off_would_let_it_fall() -> 
     """docs/safety.md's figures: after a completed run and after a velocity stop mid-step the
     hold moves no joint more than 10 mrad, where cutting the outputs of an unbraked arm would
     let them fall and swing by more than 0.3 rad in the same 0.2 s."""
-    from autarep_hw.faces.bench import stop_travel
+    from autarep_hw.faces.bench.stops import stop_travel
     travel = stop_travel()
     for name in ("completed", "velocity_limit (mid-step)"):
         held = np.abs(travel[name]["with_action_mrad"]).max()

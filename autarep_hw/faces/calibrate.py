@@ -71,7 +71,7 @@ def _calibrate(args: argparse.Namespace, config: ExperimentConfig, url: str) -> 
     from autarep_hw.calibration.dynamics import write_robot_file
     from autarep_hw.calibration.routine import calibrate
     from autarep_hw.calibration_file import load_calibration, write_calibration
-    from autarep_hw.faces.cli import device_options
+    from autarep_hw.faces.device_options import device_options
     from autarep_hw.loop import StopFlag, signals_as_stop
     steps = [s.strip() for s in args.steps.split(",") if s.strip()]
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None

@@ -1,6 +1,6 @@
 """``autarep demo``: the Table 1 scenario with SMC and PBC, without and with each observer, as
 one table — what ``make run`` prints without a terminal. The table's lines are formatted here
-for the command and for the README (``autarep_hw.faces.doc_figures``), so both say the same."""
+for the command and for the README (``autarep_hw.faces.docs.figures``), so both say the same."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The benchmarks' table — each figure of ``benchmarks/results.json``, its target and whether
-it is met — as Markdown for docs/benchmarks.md (a cog block; ``autarep_hw.faces.doc_figures``
+it is met — as Markdown for docs/benchmarks.md (a cog block; ``autarep_hw.faces.docs.figures``
 says how the docs are generated)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from autarep_hw.faces.doc_figures import RESULTS, load, pct
+from autarep_hw.faces.docs.figures import RESULTS, load, pct
 
 # a row: what is measured, the measured text, the target's text, met (None: reported only)
 Row = tuple[str, str, str, bool | None]
@@ -201,7 +201,7 @@ SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[Row]]], ...] = (
 
 def table(path: str = RESULTS) -> str:
     """Every section's rows as one Markdown table, and the machine they were measured on."""
-    from autarep_hw.faces.doc_figures import machine
+    from autarep_hw.faces.docs.figures import machine
     r = load(path)
     lines = ["| figure | measured | target | met |", "|---|---:|---|---|"]
     for title, rows in SECTIONS:

@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from autarep_hw import metrics
-from autarep_hw.config import ExperimentConfig, default_config, load_config
+from autarep_hw.config import EXAMPLES, ExperimentConfig, default_config, load_config
 from autarep_hw.experiment import ExperimentResult, run_experiment, worst_error_pct
 from autarep_hw.metrics import away_from_stalls, estimate_jumps_at_gaps
 
-EXAMPLES = Path(__file__).parents[1] / "examples"
 SCENARIOS = {"default": None, "sine_realtime": EXAMPLES / "sine_realtime.toml"}
 DROP_RATE = 0.01
 DIRECTIONS = {"host_to_board": "--drop-rate", "board_to_host": "--drop-reply-rate"}

@@ -114,7 +114,7 @@ def fig10(out: Path, margin: dict[str, Any]) -> None:
 
 def fig13(out: Path, rates: dict[str, Any]) -> None:
     """Max error against the loop rate, per law and observer, on both scenarios
-    (``rate_sweep.table``); a run that stopped is a cross at its error so far."""
+    (``rates.table``); a run that stopped is a cross at its error so far."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     hz = np.array(rates["rates_hz"])
     for row, (scenario, file) in enumerate(rates["scenarios"].items()):

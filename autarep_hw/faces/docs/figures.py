@@ -42,7 +42,7 @@ def demo_table(path: str = TABLE1) -> str:
 
 def table1(path: str = TABLE1) -> str:
     """Table 1 as ``autarep reproduce`` writes it (table1.md), from table1.json."""
-    from autarep_hw.faces.reproduce import markdown
+    from autarep_hw.faces.reproduce.run import markdown
     return markdown(load(path))
 
 
@@ -77,7 +77,7 @@ def delay_margin(path: str = DELAY_MARGIN) -> str:
 
 def rate_table(path: str = RATES) -> str:
     """Max error % at each rate per scenario, law and observer, with the 200 Hz : 1 kHz ratio
-    (``rate_sweep.table``); a run that stopped shows its reason."""
+    (``rates.table``); a run that stopped shows its reason."""
     t = load(path)
     rates = t["rates_hz"]
     lines = ["| scenario | law + observer | " + " | ".join(f"{r:g} Hz" for r in rates)

@@ -1,6 +1,6 @@
 """``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario,
 the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json), Fig. 11: a step on
-the ideal and on the DC-servo drive, and what a rate costs (``rate_sweep.py``: Fig. 13 and
+the ideal and on the DC-servo drive, and what a rate costs (``rates.py``: Fig. 13 and
 rates.json).
 
 The scenario is ``examples/default.toml`` (also recorded in table1.json); the figure runs are the
@@ -18,11 +18,10 @@ from typing import Any
 import numpy as np
 
 from autarep_hw import metrics
-from autarep_hw.config import ExperimentConfig, default_config
-from autarep_hw.faces import delay_margin, rate_sweep
+from autarep_hw.config import EXAMPLES, ExperimentConfig, default_config
 from autarep_hw.faces.jobs import Job, JobResult, run_jobs
+from autarep_hw.faces.reproduce import delay_margin, rates
 
-EXAMPLES = Path(__file__).parents[1] / "examples"
 OBSERVERS = ("none", "paper", "ndob", "momentum")
 WITH_DO = "momentum"          # the observer of the "with DO" column (the default observer)
 PAPER = {"smc": {"without_do": 1.8, "with_do": 0.0}, "pbc": {"without_do": 8.4, "with_do": 0.8}}
@@ -150,11 +149,11 @@ def markdown(t: dict[str, Any]) -> str:
 def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
     """Run everything on ``workers`` local processes (default: one per core), write
     table1.md, table1.json and the figures; returns the table."""
-    from autarep_hw.faces import figures  # matplotlib only when figures are drawn
+    from autarep_hw.faces.reproduce import figures  # matplotlib only when figures are drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tjobs, fjobs = table_jobs(), figure_jobs()
-    djobs, rjobs = delay_margin.jobs(tjobs), rate_sweep.jobs()
+    djobs, rjobs = delay_margin.jobs(tjobs), rates.jobs()
     results = run_jobs(tjobs + fjobs + djobs + rjobs, workers=workers)
     table_results = results[: len(tjobs)]
     figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
@@ -165,9 +164,9 @@ def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
     margin = delay_margin.table(delay_results)
     (out_dir / "delay_margin.json").write_text(json.dumps(margin, indent=2) + "\n")
     figures.fig10(out_dir, margin)
-    rates = rate_sweep.table(results[len(results) - len(rjobs) :])
-    (out_dir / "rates.json").write_text(json.dumps(rates, indent=2) + "\n")
-    figures.fig13(out_dir, rates)
+    rate_table = rates.table(results[len(results) - len(rjobs) :])
+    (out_dir / "rates.json").write_text(json.dumps(rate_table, indent=2) + "\n")
+    figures.fig13(out_dir, rate_table)
     by_figure = {r.job.tag["figure"]: r for r in figure_results}
     by_run = {(r.job.tag["controller"], r.job.tag["observer"]): r for r in table_results}
     config = default_config()

@@ -20,10 +20,9 @@ import numpy as np
 
 from autarep_hw.backend import open_backend
 from autarep_hw.calibration.collision import measure_collision_envelope
-from autarep_hw.config import ExperimentConfig, from_dict, load_config
+from autarep_hw.config import EXAMPLES, ExperimentConfig, from_dict, load_config
 from autarep_hw.experiment import run_experiment
 
-EXAMPLES = Path(__file__).parents[1] / "examples"
 # the false-alarm matrix's scenarios: every example the paper's figures and Table 1 use
 SCENARIOS = ("default", "sine_realtime", "fig3_smc_step_waist", "fig4a_smc_ramp_elbow",
              "fig4b_smc_sine_wrist", "fig5_pbc_step_shoulder", "fig6a_pbc_sine_elbow",

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import copy
 import tomllib
-from pathlib import Path
 from typing import Any
 
 from autarep_hw import metrics
+from autarep_hw.config import EXAMPLES
 from autarep_hw.faces.jobs import Job, JobResult
 
-EXAMPLES = Path(__file__).parents[1] / "examples"
 RATES = (100.0, 200.0, 500.0, 1000.0)
 SCENARIOS = {"default": "default.toml", "moving": "moving_sines.toml"}
 CONTROLLERS = ("smc", "pbc")

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw.config import default_config, load_config
+from autarep_hw.config import EXAMPLES, default_config, load_config
 from autarep_hw.drivers import protocol as p
 from autarep_hw.experiment import run_experiment, worst_error_pct
 
@@ -82,7 +82,7 @@ def closed_loop_boards(duration_s: float) -> dict[str, Any]:
     take ``qemu_board.REPLY_TIMEOUT_S``, as in tests/test_qemu.py) — and simulated:
     each run's stop and worst max error % (the summary's). Without the ARM toolchain or QEMU
     the QEMU entry names the missing packages."""
-    from autarep_hw.faces.lost_frames import EXAMPLES, run_over_emulator
+    from autarep_hw.faces.bench.lost_frames import run_over_emulator
     from autarep_hw.sim_backend import qemu_board
     config = load_config(EXAMPLES / QEMU_EXAMPLE).override(duration_s=duration_s)
     simulated = worst_error_pct(run_experiment(config).summary)
