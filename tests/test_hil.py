@@ -422,8 +422,10 @@ def test_emulator_over_tcp_for_pyserial_socket_urls() -> None:
 
 @pytest.mark.lockstep
 def test_dropped_and_delayed_replies_are_counted_not_fatal() -> None:
+    # a reply dropped in lock-step waits out the timeout: 50 ms, not the lock-step default's
+    # 100 ms (≈ 40 drops: 2 s of waiting instead of 4)
     with emulator("--lockstep", "--drop-rate", "0.02") as (_, port), \
-            open_backend(f"serial:{port}") as arm:
+            open_backend(f"serial:{port}", reply_timeout_s=0.05) as arm:
         summary = run_experiment(default_config().override(duration_s=2.0), arm).summary
     assert summary["stop_reason"] == "completed"
     assert 10 <= summary["counters"]["timeouts"] <= 120       # ≈ 2 % of 2000 Commands
@@ -762,7 +764,7 @@ def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> 
     import tomllib
     doc = tomllib.loads(Path(default_config().source).read_text())
     doc["disturbance"].append({"type": "impact", "joint": "elbow", "amplitude_nm": 12.0,
-                               "start_s": 1.0, "duration_s": 0.1})
+                               "start_s": 0.4, "duration_s": 0.1})
     path = tmp_path / "exp.toml"
     path.write_text(toml_text(doc, {}))
     with socket.socket() as probe:
@@ -775,7 +777,7 @@ def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> 
         return subprocess.run([sys.executable, "-m", "autarep_hw.faces.cli", *args],
                               capture_output=True, text=True, timeout=60)
 
-    def run_on(uid: str, duration: str = "1.5") -> subprocess.CompletedProcess[str]:
+    def run_on(uid: str, duration: str = "0.8") -> subprocess.CompletedProcess[str]:
         board = subprocess.Popen(hil.emulate_command("--url", f"socket://127.0.0.1:{tcp}",
                                                      "--lockstep", "--uid", uid,
                                                      "--config", str(path)),
@@ -792,7 +794,7 @@ def test_a_latched_stop_belongs_to_the_board_not_to_the_port(tmp_path: Path) -> 
     again = run_on(a)                                   # the same board, a new process
     assert again.returncode == 3 and f"arm bridge-{a}" in again.stderr, again.stderr
     assert "a stop is latched" in again.stderr and "(collision:" in again.stderr
-    other = run_on(b, "0.5")                            # another board on the same port
+    other = run_on(b, "0.35")               # another board on the same port (before the impact)
     assert other.returncode == 0, other.stdout + other.stderr
     anonymous = run_on(none)
     assert anonymous.returncode == 3 and "reports no unique ID" in anonymous.stdout
@@ -874,7 +876,7 @@ def test_one_lost_frame_in_a_hundred_is_a_longer_interval_not_a_disturbance(
         run_over_emulator,
         scenario,
     )
-    config = scenario("sine_realtime", controller, 3.0)
+    config = scenario("sine_realtime", controller, 2.0)     # 1 % of 2000 frames: ≈ 20 lost
     # a reply lost in lock-step waits out the timeout: 20 ms, not the lock-step default
     clean = figures(run_over_emulator(config, ["--lockstep"], reply_timeout_s=0.02), config)
     assert clean["stop_reason"] == "completed", clean["message"]
@@ -903,11 +905,11 @@ def test_lost_frames_over_the_real_time_emulator_end_no_run(direction: str) -> N
 
 
 def test_the_boards_clock_wrapping_mid_run_changes_nothing(tmp_path: Path) -> None:
-    """time_us wraps at 2³² µs (71.6 min after power-up, §6). A board whose clock wraps 1.5 s
+    """time_us wraps at 2³² µs (71.6 min after power-up, §6). A board whose clock wraps 0.5 s
     into the run: in lock-step the log is the one without a wrap, bit for bit; in real time
     the run completes (the watchdog and the gripper's spans compare times across the wrap)."""
-    config = default_config().override(duration_s=3.0)
-    near_wrap = str(2**32 - 1_500_000)
+    config = default_config().override(duration_s=1.0)
+    near_wrap = str(2**32 - 500_000)
     logs = []
     for start in ("0", near_wrap):
         with emulator("--lockstep", "--clock-start-us", start) as (_, port), \
@@ -917,7 +919,7 @@ def test_the_boards_clock_wrapping_mid_run_changes_nothing(tmp_path: Path) -> No
     assert logs[0] == logs[1]
     # riding out this machine's stalls (tolerant): the subject is the wrap, not the overrun
     # rule (a loaded run once stopped on ten late periods in a row)
-    with emulator("--clock-start-us", str(2**32 - 1_000_000)) as (_, port), \
+    with emulator("--clock-start-us", str(2**32 - 400_000)) as (_, port), \
             open_backend(f"serial:{port}", watchdog_ms=200, reply_timeout_s=0.2) as arm:
-        summary = run_experiment(tolerant(config).override(duration_s=2.0), arm).summary
+        summary = run_experiment(tolerant(config), arm).summary
     assert summary["stop_reason"] == "completed", summary["message"]
