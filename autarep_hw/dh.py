@@ -29,6 +29,9 @@ import pinocchio as pin
 from autarep_hw.errors import RobotFileError, RobotFileWarning
 from autarep_hw.schema import read_toml
 
+# the frame of the tool point: the last link's frame (a DH file) or a URDF link of this name
+TOOL_FRAME = "tool"
+
 _REQUIRED_LINK_KEYS = ("name", "a", "alpha", "d", "mass", "com", "inertia", "lower", "upper",
                        "torque_limit")
 _OPTIONAL_LINK_KEYS = {"theta_offset": 0.0, "armature": 0.0, "coulomb_nm": 0.0,
@@ -201,6 +204,8 @@ def load_dh(path: Path) -> tuple[pin.Model, DriveParams]:
         model.appendBodyToJoint(joint_id, frame.act(body), pin.SE3.Identity())
         model.armature[joint_id - 1] = armature
         parent, after_parent = joint_id, frame
+    # the last link's frame is the tool point (its z axis the approach): the frame TOOL_FRAME
+    model.addFrame(pin.Frame(TOOL_FRAME, parent, after_parent, pin.FrameType.OP_FRAME))
     drive = DriveParams(np.array(coulomb), np.array(viscous), np.array(counts, dtype=np.int64),
                         np.array(ratios), np.array(no_load), np.array(efficiency),
                         np.array(backlash))

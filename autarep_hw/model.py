@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from autarep_hw.dh import DriveParams, load_dh
+from autarep_hw.dh import TOOL_FRAME, DriveParams, load_dh
 from autarep_hw.errors import RobotFileError
 from autarep_hw.urdf import load_urdf
 
@@ -48,6 +48,9 @@ class RobotModel:
         self.lower: np.ndarray = model.lowerPositionLimit.copy()
         self.upper: np.ndarray = model.upperPositionLimit.copy()
         self.torque_limit: np.ndarray = model.effortLimit.copy()
+        # the tool point's frame (TOOL_FRAME), None where the robot file has none
+        self.tool_frame: int | None = (model.getFrameId(TOOL_FRAME)
+                                       if model.existFrame(TOOL_FRAME) else None)
 
     def clone(self) -> RobotModel:
         """Same model, new Pinocchio Data (safe to use beside the original)."""
@@ -105,6 +108,15 @@ class RobotModel:
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         """T(q, q̇) = ½ q̇ᵀ M q̇ [J], armature included."""
         return float(0.5 * qd @ self.mass_matrix(q) @ qd)
+
+    def tool_placement(self, q: np.ndarray) -> pin.SE3:
+        """The tool frame in the base frame at q [rad] (position [m], rotation; its z axis is
+        the approach). RobotFileError where the robot file has no tool frame."""
+        if self.tool_frame is None:
+            raise RobotFileError(f"{self.source}: no '{TOOL_FRAME}' frame (a DH file's last "
+                                 f"link gives one; a URDF needs a link named '{TOOL_FRAME}')")
+        pin.forwardKinematics(self.pin_model, self.data, q)
+        return pin.updateFramePlacement(self.pin_model, self.data, self.tool_frame).copy()
 
     def __repr__(self) -> str:
         return f"RobotModel({self.pin_model.name!r}, nq={self.nq}, joints={self.joint_names})"

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from autarep_hw.config import default_config, load_config
+from autarep_hw.errors import ConfigError
 from autarep_hw.experiment import run_experiment, worst_error_pct
 from autarep_hw.faces import tune
 from autarep_hw.faces.cli import main
@@ -38,6 +39,39 @@ def test_front_and_pick_on_known_points() -> None:
     assert tune.pick(on_front, "knee") in (1, 2)          # the corner, not an end
 
 
+def trials(*points: tuple[float, float]) -> list[tune.Trial]:
+    """Trials 0, 1, … at (max error %, chattering); trial 0 is the configuration's gains."""
+    return [tune.Trial(i, {}, e, c) for i, (e, c) in enumerate(points)]
+
+
+def on_front(done: list[tune.Trial]) -> list[tune.Trial]:
+    mask = tune.front(np.array([[t.error_pct, t.chattering] for t in done]))
+    return sorted((t for t, m in zip(done, mask, strict=True) if m), key=lambda t: t.error_pct)
+
+
+def test_the_default_pick_never_makes_an_objective_worse_than_the_start() -> None:
+    """Issue 43: the knee of the front was a point with more error than the shipped gains
+    (there 3.9× for half the chattering), and tuned.toml a worse arm; the default pick takes
+    only points that dominate trial 0, and keeps trial 0 where none does."""
+    far = trials((0.2, 1000.0), (0.25, 600.0), (0.8, 500.0), (0.1, 4000.0))
+    assert tune.choose(far, on_front(far), "knee").trial.number == 1      # as before
+    kept = tune.choose(far, on_front(far), "improve")
+    assert kept.trial.number == 0 and "keeps them" in (kept.kept_start or "")
+    better = trials((0.2, 1000.0), (0.15, 900.0), (0.19, 600.0), (0.1, 4000.0))
+    choice = tune.choose(better, on_front(better), "improve")
+    assert choice.kept_start is None and choice.trial.number in (1, 2)
+    assert choice.trial.error_pct <= 0.2 and choice.trial.chattering <= 1000.0
+    # --max-error: only points within it, for any pick
+    assert tune.choose(better, on_front(better), "chattering", 0.16).trial.number == 1
+    with pytest.raises(ConfigError, match=r"--max-error 0.05: no trial is within it"):
+        tune.choose(better, on_front(better), "knee", 0.05)
+    with pytest.raises(ConfigError, match=r"no trial dominates the configuration's gains"):
+        tune.choose(far, on_front(far), "improve", 0.15)
+    # trial 0 failed (its run stopped): any completed point improves on it
+    failed_start = [t for t in better if t.number != 0]
+    assert tune.choose(failed_start, on_front(failed_start), "improve").kept_start is None
+
+
 def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> None:
     config_path = short_scenario(tmp_path)
     out = tmp_path / "tuned"
@@ -54,10 +88,13 @@ def test_tune_writes_the_front_and_a_tuned_file_that_runs(tmp_path: Path) -> Non
     summary = run_experiment(tuned).summary
     assert summary["stop_reason"] == "completed"
     assert worst_error_pct(summary) == pytest.approx(float(picked["max_error_pct"]), rel=1e-3)
-    # the first trial is the configuration's own gains
+    # the first trial is the configuration's own gains, and the default pick is no worse
     import optuna
     study = optuna.load_study(study_name=tune.STUDY, storage=f"sqlite:///{out / 'study.db'}")
     assert study.trials[0].params["controller.smc.lambda"] == pytest.approx(40.0)
+    start_error, start_chattering = study.trials[0].values
+    assert float(picked["max_error_pct"]) <= start_error + 1e-5      # pareto.csv's rounding
+    assert float(picked["chattering_nm_per_s"]) <= start_chattering + 1e-3
     # --resume continues the same study to the new total
     assert main(["tune", "--config", str(config_path), "--out", str(out), "--trials", "8",
                  "--workers", "1", "--resume", "--vary", "controller.smc.phi=0.05:0.8"]) == 0

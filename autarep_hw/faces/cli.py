@@ -273,11 +273,15 @@ def _tune_with(args: argparse.Namespace, config: ExperimentConfig,
         study = tune.search(scenarios, gains, start, args.trials, args.out, executor, batch,
                             args.resume, args.seed, show, stop=lambda: flag.pending() is not None)
     done = tune.completed_trials(study, gains)
-    chosen = tune.write_outputs(config, gains, done, args.pick, args.out, args.model)
+    choice = tune.write_outputs(config, gains, done, args.pick, args.out, args.model,
+                                args.max_error)
+    chosen = choice.trial
     failed = len(study.trials) - len(done)
     print(f"{len(done)} trials completed, {failed} failed or unfinished; picked ({args.pick}) "
           f"trial {chosen.number}: max error {chosen.error_pct:.4f} %, chattering "
           f"{chosen.chattering:.1f} N·m/s; wrote {args.out}/pareto.csv, pareto.png, tuned.toml")
+    if choice.kept_start is not None:
+        print(f"autarep tune: {choice.kept_start}")
     stopped = flag.pending()
     if stopped is None:
         return 0

@@ -166,8 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--model", type=Path, metavar="FILE",
                       help="an identified robot file (autarep calibrate): tune on the arm it "
                       "describes; tuned.toml then controls with it")
-    tune.add_argument("--pick", choices=("knee", "error", "chattering"), default="knee",
-                      help="the front's point tuned.toml gets (default: the knee)")
+    tune.add_argument("--pick", choices=("improve", "knee", "error", "chattering"),
+                      default="improve",
+                      help="the front's point tuned.toml gets (default improve: the knee of "
+                      "the points that beat the configuration's gains on both objectives, "
+                      "else those gains; knee, error, chattering: on the whole front)")
+    tune.add_argument("--max-error", type=_positive, metavar="PCT",
+                      help="pick only among the points with max error ≤ PCT")
     tune.add_argument("--resume", action="store_true", help="continue DIR's study")
     tune.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:port)")
     tune.add_argument("--workers", type=_positive_int, metavar="N",

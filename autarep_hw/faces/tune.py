@@ -18,7 +18,11 @@ range of each gain is ÷8 … ×8 of the law's built-in default, searched log-un
 
 Writes ``DIR/pareto.csv`` (the non-dominated trials), ``DIR/pareto.png`` (every trial, the
 front, the configuration's gains and the built-in ones marked) and ``DIR/tuned.toml``: the
-configuration with the picked point's gains (``--pick knee|error|chattering``).
+configuration with the picked point's gains. The default pick (``improve``) never makes either
+objective worse than the configuration's own gains (trial 0): the knee of the front's points
+that dominate them, or, where none does, those gains themselves (the command says so).
+``--pick knee|error|chattering`` picks on the whole front; ``--max-error PCT`` keeps only the
+points within that error.
 """
 
 from __future__ import annotations
@@ -45,8 +49,13 @@ from autarep_hw.faces.jobs import Job, JobResult, run_jobs
 from autarep_hw.observers import observer_class
 
 RANGE_FACTOR = 8.0           # default range: ÷8 … ×8 of the law's built-in default
+# after the configuration's own gains, this many trials near them (at most a quarter of the
+# study): each gain × e^N(0, σ), σ = LOCAL_SIGMA (a factor of 1.4 at one σ), inside the range;
+# the sampler's own draws follow
+LOCAL_TRIALS = 8
+LOCAL_SIGMA = 0.35
 STUDY = "autarep-tune"
-PICKS = ("knee", "error", "chattering")
+PICKS = ("improve", "knee", "error", "chattering")
 
 
 @dataclass(frozen=True)
@@ -181,6 +190,15 @@ def completed_trials(study: Any, gains: Sequence[Gain]) -> list[Trial]:
             for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
 
 
+def near(start: dict[str, float], gains: Sequence[Gain], count: int,
+         seed: int) -> list[dict[str, float]]:
+    """``count`` points around ``start`` (gain name → value): each gain times e^N(0, σ),
+    σ = LOCAL_SIGMA, clipped to its range; seeded, so one seed gives one study."""
+    rng = np.random.default_rng(seed)
+    return [{g.name: float(np.clip(start[g.name] * math.exp(rng.normal(0.0, LOCAL_SIGMA)),
+                                   g.low, g.high)) for g in gains} for _ in range(count)]
+
+
 def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
            start: dict[str, float], trials: int, out_dir: Path, executor: Executor,
            batch: int, resume: bool, seed: int = 0,
@@ -199,6 +217,8 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
                                 sampler=optuna.samplers.NSGAIISampler(seed=seed))
     if not study.trials:
         study.enqueue_trial(start)   # the configuration's own gains first (even outside ranges)
+        for values in near(start, gains, min(LOCAL_TRIALS, (trials - 1) // 4), seed):
+            study.enqueue_trial(values)
     distributions: dict[str, optuna.distributions.BaseDistribution] = {
         g.name: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in gains}
     def started() -> int:                   # an enqueued trial waits until it is asked
@@ -225,9 +245,47 @@ def search(scenarios: Sequence[ExperimentConfig], gains: Sequence[Gain],
     return study
 
 
+@dataclass(frozen=True)
+class Choice:
+    """The picked trial and, where the pick kept the starting gains, why (one line)."""
+
+    trial: Trial
+    kept_start: str | None = None
+
+
+def choose(done: Sequence[Trial], on_front: Sequence[Trial], how: str,
+           max_error_pct: float | None = None) -> Choice:
+    """The trial tuned.toml gets: ``pick`` on the front's points within ``max_error_pct``;
+    for ``improve``, only those that dominate trial 0 (the configuration's own gains), and
+    trial 0 itself where none does. ConfigError when no point qualifies."""
+    eligible = [t for t in on_front if max_error_pct is None or t.error_pct <= max_error_pct]
+    own = next((t for t in done if t.number == 0), None)
+    if how == "improve" and own is not None:
+        better = [t for t in eligible if t.error_pct <= own.error_pct
+                  and t.chattering <= own.chattering and t is not own
+                  and (t.error_pct < own.error_pct or t.chattering < own.chattering)]
+        if not better:
+            if max_error_pct is not None and own.error_pct > max_error_pct:
+                raise ConfigError(f"--max-error {max_error_pct:g}: no trial dominates the "
+                                  f"configuration's gains within it (theirs "
+                                  f"{own.error_pct:.4f} %)")
+            return Choice(own, "no trial beat the configuration's gains on both objectives "
+                               f"(max error {own.error_pct:.4f} %, chattering "
+                               f"{own.chattering:.1f} N·m/s): tuned.toml keeps them")
+        eligible = better
+    if not eligible:
+        lowest = min(t.error_pct for t in on_front)
+        raise ConfigError(f"--max-error {max_error_pct:g}: no trial is within it (the lowest "
+                          f"max error is {lowest:.4f} %)")
+    points = np.array([[t.error_pct, t.chattering] for t in eligible])
+    return Choice(eligible[pick(points, "knee" if how == "improve" else how)])
+
+
 def write_outputs(config: ExperimentConfig, gains: Sequence[Gain], done: Sequence[Trial],
-                  how: str, out_dir: Path, model: Path | None = None) -> Trial:
-    """pareto.csv, pareto.png and tuned.toml from the completed trials; the picked one."""
+                  how: str, out_dir: Path, model: Path | None = None,
+                  max_error_pct: float | None = None) -> Choice:
+    """pareto.csv, pareto.png and tuned.toml from the completed trials; the picked one. With
+    no point to pick (``choose``), pareto.csv and pareto.png are written, then ConfigError."""
     if not done:
         raise ConfigError("no trial completed: every run stopped (narrow the ranges with "
                           "--vary, or check the configuration with autarep sim)")
@@ -235,7 +293,6 @@ def write_outputs(config: ExperimentConfig, gains: Sequence[Gain], done: Sequenc
     mask = front(points)
     on_front = [t for t, m in zip(done, mask, strict=True) if m]
     on_front.sort(key=lambda t: t.error_pct)
-    chosen = on_front[pick(np.array([[t.error_pct, t.chattering] for t in on_front]), how)]
     with (out_dir / "pareto.csv").open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["trial", "max_error_pct", "chattering_nm_per_s",
@@ -244,13 +301,21 @@ def write_outputs(config: ExperimentConfig, gains: Sequence[Gain], done: Sequenc
             writer.writerow([t.number, round(t.error_pct, 5), round(t.chattering, 3),
                              *(f"{t.values[g.name]:.6g}" for g in gains)])
     own = next((t for t in done if t.number == 0), None)
-    plot(points, mask, own, chosen, how, out_dir / "pareto.png", config)
-    write_tuned(config, gains, chosen, how, out_dir / "tuned.toml", model)
-    return chosen
+    try:
+        choice = choose(done, on_front, how, max_error_pct)
+    except ConfigError:
+        plot(points, mask, own, None, how, out_dir / "pareto.png", config)
+        raise
+    plot(points, mask, own, choice.trial, how, out_dir / "pareto.png", config)
+    what = (f"the {how} point of the front (trial {choice.trial.number})"
+            if choice.kept_start is None else
+            "the configuration's own gains (trial 0: no trial beat them on both objectives)")
+    write_tuned(config, gains, choice.trial, what, out_dir / "tuned.toml", model)
+    return choice
 
 
-def plot(points: np.ndarray, mask: np.ndarray, own: Trial | None, chosen: Trial, how: str,
-         path: Path, config: ExperimentConfig) -> None:
+def plot(points: np.ndarray, mask: np.ndarray, own: Trial | None, chosen: Trial | None,
+         how: str, path: Path, config: ExperimentConfig) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -262,8 +327,9 @@ def plot(points: np.ndarray, mask: np.ndarray, own: Trial | None, chosen: Trial,
     if own is not None:
         ax.plot(own.chattering, own.error_pct, "s", color="C3", ms=9,
                 label="the configuration's gains")
-    ax.plot(chosen.chattering, chosen.error_pct, "*", color="C2", ms=14,
-            label=f"picked ({how}): tuned.toml")
+    if chosen is not None:
+        ax.plot(chosen.chattering, chosen.error_pct, "*", color="C2", ms=14,
+                label=f"picked ({how}): tuned.toml")
     ax.set(xscale="log", yscale="log", xlabel="chattering: Σ total variation of τ [N·m/s]",
            ylabel="max error % (worst joint, worst scenario)",
            title=f"autarep tune: {config.controller_type} + {config.observer_type}, "
@@ -274,17 +340,28 @@ def plot(points: np.ndarray, mask: np.ndarray, own: Trial | None, chosen: Trial,
     plt.close(fig)
 
 
-def write_tuned(config: ExperimentConfig, gains: Sequence[Gain], chosen: Trial, how: str,
+def write_tuned(config: ExperimentConfig, gains: Sequence[Gain], chosen: Trial, what: str,
                 path: Path, model: Path | None) -> None:
+    """tuned.toml: the configuration with ``chosen``'s gains; ``what`` says which point."""
     import tomli_w
     doc = with_gains(config.doc, gains, chosen.values)
     if model is not None:       # the gains are for the identified arm: control with its model
         doc.setdefault("controller", {})["model"] = str(model.resolve())
-    header = (f"# autarep tune: the {how} point of the front (trial {chosen.number}): max error "
+    header = (f"# autarep tune: {what}: max error "
               f"{chosen.error_pct:.4f} %, chattering {chosen.chattering:.1f} N·m/s\n"
-              f"# from {config.source}\n")
+              f"# from {shown_path(config.source)}\n")
     path.write_text(header + tomli_w.dumps(doc))
     load_config(path)                                  # what was written loads
+
+
+def shown_path(source: str) -> str:
+    """A file's path as tuned.toml names it: relative to the working directory when it lies
+    below it (the repository's examples, a user's own folder), else as given."""
+    path = Path(source).resolve()
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return source
 
 
 def local_executor(workers: int | None = None) -> tuple[Executor, int]:
