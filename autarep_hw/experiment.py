@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from autarep_hw import metrics
+from autarep_hw import kinematics, metrics
 from autarep_hw.atomic_file import write_atomically
 from autarep_hw.backend import Backend, open_backend
 from autarep_hw.config import ExperimentConfig
@@ -59,6 +59,8 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
                if has_truth else None)
     simulated_s = (loop.cycles + loop.skipped) / config.rate_hz
     return {
+        **({} if config.robot.tool_frame is None else
+           {"tool_error_mm": tool_summary(config, t, q_d, q)}),
         "controller": config.controller_type,
         "observer": config.observer_type,
         "backend": backend.url,
@@ -89,6 +91,33 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
     }
 
 
+def tool_summary(config: ExperimentConfig, t: np.ndarray, q_d: np.ndarray,
+                 q: np.ndarray) -> dict[str, Any]:
+    """summary.json's ``tool_error_mm`` (metrics.py): max and RMS over the metric window [mm],
+    and for a waypoints reference the error at each waypoint's arrival (None after the run's
+    end) from the waypoint's target (its tool pose, or its angles' tool point)."""
+    robot, spec = config.robot, config.trajectory
+    p, p_d = kinematics.tool_positions(robot, q), kinematics.tool_positions(robot, q_d)
+    largest, rms = metrics.tool_error(t, p_d, p, spec.start_s)
+    out: dict[str, Any] = {"max": _round_mm(largest), "rms": _round_mm(rms)}
+    if spec.waypoints:
+        at: list[float | None] = []
+        for waypoint, arrival in zip(spec.waypoints, spec.arrivals(), strict=True):
+            if len(t) == 0 or arrival > t[-1] + 1e-9:
+                at.append(None)
+                continue
+            row = int(np.searchsorted(t, arrival - 1e-9))
+            target = (waypoint.tool.position if waypoint.tool is not None
+                      else kinematics.tool_positions(robot, waypoint.q[None, :])[0])
+            at.append(_round_mm(float(np.linalg.norm(p[row] - target)) * 1e3))
+        out["at_waypoints"] = at
+    return out
+
+
+def _round_mm(value: float) -> float | None:
+    return round(value, 4) if math.isfinite(value) else None
+
+
 def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                    out_dir: str | Path | None = None,
                    on_period: Callable[[Snapshot], None] | None = None,
@@ -115,7 +144,7 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
         check_step_within_tracking_limit(config.trajectory, config.safety.tracking_error_limit,
                                          config.robot.joint_names, config.where("trajectory"))
         check_within_speed_limit(config.trajectory, config.robot, config.duration_s,
-                                 config.where("trajectory"))
+                                 config.where("trajectory"), first.q)
         check_within_drive_envelope(config.trajectory, first.q, config.robot,
                                     config.duration_s, config.where("trajectory"))
         cycles = round(config.duration_s * config.rate_hz)

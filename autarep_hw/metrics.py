@@ -4,6 +4,9 @@
   amplitude (step size, sine amplitude, ramp travel); null on joints that do not move.
 - ``rms_error_rad[j]`` = RMS of q_d − q over the same window.
 - ``observer_rms_error_nm[j]`` = RMS of d̂ − d_true over the same window (simulated arm only).
+- ``tool_error_mm`` = the tool point's distance from where the reference puts it [mm], both
+  through the model's forward kinematics (of q and of q_d): max and RMS over the same window,
+  and for a waypoints reference at each waypoint's arrival, from the waypoint's own target.
 """
 
 from __future__ import annotations
@@ -39,6 +42,16 @@ def observer_rms(t: np.ndarray, d_hat: np.ndarray, d_true: np.ndarray,
     if not window.any():
         return None
     return [float(v) for v in np.sqrt(np.mean((d_hat[window] - d_true[window]) ** 2, axis=0))]
+
+
+def tool_error(t: np.ndarray, p_d: np.ndarray, p: np.ndarray, start_s: float
+               ) -> tuple[float, float]:
+    """(max, RMS) over the window of |p − p_d| [mm]; positions (rows, 3) [m]."""
+    window = _window(t, start_s)
+    if not window.any():
+        return math.nan, math.nan
+    distance = np.linalg.norm(p[window] - p_d[window], axis=1) * 1e3
+    return float(distance.max()), float(np.sqrt(np.mean(distance**2)))
 
 
 def worst(values: list[float | None]) -> float:

@@ -427,7 +427,7 @@ class LiveLoop:
                                  horizon, where)
         check_step_within_tracking_limit(spec, self.config.safety.tracking_error_limit,
                                          self.backend.joint_names, where)
-        check_within_speed_limit(spec, self.robot, horizon, where)
+        check_within_speed_limit(spec, self.robot, horizon, where, state.q)
         check_within_drive_envelope(spec, state.q, self.robot, horizon, where)
         return Reference(Trajectory(spec, state.q), state.t, name, hold_after)
 
@@ -443,7 +443,8 @@ class LiveLoop:
                                    amplitude_rad=target - self.sample.q, move_s=move_s)
         check_within_soft_limits(spec, self.sample.q, self.robot, self.config.safety.margin_rad,
                                  move_s, f"reference '{name}'")
-        check_within_speed_limit(spec, self.robot, move_s, f"reference '{name}'")
+        check_within_speed_limit(spec, self.robot, move_s, f"reference '{name}'",
+                                 self.sample.q)
         check_within_drive_envelope(spec, self.sample.q, self.robot, move_s,
                                     f"reference '{name}'")
         self.reference = Reference(Trajectory(spec, self.sample.q), self.sample.t, name)

@@ -112,6 +112,19 @@ def test_python_api_and_file_overrides() -> None:
     assert result.summary["observer_rms_error_nm"] is not None
 
 
+def test_the_waypoints_example_passes_each_waypoint_within_a_millimetre(tmp_path: Path) -> None:
+    """examples/waypoints.toml (a pick-and-place path in tool space): the run completes and
+    summary.json has the tool's error, at each of its seven waypoints too (measured 0.004–0.025
+    mm; one encoder count of the shoulder is ≈ 0.006 mm at the tool)."""
+    path = Path(__file__).parents[1] / "examples" / "waypoints.toml"
+    out = autarep("sim", "--config", str(path), "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    tool = json.loads((tmp_path / "summary.json").read_text())["tool_error_mm"]
+    assert len(tool["at_waypoints"]) == 7 and all(e < 1.0 for e in tool["at_waypoints"])
+    assert 0 < tool["rms"] <= tool["max"] < 1.0
+    assert "tool error: max" in out.stdout and "at the waypoints" in out.stdout
+
+
 def test_examples_all_load() -> None:
     from autarep_hw import load_config
     files = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))

@@ -53,6 +53,12 @@ def _print_run(result: ExperimentResult) -> None:
               f"max {s['period_jitter_max_us']:.0f} µs; "
               f"{s['overruns']} overruns, {s['skipped_periods']} periods skipped, longest "
               f"stall {s['longest_stall_ms']:.1f} ms")
+    tool = s.get("tool_error_mm")
+    if tool is not None and tool["max"] is not None:
+        waypoints = tool.get("at_waypoints")
+        print(f"tool error: max {tool['max']:.2f} mm, RMS {tool['rms']:.2f} mm"
+              + ("" if waypoints is None else "; at the waypoints " + ", ".join(
+                  "-" if e is None else f"{e:.2f}" for e in waypoints) + " mm"))
     link = {k: v for k, v in s["counters"].items() if not k.startswith("board_")}
     if link:
         print("link: " + ", ".join(f"{k} {v}" for k, v in link.items()))
