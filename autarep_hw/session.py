@@ -269,10 +269,13 @@ class LiveLoop:
         self.event(f"arm disabled after the {action}{moved}")
 
     def estop(self) -> None:
-        """Outputs off now, latched until ``reset``."""
+        """Outputs off now, latched until ``reset``; again while E-STOP: outputs off again,
+        the same stop (a dashboard's key can arrive twice: from its input thread and from its
+        binding)."""
         with contextlib.suppress(BackendError):
             self.backend.disable()
-        self.fail("estop", "E-stop pressed")
+        if self.state != "E-STOP":
+            self.fail("estop", "E-stop pressed")
 
     def quit(self) -> None:
         """The safe stop of a completed run (a controlled hold, then disable); the session

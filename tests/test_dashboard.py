@@ -239,6 +239,83 @@ def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Pat
     assert 0.3 - 0.001 <= stopped_at - silent_from < 3.0
 
 
+def test_a_slow_ui_keeps_the_arm_a_hung_one_stops_it_and_the_estop_key_acts_at_once(
+        tmp_path: Path) -> None:
+    """Issue 41: a browser's page capture held the app's event loop for about a second and the
+    loop stopped as ui_lost. With the shipped 0.5 s bound: an event loop held 1.2 s keeps the
+    arm running (the heartbeat thread beats on); the E-stop key, pressed while the event loop
+    is held, reaches the loop from the driver's input thread at once, not when the hold ends;
+    and an event loop held past ``hung_ui_s`` is a hung UI: ui_lost."""
+    import threading
+
+    from textual import events
+    from textual.drivers.headless_driver import HeadlessDriver
+
+    from autarep_hw.faces.dashboard.app import estop_driver
+    journal = tmp_path / "events.log"
+    link = LoopProcess(LoopSpec(journal=journal))           # ui_timeout_s: the shipped 0.5 s
+    app = Dashboard(link, link.wait_hello(), hung_ui_s=2.0)
+    pressed: list[float] = []
+
+    async def drive() -> None:
+        async with app.run_test(size=(140, 45)) as pilot:
+            await until(pilot, lambda: state(app) == "RUNNING" and app.status["periods"] > 300,
+                        "RUNNING")
+            time.sleep(1.2)                        # the event loop held: a slow UI
+            periods = app.status["periods"]
+            await until(pilot, lambda: app.status["periods"] > periods + 200, "periods")
+            assert state(app) == "RUNNING", app.status
+            driver = estop_driver(HeadlessDriver)(app)
+
+            def press_estop() -> None:             # as the terminal's input thread would
+                pressed.append(time.time())
+                driver.process_message(events.Key("e", "e"))
+
+            threading.Timer(0.2, press_estop).start()
+            time.sleep(1.5)                        # held again; the key comes in the meantime
+            await until(pilot, lambda: state(app) == "E-STOP", "E-STOP")
+            await pilot.press("r", "s")            # reset, start again
+            await until(pilot, lambda: state(app) == "RUNNING", "RUNNING again")
+            time.sleep(3.0)                        # held past hung_ui_s: a hung UI
+            await until(pilot, lambda: app.status.get("reason") == "ui_lost", "ui_lost")
+            await pilot.press("q")
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+    stopped_at, text = journal_stop(journal)
+    assert "stop: estop" in text, text
+    print(f"E-stop key with the event loop held → stop {(stopped_at - pressed[0]) * 1e3:.0f} ms "
+          "after the press")
+    assert stopped_at - pressed[0] < 0.5           # the hold lasted 1.3 s more
+    assert "ui_lost" in journal.read_text()
+
+
+def test_a_ui_that_stops_reading_never_stalls_the_loop() -> None:
+    """Issue 41: the loop process wrote its telemetry to the pipe itself, and a UI whose event
+    loop was held 3 s filled it: the loop blocked in the write and stopped as an overrun (a
+    563 ms stall). Its writes now go through a thread of their own (``Outbox``): with the UI
+    held 4 s (and bounds that let it be), the arm runs on and the UI catches up."""
+    link = LoopProcess(LoopSpec(ui_timeout_s=UI_TIMEOUT_S))
+    app = Dashboard(link, link.wait_hello(), hung_ui_s=UI_TIMEOUT_S)
+
+    async def drive() -> None:
+        async with app.run_test(size=(140, 45)) as pilot:
+            await until(pilot, lambda: state(app) == "RUNNING" and app.status["periods"] > 300,
+                        "RUNNING")
+            time.sleep(4.0)                        # the UI reads nothing for 4 s
+            periods = app.status["periods"]
+            await until(pilot, lambda: app.status["periods"] > periods + 4000, "catching up")
+            assert state(app) == "RUNNING", app.status
+            await pilot.press("q")
+
+    try:
+        asyncio.run(drive())
+    finally:
+        link.close()
+
+
 # riding out this shared machine's stalls (the real-time bounds have their own tests in
 # test_hil.py): long stalls allowed, no overrun bounds, collision detection off (a stall's
 # d̂ spike is not a collision), a 500 ms board watchdog and reply timeout

@@ -5,6 +5,12 @@ The UI never runs the loop: it talks to the loop process (``loop_process``) thro
 — reading what the loop published at ``POLL_HZ`` (header, table, events; the plots at
 ``PLOT_HZ``) and sending the keys' commands and a heartbeat. What it shows is what the loop
 process reported, never a guess of its own.
+
+The heartbeat comes from a thread of its own (``HEARTBEAT_HZ``), so that a UI that is merely
+slow — a redraw, a page captured in the browser — keeps the arm running; it beats only while
+the event loop has run within ``HUNG_UI_S``, so a UI that really hangs stops the arm
+(``ui_lost``) as one that is frozen or gone does. The E-stop key acts from the driver's input
+thread (``estop_driver``), whatever the event loop is doing.
 """
 
 from __future__ import annotations
@@ -12,16 +18,19 @@ from __future__ import annotations
 import asyncio
 import math
 import signal
+import threading
 import time
 from collections import deque
 from typing import Any, ClassVar, Protocol
 
 from rich.text import Text
+from textual import events
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
 from textual.coordinate import Coordinate
 from textual.driver import Driver
+from textual.message import Message
 from textual.widgets import DataTable, Footer, Log, Static
 from textual_plotext import PlotextPlot
 
@@ -31,6 +40,11 @@ HISTORY_S = 5.0               # the plots' time window [s]
 PLOT_EVERY = 4                # plot every 4th telemetry row (25 Hz): plotext's cost grows
                               # with the points, and a plot is ~60 characters wide
 QUIT_TIMEOUT_S = 5.0          # how long `q` waits for the loop's safe stop
+HEARTBEAT_HZ = 10.0           # the heartbeat thread's beat (the loop's bound: ui_timeout_s, 0.5 s)
+# the event loop may be held this long (a redraw, a page capture) before the UI counts as hung
+# and the heartbeat stops [s]: a Chromium screenshot of the page held it 0.9–1.2 s (issue 41)
+HUNG_UI_S = 3.0
+ESTOP_KEY = "e"
 STATE_STYLES = {"RUNNING": "bold green", "HOLD": "bold yellow", "DISABLED": "bold",
                 "E-STOP": "bold white on red", "FAULT": "bold white on red"}
 BAR_WIDTH = 9
@@ -88,7 +102,7 @@ class Dashboard(App[int]):
     """
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("s", "start_stop", "Run"),
-        Binding("e", "estop", "E-STOP"),
+        Binding(ESTOP_KEY, "estop", "E-STOP"),
         Binding("r", "reset", "Reset"),
         Binding("c", "send('controller')", "Law"),
         Binding("o", "send('observer')", "Obs"),
@@ -105,7 +119,8 @@ class Dashboard(App[int]):
     ]
 
     def __init__(self, link: Link, hello: dict[str, Any], *, autostart: bool = True,
-                 poll_hz: float = POLL_HZ, publisher: Publisher | None = None) -> None:
+                 poll_hz: float = POLL_HZ, publisher: Publisher | None = None,
+                 hung_ui_s: float = HUNG_UI_S) -> None:
         super().__init__()
         self.link, self.hello, self.autostart, self.poll_hz = link, hello, autostart, poll_hz
         self.publisher = publisher
@@ -120,6 +135,11 @@ class Dashboard(App[int]):
         self.loop_ended = False
         self._rows_plotted = -1           # the history's rows at the last plot (-1: never)
         self._rows_seen = 0
+        self.hung_ui_s = hung_ui_s
+        self.event_loop_ran = time.monotonic()    # when poll_loop last ran [s, monotonic]
+        self._heartbeat_stop = threading.Event()
+        self._heartbeat = threading.Thread(target=self._beat, name="dashboard-heartbeat",
+                                           daemon=True)
 
     def get_driver_class(self) -> type[Driver]:
         """In a Linux terminal, Textual's driver without its restart at a stray SIGCONT
@@ -129,7 +149,7 @@ class Dashboard(App[int]):
 
         from autarep_hw.faces.dashboard.terminal_driver import TerminalDriver
         chosen = super().get_driver_class()
-        return TerminalDriver if chosen is LinuxDriver else chosen
+        return estop_driver(TerminalDriver if chosen is LinuxDriver else chosen)
 
     # -- layout ---------------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -154,6 +174,18 @@ class Dashboard(App[int]):
         if self.autostart:
             self.link.send("start_stop")
         self.poll_loop()
+        self._heartbeat.start()
+
+    def on_unmount(self) -> None:
+        self._heartbeat_stop.set()
+
+    def _beat(self) -> None:
+        """The heartbeat thread: one beat every 1/HEARTBEAT_HZ s while the event loop has run
+        within ``hung_ui_s`` (HUNG_UI_S) and the loop process lives."""
+        while not self._heartbeat_stop.wait(1.0 / HEARTBEAT_HZ):
+            if (time.monotonic() - self.event_loop_ran <= self.hung_ui_s
+                    and self.link.dead is None):
+                self.link.send("heartbeat")
 
     # -- the loop's reports ---------------------------------------------------------------------
     def poll_loop(self) -> None:
@@ -162,6 +194,7 @@ class Dashboard(App[int]):
         (a timer can fire while the screen's widgets are being removed)."""
         if not self.is_running:
             return
+        self.event_loop_ran = time.monotonic()
         was_dead = self.link.dead is not None
         changed = False
         for message in self.link.receive():
@@ -188,8 +221,6 @@ class Dashboard(App[int]):
         if self.link.dead is not None and not self.loop_ended:
             self.status = {**self.status, "state": "FAULT", "reason": "loop_died",
                            "message": self.link.dead}
-        else:
-            self.link.send("heartbeat")
         if changed or (self.link.dead is not None) != was_dead:
             self.redraw()
 
@@ -302,3 +333,21 @@ class Dashboard(App[int]):
             self.quitting_since = time.monotonic()
             self.link.send("quit")
             self.query_one("#events", Log).write_line("quitting: safe stop …")
+
+
+def estop_driver(driver: type[Driver]) -> type[Driver]:
+    """``driver`` whose input thread sends the E-stop key's command to the loop itself, before
+    the key reaches the event loop (which may be busy rendering): the link's send is
+    thread-safe. The key then reaches the app as any other (its binding sends the command
+    again, which the loop takes as the same E-stop)."""
+
+    class EstopDriver(driver):  # type: ignore[valid-type, misc]
+        def process_message(self, message: Message) -> None:
+            if isinstance(message, events.Key) and message.key == ESTOP_KEY:
+                app = self._app
+                if isinstance(app, Dashboard):
+                    app.link.send("estop")
+            super().process_message(message)
+
+    EstopDriver.__name__ = EstopDriver.__qualname__ = f"Estop{driver.__name__}"
+    return EstopDriver

@@ -10,6 +10,11 @@ and ``("bye", status, timing)`` when it ends, or ``("error", message, exit code)
 cannot start.
 It polls the pipe once per period, so a command takes effect at the next period boundary.
 
+The loop never waits for the UI: its messages go out through ``Outbox``, a thread of its own
+that does the writing, so a UI that stops reading for a while (a held event loop) fills the
+pipe and blocks that thread, not the loop; beyond ``OUTBOX_MESSAGES`` waiting, a publish is
+skipped (the UI's plots then miss those rows).
+
 If the UI dies, its end of the pipe closes and the loop sees it at once; if it stops answering
 while the arm is enabled (no message for ``ui_timeout_s``: a hung UI is an E-stop key that no
 longer works) — either way the named stop ``ui_lost`` (a controlled hold, then disable), and
@@ -22,18 +27,24 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import queue
 import signal
+import threading
 import time
 import warnings
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
 from typing import Any
 
 from autarep_hw.errors import AutarepError, ConfigError
 
 PUBLISH_HZ = 20.0
-HEARTBEAT_HZ = 10.0
+# messages waiting for a UI that does not read them, 2 s of telemetry: beyond, a publish is
+# skipped (an event loop held 3 s filled the pipe and stalled the loop 563 ms: issue 41)
+OUTBOX_MESSAGES = 40
+OUTBOX_CLOSE_S = 5.0          # how long the last message ("bye") may wait for the UI [s]
 UI_TIMEOUT_S = 0.5
 
 
@@ -113,18 +124,55 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
             live.state, live.reason = "FAULT", latched["reason"]
             live.message = f"latched since {latched['since']}: {latched['message']}"
         conn.send(("hello", live.describe()))
-        _run(conn, live, spec)
+        outbox = Outbox(conn)
+        _run(conn, outbox, live, spec)
         if spec.persistent_latch:
             if live.supervisor.latched is not None and latched is None:
                 stop = live.supervisor.latched
                 latch.write_latch(key, url, stop.reason, str(stop))
             elif live.supervisor.latched is None:
                 latch.clear_latch(key)
-    with contextlib.suppress(OSError):
-        conn.send(("bye", live.status(), live.timing()))
+    outbox.close(("bye", live.status(), live.timing()))
 
 
-def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
+class Outbox:
+    """The loop process's messages to the UI, written by a thread of their own: the loop
+    pickles a message and hands it over (``offer``, never blocking); the thread's write is
+    the one that waits when the UI does not read (it releases the GIL meanwhile)."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._conn = conn
+        self._queue: queue.Queue[memoryview | None] = queue.Queue(maxsize=OUTBOX_MESSAGES)
+        self.broken = False           # a write failed: the UI's end is closed
+        self.skipped = 0              # messages not sent: the outbox was full
+        self._thread = threading.Thread(target=self._write_all, name="loop-outbox",
+                                        daemon=True)
+        self._thread.start()
+
+    def offer(self, message: tuple[Any, ...]) -> None:
+        try:
+            self._queue.put_nowait(ForkingPickler.dumps(message))
+        except queue.Full:
+            self.skipped += 1
+
+    def close(self, last: tuple[Any, ...]) -> None:
+        """Send ``last`` after what is waiting, then end the thread (within OUTBOX_CLOSE_S
+        each: a UI that no longer reads does not hold the process)."""
+        with contextlib.suppress(queue.Full):
+            self._queue.put(ForkingPickler.dumps(last), timeout=OUTBOX_CLOSE_S)
+            self._queue.put(None, timeout=OUTBOX_CLOSE_S)
+        self._thread.join(OUTBOX_CLOSE_S)
+
+    def _write_all(self) -> None:
+        while (data := self._queue.get()) is not None:
+            try:
+                self._conn.send_bytes(data)
+            except OSError:
+                self.broken = True
+                return
+
+
+def _run(conn: Connection, outbox: Outbox, live: Any, spec: LoopSpec) -> None:
     from autarep_hw.loop import collector_frozen
     heard = time.monotonic()
     next_publish = heard
@@ -145,12 +193,14 @@ def _run(conn: Connection, live: Any, spec: LoopSpec) -> None:
                     _lose_ui(live, f"no word from the dashboard for {now - heard:.2f} s "
                              f"(ui_timeout_s = {spec.ui_timeout_s:g})")
                     return
+                if outbox.broken:
+                    raise EOFError
                 if now >= next_publish:
                     next_publish = now + 1.0 / PUBLISH_HZ
                     rows, events = live.drain()
                     status = live.status()
                     if rows or events or status != published:    # stopped: nothing new
-                        conn.send(("telemetry", status, rows, events))
+                        outbox.offer(("telemetry", status, rows, events))
                         published = status
             except (EOFError, OSError):
                 _lose_ui(live, "the dashboard's pipe closed (its process died)")
@@ -193,6 +243,8 @@ class LoopProcess:
     def __init__(self, spec: LoopSpec, cpu: int | None = None) -> None:
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
+        # the UI sends from its event loop, its heartbeat thread and its driver's input thread
+        self._send_lock = threading.Lock()
         self.process = context.Process(target=serve, args=(child_conn, spec), daemon=True,
                                        name="autarep-loop")
         self.process.start()
@@ -223,7 +275,7 @@ class LoopProcess:
         still reads what it sent before it ended (its "bye", with the stop's reason), then
         reports it dead."""
         if self.dead is None:
-            with contextlib.suppress(OSError):
+            with self._send_lock, contextlib.suppress(OSError):
                 self._conn.send(command)
 
     def receive(self) -> list[tuple[Any, ...]]:
