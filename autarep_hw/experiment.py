@@ -18,6 +18,7 @@ from autarep_hw.config import ExperimentConfig
 from autarep_hw.loop import LoopResult, Snapshot, StopFlag, run_loop
 from autarep_hw.runlog import REALTIME_FLUSH_ROWS, RunLog, flush_rows_for
 from autarep_hw.safety import Supervisor
+from autarep_hw.sequence import GripperSequence, arrival_delays
 from autarep_hw.stop_reasons import STOP_REASONS
 from autarep_hw.trajectory import (
     Trajectory,
@@ -48,8 +49,11 @@ def _clean(values: list[float | None] | None) -> list[float | None] | None:
 
 
 def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, Any],
-              observer: dict[str, Any], log: RunLog, loop: LoopResult) -> dict[str, Any]:
-    """The summary.json dict of DESIGN.md (plus gains, counters and the stop message)."""
+              observer: dict[str, Any], log: RunLog, loop: LoopResult,
+              waits_s: np.ndarray | None = None) -> dict[str, Any]:
+    """The summary.json dict of DESIGN.md (plus gains, counters and the stop message);
+    ``waits_s``: how much later than planned the reference reached each waypoint [s] (the
+    gripper's waits)."""
     t, q_d, q = log.column("t"), log.column("q_d"), log.column("q")
     spec = config.trajectory
     amplitude = spec.reference_amplitude(config.duration_s)
@@ -60,7 +64,9 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
     simulated_s = (loop.cycles + loop.skipped) / config.rate_hz
     return {
         **({} if config.robot.tool_frame is None else
-           {"tool_error_mm": tool_summary(config, t, q_d, q)}),
+           {"tool_error_mm": tool_summary(config, t, q_d, q, waits_s)}),
+        **({} if not spec.has_gripper_actions() or waits_s is None else
+           {"waypoint_waits_s": [round(float(w), 4) for w in waits_s]}),
         "controller": config.controller_type,
         "observer": config.observer_type,
         "backend": backend.url,
@@ -92,17 +98,19 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
 
 
 def tool_summary(config: ExperimentConfig, t: np.ndarray, q_d: np.ndarray,
-                 q: np.ndarray) -> dict[str, Any]:
+                 q: np.ndarray, waits_s: np.ndarray | None = None) -> dict[str, Any]:
     """summary.json's ``tool_error_mm`` (metrics.py): max and RMS over the metric window [mm],
-    and for a waypoints reference the error at each waypoint's arrival (None after the run's
-    end) from the waypoint's target (its tool pose, or its angles' tool point)."""
+    and for a waypoints reference the error at each waypoint's arrival (planned, plus
+    ``waits_s`` [s]; None after the run's end) from the waypoint's target (its tool pose, or its
+    angles' tool point)."""
     robot, spec = config.robot, config.trajectory
     p, p_d = kinematics.tool_positions(robot, q), kinematics.tool_positions(robot, q_d)
     largest, rms = metrics.tool_error(t, p_d, p, spec.start_s)
     out: dict[str, Any] = {"max": _round_mm(largest), "rms": _round_mm(rms)}
     if spec.waypoints:
         at: list[float | None] = []
-        for waypoint, arrival in zip(spec.waypoints, spec.arrivals(), strict=True):
+        waits = waits_s if waits_s is not None else np.zeros(len(spec.waypoints))
+        for waypoint, arrival in zip(spec.waypoints, spec.arrivals() + waits, strict=True):
             if len(t) == 0 or arrival > t[-1] + 1e-9:
                 at.append(None)
                 continue
@@ -147,6 +155,9 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                                  config.where("trajectory"), first.q)
         check_within_drive_envelope(config.trajectory, first.q, config.robot,
                                     config.duration_s, config.where("trajectory"))
+        # (a backend without a gripper: its set_gripper refuses, or the wait runs out)
+        sequence = (GripperSequence(config.trajectory)
+                    if config.trajectory.has_gripper_actions() else None)
         cycles = round(config.duration_s * config.rate_hz)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
@@ -163,10 +174,11 @@ def run_experiment(config: ExperimentConfig, backend: Backend | None = None, *,
                             on_period=on_period, stop_flag=stop_flag,
                             friction=feedforward_friction(config, arm),
                             known_friction=model_friction(config, arm),
-                            priority=config.priority)
+                            priority=config.priority, sequence=sequence)
         finally:
             log.close()
-        summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop)
+        summary = summarise(config, arm, controller.describe(), observer.describe(), log, loop,
+                            arrival_delays(sequence, len(config.trajectory.waypoints)))
         if out is not None:
             write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
         return ExperimentResult(summary, log, loop)

@@ -54,6 +54,7 @@ from autarep_hw.observers import Observer
 from autarep_hw.runlog import RunLog
 from autarep_hw.safety import Safety, SafetyStop, Supervisor
 from autarep_hw.scheduling import fifo_priority, granted
+from autarep_hw.sequence import GripperSequence
 from autarep_hw.stop_reasons import DISABLE_AT_ONCE
 from autarep_hw.trajectory import Reference, Trajectory
 
@@ -347,14 +348,16 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
              stop_flag: StopFlag | None = None,
              friction: tuple[np.ndarray, np.ndarray] | None = None,
              known_friction: tuple[np.ndarray, np.ndarray] | None = None,
-             priority: int = 0) -> LoopResult:
+             priority: int = 0, sequence: GripperSequence | None = None) -> LoopResult:
     """Run the periods 0 … cycles − 1 (in real time some may be skipped); returns how it ended.
     Every exit ends with the safe stop (``stop_arm``) and every stop but the user's own latches
     ``supervisor``; a latched supervisor refuses to start. ``robot`` is the model the laws use
     (the loop evaluates its own clone); ``friction``: a friction feed-forward, and
     ``known_friction`` the friction model of the collision residual (ControlLaw). In real time
     the loop, its safe stop included, runs under SCHED_FIFO at ``priority`` where the system
-    allows it (``autarep_hw.scheduling``; 0: the normal class).
+    allows it (``autarep_hw.scheduling``; 0: the normal class). ``sequence``: the gripper
+    actions of a waypoints reference (``autarep_hw.sequence``), advanced before each period's
+    command.
     The first period starts from the state read right after enabling."""
     dt = 1.0 / rate_hz
     model = robot.clone()
@@ -400,6 +403,8 @@ def run_loop(backend: Backend, robot: RobotModel, controller: Controller, observ
                     state = backend.read()
                     interval = sample_interval(state.t - law.t_sample, dt,
                                                safety.max_stall_s)
+                if sequence is not None:
+                    sequence.advance(state, reference, interval, backend)
                 q_d, tau = law.period(state, interval, reference, result.cycles > 0)
                 t = law.t_sample - t_first
                 backend.write(tau)

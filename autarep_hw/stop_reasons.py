@@ -26,6 +26,8 @@ STOP_REASONS: dict[str, tuple[str, int]] = {
     "estop": ("the dashboard's emergency stop", 3),
     "ui_lost": ("the dashboard went away while the arm was enabled: its process died (the "
                 "pipe closed) or it stopped answering (no heartbeat)", 3),
+    "gripper": ("the gripper was not closed on the object (its grasp force) or open within a "
+                "waypoint's gripper_timeout_s: nothing to grasp, or something in the way", 3),
     "latched": ("a previous stop is latched and was not reset", 3),
 }
 

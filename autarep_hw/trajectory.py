@@ -42,7 +42,11 @@ _KEYS = {
     "waypoints": {"type", "waypoint", "start_s"},
 }
 WAYPOINT_KEYS = ("joints_rad", "tool_m", "pitch_rad", "roll_rad", "move_s", "speed_rad_s",
-                 "hold_s")
+                 "hold_s", "gripper", "grasp_force_n", "gripper_timeout_s")
+GRIPPER_ACTIONS = ("close", "open")
+# how long a waypoint's gripper action may take [s]: the simulated gripper's end-to-end stroke
+# at no load is 1.5 s
+GRIPPER_TIMEOUT_S = 3.0
 # a quintic's peak speed is this many times its mean speed (at τ = ½: 30/16)
 QUINTIC_PEAK = 1.875
 
@@ -51,12 +55,16 @@ QUINTIC_PEAK = 1.875
 class Waypoint:
     """One pose of a waypoints reference: joint angles q [rad] (n,), reached in move_s [s]
     from the previous one, held hold_s [s]; ``tool``: the tool pose it was solved from (None
-    for joint angles)."""
+    for joint angles); ``gripper``: "close" (with ``grasp_force_n`` [N]) or "open" on arrival,
+    waited for up to ``gripper_timeout_s`` [s] (autarep_hw.sequence), or None."""
 
     q: np.ndarray
     move_s: float
     hold_s: float
     tool: ToolPose | None = None
+    gripper: str | None = None
+    grasp_force_n: float | None = None
+    gripper_timeout_s: float = GRIPPER_TIMEOUT_S
 
 
 def _waypoint(table: Any, index: int, previous: np.ndarray | None, robot: RobotModel,
@@ -112,7 +120,21 @@ def _waypoint(table: Any, index: int, previous: np.ndarray | None, robot: RobotM
             raise ConfigError(f"{here}: needs move_s [s] (or, after the first, speed_rad_s)")
         move_s = schema.number(table["move_s"], "move_s", here, positive=True)
     hold_s = schema.number(table.get("hold_s", 0.0), "hold_s", here, minimum=0.0)
-    return Waypoint(q, move_s, hold_s, tool)
+    gripper = table.get("gripper")
+    force = None
+    if gripper is not None:
+        gripper = schema.choice(gripper, "gripper", here, GRIPPER_ACTIONS)
+        if gripper == "close":
+            if "grasp_force_n" not in table:
+                raise ConfigError(f"{here}: gripper = \"close\" needs grasp_force_n [N]")
+            force = schema.number(table["grasp_force_n"], "grasp_force_n", here, positive=True)
+    if gripper != "close" and "grasp_force_n" in table:
+        raise ConfigError(f"{here}: grasp_force_n goes with gripper = \"close\"")
+    if gripper is None and "gripper_timeout_s" in table:
+        raise ConfigError(f"{here}: gripper_timeout_s goes with gripper")
+    timeout = schema.number(table.get("gripper_timeout_s", GRIPPER_TIMEOUT_S),
+                            "gripper_timeout_s", here, positive=True)
+    return Waypoint(q, move_s, hold_s, tool, gripper, force, timeout)
 
 
 def _waypoints(table: Mapping[str, Any], robot: RobotModel, where: str) -> tuple[Waypoint, ...]:
@@ -178,6 +200,9 @@ class TrajectorySpec:
         (len(waypoints) + 1,)."""
         steps = [w.move_s + w.hold_s for w in self.waypoints]
         return self.start_s + np.concatenate([[0.0], np.cumsum(steps)])
+
+    def has_gripper_actions(self) -> bool:
+        return any(w.gripper is not None for w in self.waypoints)
 
     def arrivals(self) -> np.ndarray:
         """When the reference reaches each waypoint [s], shape (len(waypoints),)."""

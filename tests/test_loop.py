@@ -139,3 +139,48 @@ def test_sample_intervals_are_snapped_zeroed_or_refused() -> None:
     with pytest.raises(SafetyStop) as stop:
         sample_interval(-0.002, 0.001, 0.05)
     assert stop.value.reason == "nonfinite"
+
+
+def waypoints_example(object_width_m: float):
+    """examples/waypoints.toml (grasp at waypoint 2, let go at 5) with this object between the
+    gripper's fingers (0: none)."""
+    import tomllib
+    from pathlib import Path
+
+    from autarep_hw.config import from_dict
+    path = Path(__file__).parents[1] / "autarep_hw" / "examples" / "waypoints.toml"
+    doc = tomllib.loads(path.read_text())
+    doc["plant"]["gripper_object_width_m"] = object_width_m
+    return from_dict(doc, str(path))
+
+
+def test_the_path_waits_for_the_grasp_and_the_release_then_goes_on() -> None:
+    """The gripper in the sequence (autarep_hw.sequence): at waypoint 2 the fingers close on
+    the 30 mm object until they squeeze it with 0.9 × 8 N, at 5 they open; the path waits for
+    each (waypoint_waits_s grows there and only there), every later waypoint is reached that
+    much later, and the tool's error at each, taken at the real arrivals, stays below 1 mm."""
+    result = run_experiment(waypoints_example(0.03))
+    summary = result.summary
+    assert summary["stop_reason"] == "completed", summary["message"]
+    waits = summary["waypoint_waits_s"]
+    assert waits[0] == waits[1] == 0.0                 # nothing to wait for before the grasp
+    assert 0.05 < waits[2] < 3.0 and waits[2] == waits[3] == waits[4]   # the grasp's wait
+    assert waits[5] > waits[4] and waits[6] == waits[5]                 # the release's
+    assert all(e < 1.0 for e in summary["tool_error_mm"]["at_waypoints"])
+    # the reference held still while the gripper closed: no motion between its command and
+    # the wait's end
+    t, q_d = result.log.column("t"), result.log.column("q_d")
+    arrival = float(waypoints_example(0.03).trajectory.arrivals()[1])
+    held = (t >= arrival) & (t <= arrival + waits[2])
+    assert np.ptp(q_d[held], axis=0).max() < 1e-9
+
+
+def test_a_grasp_with_nothing_to_grasp_is_the_named_stop_gripper() -> None:
+    config = waypoints_example(0.0)
+    summary = run_experiment(config).summary
+    assert summary["stop_reason"] == "gripper"
+    assert summary["message"].startswith("waypoint 2: the gripper was not closed on the object")
+    assert "nothing between them?" in summary["message"]
+    arrival = float(config.trajectory.arrivals()[1])
+    stopped_s = summary["cycles"] / config.rate_hz
+    assert arrival + 3.0 <= stopped_s < arrival + 3.1     # gripper_timeout_s = 3
