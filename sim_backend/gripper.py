@@ -78,6 +78,9 @@ class Gripper:
         self.force_n = 0.0                       # the motor's closing force (from its current)
         self.target_m = self.opening_m
         self.force_limit_n = params.force_n
+        # the object between the fingers [m] (0: none): the [plant] table's, or the scene's
+        # (autarep_hw.sim_backend.scene), set before each step
+        self.object_width_m = params.object_width_m
         # the closing force [N] a board's own position loop asks (the C board's, sampled at
         # its tick); None: this model runs the loop (kp, kd, force_limit_n) every sub-step
         self.board_force_n: float | None = None
@@ -94,10 +97,10 @@ class Gripper:
 
     def contact_force(self) -> float:
         """The object's push on the fingers [N] (0 without contact)."""
-        p = self.params
-        if p.object_width_m <= 0.0 or self.opening_m >= p.object_width_m:
+        p, width = self.params, self.object_width_m
+        if width <= 0.0 or self.opening_m >= width:
             return 0.0
-        return max(p.object_stiffness_n_m * (p.object_width_m - self.opening_m)
+        return max(p.object_stiffness_n_m * (width - self.opening_m)
                    - self._contact_damping * self.rate_m_s, 0.0)
 
     def _motor_force(self) -> float:

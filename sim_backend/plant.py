@@ -41,6 +41,7 @@ from autarep_hw import joint_loops, schema
 from autarep_hw.model import RobotModel
 from autarep_hw.sim_backend.disturbance import Disturbance, total
 from autarep_hw.sim_backend.gripper import GRIPPER_KEYS, Gripper, GripperParams
+from autarep_hw.sim_backend.scene import Scene, SceneObject, parse_objects
 
 STOP_FREQUENCY_HZ = 40.0
 STOP_DAMPING_RATIO = 0.7
@@ -48,7 +49,7 @@ STOP_DAMPING_RATIO = 0.7
 PLANT_KEYS = ("mass_scale", "coulomb_nm", "viscous_nm_s", "encoder_counts_per_rev",
               "encoder_offset_rad", "direction", "q0", "seed", "noise_rad", "delay_s",
               "drive", "no_load_speed_rad_s", "gear_efficiency", "backlash_rad",
-              *GRIPPER_KEYS)
+              "object", *GRIPPER_KEYS)
 DRIVES = ("ideal", "dc_servo")
 
 
@@ -79,6 +80,7 @@ class PlantParams:
     gear_efficiency: np.ndarray | None = None
     backlash_rad: np.ndarray | None = None        # the gear's play at the joint [rad]; None: 0
     gripper: GripperParams = field(default_factory=GripperParams)
+    objects: tuple[SceneObject, ...] = ()     # [[plant.object]]: what the arm can pick up
 
     @classmethod
     def from_dict(cls, table: Mapping[str, Any], robot: RobotModel,
@@ -120,8 +122,23 @@ class PlantParams:
             backlash_rad=get("backlash_rad", 0.0 if robot.drive.backlash_rad is None
                              else list(robot.drive.backlash_rad), minimum=0.0),
             gripper=GripperParams.from_plant(table, where),
+            objects=_objects(table, robot, where),
             **_drive(table, robot, where),
         )
+
+
+def _objects(table: Mapping[str, Any], robot: RobotModel, where: str
+             ) -> tuple[SceneObject, ...]:
+    """[[plant.object]]: objects need the robot's tool frame and a gripper without its own
+    fixed object (gripper_object_width_m)."""
+    objects = parse_objects(table.get("object"), GripperParams().max_opening_m, where)
+    if objects and robot.tool_frame is None:
+        raise schema.ConfigError(f"{where}: [[plant.object]] needs a robot with a tool frame "
+                                 "(a DH file's last link; a URDF link named 'tool')")
+    if objects and table.get("gripper_object_width_m", 0.0):
+        raise schema.ConfigError(f"{where}: [[plant.object]] and gripper_object_width_m: give "
+                                 "one (the objects say what is between the fingers where)")
+    return objects
 
 
 def _drive(table: Mapping[str, Any], robot: RobotModel, where: str) -> dict[str, Any]:
@@ -218,6 +235,12 @@ class ArmPlant:
             m_diag * omega**2, 2 * STOP_DAMPING_RATIO * m_diag * omega)), dtype=float)
         self._joint_in = np.zeros(n)       # the torque into ABA [N·m] (joint_torque's output)
         self._model, self._data = self.true.pin_model, self.true.data
+        self.scene: Scene | None = None
+        if params.objects:             # a payload changes the plant's model: its own copy
+            self._model = self._model.copy()
+            self._data = self._model.createData()
+            assert self.true.tool_frame is not None
+            self.scene = Scene(params.objects, self._model, self._data, self.true.tool_frame)
         cpr = params.encoder_counts_per_rev.astype(float)
         self._counts_per_rad = cpr / (2 * math.pi)
         self._rad_per_count = np.where(cpr > 0, 2 * math.pi / np.maximum(cpr, 1.0), 0.0)
@@ -286,6 +309,8 @@ class ArmPlant:
         tau_in = motor + total(self.disturbances, self.t, self.rng, self.n) \
             if self.disturbances and self.inject else motor
         q, v = self.q, self.v
+        if self.scene is not None:
+            self.gripper.object_width_m = self.scene.width_between_fingers(q)
         a1 = self._accel(q, v, tau_in)
         self.d_true = self.nominal.inverse_dynamics(q, v, a1) - tau_sat
         self.tau_applied = tau_sat
@@ -297,6 +322,8 @@ class ArmPlant:
         joint_loops.advance(q, v, v_mid, a_mid, dt, q_end, v_end)
         self.q, self.v = q_end, v_end
         self.gripper.step(dt, self._gripper_powered)
+        if self.scene is not None:
+            self.scene.after_step(q_end, self.gripper.contact_force(), self.gripper.opening_m)
         self.t += dt
 
     def _through_backlash(self, motor: np.ndarray, dt: float) -> np.ndarray:

@@ -141,25 +141,26 @@ def test_sample_intervals_are_snapped_zeroed_or_refused() -> None:
     assert stop.value.reason == "nonfinite"
 
 
-def waypoints_example(object_width_m: float):
-    """examples/waypoints.toml (grasp at waypoint 2, let go at 5) with this object between the
-    gripper's fingers (0: none)."""
+def pick_and_place(with_block: bool = True):
+    """examples/pick_and_place.toml (grasp at waypoint 2, let go at 5), with its block or with
+    nothing to pick up."""
     import tomllib
     from pathlib import Path
 
     from autarep_hw.config import from_dict
-    path = Path(__file__).parents[1] / "autarep_hw" / "examples" / "waypoints.toml"
+    path = Path(__file__).parents[1] / "autarep_hw" / "examples" / "pick_and_place.toml"
     doc = tomllib.loads(path.read_text())
-    doc["plant"]["gripper_object_width_m"] = object_width_m
+    if not with_block:
+        del doc["plant"]["object"]
     return from_dict(doc, str(path))
 
 
 def test_the_path_waits_for_the_grasp_and_the_release_then_goes_on() -> None:
     """The gripper in the sequence (autarep_hw.sequence): at waypoint 2 the fingers close on
-    the 30 mm object until they squeeze it with 0.9 × 8 N, at 5 they open; the path waits for
+    the 30 mm block until they squeeze it with 0.9 × 8 N, at 5 they open; the path waits for
     each (waypoint_waits_s grows there and only there), every later waypoint is reached that
     much later, and the tool's error at each, taken at the real arrivals, stays below 1 mm."""
-    result = run_experiment(waypoints_example(0.03))
+    result = run_experiment(pick_and_place())
     summary = result.summary
     assert summary["stop_reason"] == "completed", summary["message"]
     waits = summary["waypoint_waits_s"]
@@ -170,13 +171,13 @@ def test_the_path_waits_for_the_grasp_and_the_release_then_goes_on() -> None:
     # the reference held still while the gripper closed: no motion between its command and
     # the wait's end
     t, q_d = result.log.column("t"), result.log.column("q_d")
-    arrival = float(waypoints_example(0.03).trajectory.arrivals()[1])
+    arrival = float(pick_and_place().trajectory.arrivals()[1])
     held = (t >= arrival) & (t <= arrival + waits[2])
     assert np.ptp(q_d[held], axis=0).max() < 1e-9
 
 
 def test_a_grasp_with_nothing_to_grasp_is_the_named_stop_gripper() -> None:
-    config = waypoints_example(0.0)
+    config = pick_and_place(with_block=False)
     summary = run_experiment(config).summary
     assert summary["stop_reason"] == "gripper"
     assert summary["message"].startswith("waypoint 2: the gripper was not closed on the object")
@@ -184,3 +185,26 @@ def test_a_grasp_with_nothing_to_grasp_is_the_named_stop_gripper() -> None:
     arrival = float(config.trajectory.arrivals()[1])
     stopped_s = summary["cycles"] / config.rate_hz
     assert arrival + 3.0 <= stopped_s < arrival + 3.1     # gripper_timeout_s = 3
+
+
+def test_the_arm_carries_the_block_and_sets_it_down_where_the_path_does() -> None:
+    """[[plant.object]] (sim_backend/scene.py): grasped, the block's mass is the simulated arm's
+    own — the plant's model gains it, the laws' model is untouched, and the true disturbance on
+    the shoulder steps by about m·g·r at the pick spot (0.5 kg at 0.335 m: 1.65 N·m) —;
+    released at waypoint 5 it lies where the tool point was, 0.3 m from where it lay."""
+    config = pick_and_place()
+    arm = open_backend("sim", **config.sim_options())
+    result = run_experiment(config, arm)
+    assert result.summary["stop_reason"] == "completed"
+    scene = arm.plant.scene
+    assert scene is not None and scene.held is None
+    assert scene.positions[0] == pytest.approx([0.30, 0.15, 0.08], abs=1e-3)
+    assert scene.model.inertias[scene.joint].mass == pytest.approx(scene.body.mass)
+    laws_body = config.control_robot.pin_model.inertias[scene.joint].mass
+    assert laws_body == pytest.approx(scene.body.mass / 1.10)        # mass_scale 1.10, no block
+    t, d_true = result.log.column("t"), result.log.column("d_true")
+    waits = result.summary["waypoint_waits_s"]
+    grasped = float(config.trajectory.arrivals()[1]) + waits[2]
+    before = d_true[(t > grasped - waits[2]) & (t < grasped - waits[2] + 0.1), 1].mean()
+    after = d_true[(t > grasped + 0.05) & (t < grasped + 0.15), 1].mean()
+    assert after - before == pytest.approx(-0.5 * 9.81 * 0.335, rel=0.15)

@@ -72,6 +72,13 @@ def test_reproduce_beats_the_paper(reproduced: tuple[Path, str]) -> None:
         assert rates["runs"][f"default {r['controller']}+{r['observer']}"][-1] == \
             r["max_error_pct"]
     assert (tmp_path / "fig13_error_vs_rate.png").read_bytes()[:4] == b"\x89PNG"
+    # pick and place (issue 42): every run completes, and with each DO the tool's largest
+    # error while carrying the block is at most a quarter of the error without
+    pick = json.loads((tmp_path / "pick_and_place.json").read_text())
+    assert [r["observer"] for r in pick["rows"]] == ["none", "paper", "ndob", "momentum"]
+    assert all(r["stop_reason"] == "completed" for r in pick["rows"])
+    assert all(pick["carrying_ratio"][o] <= 0.25 for o in ("paper", "ndob", "momentum"))
+    assert (tmp_path / "fig14_pick_and_place.png").read_bytes()[:4] == b"\x89PNG"
     assert "improvement" in printed
 
 

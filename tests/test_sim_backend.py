@@ -198,3 +198,22 @@ def test_zero_delay_is_the_undelayed_arm_exactly() -> None:
             run(arm, tau, 50)
             runs.append(arm.true_state().q)
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize(("objects", "match"), [
+    ([{"position_m": [0.3, 0.0, 0.1], "width_m": 0.03}], r"object 1: missing key 'mass_kg'"),
+    ([{"position_m": [0.3, 0.0], "width_m": 0.03, "mass_kg": 0.5}],
+     r"object 1: key 'position_m' needs 3 values"),
+    ([{"position_m": [0.3, 0.0, 0.1], "width_m": 0.08, "mass_kg": 0.5}],
+     r"object 1: key 'width_m': 0.08 m does not fit between the fingers"),
+    ([{"position_m": [0.3, 0.0, 0.1], "width_m": 0.03, "mass_kg": 0.5, "colour": "red"}],
+     r"object 1: unknown key 'colour'"),
+])
+def test_a_bad_object_is_an_error_naming_it_and_its_key(objects, match) -> None:
+    from autarep_hw.errors import ConfigError
+    from autarep_hw.sim_backend.plant import build_plant
+    with pytest.raises(ConfigError, match=match):
+        build_plant(load_robot("autarep"), {"object": objects}, [], "exp.toml")
+    with pytest.raises(ConfigError, match=r"\[\[plant.object\]\] and gripper_object_width_m"):
+        build_plant(load_robot("autarep"), {"gripper_object_width_m": 0.02, "object": [
+            {"position_m": [0.3, 0.0, 0.1], "width_m": 0.03, "mass_kg": 0.5}]}, [], "exp.toml")

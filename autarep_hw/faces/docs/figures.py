@@ -18,6 +18,7 @@ from typing import Any
 TABLE1 = "docs/figures/table1.json"
 DELAY_MARGIN = "docs/figures/delay_margin.json"
 RATES = "docs/figures/rates.json"
+PICK_AND_PLACE = "docs/figures/pick_and_place.json"
 RESULTS = "benchmarks/results.json"
 
 
@@ -89,6 +90,25 @@ def rate_table(path: str = RATES) -> str:
                  for e, stop in zip(errors, t["stops"][key], strict=True)]
         lines.append(f"| {scenario} | {law.upper()} + {observer} | " + " | ".join(cells)
                      + f" | {t['ratio_200_to_1000'][key]:.1f}× |")
+    return "\n".join(lines) + "\n"
+
+
+def pick_and_place_table(path: str = PICK_AND_PLACE) -> str:
+    """The tool's error [mm] at each waypoint and its largest while carrying, per observer, and
+    d̂ on the shoulder and elbow in each phase (``pick_and_place.table``)."""
+    t = load(path)
+    count = len(t["rows"][0]["at_waypoints_mm"])
+    lines = ["| observer | " + " | ".join(f"at {i + 1}" for i in range(count))
+             + " | largest, carrying | ÷ without DO | d̂ shoulder, elbow [N·m]: before → "
+             "carrying → after | d̂'s step at the grasp |", "|---|" + "---:|" * (count + 2)
+             + "---|---|"]
+    for r in t["rows"]:
+        at = " | ".join("—" if e is None else f"{e:.3f}" for e in r["at_waypoints_mm"])
+        d_hat = " → ".join(", ".join(f"{v:+.2f}" for v in r[f"{phase}_d_hat_shoulder_elbow_nm"])
+                           for phase in ("before", "carrying", "after"))
+        step = ", ".join(f"{v:+.2f}" for v in r["grasp_step_d_hat_shoulder_elbow_nm"])
+        lines.append(f"| {r['observer']} | {at} | {r['carrying_max_mm']:.3f} | "
+                     f"{t['carrying_ratio'][r['observer']]:.2f} | {d_hat} | {step} |")
     return "\n".join(lines) + "\n"
 
 

@@ -139,6 +139,45 @@ def fig13(out: Path, rates: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def fig14(out: Path, results: list[JobResult], table: dict[str, Any], robot: Any) -> None:
+    """Pick and place (``pick_and_place.table``): the tool's path from above and from the side,
+    its error over the task, d̂ on the shoulder and the elbow, and the largest error while
+    carrying, without a DO and with each; the carrying phase shaded."""
+    from autarep_hw import kinematics
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    styles = {"none": "C3", "paper": "C1", "ndob": "C2", "momentum": "C0"}
+    carrying = table["phases_s"]["carrying"]
+    for r in results:
+        observer = r.job.tag["observer"]
+        c = r.columns
+        p, p_d = (kinematics.tool_positions(robot, c[k]) for k in ("q", "q_d"))
+        label = "without DO" if observer == "none" else f"with DO: {observer}"
+        if observer == "momentum":
+            for ax, k in ((axes[0, 0], 1), (axes[0, 1], 2)):
+                ax.plot(p_d[:, 0], p_d[:, k], "k--", lw=1, label="reference")
+                ax.plot(p[:, 0], p[:, k], styles[observer], lw=1.2, label=label)
+        error = np.linalg.norm(p - p_d, axis=1) * 1e3
+        axes[0, 2].semilogy(c["t"], np.maximum(error, 1e-4), styles[observer], lw=0.8,
+                            label=label)
+        axes[1, 0].plot(c["t"], c["d_hat"][:, 1], styles[observer], lw=0.8, label=label)
+        axes[1, 1].plot(c["t"], c["d_hat"][:, 2], styles[observer], lw=0.8, label=label)
+    axes[0, 0].set(title="Fig. 14 — the tool's path from above", xlabel="x [m]", ylabel="y [m]")
+    axes[0, 1].set(title="from the side", xlabel="x [m]", ylabel="z [m]")
+    axes[0, 2].set(title="the tool's position error", xlabel="time [s]", ylabel="[mm]")
+    axes[1, 0].set(title="d̂, shoulder (without DO: 0)", xlabel="time [s]", ylabel="[N·m]")
+    axes[1, 1].set(title="d̂, elbow", xlabel="time [s]", ylabel="[N·m]")
+    for ax in (axes[0, 2], axes[1, 0], axes[1, 1]):
+        ax.axvspan(*carrying, color="0.85", zorder=0, label="carrying 0.5 kg")
+    rows = table["rows"]
+    axes[1, 2].bar([r["observer"] for r in rows], [r["carrying_max_mm"] for r in rows],
+                   color=[styles[r["observer"]] for r in rows])
+    axes[1, 2].set(title="largest error while carrying", ylabel="[mm]")
+    for ax in axes.flat[:5]:
+        ax.legend(fontsize=7, loc="best")
+    fig.savefig(out / "fig14_pick_and_place.png")
+    plt.close(fig)
+
+
 def fig11(out: Path, ideal: JobResult, servo: JobResult, robot: Any) -> None:
     """A 0.9 rad waist step (SMC, momentum DO) on the ideal drive and on the DC-servo drive:
     angle, speed against the no-load speed, torque inside the speed envelope."""

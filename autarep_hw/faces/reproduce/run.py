@@ -1,7 +1,8 @@
 """``autarep reproduce --out DIR``: the paper's Table 1 and Figures 3–9 on a stated scenario,
 the delay margin (``delay_margin.py``: Fig. 10 and delay_margin.json), Fig. 11: a step on
-the ideal and on the DC-servo drive, and what a rate costs (``rates.py``: Fig. 13 and
-rates.json).
+the ideal and on the DC-servo drive, what a rate costs (``rates.py``: Fig. 13 and
+rates.json), and pick and place with a payload (``pick_and_place.py``: Fig. 14 and
+pick_and_place.json).
 
 The scenario is ``examples/default.toml`` (also recorded in table1.json); the figure runs are the
 ``examples/fig*.toml`` files. All runs are independent and go to one process per core.
@@ -20,7 +21,7 @@ import numpy as np
 from autarep_hw import metrics
 from autarep_hw.config import EXAMPLES, ExperimentConfig, default_config
 from autarep_hw.faces.jobs import Job, JobResult, run_jobs
-from autarep_hw.faces.reproduce import delay_margin, rates
+from autarep_hw.faces.reproduce import delay_margin, pick_and_place, rates
 
 OBSERVERS = ("none", "paper", "ndob", "momentum")
 WITH_DO = "momentum"          # the observer of the "with DO" column (the default observer)
@@ -153,8 +154,10 @@ def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tjobs, fjobs = table_jobs(), figure_jobs()
-    djobs, rjobs = delay_margin.jobs(tjobs), rates.jobs()
-    results = run_jobs(tjobs + fjobs + djobs + rjobs, workers=workers)
+    djobs, rjobs, pjobs = delay_margin.jobs(tjobs), rates.jobs(), pick_and_place.jobs()
+    results = run_jobs(tjobs + fjobs + djobs + rjobs + pjobs, workers=workers)
+    pick_results = results[len(results) - len(pjobs) :]
+    results = results[: len(results) - len(pjobs)]
     table_results = results[: len(tjobs)]
     figure_results = results[len(tjobs) : len(tjobs) + len(fjobs)]
     delay_results = results[len(tjobs) + len(fjobs) : len(tjobs) + len(fjobs) + len(djobs)]
@@ -167,6 +170,9 @@ def reproduce(out_dir: Path, workers: int | None = None) -> dict[str, Any]:
     rate_table = rates.table(results[len(results) - len(rjobs) :])
     (out_dir / "rates.json").write_text(json.dumps(rate_table, indent=2) + "\n")
     figures.fig13(out_dir, rate_table)
+    pick_table = pick_and_place.table(pick_results)
+    (out_dir / "pick_and_place.json").write_text(json.dumps(pick_table, indent=2) + "\n")
+    figures.fig14(out_dir, pick_results, pick_table, pick_and_place.config().robot)
     by_figure = {r.job.tag["figure"]: r for r in figure_results}
     by_run = {(r.job.tag["controller"], r.job.tag["observer"]): r for r in table_results}
     config = default_config()
