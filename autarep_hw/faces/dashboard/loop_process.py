@@ -157,7 +157,10 @@ class Outbox:
 
     def close(self, last: tuple[Any, ...]) -> None:
         """Send ``last`` after what is waiting, then end the thread (within OUTBOX_CLOSE_S
-        each: a UI that no longer reads does not hold the process)."""
+        each: a UI that no longer reads does not hold the process; one that is gone, not at
+        all)."""
+        if self.broken:
+            return
         with contextlib.suppress(queue.Full):
             self._queue.put(ForkingPickler.dumps(last), timeout=OUTBOX_CLOSE_S)
             self._queue.put(None, timeout=OUTBOX_CLOSE_S)
