@@ -106,8 +106,12 @@ class LiveLoop:
         self.known_friction = model_friction(config, backend)
         self.supervisor = supervisor if supervisor is not None else Supervisor(config.safety)
         self.controller_type, self.observer_type = config.controller_type, config.observer_type
+        # the file's waypoints path is one more reference to choose (its gripper actions are
+        # autarep sim's and run's: the dashboard runs the path alone)
+        self.reference_kinds = REFERENCE_KINDS + (
+            ("waypoints",) if config.trajectory.kind == "waypoints" else ())
         self.reference_kind = config.trajectory.kind if config.trajectory.kind in \
-            REFERENCE_KINDS else "hold"
+            self.reference_kinds else "hold"
         self.state = "DISABLED"
         self.reason = self.message = ""
         self.law: ControlLaw | None = None
@@ -148,7 +152,7 @@ class LiveLoop:
                 "decimate": self.decimate,
                 "has_truth": self.backend.true_disturbance() is not None,
                 "controllers": list(CONTROLLER_KINDS), "observers": list(OBSERVER_KINDS),
-                "references": list(REFERENCE_KINDS)}
+                "references": list(self.reference_kinds)}
 
     def status(self) -> dict[str, Any]:
         """The state for a display: arm state and reason, the law, the loop's timing (the rate
@@ -357,7 +361,11 @@ class LiveLoop:
         self.event(f"observer → {self.observer_type}")
 
     def _cmd_reference(self, kind: str | None = None) -> None:
-        kind = kind or _next(REFERENCE_KINDS, self.reference_kind)
+        kind = kind or _next(self.reference_kinds, self.reference_kind)
+        if kind not in self.reference_kinds:
+            self.event(f"reference: no '{kind}' here (the choices: "
+                       f"{', '.join(self.reference_kinds)})")
+            return
         if self.state == "RUNNING":
             self._replan(kind, kind)
         self.reference_kind = kind

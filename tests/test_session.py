@@ -164,3 +164,27 @@ def test_telemetry_rows_and_lateness_histogram() -> None:
         histogram.add(us)
     assert histogram.percentile(50) == 2.0 and histogram.percentile(99) == 51.0
     assert histogram.percentile(100) == 20_001.0
+
+
+def test_a_waypoints_file_is_the_dashboards_waypoints_reference() -> None:
+    """examples/waypoints.toml in the live loop: the file's path is one more reference, the
+    one the session starts on; at waypoint 2's arrival (3.3 s) the tool is where that waypoint
+    puts it; a reference the session does not have is an event, not an error."""
+    from pathlib import Path
+
+    from autarep_hw import kinematics
+    from autarep_hw.config import load_config
+    config = load_config(Path(__file__).parents[1] / "autarep_hw" / "examples" / "waypoints.toml")
+    live = LiveLoop(open_backend("sim", **config.sim_options()), config, realtime=False)
+    assert live.describe()["references"][-1] == "waypoints" and live.reference_kind == "waypoints"
+    live.apply("start_stop")
+    for _ in range(3300):
+        live.step()
+    status = live.status()
+    assert status["state"] == "RUNNING" and status["reference"] == "waypoints"
+    tool = kinematics.tool_pose(config.robot, np.array(status["q"])).position
+    assert tool == pytest.approx([0.30, -0.15, 0.08], abs=1e-3)
+    live.apply("reference", "bogus")
+    assert "reference: no 'bogus' here" in live.drain()[1][-1]
+    assert "waypoints" not in LiveLoop(open_backend("sim"), default_config(),
+                                       realtime=False).describe()["references"]
