@@ -169,9 +169,12 @@ def test_a_silent_node_in_real_time_is_link_lost_not_overrun(rate_hz: int) -> No
     link_lost after three SYNCs unanswered (the default 10 ms reply timeout each), not as an
     overrun of the periods the host spent waiting for its TPDOs."""
     loose = tolerant(default_config())
-    # the overrun rule it must beat: two late periods in a row (the third SYNC is the loss)
+    # the overrun rule it must beat: four late periods in a row. Waiting out the three
+    # unanswered SYNCs (10 ms each) makes 6 late periods at 200 Hz and 15 at 500 Hz, so a host
+    # that counted them would stop as overrun first; a bound of 2 also stopped a healthy run
+    # once on this shared machine's own stall (2 late periods, in a loaded make test)
     config = from_dict({**loose.doc, "safety": {**loose.doc["safety"],
-                                                "max_consecutive_overruns": 2}},
+                                                "max_consecutive_overruns": 4}},
                        loose.source).override(duration_s=3.0, rate_hz=float(rate_hz))
     with drives(config, faults=CanFaultInjection(node=4, silent_after_s=0.8)) as (_, url), \
             open_backend(url, robot=config.robot, rate_hz=float(rate_hz), watchdog_ms=500) as arm:

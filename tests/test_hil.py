@@ -240,8 +240,10 @@ def test_a_board_that_falls_silent_is_link_lost_within_the_bound_at_every_rate(
     assert match is not None, summary["message"]
     silent_ms = int(match.group(1))
     # the misses in a row that make 30 ms, each a reply timeout and the period's own work:
-    # stopped once 30 ms passed, and no more than a timeout and a period after that
-    assert 30 <= silent_ms <= 30 + timeout_ms + 1000 / rate_hz + 5, (silent_ms, timeout_ms)
+    # stopped once 30 ms passed, and no more than a timeout, a period and 10 ms of this shared
+    # machine after that (5 ms was too little: 40 ms against 38 at 1 kHz once, in a make test
+    # whose reproduce fixture took 67 s instead of 38–47: the machine at about 60 % speed)
+    assert 30 <= silent_ms <= 30 + timeout_ms + 1000 / rate_hz + 10, (silent_ms, timeout_ms)
     assert summary["cycles"] > 0.2 * rate_hz        # it ran before the board fell silent
 
 
