@@ -66,9 +66,8 @@ def tool_pose(robot: RobotModel, q: np.ndarray) -> ToolPose:
 
 
 def tool_positions(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """The tool point [m] at each row of q (rows, n): shape (rows, 3); about 1 µs a row."""
-    robot.tool_placement(np.zeros(robot.nq))        # RobotFileError without a tool frame
-    model, data, frame = robot.pin_model, robot.data, robot.tool_frame
+    """The tool point [m] at each row of q (rows, n): shape (rows, 3); about 2 µs a row."""
+    model, data, frame = robot.pin_model, robot.data, robot.tool_frame_id()
     out = np.empty((len(q), 3))
     for i, row in enumerate(q):
         pin.forwardKinematics(model, data, row)

@@ -109,14 +109,20 @@ class RobotModel:
         """T(q, q̇) = ½ q̇ᵀ M q̇ [J], armature included."""
         return float(0.5 * qd @ self.mass_matrix(q) @ qd)
 
-    def tool_placement(self, q: np.ndarray) -> pin.SE3:
-        """The tool frame in the base frame at q [rad] (position [m], rotation; its z axis is
-        the approach). RobotFileError where the robot file has no tool frame."""
+    def tool_frame_id(self) -> int:
+        """The tool frame's index in the Pinocchio model; RobotFileError where the robot file
+        has none."""
         if self.tool_frame is None:
             raise RobotFileError(f"{self.source}: no '{TOOL_FRAME}' frame (a DH file's last "
                                  f"link gives one; a URDF needs a link named '{TOOL_FRAME}')")
+        return self.tool_frame
+
+    def tool_placement(self, q: np.ndarray) -> pin.SE3:
+        """The tool frame in the base frame at q [rad] (position [m], rotation; its z axis is
+        the approach). RobotFileError where the robot file has no tool frame."""
+        frame = self.tool_frame_id()
         pin.forwardKinematics(self.pin_model, self.data, q)
-        return pin.updateFramePlacement(self.pin_model, self.data, self.tool_frame).copy()
+        return pin.updateFramePlacement(self.pin_model, self.data, frame).copy()
 
     def __repr__(self) -> str:
         return f"RobotModel({self.pin_model.name!r}, nq={self.nq}, joints={self.joint_names})"
