@@ -33,19 +33,21 @@ def granted(got: str) -> bool:
 
 
 @contextlib.contextmanager
-def fifo_priority(priority: int) -> Iterator[str]:
+def fifo_priority(priority: int, own_cpu: bool = False) -> Iterator[str]:
     """While inside, the calling thread runs under SCHED_FIFO at ``priority`` (1 … 99); yields
     what it got: ``"SCHED_FIFO 40"``, or ``"the normal class: …why…"`` when the system refused
     or cannot (no SCHED_FIFO on the platform; a single CPU, which a loop that spins to its
-    deadline would take from every other process). ``priority`` 0: not asked, ``"the normal
-    class"``. On exit the thread's previous policy and priority are back."""
+    deadline would take from every other process). ``own_cpu``: the thread was pinned to a CPU
+    of its own and the machine's others are left to everything else (the dashboard's loop
+    process), so its affinity of one CPU is not the machine's. ``priority`` 0: not asked,
+    ``"the normal class"``. On exit the thread's previous policy and priority are back."""
     if priority == 0:
         yield NORMAL
         return
     if not hasattr(os, "sched_setscheduler"):
         yield f"{NORMAL}: this platform has no SCHED_FIFO"
         return
-    if len(os.sched_getaffinity(0)) < 2:
+    if len(os.sched_getaffinity(0)) < 2 and not own_cpu:
         yield f"{NORMAL}: one CPU, which SCHED_FIFO {priority} would take from every other process"
         return
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)

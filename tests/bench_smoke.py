@@ -74,7 +74,8 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     from autarep_hw.faces.docs import benchmarks
     assert "the whole period" in benchmarks.budget_table(str(out))
     assert "| **Speed** |" in benchmarks.table(str(out))
-    for run in ("headless", "dashboard", "foxglove"):      # each ran the arm (how long: timing)
+    # each ran the arm (how long: timing); the browser's too: Chromium is installed for this
+    for run in ("headless", "dashboard", "foxglove", "browser"):
         live = result["dashboard_loop"][run]
         assert live["periods"] > 0 and live["stop_reason"] == "completed", live
         assert len(live["runs"]) == 1

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import fcntl
+import json
 import os
 import re
 import select
@@ -29,7 +30,12 @@ from textual.widgets import Log
 from autarep_hw.backend import open_backend
 from autarep_hw.config import default_config
 from autarep_hw.faces.dashboard.app import Dashboard, position_bar
-from autarep_hw.faces.dashboard.loop_process import LoopProcess, LoopSpec
+from autarep_hw.faces.dashboard.loop_process import (
+    TIMING_EVENT,
+    LoopProcess,
+    LoopSpec,
+    dedicated_cpus,
+)
 from autarep_hw.session import LiveLoop
 from autarep_hw.sim_backend import emulate_cli
 
@@ -237,6 +243,49 @@ def test_a_silent_ui_is_a_ui_lost_stop_after_the_heartbeat_timeout(tmp_path: Pat
     # the loop stamps a message with the start of the period it reads it in: up to a period
     # (1 ms) before it came
     assert 0.3 - 0.001 <= stopped_at - silent_from < 3.0
+
+
+def test_the_loop_process_has_a_core_of_its_own_under_sched_fifo_and_journals_its_timing(
+        tmp_path: Path) -> None:
+    """Issue 41: the loop process pins itself to the core ``dedicated_cpus`` gives it and,
+    there, runs under SCHED_FIFO at [loop] priority (as `autarep run` does; root here, else
+    the journal says why not) — behind a browser on this machine the normal class let other
+    work onto that core: 4–6 overruns per 1000 periods, 0–0.4 with SCHED_FIFO (the bench's
+    browser cell). Its last event is its timing, as JSON (what that cell reads)."""
+    cpus = dedicated_cpus()
+    if cpus is None:
+        pytest.fail("this test needs two CPUs (the loop's core and the UI's)")
+    journal = tmp_path / "events.log"
+    link = LoopProcess(LoopSpec(journal=journal, ui_timeout_s=UI_TIMEOUT_S), cpu=cpus[0])
+    try:
+        link.wait_hello()
+        link.send("start_stop")
+        periods, deadline = 0, time.monotonic() + TIMEOUT_S
+        while periods < 200 and time.monotonic() < deadline:
+            periods = max([periods] + [m[1]["periods"] for m in link.receive()
+                                       if m[0] == "telemetry"])
+            link.send("heartbeat")
+            time.sleep(0.05)
+        pid = link.process.pid
+        assert pid is not None and os.sched_getaffinity(pid) == {cpus[0]}
+        if os.geteuid() == 0:
+            assert os.sched_getscheduler(pid) == os.SCHED_FIFO
+            assert os.sched_getparam(pid).sched_priority == default_config().priority
+            assert f"loop: SCHED_FIFO 40 on CPU {cpus[0]}, a core of its own" in \
+                journal.read_text()
+        else:
+            assert "loop: the normal class: SCHED_FIFO 40 needs root" in journal.read_text()
+        link.send("quit")
+        link.process.join(TIMEOUT_S)
+        assert link.process.exitcode == 0
+    finally:
+        link.close()
+    last = journal.read_text().splitlines()[-1]
+    assert TIMING_EVENT in last, last
+    timing = json.loads(last.split(TIMING_EVENT, 1)[1])
+    assert timing["periods"] > 0 and timing["stop_reason"] == "completed"
+    assert set(timing) >= {"overruns", "skipped", "jitter_p50_us", "jitter_p99_us",
+                           "jitter_max_us"}
 
 
 def test_a_slow_ui_keeps_the_arm_a_hung_one_stops_it_and_the_estop_key_acts_at_once(

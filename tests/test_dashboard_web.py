@@ -12,7 +12,6 @@ import asyncio
 import concurrent.futures
 import contextlib
 import os
-import re
 import shutil
 import signal
 import socket
@@ -21,20 +20,19 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import aiohttp
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import sync_playwright
 
+from autarep_hw.faces.bench.browser import TIMEOUT_S, free_port, open_dashboard, wait_for
 from autarep_hw.faces.dashboard.loop_process import dedicated_cpus
 from autarep_hw.faces.dashboard.web import IN_USE_CLOSE_CODE, is_loopback
 from tests import debian
 from tests.test_dashboard import TOLERANT, UI_TIMEOUT_S
 
-TIMEOUT_S = 30.0
-ANSI = re.compile(r"\x1b(\[[0-9;?<>=]*[ -/]*[@-~]|\][^\x07\x1b]*(\x07|\x1b\\)|[()][0-9A-B]|[=>78])")
 JOINTS = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")
 
 
@@ -62,12 +60,6 @@ def off_the_loops_core() -> Iterator[None]:
         os.sched_setaffinity(0, before)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[tuple[str, Path, subprocess.Popen[str]]]:
     """`autarep dashboard --web` on a free port (the experiment riding out this machine's
@@ -89,30 +81,6 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path, subprocess.Popen[str]]]:
     finally:
         process.terminate()
         process.wait(10)
-
-
-def open_dashboard(browser: Browser, url: str) -> tuple[Page, Callable[[], str]]:
-    """A page on the dashboard at ``url`` and what it has drawn so far: the terminal bytes its
-    WebSocket received, without the escape sequences."""
-    received: list[bytes] = []
-    page = browser.new_page(viewport={"width": 1200, "height": 800})
-    page.on("websocket", lambda ws: ws.on(
-        "framereceived", lambda frame: received.append(
-            frame if isinstance(frame, bytes) else frame.encode())))
-    page.goto(url)
-    return page, lambda: ANSI.sub("", b"".join(received).decode("utf-8", "replace"))
-
-
-def wait_for(page: Page, condition: Callable[[], bool], what: str,
-             page_text: Callable[[], str]) -> None:
-    """Wait until ``condition()``, letting Playwright deliver the page's events meanwhile
-    (``page.wait_for_timeout``: a plain sleep would hold them)."""
-    deadline = time.monotonic() + TIMEOUT_S
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}; the page said "
-                                 f"{page_text()[-600:]!r}")
-        page.wait_for_timeout(100)
 
 
 def status_of(url: str) -> tuple[int, str]:
@@ -191,8 +159,11 @@ def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_op
     """Issue 41: a session's app frozen 1.2 s (SIGSTOP/SIGCONT: its loop stops as ui_lost, the
     default 0.5 s), then its tab closed: the app, its loop process and the rest end within 2 s
     (measured 0.40 s; a plain close 0.70 s), nothing is left below the server, and the next
-    browser gets a running dashboard. Before, such an app kept rendering at 85–90 % of a core
-    for minutes, ignored SIGTERM, and a second session was accepted beside it."""
+    browser gets a running dashboard. The server and its app keep off the loop's core, which
+    the loop has alone (before, the server's page load beside the loop stalled it 100 ms once
+    in 6 suites: an overrun stop before the ui_lost). Before, such an app kept rendering at
+    85–90 % of a core for minutes, ignored SIGTERM, and a second session was accepted beside
+    it."""
     port = free_port()
     process = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
                                 "--web", "--port", str(port)],
@@ -208,6 +179,15 @@ def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_op
             apps = [pid for pid in descendants(process.pid)
                     if b"faces.cli\x00dashboard" in Path(f"/proc/{pid}/cmdline").read_bytes()]
             assert apps, "no app process below the server"
+            cpus = dedicated_cpus()
+            if cpus is not None:     # the server and its app off the loop's core, the loop on it
+                loops = [pid for pid in descendants(process.pid) if pid not in apps
+                         and b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+                assert os.sched_getaffinity(process.pid) == cpus[1]
+                assert all(os.sched_getaffinity(pid) == cpus[1] for pid in apps)
+                assert loops and all(os.sched_getaffinity(pid) == {cpus[0]} for pid in loops)
+                if os.geteuid() == 0:       # root: the loop asked for SCHED_FIFO and has it
+                    assert all(os.sched_getscheduler(pid) == os.SCHED_FIFO for pid in loops)
             for pid in apps:
                 os.kill(pid, signal.SIGSTOP)
             time.sleep(1.2)

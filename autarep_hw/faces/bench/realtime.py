@@ -7,13 +7,14 @@ from __future__ import annotations
 import math
 import os
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 from autarep_hw.config import EXAMPLES, default_config
 from autarep_hw.experiment import run_experiment
-from autarep_hw.faces.bench import lost_frames
+from autarep_hw.faces.bench import browser, lost_frames
 
 # the live loop's UI timeout in the bench [s]: a starved UI is measured, not a ui_lost stop
 BENCH_UI_TIMEOUT_S = 5.0
@@ -27,6 +28,26 @@ def loop_jitter(duration_s: float) -> dict[str, float]:
             "cycles": summary["cycles"]}
 
 
+def tolerant_config(directory: Path) -> Path:
+    """The default experiment riding out this machine's stalls, so that a stall is measured
+    rather than ending the run (a fresh clone's first run stopped after 143 periods), written
+    to ``directory``/tolerant.toml."""
+    import tomli_w
+    doc = default_config().doc
+    doc = {**doc, "safety": {**doc.get("safety", {}), "max_stall_s": 0.5,
+                             "max_consecutive_overruns": 1_000_000, "max_overrun_share": 1.0,
+                             "collision_threshold_nm": False}}
+    config = directory / "tolerant.toml"
+    config.write_text(tomli_w.dumps(doc))
+    return config
+
+
+def per_1000(timing: dict[str, Any]) -> dict[str, float]:
+    """The loop's overruns per 1000 periods, from its ``LiveLoop.timing``."""
+    return {"overruns_per_1000": round(1000 * timing["overruns"] / max(timing["periods"], 1),
+                                       3)}
+
+
 def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
     """The dashboard's live loop at 1 kHz in its own process on the simulated arm, running
     the default experiment for ``duration_s`` of wall time, read at 10 Hz by ``ui``: a bare
@@ -34,13 +55,16 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
     ("dashboard": ``App.run_test`` at 140×45: Textual's headless driver lays out and renders
     each frame, it only writes no bytes to a terminal), or the dashboard also serving the
     loop to Foxglove with a client subscribed to every channel ("foxglove", as
-    ``--foxglove``). The loop on a core of its own and this process on the others, as
-    ``autarep dashboard`` runs them. The loop process's own figures over the whole session
-    (and, for "foxglove", the messages the client received)."""
+    ``--foxglove``), or the dashboard served to headless Chromium ("browser": ``autarep
+    dashboard --web``, ``browser.browser_loop_timing``). The loop on a core of its own and
+    this process on the others, as ``autarep dashboard`` runs them. The loop process's own
+    figures over the whole session (and, for "foxglove", the messages the client received)."""
+    if ui == "browser":
+        with tempfile.TemporaryDirectory() as folder:
+            session = browser.browser_loop_timing(duration_s, tolerant_config(Path(folder)),
+                                                  BENCH_UI_TIMEOUT_S)
+        return session if "not_run" in session else {**session, **per_1000(session)}
     import asyncio
-    import tempfile
-
-    import tomli_w
 
     from autarep_hw.faces.dashboard.app import Dashboard
     from autarep_hw.faces.dashboard.foxglove_live import PROTOCOL, FoxgloveClient, FoxgloveLive
@@ -48,15 +72,8 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
     cpus, own = dedicated_cpus(), os.sched_getaffinity(0)
     if cpus is not None:                 # as `autarep dashboard` does
         os.sched_setaffinity(0, cpus[1])
-    # the default experiment riding out this machine's stalls, so that a stall is measured
-    # rather than ending the run (a fresh clone's first run stopped after 143 periods)
-    doc = default_config().doc
-    doc = {**doc, "safety": {**doc.get("safety", {}), "max_stall_s": 0.5,
-                             "max_consecutive_overruns": 1_000_000, "max_overrun_share": 1.0,
-                             "collision_threshold_nm": False}}
     directory = tempfile.TemporaryDirectory()
-    config = Path(directory.name) / "tolerant.toml"
-    config.write_text(tomli_w.dumps(doc))
+    config = tolerant_config(Path(directory.name))
     # and riding out a UI starved of the CPU: with a core busy the drawing dashboard went
     # without a heartbeat past the default 0.5 s, the loop stopped as ui_lost and its "bye",
     # read by the UI, never reached this function (a loaded make test, once)
@@ -99,10 +116,8 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
         while time.monotonic() < deadline:
             for message in link.receive():
                 if message[0] == "bye":
-                    timing: dict[str, Any] = message[2]
-                    periods = max(timing["periods"], 1)
-                    timing["overruns_per_1000"] = round(1000 * timing["overruns"] / periods, 3)
-                    timing["stop_reason"] = message[1]["reason"] or "completed"
+                    timing: dict[str, Any] = {**message[2], **per_1000(message[2]),
+                                              "stop_reason": message[1]["reason"] or "completed"}
                     if live is not None:
                         timing["foxglove_messages"] = received
                     return timing
@@ -120,16 +135,20 @@ def live_loop_timing(duration_s: float, ui: str) -> dict[str, Any]:
 
 
 def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
-    """Headless against the dashboard drawing and against the dashboard serving Foxglove as
-    well, ``pairs`` times interleaved (headless, dashboard, foxglove, headless, …) in the same
-    bench run, so that a noisy phase of the machine falls on all; the medians of each figure,
-    and every run. The target: the dashboard's p99, with or without Foxglove, within 1.5× +
-    50 µs of headless, its overruns at most headless + 1 per 1000 periods (medians)."""
-    runs: dict[str, list[dict[str, Any]]] = {"headless": [], "dashboard": [], "foxglove": []}
+    """Headless against the dashboard drawing, the dashboard serving Foxglove as well and the
+    dashboard in a browser, ``pairs`` times interleaved (headless, dashboard, foxglove,
+    browser, headless, …) in the same bench run, so that a noisy phase of the machine falls on
+    all; the medians of each figure, and every run. The target: each UI's p99 within 1.5× +
+    50 µs of headless, its overruns at most headless + 1 per 1000 periods (medians). Without
+    Chromium the browser's entry says why it was skipped, and the target is not met."""
+    runs: dict[str, list[dict[str, Any]]] = {"headless": [], "dashboard": [], "foxglove": [],
+                                             "browser": []}
     for _ in range(pairs):
         for ui, measured in runs.items():
             measured.append(live_loop_timing(duration_s, ui))
     out: dict[str, Any] = {}
+    if "not_run" in runs["browser"][0]:
+        out["browser"] = runs.pop("browser")[0]
     for name, measured in runs.items():
         out[name] = {key: statistics.median(r[key] for r in measured)
                      for key in ("periods", "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
@@ -142,11 +161,11 @@ def dashboard_loop_timing(duration_s: float, pairs: int) -> dict[str, Any]:
     out["foxglove"]["messages_median"] = statistics.median(
         r["foxglove_messages"] for r in runs["foxglove"])
     head = out["headless"]
-    out["met"] = head["stop_reason"] == "completed" and all(
+    out["met"] = head["stop_reason"] == "completed" and "not_run" not in out["browser"] and all(
         ui["stop_reason"] == "completed"
         and ui["jitter_p99_us"] <= 1.5 * head["jitter_p99_us"] + 50
         and ui["overruns_per_1000"] <= head["overruns_per_1000"] + 1
-        for ui in (out["dashboard"], out["foxglove"]))
+        for ui in (out["dashboard"], out["foxglove"], out["browser"]))
     return out
 
 

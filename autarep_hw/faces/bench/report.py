@@ -86,12 +86,15 @@ def report(result: dict[str, Any]) -> str:
                   for board in ("python", "c", "qemu"))]
     live = result["dashboard_loop"]
     lines += ["live loop at 1 kHz in its own process, jitter p99 / overruns per 1000 periods, "
-              "runs interleaved (target: dashboard ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
+              "runs interleaved (target: each UI ≤ 1.5× headless + 50 µs, ≤ headless + 1):"]
     lines += [f"  {name:<9} {live[name]['jitter_p99_us']:.0f} µs / "
               f"{live[name]['overruns_per_1000']:.2f} (median of {len(live[name]['runs'])}: "
               + ", ".join(f"{r['jitter_p99_us']:.0f} µs / {r['overruns_per_1000']:.2f}"
                           for r in live[name]["runs"]) + ")"
-              for name in ("headless", "dashboard", "foxglove")]
+              for name in ("headless", "dashboard", "foxglove", "browser")
+              if "not_run" not in live[name]]
+    if "not_run" in live["browser"]:
+        lines += [f"  browser   not run: {live['browser']['not_run']}"]
     lines += [f"  {'met' if live['met'] else 'NOT met'}"]
     lines += ["lost frames (1 % in one direction) over the real-time emulator, worst of the "
               "runs: error / the lossless run's (target ≤ 1.2), d̂'s jump at a gap / its "

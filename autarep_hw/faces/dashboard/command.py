@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import shlex
 import sys
 from dataclasses import replace
@@ -25,7 +24,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     from autarep_hw.faces.dashboard.loop_process import (
         LoopProcess,
         LoopSpec,
-        dedicated_cpus,
+        keep_off_the_loops_core,
         load_spec_config,
     )
     if not args.web and args.port is not None:
@@ -57,9 +56,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
                    persistent_latch=url != "sim" and not args.emulate)
     if args.web:
         return serve_dashboard(args)
-    cpus = dedicated_cpus()
-    if cpus is not None:          # the loop gets a core of its own; this process, the others
-        os.sched_setaffinity(0, cpus[1])
+    cpus = keep_off_the_loops_core()  # the loop gets a core of its own; this process, the others
     publisher = foxglove_server(config.robot, args.host, args.foxglove)
     link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
     try:
@@ -92,6 +89,10 @@ def serve_dashboard(args: argparse.Namespace) -> int:
     """``autarep dashboard --web``: the same dashboard (these arguments without --web, --host
     and --port) served to one browser at a time (``autarep_hw.faces.dashboard.web``)."""
     from autarep_hw.faces.dashboard import web
+    from autarep_hw.faces.dashboard.loop_process import keep_off_the_loops_core
+    # the server (a page load: 57–112 ms of the loop's core here) and the apps it starts stay
+    # off the core each session's loop gets
+    keep_off_the_loops_core()
     command = [sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
                "--backend", args.backend, *(["--emulate"] if args.emulate else [])]
     for option in ("config", "controller", "observer", "calibration", "journal", "foxglove",

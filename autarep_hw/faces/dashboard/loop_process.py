@@ -25,6 +25,7 @@ the loop process ends. The other way round,
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing
 import os
 import queue
@@ -32,7 +33,7 @@ import signal
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
@@ -44,6 +45,9 @@ PUBLISH_HZ = 20.0
 # messages waiting for a UI that does not read them, 2 s of telemetry: beyond, a publish is
 # skipped (an event loop held 3 s filled the pipe and stalled the loop 563 ms: issue 41)
 OUTBOX_MESSAGES = 40
+# the session's last event: its real-time figures (``LiveLoop.timing``) and the reason of the
+# stop that ended it ("completed" for none) as JSON after this
+TIMING_EVENT = "loop timing: "
 OUTBOX_CLOSE_S = 5.0          # how long the last message ("bye") may wait for the UI [s]
 UI_TIMEOUT_S = 0.5
 
@@ -69,6 +73,7 @@ class LoopSpec:
     realtime: bool = True
     journal: Path | None = None
     emulate: bool = False
+    cpu: int | None = None      # the CPU the loop process pins itself to (a core of its own)
 
 
 def load_spec_config(spec: LoopSpec) -> Any:
@@ -88,6 +93,8 @@ def load_spec_config(spec: LoopSpec) -> Any:
 def serve(conn: Connection, spec: LoopSpec) -> None:
     """The loop process: open, run the live loop until quit or the UI goes away, close."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C belongs to the UI
+    if spec.cpu is not None:          # before any thread starts: each inherits it
+        os.sched_setaffinity(0, {spec.cpu})
     # the UI's process loaded the same files first and showed their warnings, one line each;
     # printed again from here they would land on the dashboard's screen
     warnings.simplefilter("ignore")
@@ -95,6 +102,7 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration
     from autarep_hw.safety import SafetyStop
+    from autarep_hw.scheduling import fifo_priority
     from autarep_hw.session import LiveLoop
     from autarep_hw.sim_backend.emulated import emulated
     device = contextlib.ExitStack()
@@ -124,8 +132,21 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
             live.state, live.reason = "FAULT", latched["reason"]
             live.message = f"latched since {latched['since']}: {latched['message']}"
         conn.send(("hello", live.describe()))
-        outbox = Outbox(conn)
-        _run(conn, outbox, live, spec)
+        # SCHED_FIFO at [loop] priority as `autarep run` asks, on a core of the loop's own only
+        # and not beside an emulated board's threads in this process (they need the time the
+        # loop would spin away). With the UI's core saturated (a browser on this machine) the
+        # normal class let the machine's other work onto the loop's core: 4–6 overruns per
+        # 1000 periods. The outbox's thread, started inside, inherits the class: it takes the
+        # GIL too, and preempted by a normal-class process while holding it, would hold the loop
+        priority = config.priority if spec.realtime and not spec.emulate else 0
+        with fifo_priority(priority, own_cpu=spec.cpu is not None) as scheduling:
+            live.event(f"loop: {scheduling}" + (f" on CPU {spec.cpu}, a core of its own"
+                                                if spec.cpu is not None else ""))
+            outbox = Outbox(conn)
+            _run(conn, outbox, live, spec)
+        # the journal keeps them too
+        live.event(TIMING_EVENT + json.dumps({**live.timing(),
+                                              "stop_reason": live.reason or "completed"}))
         if spec.persistent_latch:
             if live.supervisor.latched is not None and latched is None:
                 stop = live.supervisor.latched
@@ -227,16 +248,36 @@ def _lose_ui(live: Any, message: str) -> None:
     live.quit()
 
 
+# the CPUs the dashboard shares between its loop and its UI, as `autarep dashboard --web` hands
+# them to each session's app (the server itself keeps off the loop's core, and its children
+# inherit that narrower set); unset, this process's own
+SHARED_CPUS_VARIABLE = "AUTAREP_DASHBOARD_CPUS"
+
+
 def dedicated_cpus() -> tuple[int, set[int]] | None:
     """With two CPUs or more: the one the loop process gets to itself (the last) and the
     others, for the UI; None on one CPU. Measured here (2 cores), the UI drawing beside the
     1 kHz loop without this raised the loop's jitter p99 from 1 µs to 45–64 µs in some runs:
-    the scheduler put the UI, or what it displaced, on the loop's core."""
-    cpus = os.sched_getaffinity(0)
+    the scheduler put the UI, or what it displaced, on the loop's core. The CPUs shared are
+    ``$AUTAREP_DASHBOARD_CPUS`` (comma-separated) when set, else this process's affinity."""
+    shared = os.environ.get(SHARED_CPUS_VARIABLE)
+    cpus = ({int(cpu) for cpu in shared.split(",")} if shared
+            else os.sched_getaffinity(0))
     if len(cpus) < 2:
         return None
     loop_cpu = max(cpus)
     return loop_cpu, cpus - {loop_cpu}
+
+
+def keep_off_the_loops_core() -> tuple[int, set[int]] | None:
+    """Pin this process (and what it starts from now on) to the UI's CPUs of
+    ``dedicated_cpus``, telling its children which CPUs are shared
+    (``$AUTAREP_DASHBOARD_CPUS``); returns ``dedicated_cpus()``."""
+    cpus = dedicated_cpus()
+    if cpus is not None:
+        os.environ[SHARED_CPUS_VARIABLE] = ",".join(str(c) for c in sorted({cpus[0], *cpus[1]}))
+        os.sched_setaffinity(0, cpus[1])
+    return cpus
 
 
 class LoopProcess:
@@ -248,11 +289,9 @@ class LoopProcess:
         self._conn, child_conn = context.Pipe()
         # the UI sends from its event loop, its heartbeat thread and its driver's input thread
         self._send_lock = threading.Lock()
-        self.process = context.Process(target=serve, args=(child_conn, spec), daemon=True,
-                                       name="autarep-loop")
+        self.process = context.Process(target=serve, args=(child_conn, replace(spec, cpu=cpu)),
+                                       daemon=True, name="autarep-loop")
         self.process.start()
-        if cpu is not None and self.process.pid is not None:
-            os.sched_setaffinity(self.process.pid, {cpu})
         child_conn.close()           # so that the loop's death is an EOF here
         self.dead: str | None = None
 

@@ -277,15 +277,18 @@ def can_rates(path: str = RESULTS) -> str:
 
 
 def dashboard_loop(path: str = RESULTS) -> str:
-    """The live loop's jitter headless, with the dashboard drawing and with it serving
-    Foxglove too (medians of runs)."""
+    """The live loop's jitter headless, with the dashboard drawing, with it serving Foxglove
+    too and with it in a browser (medians of runs)."""
     d = load(path)["dashboard_loop"]
-    h, u, f = d["headless"], d["dashboard"], d["foxglove"]
+    h, u, f, b = d["headless"], d["dashboard"], d["foxglove"], d.get("browser", {})
+    browser = (f", {b['jitter_p99_us']:.0f} µs and {b['overruns_per_1000']:.2f} in Chromium "
+               "(`--web`)" if "runs" in b else "")
     return (f"In `autarep bench` the 1 kHz loop in its own process kept jitter p99 "
             f"{u['jitter_p99_us']:.0f} µs and {u['overruns_per_1000']:.2f} overruns per 1000 "
             f"periods with the dashboard drawing, {f['jitter_p99_us']:.0f} µs and "
             f"{f['overruns_per_1000']:.2f} with it also serving Foxglove (a client subscribed, "
-            f"{f['messages_median']:.0f} messages), against {h['jitter_p99_us']:.0f} µs and "
+            f"{f['messages_median']:.0f} messages){browser}, against "
+            f"{h['jitter_p99_us']:.0f} µs and "
             f"{h['overruns_per_1000']:.2f} headless (medians of {len(h['runs'])} interleaved "
             f"runs; target met: {'yes' if d['met'] else 'no'}).\n")
 
