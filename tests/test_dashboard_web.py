@@ -31,7 +31,7 @@ from autarep_hw.faces.bench.browser import TIMEOUT_S, free_port, open_dashboard,
 from autarep_hw.faces.dashboard.loop_process import dedicated_cpus
 from autarep_hw.faces.dashboard.web import IN_USE_CLOSE_CODE, is_loopback
 from tests import debian
-from tests.test_dashboard import TOLERANT, UI_TIMEOUT_S
+from tests.test_dashboard import TOLERANT, UI_TIMEOUT_S, cpu_seconds
 
 JOINTS = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")
 
@@ -157,7 +157,7 @@ def descendants(pid: int) -> list[int]:
 def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_opens(
         chromium: str, tmp_path: Path) -> None:
     """Issue 41: a session's app frozen 1.2 s (SIGSTOP/SIGCONT: its loop stops as ui_lost, the
-    default 0.5 s), then its tab closed: the app, its loop process and the rest end within 2 s
+    default 0.5 s) idles (≤ 2 % of a core over 3 s with the page open), then its tab closed: the app, its loop process and the rest end within 2 s
     (measured 0.40 s; a plain close 0.70 s), nothing is left below the server, and the next
     browser gets a running dashboard. The server and its app keep off the loop's core, which
     the loop has alone (before, the server's page load beside the loop stalled it 100 ms once
@@ -194,6 +194,11 @@ def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_op
             for pid in apps:
                 os.kill(pid, signal.SIGCONT)
             wait_for(page, lambda: "ui_lost" in text(), "the ui_lost stop", text)
+            page.wait_for_timeout(1000)                  # the stop's last redraws
+            before, start = sum(map(cpu_seconds, apps)), time.monotonic()
+            page.wait_for_timeout(3000)
+            share = (sum(map(cpu_seconds, apps)) - before) / (time.monotonic() - start)
+            assert share <= 0.02, f"the stopped app used {share:.1%} of a core"
             page.close()
             closed = time.monotonic()
             while descendants(process.pid) and time.monotonic() - closed < 10.0:
@@ -204,7 +209,8 @@ def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_op
             page, text = open_dashboard(browser, url)
             wait_for(page, lambda: "RUNNING" in text(), "the next session RUNNING", text)
             browser.close()
-        print(f"the closed tab's app and loop ended {took:.2f} s after the close")
+        print(f"the stopped app idled at {share:.1%} of a core; it and its loop ended "
+              f"{took:.2f} s after the close")
     finally:
         process.terminate()
         process.wait(10)
