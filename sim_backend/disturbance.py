@@ -102,10 +102,14 @@ class Disturbance:
 
 def total(disturbances: list[Disturbance], t: float, rng: np.random.Generator,
           n: int) -> np.ndarray:
-    """Sum of all entries at time t [s], shape (n,)."""
-    if not disturbances:
-        return np.zeros(n)
-    out = disturbances[0].value(t, rng)          # a new array
-    for d in disturbances[1:]:
-        out += d.value(t, rng)
-    return out
+    """Sum of all entries at time t [s], shape (n,) (a new array). The entries not active at
+    t are left out rather than added as zeros: once a period in the plant's step, at n = 5 each
+    NumPy call costs about as much as the sum's arithmetic."""
+    out: np.ndarray | None = None
+    for d in disturbances:
+        if d.start_s <= t < d.stop_s:
+            if out is None:
+                out = d.value(t, rng)            # a new array
+            else:
+                out += d.value(t, rng)
+    return np.zeros(n) if out is None else out

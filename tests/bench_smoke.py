@@ -31,6 +31,9 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert speed["sweep_runs"] == 4 and speed["sweep_workers"] == 2
     assert speed["sweep_runs_per_s"] > 0 and speed["one_process_runs_per_s"] > 0
     assert set(speed["run_experiment_real_time_factor"]) == {"dc_servo", "ideal"}
+    tune = result["tune_speed"]                # the tuner's, beside it: 1 and 2 processes
+    assert tune["trials"] == 4 and tune["workers_1_trials_per_s"] > 0
+    assert tune["workers_2_trials_per_s"] > 0
     assert set(result["peer_step_us"]) == {"roboticstoolbox"}
     assert result["hil"]["bytes_per_cycle"] == 84            # protocol v5, 5 joints
     assert result["machine"]["cores"] >= 1 and result["machine"]["pinocchio"]

@@ -157,13 +157,13 @@ def descendants(pid: int) -> list[int]:
 def test_a_closed_tab_after_a_ui_lost_stop_ends_its_app_and_loop_and_the_next_opens(
         chromium: str, tmp_path: Path) -> None:
     """Issue 41: a session's app frozen 1.2 s (SIGSTOP/SIGCONT: its loop stops as ui_lost, the
-    default 0.5 s) idles (≤ 2 % of a core over 3 s with the page open), then its tab closed: the app, its loop process and the rest end within 2 s
-    (measured 0.40 s; a plain close 0.70 s), nothing is left below the server, and the next
-    browser gets a running dashboard. The server and its app keep off the loop's core, which
-    the loop has alone (before, the server's page load beside the loop stalled it 100 ms once
-    in 6 suites: an overrun stop before the ui_lost). Before, such an app kept rendering at
-    85–90 % of a core for minutes, ignored SIGTERM, and a second session was accepted beside
-    it."""
+    default 0.5 s) idles (≤ 2 % of a core over 3 s with the page open), then its tab closed: the
+    app, its loop process and the rest end within 2 s (measured 0.40 s; a plain close 0.70 s),
+    nothing is left below the server, and the next browser gets a running dashboard. The server
+    and its app keep off the loop's core, which the loop has alone (before, the server's page
+    load beside the loop stalled it 100 ms once in 6 suites: an overrun stop before the
+    ui_lost). Before, such an app kept rendering at 85–90 % of a core for minutes, ignored
+    SIGTERM, and a second session was accepted beside it."""
     port = free_port()
     process = subprocess.Popen([sys.executable, "-m", "autarep_hw.faces.cli", "dashboard",
                                 "--web", "--port", str(port)],

@@ -28,6 +28,9 @@ def report(result: dict[str, Any]) -> str:
               f"autarep sweep --workers 2: {result['sim_speed']['sweep_runs_per_s']:.1f} runs/s "
               f"against {result['sim_speed']['one_process_runs_per_s']:.1f} in one process "
               f"(executor {result['sim_speed']['executor_overhead_s_per_run']:.3f} s per run); "
+              f"autarep tune --trials {result['tune_speed']['trials']}: "
+              f"{result['tune_speed']['workers_1_trials_per_s']:.1f} trials/s on 1 process, "
+              f"{result['tune_speed']['workers_2_trials_per_s']:.1f} on 2; "
               f"plant step {result['plant_period_us']['step_us']:.1f} µs, whole write "
               f"{result['plant_period_us']['write_us']:.1f} µs per period",
               "one period of autarep sim, µs: " + ", ".join(

@@ -28,6 +28,7 @@ from autarep_hw.faces.bench.speed import (
     ratios,
     step_timings,
     sweep_throughput,
+    tune_throughput,
 )
 from autarep_hw.faces.bench.stops import held_torque_travel, stop_travel
 from autarep_hw.faces.mcap_log import mcap_cost
@@ -67,6 +68,7 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
         "peer_model_max_difference": peer_diff,
         "cli": cli_processes(3 if quick else 11),
         "sim_speed": sweep_throughput(2 if quick else 10, 1 if quick else 5),
+        "tune_speed": tune_throughput(4 if quick else 40, 1 if quick else 3),
         "plant_period_us": plant_period(repeats),
         "period_budget": period_budget(1.0 if quick else 6.0),
         "mcap": mcap_cost(1.0 if quick else 6.0),

@@ -283,6 +283,27 @@ def sweep_throughput(points: int, repeats: int) -> dict[str, Any]:
             "repeats": repeats}
 
 
+def tune_throughput(trials: int, repeats: int) -> dict[str, Any]:
+    """Trials per second of a whole ``autarep tune --trials trials`` process on the default
+    scenario with 1 and with 2 local processes (``--workers``), medians of ``repeats``,
+    interleaved: the whole command (start-up, the study in SQLite, the front's figure and
+    tuned.toml included), as a user runs it."""
+    import tempfile
+    wall: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeats):
+        for workers, times in wall.items():
+            with tempfile.TemporaryDirectory() as out:
+                command = [*autarep_command(), "tune", "--trials", str(trials), "--workers",
+                           str(workers), "--out", out]
+                start = time.perf_counter()
+                subprocess.run(command, capture_output=True, text=True, check=True)
+                times.append(time.perf_counter() - start)
+    return {"trials": trials, "repeats": repeats,
+            **{f"workers_{w}_s": round(statistics.median(t), 2) for w, t in wall.items()},
+            **{f"workers_{w}_trials_per_s": round(trials / statistics.median(t), 2)
+               for w, t in wall.items()}}
+
+
 def ratios(steps: dict[str, float], floor: float, own: dict[str, float],
            peer: float | None) -> dict[str, Any]:
     """The derived figures from the timings [µs] of one run: the slowest control step over the

@@ -65,6 +65,11 @@ def _sim_speed_rows(r: dict[str, Any]) -> list[Row]:
          f"{speed['sweep_runs_per_s']:.2f} runs/s (one process: "
          f"{speed['one_process_runs_per_s']:.2f}; executor "
          f"{speed['executor_overhead_s_per_run'] * 1e3:.0f} ms per run)", "", None),
+        *([] if "tune_speed" not in r else [
+            (f"`autarep tune --trials {r['tune_speed']['trials']}`, default scenario, whole "
+             f"process, median of {r['tune_speed']['repeats']}",
+             f"{r['tune_speed']['workers_1_trials_per_s']:.2f} trials/s on 1 process, "
+             f"{r['tune_speed']['workers_2_trials_per_s']:.2f} on 2", "", None)]),
     ]
 
 
