@@ -183,6 +183,12 @@ class Backend(ABC):
         """Lumped disturbance [N·m] the plant really applied this period; None on hardware."""
         return None
 
+    def objects(self) -> list[dict[str, Any]] | None:
+        """The simulated arm's objects on the table (``[[plant.object]]``: where each lay and
+        lies, when it was held; ``sim_backend.scene.Scene.report``); None where the backend
+        cannot know (hardware, and a plant behind an emulator's link)."""
+        return None
+
     def set_disturbance_injection(self, on: bool) -> bool:
         """Switch the injected disturbance torques on or off; False: this backend injects none
         (hardware: the disturbances are real)."""

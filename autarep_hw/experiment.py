@@ -67,6 +67,7 @@ def summarise(config: ExperimentConfig, backend: Backend, controller: dict[str, 
            {"tool_error_mm": tool_summary(config, t, q_d, q, waits_s)}),
         **({} if not spec.has_gripper_actions() or waits_s is None else
            {"waypoint_waits_s": [round(float(w), 4) for w in waits_s]}),
+        **({} if (objects := backend.objects()) is None else {"objects": objects}),
         "controller": config.controller_type,
         "observer": config.observer_type,
         "backend": backend.url,

@@ -32,6 +32,7 @@ from autarep_hw import kinematics, schema
 from autarep_hw.errors import ConfigError, RobotFileError
 from autarep_hw.kinematics import ToolPose
 from autarep_hw.model import RobotModel
+from autarep_hw.sim_backend.gripper import GripperParams
 
 KINDS = ("step", "ramp", "sine", "quintic", "waypoints")
 _KEYS = {
@@ -128,6 +129,11 @@ def _waypoint(table: Any, index: int, previous: np.ndarray | None, robot: RobotM
             if "grasp_force_n" not in table:
                 raise ConfigError(f"{here}: gripper = \"close\" needs grasp_force_n [N]")
             force = schema.number(table["grasp_force_n"], "grasp_force_n", here, positive=True)
+            stall = GripperParams.stall_force_n
+            if force > stall:
+                raise ConfigError(f"{here}: grasp_force_n = {force:g} N is above the gripper's "
+                                  f"stall force of {stall:g} N (its current limit): it would "
+                                  "never be reached")
     if gripper != "close" and "grasp_force_n" in table:
         raise ConfigError(f"{here}: grasp_force_n goes with gripper = \"close\"")
     if gripper is None and "gripper_timeout_s" in table:

@@ -95,3 +95,7 @@ class SimBackend(Backend):
     def true_disturbance(self) -> np.ndarray:
         """d_true [N·m] of the period just applied (see sim_backend.plant)."""
         return self.plant.d_true.copy()
+
+    def objects(self) -> list[dict[str, Any]] | None:
+        scene = self.plant.scene
+        return None if scene is None else scene.report()

@@ -323,7 +323,8 @@ class ArmPlant:
         self.q, self.v = q_end, v_end
         self.gripper.step(dt, self._gripper_powered)
         if self.scene is not None:
-            self.scene.after_step(q_end, self.gripper.contact_force(), self.gripper.opening_m)
+            self.scene.after_step(q_end, self.gripper.contact_force(), self.gripper.opening_m,
+                                  self.t + dt)
         self.t += dt
 
     def _through_backlash(self, motor: np.ndarray, dt: float) -> np.ndarray:

@@ -97,6 +97,8 @@ class Scene:
         self.body = model.inertias[self.joint].copy()          # the body without a payload
         self.held: int | None = None
         self.under: int | None = None     # the free object between the fingers, if any
+        # per object, when the fingers held it: [grasped, released] [s] (released None: still)
+        self.held_s: list[list[list[float | None]]] = [[] for _ in objects]
 
     def tool_point(self, q: np.ndarray) -> np.ndarray:
         pin.forwardKinematics(self.model, self.data, q)
@@ -115,16 +117,31 @@ class Scene:
                 return self.objects[i].width_m
         return 0.0
 
-    def after_step(self, q: np.ndarray, contact_force_n: float, opening_m: float) -> None:
-        """After a step: hold the object the fingers squeeze, release the one they let go of
-        (at the tool point, q [rad])."""
+    def after_step(self, q: np.ndarray, contact_force_n: float, opening_m: float,
+                   t: float) -> None:
+        """After a step that ended at t [s]: hold the object the fingers squeeze, release the
+        one they let go of (at the tool point, q [rad])."""
         if self.held is None:
             if self.under is not None and contact_force_n > HOLD_FORCE_N:
                 self.held = self.under
+                self.held_s[self.held].append([t, None])
                 o = self.objects[self.held]
                 payload = pin.Inertia(o.mass_kg, o.com_m, o.inertia_kgm2)
                 self.model.inertias[self.joint] = self.body + self.tool_in_joint.act(payload)
         elif opening_m > self.objects[self.held].width_m:
             self.positions[self.held] = self.tool_point(q).copy()
             self.model.inertias[self.joint] = self.body.copy()
+            self.held_s[self.held][-1][1] = t
             self.held = None
+
+    def report(self) -> list[dict[str, Any]]:
+        """Each object as summary.json's ``objects`` has it: where it lay at the start and
+        lies now [m], its width [m] and mass [kg], and when the fingers held it
+        (``held_s``: [grasped, released] [s] pairs, released None while still held)."""
+        return [{"start_m": o.position_m.tolist(),
+                 "position_m": [round(float(v), 6) for v in position],
+                 "width_m": o.width_m, "mass_kg": o.mass_kg,
+                 "held_s": [[None if t is None else round(t, 6) for t in pair]
+                            for pair in held]}
+                for o, position, held in zip(self.objects, self.positions, self.held_s,
+                                             strict=True)]

@@ -2,7 +2,9 @@
 observers' benefit, saturation, real-time skipping and stalls, a fault mid-run, sample
 intervals."""
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,6 +189,30 @@ def test_a_grasp_with_nothing_to_grasp_is_the_named_stop_gripper() -> None:
     assert arrival + 3.0 <= stopped_s < arrival + 3.1     # gripper_timeout_s = 3
 
 
+def test_an_object_the_fingers_never_reach_is_said_at_the_end(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 42: a block placed where the path's grasp is not (0.4 m from it): the fingers
+    close on nothing — the gripper stop at waypoint 2 — and the run's last lines say the block
+    was never grasped; summary.json's ``objects`` has no hold for it."""
+    import tomllib
+
+    import tomli_w
+
+    from autarep_hw.faces.cli import main
+    path = Path(__file__).parents[1] / "autarep_hw" / "examples" / "pick_and_place.toml"
+    doc = tomllib.loads(path.read_text())
+    doc["plant"]["object"][0]["position_m"] = [0.30, 0.25, 0.08]
+    config = tmp_path / "elsewhere.toml"
+    config.write_text(tomli_w.dumps(doc))
+    assert main(["sim", "--config", str(config), "--out", str(tmp_path / "out")]) == 3
+    printed = capsys.readouterr().out
+    assert ("object 1 (at [0.3, 0.25, 0.08] m, [[plant.object]] #1) was never grasped: the "
+            "fingers never closed on it with the tool point within 10 mm of its grasp point"
+            in printed)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["stop_reason"] == "gripper" and summary["objects"][0]["held_s"] == []
+
+
 def test_the_arm_carries_the_block_and_sets_it_down_where_the_path_does() -> None:
     """[[plant.object]] (sim_backend/scene.py): grasped, the block's mass is the simulated arm's
     own — the plant's model gains it, the laws' model is untouched, and the true disturbance on
@@ -199,6 +225,11 @@ def test_the_arm_carries_the_block_and_sets_it_down_where_the_path_does() -> Non
     scene = arm.plant.scene
     assert scene is not None and scene.held is None
     assert scene.positions[0] == pytest.approx([0.30, 0.15, 0.08], abs=1e-3)
+    (block,) = result.summary["objects"]              # summary.json says the same
+    assert block["start_m"] == [0.30, -0.15, 0.08]
+    assert block["position_m"] == pytest.approx(scene.positions[0].tolist(), abs=1e-6)
+    (grasped_s, released_s), = block["held_s"]
+    assert 0.0 < grasped_s < released_s < config.duration_s
     assert scene.model.inertias[scene.joint].mass == pytest.approx(scene.body.mass)
     laws_body = config.control_robot.pin_model.inertias[scene.joint].mass
     assert laws_body == pytest.approx(scene.body.mass / 1.10)        # mass_scale 1.10, no block

@@ -88,6 +88,47 @@ def test_the_transforms_compose_to_the_models_forward_kinematics(run_dir: Path) 
         assert messages["/tf"][k][0] == round(t[k] * 1e9)
 
 
+def test_pick_and_place_shows_the_waypoints_and_the_block_as_frames(tmp_path: Path) -> None:
+    """Issue 42: examples/pick_and_place.toml's MCAP has each waypoint's tool pose as
+    ``waypoint_<k>`` (at the first sample, in the root link) and the block as ``object_1``:
+    where it lay until the grasp, with the tool frame while held, then where it was let go —
+    the scene's own final place within 1 mm (the tracking error)."""
+    from autarep_hw.config import load_config
+    example = Path(__file__).parents[1] / "autarep_hw" / "examples" / "pick_and_place.toml"
+    assert main(["sim", "--config", str(example), "--out", str(tmp_path), "--mcap"]) == 0
+    config = load_config(example)
+    robot = config.robot
+    messages, _, _, _ = read(tmp_path / "run.mcap")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    (block,) = summary["objects"]
+    (grasped, released), = block["held_s"]
+    tf = messages["/tf"]
+
+    def frames(k: int) -> dict[str, dict]:
+        return {f["child_frame_id"]: f for f in tf[k][1]["transforms"]}
+
+    def where(f: dict) -> np.ndarray:
+        return np.array([f["translation"][a] for a in "xyz"])
+
+    first = frames(0)
+    for i, waypoint in enumerate(config.trajectory.waypoints, start=1):
+        target = first[f"waypoint_{i}"]
+        assert target["parent_frame_id"] == "base_link"
+        assert np.allclose(where(target), robot.tool_placement(waypoint.q).translation,
+                           atol=1e-9)
+        if waypoint.tool is not None:                 # the tool pose the file asked for
+            assert np.allclose(where(target), waypoint.tool.position, atol=1e-5)
+    assert "waypoint_1" not in frames(1)              # it does not move: once
+    t, columns = read_log_csv(tmp_path / "log.csv", robot.joint_names)
+    before, during, after = (int(np.searchsorted(t, x)) for x in
+                             (grasped - 0.5, (grasped + released) / 2, released + 0.5))
+    assert np.allclose(where(frames(before)["object_1"]), block["start_m"])
+    assert np.allclose(where(frames(during)["object_1"]),
+                       robot.tool_placement(columns["q"][during]).translation, atol=1e-12)
+    assert np.allclose(where(frames(after)["object_1"]), block["position_m"], atol=1e-3)
+    assert np.linalg.norm(where(frames(after)["object_1"]) - block["start_m"]) > 0.29
+
+
 def test_convert_makes_the_same_file_from_an_earlier_runs_log(run_dir: Path) -> None:
     converted = run_dir / "converted.mcap"
     assert main(["log", "convert", str(run_dir / "log.csv"), str(converted)]) == 0

@@ -42,6 +42,7 @@ def board_timing_line(counters: dict[str, int], rate_hz: float) -> str:
 
 
 def _print_run(result: ExperimentResult) -> None:
+    from autarep_hw.sim_backend.scene import REACH_M
     s = result.summary
     pct = ", ".join(f"{j} {v:.3f}" if v is not None else f"{j} -"
                     for j, v in zip(s["joints"], s["max_error_pct"], strict=True))
@@ -59,6 +60,11 @@ def _print_run(result: ExperimentResult) -> None:
         print(f"tool error: max {tool['max']:.2f} mm, RMS {tool['rms']:.2f} mm"
               + ("" if waypoints is None else "; at the waypoints " + ", ".join(
                   "-" if e is None else f"{e:.2f}" for e in waypoints) + " mm"))
+    for number, thing in enumerate(s.get("objects", []), start=1):
+        if not thing["held_s"]:
+            print(f"object {number} (at {thing['start_m']} m, [[plant.object]] #{number}) was "
+                  f"never grasped: the fingers never closed on it with the tool point within "
+                  f"{REACH_M * 1e3:g} mm of its grasp point")
     link = {k: v for k, v in s["counters"].items() if not k.startswith("board_")}
     if link:
         print("link: " + ", ".join(f"{k} {v}" for k, v in link.items()))
@@ -134,11 +140,12 @@ def _experiment_text(config: ExperimentConfig) -> str:
 
 
 def _write_mcap(path: Path, config: ExperimentConfig, result: ExperimentResult) -> None:
-    from autarep_hw.faces.mcap_log import QUANTITIES, write_mcap
+    from autarep_hw.faces.mcap_log import QUANTITIES, waypoint_targets, write_mcap
     log = result.log
     columns = {name: log.column(name) for name in QUANTITIES if name in log.values}
     write_mcap(path, config.robot, result.summary["joints"], log.column("t"), columns,
-               result.summary, _experiment_text(config))
+               result.summary, _experiment_text(config),
+               waypoint_targets(config.robot, config.trajectory.waypoints))
     print(f"wrote {path}")
 
 
@@ -146,7 +153,7 @@ def cmd_log_convert(args: argparse.Namespace) -> int:
     """log.csv → MCAP, with summary.json beside it where there is one (its experiment file
     gives the robot unless --config says)."""
     from autarep_hw.config import default_config, load_config
-    from autarep_hw.faces.mcap_log import read_log_csv, write_mcap
+    from autarep_hw.faces.mcap_log import read_log_csv, waypoint_targets, write_mcap
     summary_path = args.log_csv.with_name("summary.json")
     try:
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
@@ -161,7 +168,8 @@ def cmd_log_convert(args: argparse.Namespace) -> int:
         config = default_config()
     t, columns = read_log_csv(args.log_csv, config.robot.joint_names)
     write_mcap(args.mcap, config.robot, config.robot.joint_names, t, columns, summary,
-               _experiment_text(config))
+               _experiment_text(config),
+               waypoint_targets(config.robot, config.trajectory.waypoints))
     print(f"wrote {args.mcap} ({len(t)} periods)")
     return 0
 

@@ -9,6 +9,10 @@ run's log. With the ``mcap`` library (Foxglove's own writer and reader), JSON me
 - ``/tf`` (``foxglove.FrameTransforms``): per period each link's pose relative to its parent
   from the model's forward kinematics at the measured q, the frames named as the links of the
   URDF the file carries, so Foxglove's 3D panel animates the arm;
+  with, for a waypoints reference, each waypoint's tool pose as a frame ``waypoint_<k>`` of
+  the root link (at the first sample: it does not move), and on the simulated arm each object
+  of ``[[plant.object]]`` as ``object_<k>``: where it lies, and while the fingers hold it
+  (summary.json's ``objects``) the tool frame carrying it;
 - ``/robot_description`` (a ``data`` string, as ROS's std_msgs/String) and the attachment
   ``robot_description`` (application/xml): the URDF;
 - ``/log`` (``foxglove.Log``): how the run ended;
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -97,25 +102,57 @@ def transforms(robot: RobotModel, frames: tuple[str, list[str]], t: float,
     model, data = robot.pin_model, robot.data
     pin.forwardKinematics(model, data, q)
     root, links = frames
-    at = stamp(t)
-    out = []
-    for j in range(1, model.njoints):
-        parent = root if model.parents[j] == 0 else links[model.parents[j] - 1]
-        placement = data.liMi[j]
-        x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
-        p = placement.translation
-        out.append({"timestamp": at, "parent_frame_id": parent,
-                    "child_frame_id": links[j - 1],
-                    "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-                    "rotation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}})
+    out = [frame(t, root if model.parents[j] == 0 else links[model.parents[j] - 1],
+                 links[j - 1], data.liMi[j]) for j in range(1, model.njoints)]
     return {"transforms": out}
+
+
+def frame(t: float, parent: str, child: str, placement: pin.SE3) -> dict[str, Any]:
+    """One foxglove.FrameTransform at the sample t [s]: ``child`` at ``placement`` in
+    ``parent``."""
+    x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
+    p = placement.translation
+    return {"timestamp": stamp(t), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+            "rotation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}}
+
+
+def waypoint_targets(robot: RobotModel, waypoints: Sequence[Any]) -> list[pin.SE3]:
+    """Each waypoint's tool pose in the base frame: the tool frame at its joint angles (for a
+    tool pose, the angles inverse kinematics solved it to, within 1 µm); none without a
+    tool frame."""
+    if robot.tool_frame is None:
+        return []
+    return [robot.tool_placement(w.q) for w in waypoints]
+
+
+def object_placements(robot: RobotModel, t: np.ndarray, q: np.ndarray,
+                      thing: dict[str, Any]) -> list[pin.SE3]:
+    """Where an object of summary.json's ``objects`` was at each sample t [s] (shape (rows,)),
+    from the measured q (rows, n): at its start until grasped, with the tool frame while held,
+    where the tool frame let it go after each release (the scene's own record differs by the
+    tracking error only)."""
+    rest = pin.SE3(np.eye(3), np.asarray(thing["start_m"], dtype=float))
+    held = [(start, math.inf if end is None else end) for start, end in thing["held_s"]]
+    out: list[pin.SE3] = []
+    was_held = False
+    for k, tk in enumerate(t.tolist()):
+        if any(start <= tk < end for start, end in held):
+            out.append(robot.tool_placement(q[k]))
+            was_held = True
+            continue
+        if was_held:                       # just let go: it lies where the tool left it
+            rest, was_held = pin.SE3(np.eye(3), out[-1].translation.copy()), False
+        out.append(rest)
+    return out
 
 
 def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarray,
                columns: dict[str, np.ndarray], summary: dict[str, Any] | None,
-               experiment: str | None) -> None:
+               experiment: str | None, targets: Sequence[pin.SE3] = ()) -> None:
     """Write ``path`` from a run's samples: t [s], shape (rows,), and per quantity of
-    ``QUANTITIES`` an array of shape (rows, n) (d_true may be missing: hardware)."""
+    ``QUANTITIES`` an array of shape (rows, n) (d_true may be missing: hardware); ``targets``:
+    the waypoints' tool poses (``waypoint_targets``)."""
     from mcap.writer import Writer
 
     with path.open("wb") as f:
@@ -139,13 +176,20 @@ def write_mcap(path: Path, robot: RobotModel, joints: Sequence[str], t: np.ndarr
         names = list(joints)
         frames = link_frames(robot.pin_model)
         present = [name for name in QUANTITIES if name in columns]
+        objects = [object_placements(robot, t, columns["q"], thing)
+                   for thing in (summary or {}).get("objects", [])]
         for k, tk in enumerate(t.tolist()):
             ns = round(tk * 1e9)
             message = {"t": tk, "joints": names,
                        **{name: columns[name][k].tolist() for name in present}}
             writer.add_message(states, ns, json.dumps(message).encode(), ns, sequence=k)
-            writer.add_message(tf, ns, json.dumps(transforms(robot, frames, tk, columns["q"][k]))
-                               .encode(), ns, sequence=k)
+            links = transforms(robot, frames, tk, columns["q"][k])
+            links["transforms"] += [frame(tk, frames[0], f"object_{i + 1}", placements[k])
+                                    for i, placements in enumerate(objects)]
+            if k == 0:
+                links["transforms"] += [frame(tk, frames[0], f"waypoint_{i + 1}", target)
+                                        for i, target in enumerate(targets)]
+            writer.add_message(tf, ns, json.dumps(links).encode(), ns, sequence=k)
         if summary is not None:
             end_ns = round(float(t[-1]) * 1e9) if len(t) else 0
             reason = summary.get("stop_reason", "")
