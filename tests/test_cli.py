@@ -358,3 +358,27 @@ def test_overrides_are_checked_with_the_file_both_ways(tmp_path: Path) -> None:
                                      observer="momentum")).observer_type == "momentum"
     # and the Python API's override: the file's gains stay under the file's own type
     assert default_config().override(observer="ndob", duration_s=1.0).observer_type == "ndob"
+
+
+def test_demo_on_a_waypoints_scenario_prints_the_tool_error_at_each_waypoint(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 42: after the table, one row per run of the tool's error [mm] at each waypoint's
+    arrival, the same numbers as each run's summary.json."""
+    from autarep_hw.faces.cli import main
+    config = tmp_path / "two_waypoints.toml"
+    config.write_text('[trajectory]\ntype = "waypoints"\n\n[[trajectory.waypoint]]\n'
+                      'joints_rad = [0.2, 0.1, -0.1, 0.0, 0.0]\nmove_s = 0.5\n\n'
+                      '[[trajectory.waypoint]]\ntool_m = [0.3, 0.0, 0.2]\nmove_s = 1.0\n\n'
+                      '[loop]\nduration_s = 1.7\n')
+    assert main(["demo", "--config", str(config), "--out", str(tmp_path / "runs")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = lines.index("tool error at each waypoint [mm]:")
+    assert lines[start + 1].split() == ["controller", "observer", "1", "2"]
+    rows = lines[start + 2:]
+    assert len(rows) == 8
+    for row in rows:
+        controller, observer, *errors = row.split()
+        summary = json.loads((tmp_path / "runs" / f"{controller}_{observer}" /
+                              "summary.json").read_text())
+        at = summary["tool_error_mm"]["at_waypoints"]
+        assert [float(e) for e in errors] == pytest.approx(at, abs=6e-4)   # 3 decimals

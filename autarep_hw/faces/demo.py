@@ -34,6 +34,7 @@ def run(base: ExperimentConfig, name: str, out: Path | None) -> int:
     print(scenario_line(base, name))
     print(HEADER)
     code = 0
+    at_waypoints: list[tuple[str, str, list[float | None]]] = []
     for controller, observer in RUNS:
         result = run_experiment(base.override(controller=controller, observer=observer),
                                 out_dir=out / f"{controller}_{observer}" if out else None)
@@ -42,5 +43,23 @@ def run(base: ExperimentConfig, name: str, out: Path | None) -> int:
         print(row_line(controller, observer, worst_error_pct(s), max(obs) if obs else None,
                        s["stop_reason"]))
         code = max(code, result.exit_code)
+        if "at_waypoints" in s.get("tool_error_mm", {}):
+            at_waypoints.append((controller, observer, s["tool_error_mm"]["at_waypoints"]))
     print(FOOTER)
+    if at_waypoints:
+        print(*waypoint_lines(at_waypoints), sep="\n")
     return code
+
+
+def waypoint_lines(rows: list[tuple[str, str, list[float | None]]]) -> list[str]:
+    """For a waypoints scenario: the tool's error [mm] at each waypoint's arrival, a row per
+    run (controller, observer, summary.json's ``tool_error_mm.at_waypoints``; "-": the run
+    ended before it)."""
+    count = len(rows[0][2])
+    lines = ["tool error at each waypoint [mm]:",
+             f"{'controller':<11}{'observer':<10}" + "".join(f"{k:>8}" for k in
+                                                           range(1, count + 1))]
+    for controller, observer, at in rows:
+        lines.append(f"{controller:<11}{observer:<10}" + "".join(
+            f"{'-':>8}" if e is None else f"{e:>8.3f}" for e in at))
+    return lines
