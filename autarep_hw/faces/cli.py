@@ -346,6 +346,9 @@ def _run_command(args: argparse.Namespace) -> int:
         if args.command == "dashboard":
             from autarep_hw.faces.dashboard.command import cmd_dashboard
             return cmd_dashboard(args)
+        if args.command == "teach":
+            from autarep_hw.faces.teach import cmd_teach
+            return cmd_teach(args)
         if args.command == "reset":
             return cmd_reset(args)
         if args.command == "sweep":

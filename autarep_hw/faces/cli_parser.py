@@ -52,6 +52,28 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="calibration file: raw encoder angles → joint angles")
 
 
+def _live_options(parser: argparse.ArgumentParser) -> None:
+    """The options of a live session on a backend: `autarep dashboard` and `autarep teach`."""
+    parser.add_argument("--backend", default="sim", metavar="URL",
+                        help="sim (default: the simulated arm, running at once), serial:PORT or "
+                        "can:INTERFACE:CHANNEL")
+    parser.add_argument("--emulate", action="store_true",
+                        help="with --backend serial: start the bridge emulator on a pty and use "
+                        "it; with --backend can:…: emulated CiA 402 drives on that bus")
+    parser.add_argument("--config", type=Path, help="experiment file (TOML); default: built-in")
+    parser.add_argument("--controller", choices=CONTROLLERS, help="the controller to start with")
+    parser.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
+    parser.add_argument("--calibration", type=Path, metavar="FILE",
+                        help="calibration file: raw encoder angles → joint angles")
+    parser.add_argument("--journal", type=Path, metavar="FILE",
+                        help="append every event (starts, stops and their reasons, switches) to "
+                        "FILE as it happens")
+    parser.add_argument("--ui-timeout", type=_positive, metavar="S",
+                        help="stop the arm (ui_lost) when the dashboard has not been heard from "
+                        "for S seconds while it is enabled (default 0.5; a slow or busy "
+                        "machine, e.g. a browser on the arm's computer, may need more)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="autarep", description="SMC/PBC with disturbance observers for the AUTAREP arm.")
@@ -98,24 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--config", type=Path, help="scenario file; default: built-in")
     demo.add_argument("--out", type=Path, metavar="DIR", help="write each run under DIR")
     dash = sub.add_parser("dashboard", help="watch and drive the arm live (terminal UI)")
-    dash.add_argument("--backend", default="sim", metavar="URL",
-                      help="sim (default: the simulated arm, running at once), serial:PORT or "
-                      "can:INTERFACE:CHANNEL")
-    dash.add_argument("--emulate", action="store_true",
-                      help="with --backend serial: start the bridge emulator on a pty and use "
-                      "it; with --backend can:…: emulated CiA 402 drives on that bus")
-    dash.add_argument("--config", type=Path, help="experiment file (TOML); default: built-in")
-    dash.add_argument("--controller", choices=CONTROLLERS, help="the controller to start with")
-    dash.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
-    dash.add_argument("--calibration", type=Path, metavar="FILE",
-                      help="calibration file: raw encoder angles → joint angles")
-    dash.add_argument("--journal", type=Path, metavar="FILE",
-                      help="append every event (starts, stops and their reasons, switches) to "
-                      "FILE as it happens")
-    dash.add_argument("--ui-timeout", type=_positive, metavar="S",
-                      help="stop the arm (ui_lost) when the dashboard has not been heard from "
-                      "for S seconds while it is enabled (default 0.5; a slow or busy "
-                      "machine, e.g. a browser on the arm's computer, may need more)")
+    _live_options(dash)
     dash.add_argument("--web", action="store_true",
                       help="serve the dashboard to a browser (textual-serve) instead of this "
                       "terminal: one session at a time")
@@ -126,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
                       help="with --web or --foxglove: the address to listen on (default "
                       "localhost; 0.0.0.0 opens it to the network)")
     dash.add_argument("--port", type=int, help="with --web: the port (default 8000)")
+    teach = sub.add_parser("teach", help="the dashboard with keys that store waypoints (w: the "
+                           "pose, x: the gripper); writes them as an experiment file")
+    teach.add_argument("--out", type=Path, required=True, metavar="FILE",
+                       help="the experiment file to write (TOML) when the session ends")
+    _live_options(teach)
+    teach.set_defaults(web=False, foxglove=None, host=None, port=None)
     emulate_cli.add_parser(sub)
     calibrate_face.add_parser(sub)
     reset = sub.add_parser("reset", help="clear a real arm's latched stop, on purpose")

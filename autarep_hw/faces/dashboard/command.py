@@ -14,12 +14,14 @@ from autarep_hw.errors import ConfigError
 
 if TYPE_CHECKING:       # each command imports what it runs: `--help` and `--version` stay fast
     from autarep_hw.faces.dashboard.foxglove_live import FoxgloveLive
+    from autarep_hw.faces.teach import Teacher
     from autarep_hw.model import RobotModel
 
 
-def cmd_dashboard(args: argparse.Namespace) -> int:
+def cmd_dashboard(args: argparse.Namespace, teacher: Teacher | None = None) -> int:
     """The dashboard on a backend; the loop runs in its own process. The simulated arm and an
-    emulated board start running at once; a real arm waits for `s`."""
+    emulated board start running at once; a real arm waits for `s`. With ``teacher``: the
+    teach session's dashboard (``autarep_hw.faces.teach``), storing into it."""
     from autarep_hw.faces.dashboard.app import Dashboard
     from autarep_hw.faces.dashboard.loop_process import (
         LoopProcess,
@@ -61,7 +63,12 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     link = LoopProcess(spec, cpu=cpus[0] if cpus is not None else None)
     try:
         hello = link.wait_hello()
-        app = Dashboard(link, hello, autostart=spec.autostart, publisher=publisher)
+        if teacher is None:
+            app = Dashboard(link, hello, autostart=spec.autostart, publisher=publisher)
+        else:
+            from autarep_hw.faces.teach import TeachDashboard
+            app = TeachDashboard(teacher, link, hello, autostart=spec.autostart,
+                                 publisher=publisher)
         app.run()
         code = app.return_code
     finally:
