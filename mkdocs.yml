@@ -18,6 +18,7 @@ nav:
   - Calibration: calibration.md
   - Safety: safety.md
   - Rates: rates.md
+  - Real time: realtime.md
   - The bench:
       - Servo bridge and HIL: serial.md
       - The protocol: protocol.md

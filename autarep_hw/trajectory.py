@@ -32,7 +32,6 @@ from autarep_hw import kinematics, schema
 from autarep_hw.errors import ConfigError, RobotFileError
 from autarep_hw.kinematics import ToolPose
 from autarep_hw.model import RobotModel
-from autarep_hw.sim_backend.gripper import GripperParams
 
 KINDS = ("step", "ramp", "sine", "quintic", "waypoints")
 _KEYS = {
@@ -48,6 +47,10 @@ GRIPPER_ACTIONS = ("close", "open")
 # how long a waypoint's gripper action may take [s]: the simulated gripper's end-to-end stroke
 # at no load is 1.5 s
 GRIPPER_TIMEOUT_S = 3.0
+# the gripper's closing force at its current limit [N] (assumed for AUTAREP's DME33-driven
+# fingers; the simulated gripper's, sim_backend/gripper.py): a grasp force above it is never
+# reached
+GRIPPER_STALL_FORCE_N = 30.0
 # a quintic's peak speed is this many times its mean speed (at τ = ½: 30/16)
 QUINTIC_PEAK = 1.875
 
@@ -129,7 +132,7 @@ def _waypoint(table: Any, index: int, previous: np.ndarray | None, robot: RobotM
             if "grasp_force_n" not in table:
                 raise ConfigError(f"{here}: gripper = \"close\" needs grasp_force_n [N]")
             force = schema.number(table["grasp_force_n"], "grasp_force_n", here, positive=True)
-            stall = GripperParams.stall_force_n
+            stall = GRIPPER_STALL_FORCE_N
             if force > stall:
                 raise ConfigError(f"{here}: grasp_force_n = {force:g} N is above the gripper's "
                                   f"stall force of {stall:g} N (its current limit): it would "

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autarep_hw import schema
+from autarep_hw.trajectory import GRIPPER_STALL_FORCE_N
 
 MAX_SUBSTEP_S = 5e-4
 CONTACT_DAMPING_RATIO = 0.5
@@ -36,7 +37,7 @@ GRIPPER_KEYS = ("gripper_object_width_m", "gripper_object_stiffness_n_m", "gripp
 @dataclass(frozen=True)
 class GripperParams:
     max_opening_m: float = 0.06          # 60 mm between the fingers (assumed)
-    stall_force_n: float = 30.0          # closing force at the current limit (assumed)
+    stall_force_n: float = GRIPPER_STALL_FORCE_N   # closing force at the current limit
     no_load_speed_m_s: float = 0.04      # opening speed at no load: 1.5 s end to end (assumed)
     moving_mass_kg: float = 0.4          # the rotor's inertia seen at the fingers (assumed)
     coulomb_n: float = 0.3               # lead-screw friction (assumed)

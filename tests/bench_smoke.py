@@ -42,8 +42,11 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         # before the first lost frame (seen on CI: the Pinocchio floor at 2× this machine's)
         assert case["runs"] == 1 and set(case["stops"]) <= set(HOST_STOPS), case
         assert case["gaps_per_run_whole_run"] > 0 or "overrun" in case["stops"], case
-    assert set(result["loaded_host"]) == set(result["loaded_host_normal_class"]) == {"smc/1_busy"}
+    assert set(result["loaded_host"]) == set(result["loaded_host_normal_class"]) == {
+        "smc/0_busy", "smc/1_busy"}
     assert result["loaded_host_normal_class"]["smc/1_busy"]["scheduling"] == ["the normal class"]
+    for cell in (*result["loaded_host"].values(), *result["loaded_host_normal_class"].values()):
+        assert len(cell["jitter_p99_us"]) == len(cell["overruns"]) == 1     # docs/realtime.md
     assert set(result["lost_frames"]) == {"sine_realtime/smc/host_to_board",
                                           "sine_realtime/smc/board_to_host"}
     assert set(result["realtime_tracking"]) == {"smc+momentum@1000"}

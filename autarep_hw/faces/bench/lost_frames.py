@@ -87,7 +87,8 @@ def figures(result: ExperimentResult, config: ExperimentConfig) -> dict[str, Any
             "jump_at_gap_nm": round(at_gap, 3), "jump_p999_away_nm": round(away, 3),
             "jump_ratio_whole_run": round(float(at_gap_all / max(away_all, 1e-9)), 3),
             "timeouts": s["counters"].get("timeouts", 0) if s["counters"] else 0,
-            "skipped_periods": s["skipped_periods"], "scheduling": s["scheduling"]}
+            "skipped_periods": s["skipped_periods"], "overruns": s["overruns"],
+            "jitter_p99_us": s["period_jitter_p99_us"], "scheduling": s["scheduling"]}
 
 
 def drop_robustness(runs: int, duration_s: float | None = None,
@@ -139,15 +140,16 @@ def cpu_hogs(count: int) -> Iterator[None]:
             hog.wait()
 
 
-def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2), duration_s: float | None = None,
+def loaded_host(runs: int, hogs: tuple[int, ...] = (0, 1, 2), duration_s: float | None = None,
                 controllers: tuple[str, ...] = ("smc", "pbc"),
                 priority: int | None = None) -> dict[str, Any]:
     """``examples/sine_realtime.toml`` (each law of ``controllers`` with the momentum DO) with
-    ``hogs`` CPU-bound processes beside the loop: each run completes within the real-time tracking
-    bound (2 × the simulated error + 0.1 %) or stops as ``overrun``, never with a stop that
-    blames the arm. ``priority``: the loop's and the emulated board's SCHED_FIFO priority
-    (None: the default, as a user gets it; 0: the normal class); each cell says what the loop
-    got (``scheduling``)."""
+    ``hogs`` CPU-bound processes beside the loop (0: the quiet machine, the cells' baseline):
+    each run completes within the real-time tracking bound (2 × the simulated error + 0.1 %) or
+    stops as ``overrun``, never with a stop that blames the arm. ``priority``: the loop's and
+    the emulated board's SCHED_FIFO priority (None: the default, as a user gets it; 0: the
+    normal class); each cell says what the loop got (``scheduling``), and each run's skipped
+    periods, overruns and start-lateness p99 [µs] (docs/realtime.md)."""
     out: dict[str, Any] = {}
     board = [] if priority is None else ["--priority", str(priority)]
     for controller in controllers:
@@ -168,6 +170,8 @@ def loaded_host(runs: int, hogs: tuple[int, ...] = (1, 2), duration_s: float | N
                 "errors_pct": [r["max_error_pct"] for r in results],
                 "periods": round(config.duration_s * config.rate_hz),
                 "skipped_periods": [r["skipped_periods"] for r in results],
+                "overruns": [r["overruns"] for r in results],
+                "jitter_p99_us": [r["jitter_p99_us"] for r in results],
                 "scheduling": sorted({r["scheduling"] for r in results}),
                 "messages": [r["message"] for r in results if r["message"]],
                 "met": all(ok)}

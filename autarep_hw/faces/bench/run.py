@@ -104,11 +104,11 @@ def run(quick: bool, figures: Path | None = None) -> dict[str, Any]:
     result["lost_frames"] = (lost_frames.drop_robustness(1, QUICK_RUN_S, ("sine_realtime",),
                                                          ("smc",))
                              if quick else lost_frames.drop_robustness(10))
-    result["loaded_host"] = (lost_frames.loaded_host(1, (1,), QUICK_RUN_S, ("smc",)) if quick
+    result["loaded_host"] = (lost_frames.loaded_host(1, (0, 1), QUICK_RUN_S, ("smc",)) if quick
                              else lost_frames.loaded_host(3))
     # the same cells with the loop and the board in the normal class ([loop] priority = 0)
     result["loaded_host_normal_class"] = (
-        lost_frames.loaded_host(1, (1,), QUICK_RUN_S, ("smc",), priority=0) if quick
+        lost_frames.loaded_host(1, (0, 1), QUICK_RUN_S, ("smc",), priority=0) if quick
         else lost_frames.loaded_host(3, priority=0))
     result["collision_detection"] = collision_detection(quick, figures)
     result["machine"] = machine()

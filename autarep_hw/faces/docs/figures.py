@@ -207,18 +207,24 @@ def loaded_host_summary(path: str = RESULTS) -> str:
 
 def loaded_host(path: str = RESULTS) -> str:
     """Each loaded-host cell, with the default priority and in the normal class: the class the
-    loop ran in, stops, max error % and skipped periods per run, the bound, met."""
+    loop ran in, stops, max error %, skipped periods, overruns and start-lateness p99 [µs] per
+    run, the bound, met."""
     lines = ["| law / CPU-bound processes beside the loop | the loop ran in | stops "
-             "| max error % per run | periods skipped per run | bound % | met |",
-             "|---|---|---|---|---|---:|---|"]
+             "| max error % per run | periods skipped | overruns | lateness p99 µs "
+             "| bound % | met |",
+             "|---|---|---|---|---|---|---|---:|---|"]
     results = load(path)
+
+    def each(values: list[Any], spec: str = "") -> str:
+        return ", ".join(format(v, spec) for v in values)
+
     for key in ("loaded_host", "loaded_host_normal_class"):
         for name, c in results[key].items():
             stops = ", ".join(f"{reason} {n}" for reason, n in c["stops"].items())
-            errors = ", ".join(f"{e:.3f}" for e in c["errors_pct"])
-            skipped = ", ".join(str(n) for n in c["skipped_periods"])
-            lines.append(f"| {name} | {' / '.join(c['scheduling'])} | {stops} | {errors} | "
-                         f"{skipped} | {c['bound_pct']:.3f} | {'yes' if c['met'] else '**no**'} |")
+            lines.append(f"| {name} | {' / '.join(c['scheduling'])} | {stops} | "
+                         f"{each(c['errors_pct'], '.3f')} | {each(c['skipped_periods'])} | "
+                         f"{each(c['overruns'])} | {each(c['jitter_p99_us'], '.0f')} | "
+                         f"{c['bound_pct']:.3f} | {'yes' if c['met'] else '**no**'} |")
     return "\n".join(lines) + "\n"
 
 
