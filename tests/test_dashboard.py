@@ -250,7 +250,7 @@ def test_the_loop_process_has_a_core_of_its_own_under_sched_fifo_and_journals_it
     """Issue 41: the loop process pins itself to the core ``dedicated_cpus`` gives it and,
     there, runs under SCHED_FIFO at [loop] priority (as `autarep run` does; root here, else
     the journal says why not) — behind a browser on this machine the normal class let other
-    work onto that core: 4–6 overruns per 1000 periods, 0–0.4 with SCHED_FIFO (the bench's
+    work onto that core: 4–6 overruns per 1000 periods, 0–0.66 with SCHED_FIFO (the bench's
     browser cell). Its last event is its timing, as JSON (what that cell reads)."""
     cpus = dedicated_cpus()
     if cpus is None:
