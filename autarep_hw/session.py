@@ -35,7 +35,14 @@ from autarep_hw.controllers import KINDS as CONTROLLER_KINDS
 from autarep_hw.controllers import Controller
 from autarep_hw.errors import AutarepError, BackendError, BackendTimeoutError, LinkLostError
 from autarep_hw.experiment import feedforward_friction, model_friction
-from autarep_hw.loop import ControlLaw, PeriodClock, sample_interval, stop_action, stop_arm
+from autarep_hw.loop import (
+    SPIN_S,
+    ControlLaw,
+    PeriodClock,
+    sample_interval,
+    stop_action,
+    stop_arm,
+)
 from autarep_hw.observers import KINDS as OBSERVER_KINDS
 from autarep_hw.observers import Observer
 from autarep_hw.safety import SafetyStop, Supervisor
@@ -117,6 +124,11 @@ class LiveLoop:
         self.law: ControlLaw | None = None
         self.reference: Reference | None = None
         self.clock: PeriodClock | None = None
+        # how long before each deadline the clock spins [s]: SPIN_S, or FIFO_SPIN_S where the
+        # loop runs under SCHED_FIFO (its caller sets it, as run_loop does). Spinning 90 % of
+        # each period under SCHED_FIFO, a dashboard loop beside a busy core stalled 51.9 ms
+        # once (make test): about the 50 ms a second the kernel keeps for the normal class
+        self.spin_s = SPIN_S
         self.sample = backend.read()
         n = len(backend.joint_names)
         self.q_d, self.tau, self.d_hat = self.sample.q.copy(), np.zeros(n), np.zeros(n)
@@ -330,8 +342,8 @@ class LiveLoop:
         self.law = ControlLaw(self.model, self._controller(), self._observer(), supervisor,
                               self.sample, self.dt, self.friction, self.known_friction)
         self.reference = self._plan(self.reference_kind, self.reference_kind, self.sample)
-        self.clock = (PeriodClock(self.dt, supervisor.safety.max_stall_s, keep=1)
-                      if self.realtime else None)
+        self.clock = (PeriodClock(self.dt, supervisor.safety.max_stall_s, keep=1,
+                                  spin_s=self.spin_s) if self.realtime else None)
         self._slot, self._new_sample = 0, False
         self.state = "RUNNING"
         self.reason = self.message = ""

@@ -52,14 +52,16 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="calibration file: raw encoder angles → joint angles")
 
 
+EMULATE_HELP = ("with --backend serial: start the bridge emulator on a pty and use it; with "
+                "--backend can:…: emulated CiA 402 drives on that bus")
+
+
 def _live_options(parser: argparse.ArgumentParser) -> None:
     """The options of a live session on a backend: `autarep dashboard` and `autarep teach`."""
     parser.add_argument("--backend", default="sim", metavar="URL",
                         help="sim (default: the simulated arm, running at once), serial:PORT or "
                         "can:INTERFACE:CHANNEL")
-    parser.add_argument("--emulate", action="store_true",
-                        help="with --backend serial: start the bridge emulator on a pty and use "
-                        "it; with --backend can:…: emulated CiA 402 drives on that bus")
+    parser.add_argument("--emulate", action="store_true", help=EMULATE_HELP)
     parser.add_argument("--config", type=Path, help="experiment file (TOML); default: built-in")
     parser.add_argument("--controller", choices=CONTROLLERS, help="the controller to start with")
     parser.add_argument("--observer", choices=OBSERVERS, help="the observer to start with")
@@ -85,9 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--backend", required=True, metavar="URL",
                      help="sim; serial:PORT (any pyserial URL: /dev/ttyACM0, socket://h:p …); "
                      "can:INTERFACE:CHANNEL (python-can: can:socketcan:can0, can:virtual:arm)")
-    run.add_argument("--emulate", action="store_true",
-                     help="with --backend serial: start the bridge emulator on a pty and use "
-                     "it; with --backend can:…: emulated CiA 402 drives on that bus")
+    run.add_argument("--emulate", action="store_true", help=EMULATE_HELP)
     run.add_argument("--board", choices=emulate_cli.CLI_BOARDS, default="python",
                      help="with --backend serial --emulate: the board, 'python' or 'c' (the "
                      "firmware's C core, built on first use) on the simulated arm, or 'qemu' "

@@ -101,8 +101,9 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
     from autarep_hw import latch
     from autarep_hw.backend import open_backend
     from autarep_hw.calibration_file import load_calibration
+    from autarep_hw.loop import FIFO_SPIN_S
     from autarep_hw.safety import SafetyStop
-    from autarep_hw.scheduling import fifo_priority
+    from autarep_hw.scheduling import fifo_priority, granted
     from autarep_hw.session import LiveLoop
     from autarep_hw.sim_backend.emulated import emulated
     device = contextlib.ExitStack()
@@ -140,6 +141,8 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
         # GIL too, and preempted by a normal-class process while holding it, would hold the loop
         priority = config.priority if spec.realtime and not spec.emulate else 0
         with fifo_priority(priority, own_cpu=spec.cpu is not None) as scheduling:
+            if granted(scheduling):
+                live.spin_s = FIFO_SPIN_S
             live.event(f"loop: {scheduling}" + (f" on CPU {spec.cpu}, a core of its own"
                                                 if spec.cpu is not None else ""))
             outbox = Outbox(conn)
