@@ -268,8 +268,9 @@ def test_the_loop_process_has_a_core_of_its_own_under_sched_fifo_and_journals_it
             time.sleep(0.05)
         pid = link.process.pid
         assert pid is not None and os.sched_getaffinity(pid) == {cpus[0]}
-        if os.geteuid() == 0:
-            assert os.sched_getscheduler(pid) == os.SCHED_FIFO
+        fifo = os.sched_getscheduler(pid) == os.SCHED_FIFO
+        assert fifo or os.geteuid() != 0                 # root always gets it
+        if fifo:                                         # and the journal says what it got
             assert os.sched_getparam(pid).sched_priority == default_config().priority
             assert f"loop: SCHED_FIFO 40 on CPU {cpus[0]}, a core of its own" in \
                 journal.read_text()
@@ -302,7 +303,14 @@ def test_a_slow_ui_keeps_the_arm_a_hung_one_stops_it_and_the_estop_key_acts_at_o
 
     from autarep_hw.faces.dashboard.app import estop_driver
     journal = tmp_path / "events.log"
-    link = LoopProcess(LoopSpec(journal=journal))           # ui_timeout_s: the shipped 0.5 s
+    # ui_timeout_s: the shipped 0.5 s, the subject here. The loop on a core of its own, as
+    # `autarep dashboard` runs it, and riding out overruns (TOLERANT): beside a busy core the
+    # loop in the normal class on shared cores stopped as overrun in 2 of 3 tries before
+    config = tmp_path / "tolerant.toml"
+    config.write_text(TOLERANT)
+    cpus = dedicated_cpus()
+    link = LoopProcess(LoopSpec(config_path=config, journal=journal),
+                       cpu=None if cpus is None else cpus[0])
     app = Dashboard(link, link.wait_hello(), hung_ui_s=2.0)
     pressed: list[float] = []
 

@@ -134,13 +134,16 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
             live.message = f"latched since {latched['since']}: {latched['message']}"
         conn.send(("hello", live.describe()))
         # SCHED_FIFO at [loop] priority as `autarep run` asks, on a core of the loop's own only
-        # and not beside an emulated board's threads in this process (they need the time the
-        # loop would spin away). With the UI's core saturated (a browser on this machine) the
-        # normal class let the machine's other work onto the loop's core: 4–6 overruns per
-        # 1000 periods. The outbox's thread, started inside, inherits the class: it takes the
-        # GIL too, and preempted by a normal-class process while holding it, would hold the loop
-        priority = config.priority if spec.realtime and not spec.emulate else 0
-        with fifo_priority(priority, own_cpu=spec.cpu is not None) as scheduling:
+        # (without one — one CPU, or a LoopProcess made without ``cpu`` — the normal class: at
+        # SCHED_FIFO on cores shared with the UI, the loop once starved a test's UI into a
+        # ui_lost stop beside a busy core) and not beside an emulated board's threads in this
+        # process (they need the time the loop would spin away). With the UI's core saturated
+        # (a browser on this machine) the normal class let the machine's other work onto the
+        # loop's core: 4–6 overruns per 1000 periods. The outbox's thread, started inside,
+        # inherits the class: it takes the GIL too, and preempted by a normal-class process
+        # while holding it, would hold the loop.
+        own_core = spec.cpu is not None and spec.realtime and not spec.emulate
+        with fifo_priority(config.priority if own_core else 0, own_cpu=True) as scheduling:
             if granted(scheduling):
                 live.spin_s = FIFO_SPIN_S
             live.event(f"loop: {scheduling}" + (f" on CPU {spec.cpu}, a core of its own"
