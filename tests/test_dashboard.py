@@ -304,8 +304,8 @@ def test_a_slow_ui_keeps_the_arm_a_hung_one_stops_it_and_the_estop_key_acts_at_o
     from autarep_hw.faces.dashboard.app import estop_driver
     journal = tmp_path / "events.log"
     # ui_timeout_s: the shipped 0.5 s, the subject here. The loop on a core of its own, as
-    # `autarep dashboard` runs it, and riding out overruns (TOLERANT): beside a busy core the
-    # loop in the normal class on shared cores stopped as overrun in 2 of 3 tries before
+    # `autarep dashboard` runs it, and riding out overruns (TOLERANT): beside four busy
+    # processes the loop in the normal class on shared cores stopped as overrun once in 3 tries
     config = tmp_path / "tolerant.toml"
     config.write_text(TOLERANT)
     cpus = dedicated_cpus()

@@ -136,7 +136,7 @@ def serve(conn: Connection, spec: LoopSpec) -> None:
         # SCHED_FIFO at [loop] priority as `autarep run` asks, on a core of the loop's own only
         # (without one — one CPU, or a LoopProcess made without ``cpu`` — the normal class: at
         # SCHED_FIFO on cores shared with the UI, the loop once starved a test's UI into a
-        # ui_lost stop beside a busy core) and not beside an emulated board's threads in this
+        # ui_lost stop beside two busy processes) and not beside an emulated board's threads in this
         # process (they need the time the loop would spin away). With the UI's core saturated
         # (a browser on this machine) the normal class let the machine's other work onto the
         # loop's core: 4–6 overruns per 1000 periods. The outbox's thread, started inside,
