@@ -171,10 +171,10 @@ class Dashboard(App[int]):
         self.set_interval(1.0 / PLOT_HZ, self._update_plots)
         # SIGTERM (a session's end, `kill`) quits as `q` does: the loop's safe stop, then exit
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, self.action_quit_safely)
+        self._heartbeat.start()           # beating before the arm is enabled, not after
         if self.autostart:
             self.link.send("start_stop")
         self.poll_loop()
-        self._heartbeat.start()
 
     def on_unmount(self) -> None:
         self._heartbeat_stop.set()
