@@ -55,6 +55,12 @@ GRIPPER_STALL_FORCE_N = 30.0
 QUINTIC_PEAK = 1.875
 
 
+def move_time_s(travel_rad: float, speed_rad_s: float) -> float:
+    """A quintic segment's duration [s] whose farthest-moving joint, travelling travel_rad
+    [rad], peaks at speed_rad_s [rad/s] (at least 1 ms)."""
+    return max(QUINTIC_PEAK * travel_rad / speed_rad_s, 1e-3)
+
+
 @dataclass(frozen=True)
 class Waypoint:
     """One pose of a waypoints reference: joint angles q [rad] (n,), reached in move_s [s]
@@ -118,7 +124,7 @@ def _waypoint(table: Any, index: int, previous: np.ndarray | None, robot: RobotM
             raise ConfigError(f"{here}: the first waypoint needs move_s (its segment starts "
                               "where the arm is, known only when the run starts)")
         speed = schema.number(table["speed_rad_s"], "speed_rad_s", here, positive=True)
-        move_s = max(QUINTIC_PEAK * float(np.abs(q - previous).max()) / speed, 1e-3)
+        move_s = move_time_s(float(np.abs(q - previous).max()), speed)
     else:
         if "move_s" not in table:
             raise ConfigError(f"{here}: needs move_s [s] (or, after the first, speed_rad_s)")

@@ -25,13 +25,13 @@ from textual.widgets import Log
 
 from autarep_hw.errors import ConfigError
 from autarep_hw.faces.dashboard.app import Dashboard
+from autarep_hw.trajectory import move_time_s
 
 TEACH_SPEED_RAD_S = 0.5       # each later segment's peak joint speed in the file [rad/s]
 FIRST_MOVE_MIN_S = 2.0        # the first segment takes at least this long [s]
 TEACH_HOLD_S = 0.5            # each waypoint held this long [s]
 TEACH_GRASP_FORCE_N = 8.0     # a taught close's grasp force [N] (examples/pick_and_place.toml)
 GRIPPER_STROKE_S = 1.5        # the simulated gripper's end-to-end stroke at no load [s]
-QUINTIC_PEAK = 1.875          # a quintic's peak speed over its mean (autarep_hw.trajectory)
 
 
 @dataclass
@@ -78,11 +78,11 @@ class Teacher:
             travel = float(np.abs(taught.q - previous).max())
             if k == 0:
                 row["move_s"] = round(max(FIRST_MOVE_MIN_S,
-                                          QUINTIC_PEAK * travel / TEACH_SPEED_RAD_S), 3)
+                                          move_time_s(travel, TEACH_SPEED_RAD_S)), 3)
                 duration += row["move_s"]
             else:
                 row["speed_rad_s"] = TEACH_SPEED_RAD_S
-                duration += max(QUINTIC_PEAK * travel / TEACH_SPEED_RAD_S, 1e-3)
+                duration += move_time_s(travel, TEACH_SPEED_RAD_S)   # as the loader times it
             row["hold_s"] = TEACH_HOLD_S
             duration += TEACH_HOLD_S
             if taught.gripper is not None:
